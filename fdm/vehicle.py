@@ -1,0 +1,225 @@
+"""The vehicle interface every flight-dynamics backend implements, and the kinematic model.
+
+A backend flies a *fleet* of ``num_agents`` independent vehicles (a single vehicle is a
+fleet of one), held at a fixed altitude and ground speed, each turning to a commanded
+heading. The environment core talks only to this interface, so the paper's kinematic
+model and the JSBSim multirotor are interchangeable (chosen by name from ``BACKENDS``).
+
+Frames and units: horizontal position in (north_m, east_m) of the world frame, altitude
+above ground in metres, velocities in m/s (NED), headings in radians clockwise from north
+wrapped to [-pi, pi), rates in rad/s.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+
+def wrap_pi(angle_rad: np.ndarray | float) -> np.ndarray | float:
+    """Wrap angles to [-pi, pi)."""
+    return (np.asarray(angle_rad) + np.pi) % (2.0 * np.pi) - np.pi
+
+
+@dataclass
+class FleetState:
+    """Ground-truth state of every vehicle of a fleet; every field is a (N,) float64 array.
+
+    ``yaw_rad`` is the heading (clockwise from north), ``yaw_rate_rad_s`` its rate,
+    ``velocity_*_m_s`` the NED velocity, ``altitude_m`` height above ground.
+    """
+
+    north_m: np.ndarray
+    east_m: np.ndarray
+    altitude_m: np.ndarray
+    velocity_north_m_s: np.ndarray
+    velocity_east_m_s: np.ndarray
+    velocity_down_m_s: np.ndarray
+    yaw_rad: np.ndarray
+    yaw_rate_rad_s: np.ndarray
+
+    @classmethod
+    def zeros(cls, n: int) -> FleetState:
+        """A state of ``n`` vehicles with every field zero."""
+        return cls(*(np.zeros(n) for _ in range(8)))
+
+    def copy(self) -> FleetState:
+        """Deep copy."""
+        return FleetState(*(np.array(getattr(self, f)) for f in self.__dataclass_fields__))
+
+    def select(self, idx: int) -> FleetState:
+        """State of vehicle ``idx`` as a fleet of one."""
+        return FleetState(
+            *(np.array(getattr(self, f)[idx : idx + 1]) for f in self.__dataclass_fields__)
+        )
+
+
+@runtime_checkable
+class FlightBackend(Protocol):
+    """What the environment needs from a flight-dynamics backend.
+
+    ``reset`` places the vehicles selected by ``mask`` (N,) bool at the given positions
+    and headings, in level flight at the cruise altitude and speed. ``step`` flies every
+    vehicle for ``duration_s`` seconds toward its commanded heading ``yaw_cmd_rad`` (N,)
+    and returns the new ground truth. ``state`` is the current ground truth.
+    """
+
+    num_agents: int
+    altitude_m: float
+    speed_m_s: float
+
+    def reset(
+        self,
+        mask: np.ndarray,
+        north_m: np.ndarray,
+        east_m: np.ndarray,
+        yaw_rad: np.ndarray,
+    ) -> FleetState: ...
+
+    def step(self, yaw_cmd_rad: np.ndarray, duration_s: float) -> FleetState: ...
+
+    @property
+    def state(self) -> FleetState: ...
+
+    def close(self) -> None: ...
+
+
+@dataclass(frozen=True)
+class KinematicParams:
+    """Parameters of the kinematic model.
+
+    ``max_turn_rad`` bounds the heading change of one control step (the paper's eq. 8 has
+    none: use pi). ``turn_time_constant_s`` and ``max_yaw_rate_rad_s`` align the model to
+    a real vehicle: with a time constant tau > 0 the heading approaches the command as a
+    first-order lag, and the rate is clipped to ``max_yaw_rate_rad_s``; with tau = 0 and
+    an infinite rate limit the heading jumps to the command, exactly as eq. 8.
+    ``substeps`` is the number of Euler substeps per control step when a lag is used.
+    """
+
+    speed_m_s: float = 5.0
+    altitude_m: float = 90.0
+    turn_time_constant_s: float = 0.0
+    max_yaw_rate_rad_s: float = float("inf")
+    substeps: int = 10
+
+
+class KinematicFleet:
+    """The paper's kinematic model (eq. 8), vectorised over N vehicles.
+
+    Eq. 8: theta_{t+1} = theta_t + a_t; x_{t+1} = x_t + v cos(theta_{t+1});
+    y_{t+1} = y_t + v sin(theta_{t+1}), with x north and y east, v the distance flown in
+    one control step. Here a_t is the wrapped difference between the commanded and the
+    current heading, so ``step(yaw_cmd, T)`` with no lag reproduces eq. 8 with v = speed*T.
+    With a lag (``turn_time_constant_s`` > 0) the heading and position are integrated over
+    ``substeps`` Euler steps so that the model can be aligned to the JSBSim vehicle.
+    """
+
+    def __init__(self, num_agents: int, params: KinematicParams | None = None) -> None:
+        self.params = params or KinematicParams()
+        self.num_agents = int(num_agents)
+        self.altitude_m = self.params.altitude_m
+        self.speed_m_s = self.params.speed_m_s
+        self._s = FleetState.zeros(self.num_agents)
+        self._s.altitude_m[:] = self.altitude_m
+
+    @property
+    def state(self) -> FleetState:
+        """Ground truth (live arrays: copy before keeping)."""
+        return self._s
+
+    def reset(
+        self,
+        mask: np.ndarray,
+        north_m: np.ndarray,
+        east_m: np.ndarray,
+        yaw_rad: np.ndarray,
+    ) -> FleetState:
+        """Place the masked vehicles; the others keep flying."""
+        s = self._s
+        s.north_m[mask] = north_m[mask]
+        s.east_m[mask] = east_m[mask]
+        s.yaw_rad[mask] = wrap_pi(yaw_rad[mask])
+        s.altitude_m[mask] = self.altitude_m
+        s.yaw_rate_rad_s[mask] = 0.0
+        s.velocity_north_m_s[mask] = self.speed_m_s * np.cos(s.yaw_rad[mask])
+        s.velocity_east_m_s[mask] = self.speed_m_s * np.sin(s.yaw_rad[mask])
+        s.velocity_down_m_s[mask] = 0.0
+        return s
+
+    def step(self, yaw_cmd_rad: np.ndarray, duration_s: float) -> FleetState:
+        """Fly ``duration_s`` toward ``yaw_cmd_rad`` (N,)."""
+        p, s = self.params, self._s
+        v = self.speed_m_s
+        if p.turn_time_constant_s <= 0.0 and not np.isfinite(p.max_yaw_rate_rad_s):
+            err = wrap_pi(yaw_cmd_rad - s.yaw_rad)
+            s.yaw_rad[:] = wrap_pi(s.yaw_rad + err)
+            s.yaw_rate_rad_s[:] = err / duration_s
+            s.north_m += v * duration_s * np.cos(s.yaw_rad)
+            s.east_m += v * duration_s * np.sin(s.yaw_rad)
+        else:
+            h = duration_s / p.substeps
+            unwrapped = s.yaw_rad.copy()
+            for _ in range(p.substeps):
+                err = wrap_pi(yaw_cmd_rad - unwrapped)
+                tau = max(p.turn_time_constant_s, h)
+                rate = np.clip(err / tau, -p.max_yaw_rate_rad_s, p.max_yaw_rate_rad_s)
+                unwrapped = unwrapped + rate * h
+                s.north_m += v * h * np.cos(unwrapped)
+                s.east_m += v * h * np.sin(unwrapped)
+                s.yaw_rate_rad_s[:] = rate
+            s.yaw_rad[:] = wrap_pi(unwrapped)
+        s.velocity_north_m_s[:] = v * np.cos(s.yaw_rad)
+        s.velocity_east_m_s[:] = v * np.sin(s.yaw_rad)
+        return s
+
+    def close(self) -> None:
+        """Nothing to release."""
+
+
+BackendFactory = Callable[..., FlightBackend]
+
+#: Backends by name. Factories take ``(num_agents, altitude_m=, speed_m_s=, **options)``.
+BACKENDS: dict[str, BackendFactory] = {}
+
+
+def register_backend(name: str, factory: BackendFactory) -> None:
+    """Make a backend available to the environment under ``name``."""
+    BACKENDS[name] = factory
+
+
+def _make_kinematic(
+    num_agents: int,
+    altitude_m: float = 90.0,
+    speed_m_s: float = 5.0,
+    turn_time_constant_s: float = 0.0,
+    max_yaw_rate_rad_s: float = float("inf"),
+    **_: object,
+) -> FlightBackend:
+    return KinematicFleet(
+        num_agents,
+        KinematicParams(
+            speed_m_s=speed_m_s,
+            altitude_m=altitude_m,
+            turn_time_constant_s=turn_time_constant_s,
+            max_yaw_rate_rad_s=max_yaw_rate_rad_s,
+        ),
+    )
+
+
+register_backend("kinematic", _make_kinematic)
+
+
+def make_backend(name: str, num_agents: int, **options: object) -> FlightBackend:
+    """Build a backend by name (``kinematic`` or ``jsbsim``)."""
+    if name == "jsbsim" and name not in BACKENDS:
+        from fdm import jsbsim_backend  # noqa: F401  (registers itself)
+    try:
+        factory = BACKENDS[name]
+    except KeyError:
+        raise ValueError(
+            f"unknown fdm backend {name!r}; choose one of {sorted(set(BACKENDS) | {'jsbsim'})}"
+        ) from None
+    return factory(num_agents, **options)

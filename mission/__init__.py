@@ -1,0 +1,1 @@
+"""mission package of uav-companion."""
