@@ -156,4 +156,6 @@ class World:
             return False
         if any(abs(a - b) > tol_m for a, b in zip(self.bounds_m, other.bounds_m, strict=True)):
             return False
-        return all(a.same_as(b, tol_m) for a, b in zip(self.buildings, other.buildings, strict=True))
+        return all(
+            a.same_as(b, tol_m) for a, b in zip(self.buildings, other.buildings, strict=True)
+        )

@@ -1,0 +1,204 @@
+"""Environment configuration: one frozen dataclass, two documented presets.
+
+``paper`` is the paper's setting as closely as it can be read (Sec. IV, VI-A): 2 m per
+step, steering up to ±pi per step (a = rho in [-pi, pi]), ideal sensors, reward
+constants of Sec. VI-A with the transition reward on metres. The paper gives the episode
+length as "25", which cannot reach a destination hundreds of metres away at 2 m per
+step; we read it as a typo and use 1,000 steps (2 km of flight).
+
+``default`` is the physical setting the rest of the project flies: a multirotor at 90 m
+and 5 m/s (a delivery quadrotor's economical cruise; the JSBSim F450 holds it with
+margin), a 1.0 s control period (the companion's decision rate; within PX4's >= 2 Hz
+setpoint rule since MAVSDK re-sends the setpoint at 20 Hz), at most 45 deg of heading
+change per step (a 45 deg/s yaw rate, well inside a quadrotor's envelope), noisy GPS
+(sigma 1.5 m at 5 Hz), compass and gyro fused by the Kalman estimate, and the paper's
+reward constants with the transition reward scaled so that its per-step magnitude
+matches the paper's (sigma * 2 m at full progress: ``transition_scale_m = 2.5`` for 5 m
+steps). Goal radius 15 m (three steps; a delivery lowers the parcel from there),
+collision distance 1.5 m (rotor tip to wall), 400 steps (2 km, more than twice the
+longest mission).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+from fdm.errors import UsageError
+
+
+@dataclass(frozen=True)
+class RewardParams:
+    """Reward eq. 9-11 and terminal bonuses.
+
+    r = sigma * (d_prev - d_now) / transition_scale_m            (eq. 9)
+        - alpha * exp(-beta * d_min / obstacle_scale_m)           (eq. 10, d_min normalised)
+        + r_free  if the straight-ahead beam sees no obstacle     (free-space reward)
+        + r_step                                                  (step penalty)
+        + r_success on arrival, + r_crash on collision (not in the paper: 0 there).
+    ``obstacle_scale_m`` defaults to the range-finder range (the observation's
+    normalisation), so beta = 25 acts on normalised distance as in the paper.
+    """
+
+    sigma: float = 2.0
+    alpha: float = 8.0
+    beta: float = 25.0
+    r_free: float = 0.1
+    r_step: float = -0.6
+    r_success: float = 0.0
+    r_crash: float = 0.0
+    transition_scale_m: float = 1.0
+    obstacle_scale_m: float = 100.0
+
+
+@dataclass(frozen=True)
+class EnvConfig:
+    """Everything that defines a navigation task. SI units; angles in radians.
+
+    Outcomes (``info["outcome"]`` at episode end):
+      * ``success``: true distance to the destination <= ``goal_radius_m``;
+      * ``crash``: the true position came within ``collision_distance_m`` of a wall of a
+        building taller than the flight altitude, or the move crossed a wall;
+      * ``stray``: ``max_steps`` control steps without arrival, or the map left.
+    """
+
+    preset: str = "default"
+    world: str = "mixed"
+    fdm: str = "kinematic"
+    altitude_m: float = 90.0
+    speed_m_s: float = 5.0
+    control_period_s: float = 1.0
+    max_turn_rad: float = math.radians(45.0)
+    max_steps: int = 400
+    goal_radius_m: float = 15.0
+    collision_distance_m: float = 1.5
+    range_max_m: float = 100.0
+    range_noise_sigma_m: float = 0.0
+    distance_norm_m: float = 1500.0
+    mission_min_distance_m: float = 300.0
+    mission_max_distance_m: float = 1000.0
+    mission_clearance_m: float = 15.0
+    world_scale: float = 1.0
+    world_pool_size: int = 16
+    world_refresh_resets: int = 16
+    gps_sigma_m: float = 1.5
+    gps_velocity_sigma_m_s: float = 0.1
+    gps_rate_hz: float = 5.0
+    gps_dropout_rate_per_s: float = 0.0
+    compass_sigma_rad: float = math.radians(2.0)
+    gyro_sigma_rad_s: float = math.radians(0.5)
+    kinematic_turn_time_constant_s: float = 0.0
+    kinematic_max_yaw_rate_rad_s: float = math.inf
+    reward: RewardParams = field(default_factory=RewardParams)
+    fdm_options: tuple[tuple[str, Any], ...] = ()
+
+    @property
+    def step_length_m(self) -> float:
+        """Distance flown in one control step."""
+        return self.speed_m_s * self.control_period_s
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain dict (for logs and checkpoints)."""
+        return dataclasses.asdict(self)
+
+
+PRESETS: dict[str, dict[str, Any]] = {
+    "default": {
+        "reward": RewardParams(transition_scale_m=2.5),
+    },
+    "paper": {
+        "speed_m_s": 2.0,
+        "control_period_s": 1.0,
+        "max_turn_rad": math.pi,
+        "max_steps": 1000,
+        "goal_radius_m": 5.0,
+        "collision_distance_m": 1.0,
+        "gps_sigma_m": 0.0,
+        "gps_velocity_sigma_m_s": 0.0,
+        "compass_sigma_rad": 0.0,
+        "gyro_sigma_rad_s": 0.0,
+        "reward": RewardParams(transition_scale_m=1.0),
+    },
+}
+
+_REWARD_FIELDS = {f.name for f in dataclasses.fields(RewardParams)}
+_CONFIG_FIELDS = {f.name for f in dataclasses.fields(EnvConfig)}
+
+
+def make_config(preset: str = "default", **overrides: Any) -> EnvConfig:
+    """Build a config from a preset plus overrides.
+
+    Reward terms may be given directly (``sigma=3.0``) or as ``reward=RewardParams(...)``;
+    unknown options and nonsense values raise :class:`UsageError` naming the option.
+    """
+    if preset not in PRESETS:
+        raise UsageError(f"unknown preset {preset!r}; choose one of {sorted(PRESETS)}")
+    values: dict[str, Any] = dict(PRESETS[preset])
+    reward = values.pop("reward")
+    reward_over = {k: overrides.pop(k) for k in list(overrides) if k in _REWARD_FIELDS}
+    if "reward" in overrides:
+        reward = overrides.pop("reward")
+        if isinstance(reward, dict):
+            reward = RewardParams(**reward)
+    reward = dataclasses.replace(reward, **reward_over)
+    unknown = set(overrides) - _CONFIG_FIELDS
+    if unknown:
+        raise UsageError(
+            f"unknown environment option(s) {sorted(unknown)}; allowed: "
+            f"{sorted((_CONFIG_FIELDS | _REWARD_FIELDS) - {'preset', 'reward'})}"
+        )
+    values.update(overrides)
+    if isinstance(values.get("fdm_options"), dict):
+        values["fdm_options"] = tuple(sorted(values["fdm_options"].items()))
+    if "world" in values:
+        values["world"] = str(values["world"])
+    cfg = EnvConfig(preset=preset, reward=reward, **values)
+    validate_config(cfg)
+    return cfg
+
+
+def validate_config(cfg: EnvConfig) -> None:
+    """Raise :class:`UsageError` on a value no flight could use."""
+    positive = (
+        "altitude_m",
+        "speed_m_s",
+        "control_period_s",
+        "max_turn_rad",
+        "goal_radius_m",
+        "range_max_m",
+        "distance_norm_m",
+        "world_scale",
+    )
+    for name in positive:
+        v = getattr(cfg, name)
+        if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
+            raise UsageError(f"environment option {name} must be a positive number, got {v!r}")
+    for name in ("max_steps", "world_pool_size", "world_refresh_resets"):
+        v = getattr(cfg, name)
+        if not isinstance(v, int) or v < 1:
+            raise UsageError(f"environment option {name} must be an integer >= 1, got {v!r}")
+    if cfg.max_turn_rad > math.pi:
+        raise UsageError(f"max_turn_rad must be <= pi, got {cfg.max_turn_rad}")
+    if not 0 < cfg.mission_min_distance_m <= cfg.mission_max_distance_m:
+        raise UsageError(
+            "mission distances need 0 < mission_min_distance_m <= mission_max_distance_m, got "
+            f"{cfg.mission_min_distance_m}, {cfg.mission_max_distance_m}"
+        )
+    for name in (
+        "collision_distance_m",
+        "range_noise_sigma_m",
+        "gps_sigma_m",
+        "gps_velocity_sigma_m_s",
+        "gps_dropout_rate_per_s",
+        "compass_sigma_rad",
+        "gyro_sigma_rad_s",
+        "kinematic_turn_time_constant_s",
+        "mission_clearance_m",
+    ):
+        v = getattr(cfg, name)
+        if not (math.isfinite(v) and v >= 0):
+            raise UsageError(f"environment option {name} must be >= 0, got {v!r}")
+    if cfg.gps_rate_hz <= 0:
+        raise UsageError(f"gps_rate_hz must be > 0, got {cfg.gps_rate_hz}")

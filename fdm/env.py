@@ -1,0 +1,718 @@
+"""The city navigation environment: a batched pure core and its gymnasium adapters.
+
+``NavCore`` steps N agents at once on plain arrays: the flight backend (kinematic or
+JSBSim, see :mod:`fdm.vehicle`), the range finders and collision checks on the true
+position (:mod:`fdm.geometry`), the noisy sensors and Kalman estimate
+(:mod:`fdm.sensors`, :mod:`fdm.estimator`), the reward (eq. 9-11) and the outcomes.
+``CityNavEnv`` (one agent) and ``CityNavVecEnv`` (N agents, native batched, per-agent
+auto-reset) are thin gymnasium adapters over it, so both run exactly the same code.
+
+Observation (``OBS_DIM = 12``, float32, every entry in [0, 1]), built by
+:func:`build_observation` from the *estimate*, never from ground truth:
+``[heading, d0 .. d8, d9, bearing]`` with heading = (yaw_est + pi) / 2pi, d_i = range_i /
+range_max (beam i at -90 + 22.5 i degrees, negative to the left), d9 = distance to the
+destination / distance_norm (clipped to 1), bearing = (bearing to the destination
+relative to the heading + pi) / 2pi (0.5 = straight ahead).
+Action: rho in [-1, 1]; the heading setpoint is yaw_est + rho * max_turn
+(:func:`heading_command`), exactly what the companion sends over MAVLink.
+
+Worlds: a single env generates a fresh city for every episode (seeded from the env's
+RNG). The batched env flies its agents in a pool of ``world_pool_size`` cities and
+replaces one city with a freshly generated one every ``world_refresh_resets``
+episode starts, retiring old cities once no agent flies in them; this keeps the
+stream of cities fresh at a cost the batched step can afford. A GeoJSON world is fixed.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+from gymnasium.vector import AutoresetMode
+from gymnasium.vector.utils import batch_space
+
+from fdm.config import EnvConfig, make_config
+from fdm.errors import UsageError
+from fdm.vehicle import FlightBackend, make_backend, wrap_pi
+from fdm.world import World
+
+OBS_DIM = 12
+OUTCOMES = ("success", "crash", "stray")
+_RUNNING, _SUCCESS, _CRASH, _STRAY = 0, 1, 2, 3
+_OUTCOME_NAMES = np.array(["", "success", "crash", "stray"], dtype=object)
+#: beam index looking straight ahead (the free-space reward's beam)
+_AHEAD = 4
+
+
+def heading_command(
+    yaw_est_rad: np.ndarray | float, action: np.ndarray | float, max_turn_rad: float
+) -> np.ndarray:
+    """Heading setpoint for action rho: wrap(yaw_est + clip(rho, -1, 1) * max_turn)."""
+    a = np.clip(np.nan_to_num(np.asarray(action, dtype=np.float64), nan=0.0), -1.0, 1.0)
+    return np.asarray(wrap_pi(np.asarray(yaw_est_rad, dtype=np.float64) + a * max_turn_rad))
+
+
+def build_observation(
+    yaw_est_rad: np.ndarray,
+    ranges_m: np.ndarray,
+    north_m: np.ndarray,
+    east_m: np.ndarray,
+    goal_north_m: np.ndarray,
+    goal_east_m: np.ndarray,
+    cfg: EnvConfig,
+) -> np.ndarray:
+    """The paper's observation o = [theta, d0..d8, d9, varpi], normalised to [0, 1].
+
+    Shapes: ``yaw_est_rad``, positions and goals (N,); ``ranges_m`` (N, 9). Returns
+    (N, 12) float32. Positions are the estimate; ranges are what the range finders read.
+    """
+    yaw = np.asarray(yaw_est_rad, dtype=np.float64)
+    dn = np.asarray(goal_north_m, dtype=np.float64) - north_m
+    de = np.asarray(goal_east_m, dtype=np.float64) - east_m
+    dist = np.hypot(dn, de)
+    bearing = wrap_pi(np.arctan2(de, dn) - yaw)
+    obs = np.empty((yaw.shape[0], OBS_DIM), dtype=np.float32)
+    obs[:, 0] = (wrap_pi(yaw) + math.pi) / (2.0 * math.pi)
+    obs[:, 1:10] = np.clip(np.asarray(ranges_m) / cfg.range_max_m, 0.0, 1.0)
+    obs[:, 10] = np.clip(dist / cfg.distance_norm_m, 0.0, 1.0)
+    obs[:, 11] = (bearing + math.pi) / (2.0 * math.pi)
+    return np.clip(obs, 0.0, 1.0)
+
+
+@dataclass(frozen=True)
+class MissionSpec:
+    """One evaluation mission: a city (kind + seed, or a fixed world) and two points."""
+
+    mission_id: int
+    world_kind: str
+    world_seed: int
+    departure_ne_m: tuple[float, float]
+    destination_ne_m: tuple[float, float]
+    initial_yaw_rad: float
+
+
+class _WorldPool:
+    """Cities keyed by (kind, seed), with reference counts and one packed ray index."""
+
+    def __init__(self, cfg: EnvConfig, fixed_world: World | None) -> None:
+        self.cfg = cfg
+        self.fixed_world = fixed_world
+        self.keys: list[tuple[str, int]] = []
+        self.worlds: list[World] = []
+        self.refcount: list[int] = []
+        self.free_points: list[np.ndarray] = []
+        self.pack: Any = None
+        self._dirty = True
+
+    def slot_of(self, key: tuple[str, int]) -> int | None:
+        try:
+            return self.keys.index(key)
+        except ValueError:
+            return None
+
+    def add(
+        self, key: tuple[str, int], capacity: int, protected: Sequence[tuple[str, int]] = ()
+    ) -> int:
+        """Slot index for ``key``, generating the city if needed.
+
+        A new city takes the slot of a city no agent flies in (and that is not in
+        ``protected``) once ``capacity`` slots exist.
+        """
+        slot = self.slot_of(key)
+        if slot is not None:
+            return slot
+        world = self._make_world(key)
+        free: list[int] = []
+        if len(self.keys) >= capacity:
+            free = [
+                i for i, r in enumerate(self.refcount) if r == 0 and self.keys[i] not in protected
+            ]
+        if free:
+            slot = free[0]
+            self.keys[slot], self.worlds[slot], self.refcount[slot] = key, world, 0
+            self.free_points[slot] = np.zeros((0, 2))
+        else:
+            slot = len(self.keys)
+            self.keys.append(key)
+            self.worlds.append(world)
+            self.refcount.append(0)
+            self.free_points.append(np.zeros((0, 2)))
+        self._dirty = True
+        return slot
+
+    def _make_world(self, key: tuple[str, int]) -> World:
+        if self.fixed_world is not None:
+            return self.fixed_world
+        from fdm.cities import generate_city
+
+        kind, seed = key
+        return generate_city(kind, np.random.default_rng(seed), scale=self.cfg.world_scale)
+
+    def index(self) -> Any:
+        """The packed ray-casting index over all slots (rebuilt when slots changed)."""
+        if self._dirty:
+            from fdm.geometry import PackedIndex
+
+            alt = self.cfg.altitude_m
+            items = []
+            for w in self.worlds:
+                items.append((w.obstacle_segments(alt), w.bounds_m))
+            self.pack = PackedIndex.build(items)
+            self._dirty = False
+            for slot, w in enumerate(self.worlds):
+                if len(self.free_points[slot]) == 0:
+                    self.free_points[slot] = self._sample_free_points(slot, w)
+        return self.pack
+
+    def _sample_free_points(self, slot: int, world: World, n: int = 4096) -> np.ndarray:
+        """Points in free space at the flight altitude with the mission clearance."""
+        from fdm.geometry import inside_obstacle, nearest_wall
+
+        c = self.cfg.mission_clearance_m
+        n0, e0, n1, e1 = world.bounds_m
+        margin = max(c, 2.0 * self.cfg.goal_radius_m)
+        key = self.keys[slot]
+        kind_code = (
+            ("I", "II", "III", "IV", "geojson").index(key[0])
+            if key[0] in ("I", "II", "III", "IV", "geojson")
+            else 9
+        )
+        rng = np.random.default_rng([kind_code, key[1], 7])
+        pts = np.column_stack(
+            [rng.uniform(n0 + margin, n1 - margin, n), rng.uniform(e0 + margin, e1 - margin, n)]
+        )
+        idx = np.full(n, slot, dtype=np.int64)
+        ok = ~inside_obstacle(self.pack, idx, pts[:, 0], pts[:, 1])
+        ok &= nearest_wall(self.pack, idx, pts[:, 0], pts[:, 1], c) >= c
+        free = pts[ok]
+        if len(free) < 2:
+            raise UsageError(
+                f"world {world.name or world.kind!r} has no free space at {self.cfg.altitude_m} m"
+            )
+        return free
+
+
+def _sample_mission_points(
+    pts: np.ndarray, rng: np.random.Generator, lo_m: float, hi_m: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Departure and destination among free points ``pts`` (k, 2), ``lo_m``..``hi_m`` apart.
+
+    When no pair in the distance band turns up within the tries (a small map), the pair
+    closest to the band is used.
+    """
+    best: tuple[float, np.ndarray, np.ndarray] | None = None
+    for _ in range(16):
+        d = pts[int(rng.integers(len(pts)))]
+        cand = pts[rng.integers(len(pts), size=64)]
+        dist = np.hypot(cand[:, 0] - d[0], cand[:, 1] - d[1])
+        ok = np.flatnonzero((dist >= lo_m) & (dist <= hi_m))
+        if ok.size:
+            return d.copy(), cand[ok[0]].copy()
+        miss = np.maximum(lo_m - dist, dist - hi_m)
+        j = int(np.argmin(miss))
+        if best is None or miss[j] < best[0]:
+            best = (float(miss[j]), d.copy(), cand[j].copy())
+    assert best is not None
+    return best[1], best[2]
+
+
+def _parse_world_spec(spec: str) -> tuple[str, World | None]:
+    """('I'..'IV'|'mixed', None) for procedural cities, ('geojson', World) for a file."""
+    s = str(spec)
+    if s.upper() in ("I", "II", "III", "IV"):
+        return s.upper(), None
+    if s.lower() == "mixed":
+        return "mixed", None
+    if s.lower().endswith((".geojson", ".json")):
+        from fdm.geojson import load_geojson
+
+        return "geojson", load_geojson(s)
+    raise UsageError(f"world must be I, II, III, IV, mixed or a .geojson path, got {spec!r}")
+
+
+class NavCore:
+    """N agents navigating cities: the pure batched step behind both gymnasium envs.
+
+    State lives in arrays; randomness comes from the ``rng`` passed to ``reset``. Not
+    a gymnasium object itself: ``reset_agents(mask)`` and ``step(actions)`` are all
+    there is.
+    """
+
+    def __init__(
+        self,
+        cfg: EnvConfig,
+        num_agents: int,
+        *,
+        pool_size: int | None = None,
+        refresh_resets: int | None = None,
+        missions: Sequence[MissionSpec] | None = None,
+    ) -> None:
+        from fdm.sensors import RANGE_FINDER_OFFSETS_RAD, SensorSuite
+
+        self.cfg = cfg
+        self.n = int(num_agents)
+        self.kind, fixed = _parse_world_spec(cfg.world)
+        self.pool = _WorldPool(cfg, fixed)
+        self.pool_size = 1 if fixed is not None else int(pool_size or cfg.world_pool_size)
+        # a big batch starts many episodes per step: scale the refresh interval with it
+        self.refresh_resets = int(refresh_resets or max(cfg.world_refresh_resets, self.n // 8))
+        self.capacity = self.pool_size + self.n + 1
+        self.missions = list(missions) if missions is not None else None
+        self.next_mission = 0
+        self.offsets_rad = np.asarray(RANGE_FINDER_OFFSETS_RAD, dtype=np.float64)
+        options = dict(cfg.fdm_options)
+        if cfg.fdm == "kinematic":
+            options.setdefault("turn_time_constant_s", cfg.kinematic_turn_time_constant_s)
+            options.setdefault("max_yaw_rate_rad_s", cfg.kinematic_max_yaw_rate_rad_s)
+        self.backend: FlightBackend = make_backend(
+            cfg.fdm, self.n, altitude_m=cfg.altitude_m, speed_m_s=cfg.speed_m_s, **options
+        )
+        self.sensors = SensorSuite.from_config(cfg, self.n)
+        self.rng = np.random.default_rng(0)
+        n = self.n
+        self.slot = np.full(n, -1, dtype=np.int64)
+        self.goal = np.zeros((n, 2))
+        self.steps = np.zeros(n, dtype=np.int64)
+        self.dist_prev = np.zeros(n)
+        self.flown_m = np.zeros(n)
+        self.ep_return = np.zeros(n)
+        self.min_clearance_m = np.full(n, np.inf)
+        self.mission_id = np.full(n, -1, dtype=np.int64)
+        self.ranges_m = np.zeros((n, len(self.offsets_rad)))
+        self.obs = np.zeros((n, OBS_DIM), dtype=np.float32)
+        self.time_s = 0.0
+        self._active: list[tuple[str, int]] = []
+        self._resets_since_refresh = 0
+        self._started = False
+
+    # ------------------------------------------------------------------ worlds
+    def _new_key(self) -> tuple[str, int]:
+        if self.pool.fixed_world is not None:
+            return ("geojson", 0)
+        kind = self.kind
+        if kind == "mixed":
+            kind = ("I", "II", "III", "IV")[int(self.rng.integers(4))]
+        return (kind, int(self.rng.integers(2**31 - 1)))
+
+    def _refresh(self) -> None:
+        """Bring a fresh city into the pool of cities new episodes start in."""
+        if self.pool.fixed_world is not None:
+            if not self._active:
+                self._active = [("geojson", 0)]
+                self.pool.add(self._active[0], self.capacity)
+            return
+        while len(self._active) < self.pool_size:
+            key = self._new_key()
+            self.pool.add(key, self.capacity, self._active)
+            self._active.append(key)
+        if self._resets_since_refresh >= self.refresh_resets:
+            self._resets_since_refresh = 0
+            key = self._new_key()
+            self._active.pop(0)
+            self.pool.add(key, self.capacity, self._active)
+            self._active.append(key)
+
+    def world_of(self, agent: int) -> World:
+        """The city agent ``agent`` flies in."""
+        return self.pool.worlds[int(self.slot[agent])]
+
+    # ------------------------------------------------------------------ reset
+    def seed(self, seed: int | None) -> None:
+        """Reseed the core's generator (mission, world and sensor randomness)."""
+        self.rng = np.random.default_rng(seed)
+        self._started = False
+
+    def reset_agents(self, mask: np.ndarray) -> None:
+        """Start new episodes for the agents in ``mask`` (N,) bool."""
+        idx = np.flatnonzero(mask)
+        if idx.size == 0:
+            return
+        for i in idx:
+            if self.slot[i] >= 0:
+                self.pool.refcount[int(self.slot[i])] -= 1
+        dep = np.zeros((self.n, 2))
+        yaw0 = np.zeros(self.n)
+        if self.missions is not None:
+            for i in idx:
+                m = self.missions[self.next_mission % len(self.missions)]
+                self.mission_id[i] = m.mission_id
+                self.next_mission += 1
+                slot = self.pool.add((m.world_kind, m.world_seed), self.capacity)
+                self.slot[i] = slot
+                self.pool.refcount[slot] += 1
+                dep[i] = m.departure_ne_m
+                self.goal[i] = m.destination_ne_m
+                yaw0[i] = m.initial_yaw_rad
+            self.pool.index()
+        else:
+            self._resets_since_refresh += idx.size
+            self._refresh()
+            choice = self.rng.integers(len(self._active), size=idx.size)
+            for i, c in zip(idx, choice, strict=True):
+                slot = self.pool.add(self._active[int(c)], self.capacity, self._active)
+                self.slot[i] = slot
+                self.pool.refcount[slot] += 1
+            self.pool.index()
+            lo, hi = self.cfg.mission_min_distance_m, self.cfg.mission_max_distance_m
+            for i in idx:
+                pts = self.pool.free_points[int(self.slot[i])]
+                dep[i], self.goal[i] = _sample_mission_points(pts, self.rng, lo, hi)
+            yaw0[idx] = self.rng.uniform(-math.pi, math.pi, idx.size)
+        self.backend.reset(mask, dep[:, 0], dep[:, 1], yaw0)
+        self.sensors.reset(mask, self.backend.state, self.rng)
+        self.steps[idx] = 0
+        self.flown_m[idx] = 0.0
+        self.ep_return[idx] = 0.0
+        self.min_clearance_m[idx] = np.inf
+        truth = self.backend.state
+        self.dist_prev[idx] = np.hypot(
+            self.goal[idx, 0] - truth.north_m[idx], self.goal[idx, 1] - truth.east_m[idx]
+        )
+        self._sense(idx)
+
+    def _sense(self, idx: np.ndarray | None = None) -> None:
+        """Range finders on the true pose, observation from the estimate."""
+        from fdm.geometry import cast_rays
+
+        truth = self.backend.state
+        pack = self.pool.index()
+        ranges = cast_rays(
+            pack,
+            self.slot,
+            truth.north_m,
+            truth.east_m,
+            truth.yaw_rad,
+            self.offsets_rad,
+            self.cfg.range_max_m,
+        )
+        if self.cfg.range_noise_sigma_m > 0:
+            noisy = ranges + self.rng.normal(0.0, self.cfg.range_noise_sigma_m, ranges.shape)
+            ranges = np.clip(noisy, 0.0, self.cfg.range_max_m)
+        self.ranges_m = ranges
+        est = self.sensors.estimate
+        self.obs = build_observation(
+            est.yaw_rad,
+            ranges,
+            est.north_m,
+            est.east_m,
+            self.goal[:, 0],
+            self.goal[:, 1],
+            self.cfg,
+        )
+
+    # ------------------------------------------------------------------ step
+    def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Fly one control period. Returns (reward (N,), outcome code (N,), clearance (N,)).
+
+        Outcome codes: 0 running, 1 success, 2 crash, 3 stray. The caller resets ended
+        agents; until then their state is that of the last step.
+        """
+        from fdm.geometry import crosses_wall, nearest_wall
+
+        cfg, rw = self.cfg, self.cfg.reward
+        truth = self.backend.state
+        n0, e0 = truth.north_m.copy(), truth.east_m.copy()
+        a = np.asarray(actions, dtype=np.float64).reshape(self.n)
+        cmd = heading_command(self.sensors.estimate.yaw_rad, a, cfg.max_turn_rad)
+        truth = self.backend.step(cmd, cfg.control_period_s)
+        self.time_s += cfg.control_period_s
+        self.sensors.step(truth, cfg.control_period_s, self.time_s, self.rng)
+        pack = self.pool.index()
+        n1, e1 = truth.north_m, truth.east_m
+        self.flown_m += np.hypot(n1 - n0, e1 - e0)
+        self.steps += 1
+        clearance = nearest_wall(pack, self.slot, n1, e1, cfg.range_max_m)
+        self.min_clearance_m = np.minimum(self.min_clearance_m, clearance)
+        crashed = (clearance < cfg.collision_distance_m) | crosses_wall(
+            pack, self.slot, n0, e0, n1, e1
+        )
+        crashed |= truth.altitude_m < 1.0  # flew into the ground
+        dist = np.hypot(self.goal[:, 0] - n1, self.goal[:, 1] - e1)
+        arrived = (dist <= cfg.goal_radius_m) & ~crashed
+        left = np.zeros(self.n, dtype=bool)
+        for slot in np.unique(self.slot):
+            w = self.pool.worlds[int(slot)]
+            bn0, be0, bn1, be1 = w.bounds_m
+            sel = self.slot == slot
+            left[sel] = (n1[sel] < bn0) | (n1[sel] > bn1) | (e1[sel] < be0) | (e1[sel] > be1)
+        self._sense()
+        reward = rw.sigma * (self.dist_prev - dist) / rw.transition_scale_m
+        reward -= rw.alpha * np.exp(-rw.beta * clearance / rw.obstacle_scale_m)
+        reward += np.where(self.ranges_m[:, _AHEAD] >= cfg.range_max_m, rw.r_free, 0.0)
+        reward += rw.r_step
+        reward += np.where(arrived, rw.r_success, 0.0) + np.where(crashed, rw.r_crash, 0.0)
+        self.dist_prev = dist
+        self.ep_return += reward
+        outcome = np.zeros(self.n, dtype=np.int64)
+        stray = ~arrived & ~crashed & (left | (self.steps >= cfg.max_steps))
+        outcome[arrived] = _SUCCESS
+        outcome[crashed] = _CRASH
+        outcome[stray] = _STRAY
+        return reward.astype(np.float64), outcome, clearance
+
+    def close(self) -> None:
+        """Release the backend."""
+        self.backend.close()
+
+
+def _make_cfg(
+    preset: str, config: EnvConfig | None, world: str | None, fdm: str | None, kw: dict[str, Any]
+) -> EnvConfig:
+    if config is not None:
+        if kw:
+            import dataclasses
+
+            return dataclasses.replace(config, **kw)
+        return config
+    if world is not None:
+        kw["world"] = world
+    if fdm is not None:
+        kw["fdm"] = fdm
+    return make_config(preset, **kw)
+
+
+def _spaces(cfg: EnvConfig) -> tuple[spaces.Box, spaces.Box]:
+    obs_space = spaces.Box(0.0, 1.0, shape=(OBS_DIM,), dtype=np.float32)
+    act_space = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
+    return obs_space, act_space
+
+
+class CityNavEnv(gym.Env[np.ndarray, np.ndarray]):
+    """One UAV flying from departure to destination through a city (gymnasium API).
+
+    ``gymnasium.make("fdm:uav_companion/CityNav-v0", world="IV", fdm="kinematic")``.
+    Options: ``preset`` ("default" or "paper"), ``config`` (an :class:`EnvConfig`), or
+    any :class:`EnvConfig` / reward field as a keyword. A fresh city every episode.
+    ``info`` at every step: ``distance_to_goal_m``, ``clearance_m``, ``steps``; at the
+    end also ``outcome``, ``distance_flown_m``, ``min_clearance_m``.
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 4}
+
+    def __init__(
+        self,
+        world: str | None = None,
+        fdm: str | None = None,
+        preset: str = "default",
+        config: EnvConfig | None = None,
+        render_mode: str | None = None,
+        missions: Sequence[MissionSpec] | None = None,
+        **kwargs: Any,
+    ) -> None:
+        self.cfg = _make_cfg(preset, config, world, fdm, kwargs)
+        self.core = NavCore(self.cfg, 1, pool_size=1, refresh_resets=1, missions=missions)
+        self.observation_space, self.action_space = _spaces(self.cfg)
+        self.render_mode = render_mode
+        self._trajectory: list[tuple[float, float]] = []
+        self._done = True
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        """Start an episode in a freshly generated city."""
+        super().reset(seed=seed)
+        if seed is not None or not self.core._started:
+            self.core.seed(int(self.np_random.integers(2**63 - 1)))
+            self.core._started = True
+        self.core.reset_agents(np.ones(1, dtype=bool))
+        self._done = False
+        s = self.core.backend.state
+        self._trajectory = [(float(s.north_m[0]), float(s.east_m[0]))]
+        return self.core.obs[0].copy(), self._info(None)
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        """Fly one control period with steering action rho in [-1, 1]."""
+        if self._done:
+            raise RuntimeError("step() called on a finished episode; call reset() first")
+        reward, outcome, _ = self.core.step(np.asarray(action, dtype=np.float64).reshape(1))
+        s = self.core.backend.state
+        self._trajectory.append((float(s.north_m[0]), float(s.east_m[0])))
+        code = int(outcome[0])
+        terminated = code in (_SUCCESS, _CRASH)
+        truncated = code == _STRAY
+        self._done = terminated or truncated
+        info = self._info(code if self._done else None)
+        return self.core.obs[0].copy(), float(reward[0]), terminated, truncated, info
+
+    def _info(self, code: int | None) -> dict[str, Any]:
+        c = self.core
+        s = c.backend.state
+        info: dict[str, Any] = {
+            "distance_to_goal_m": float(
+                np.hypot(c.goal[0, 0] - s.north_m[0], c.goal[0, 1] - s.east_m[0])
+            ),
+            "steps": int(c.steps[0]),
+            "ranges_m": c.ranges_m[0].copy(),
+        }
+        if code is not None:
+            info["outcome"] = str(_OUTCOME_NAMES[code])
+            info["distance_flown_m"] = float(c.flown_m[0])
+            info["min_clearance_m"] = float(c.min_clearance_m[0])
+            info["episode_return"] = float(c.ep_return[0])
+        return info
+
+    @property
+    def world(self) -> World:
+        """The city of the current episode."""
+        return self.core.world_of(0)
+
+    @property
+    def departure_goal(self) -> tuple[np.ndarray, np.ndarray]:
+        """(first trajectory point, destination) of the current episode, north/east m."""
+        return np.array(self._trajectory[0]), self.core.goal[0].copy()
+
+    @property
+    def trajectory(self) -> np.ndarray:
+        """True positions flown this episode, (k, 2) north/east metres."""
+        return np.array(self._trajectory)
+
+    def render(self) -> np.ndarray | None:
+        """Top view of the city and the flight so far as an RGB array."""
+        if self.render_mode != "rgb_array":
+            return None
+        from fdm.render import plot_world
+
+        dep, goal = self.departure_goal
+        fig = plot_world(
+            self.world,
+            self.cfg.altitude_m,
+            departure=dep,
+            destination=goal,
+            trajectories=[self.trajectory],
+        )
+        fig.canvas.draw()
+        img = np.asarray(fig.canvas.buffer_rgba())[..., :3].copy()
+        import matplotlib.pyplot as plt
+
+        plt.close(fig)
+        return img
+
+    def close(self) -> None:
+        """Release the flight backend."""
+        self.core.close()
+
+
+class CityNavVecEnv(gym.vector.VectorEnv):
+    """N UAVs in cities, natively batched, with per-agent auto-reset (SAME_STEP).
+
+    When agent i's episode ends, ``terminated[i]`` (success, crash) or ``truncated[i]``
+    (stray) is set and the returned ``obs[i]`` is already the first observation of its
+    next episode; ``info`` then holds, for every agent (empty/0 for those that did not
+    end): ``final_obs`` (N, 12), ``outcome`` (N,) str, ``episode_return``,
+    ``episode_length``, ``distance_flown_m``, ``min_clearance_m``, ``mission_id``, and
+    ``_final_obs`` etc. masks as gymnasium's vector envs do.
+    """
+
+    metadata = {"autoreset_mode": AutoresetMode.SAME_STEP, "render_modes": []}
+
+    def __init__(
+        self,
+        num_envs: int = 8,
+        world: str | None = None,
+        fdm: str | None = None,
+        preset: str = "default",
+        config: EnvConfig | None = None,
+        missions: Sequence[MissionSpec] | None = None,
+        **kwargs: Any,
+    ) -> None:
+        if num_envs < 1:
+            raise UsageError(f"num_envs must be >= 1, got {num_envs}")
+        self.cfg = _make_cfg(preset, config, world, fdm, kwargs)
+        self.num_envs = int(num_envs)
+        self.core = NavCore(self.cfg, self.num_envs, missions=missions)
+        self.single_observation_space, self.single_action_space = _spaces(self.cfg)
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+        self._np_random: np.random.Generator | None = None
+
+    def reset(
+        self, *, seed: int | Sequence[int] | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        """Start new episodes for all agents."""
+        if isinstance(seed, Sequence):
+            seed = int(seed[0]) if len(seed) else None
+        if seed is not None or self._np_random is None:
+            self._np_random = np.random.default_rng(seed)
+            self.core.seed(int(self._np_random.integers(2**63 - 1)))
+            self.core.next_mission = 0
+        self.core.reset_agents(np.ones(self.num_envs, dtype=bool))
+        return self.core.obs.copy(), {}
+
+    def step(
+        self, actions: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        """Fly one control period for every agent; ended agents start over."""
+        c = self.core
+        reward, outcome, _ = c.step(np.asarray(actions, dtype=np.float64).reshape(self.num_envs))
+        terminated = (outcome == _SUCCESS) | (outcome == _CRASH)
+        truncated = outcome == _STRAY
+        done = terminated | truncated
+        info: dict[str, Any] = {}
+        if done.any():
+            info = {
+                "final_obs": c.obs.copy(),
+                "_final_obs": done.copy(),
+                "outcome": _OUTCOME_NAMES[outcome],
+                "_outcome": done.copy(),
+                "episode_return": np.where(done, c.ep_return, 0.0),
+                "episode_length": np.where(done, c.steps, 0),
+                "distance_flown_m": np.where(done, c.flown_m, 0.0),
+                "min_clearance_m": np.where(done, c.min_clearance_m, 0.0),
+                "mission_id": np.where(done, c.mission_id, -1),
+                "world_slot": c.slot.copy(),
+            }
+            c.reset_agents(done)
+        return c.obs.copy(), reward.astype(np.float32), terminated, truncated, info
+
+    def close_extras(self, **kwargs: Any) -> None:
+        """Release the flight backend."""
+        self.core.close()
+
+
+def make_missions(
+    world: str,
+    n: int,
+    seed: int,
+    cfg: EnvConfig | None = None,
+    missions_per_world: int = 10,
+) -> list[MissionSpec]:
+    """A reproducible list of ``n`` missions in cities of kind ``world``.
+
+    Every ``missions_per_world`` missions share one city. Same arguments, same list,
+    whatever policy flies them — so evaluations of different policies are comparable.
+    """
+    cfg = cfg or make_config(world=world)
+    if cfg.world != world:
+        import dataclasses
+
+        cfg = dataclasses.replace(cfg, world=world)
+    core_kind, fixed = _parse_world_spec(world)
+    rng = np.random.default_rng(seed)
+    out: list[MissionSpec] = []
+    lo, hi = cfg.mission_min_distance_m, cfg.mission_max_distance_m
+    while len(out) < n:
+        kind = core_kind
+        if kind == "mixed":
+            kind = ("I", "II", "III", "IV")[int(rng.integers(4))]
+        key = ("geojson", 0) if fixed is not None else (kind, int(rng.integers(2**31 - 1)))
+        pool = _WorldPool(cfg, fixed)
+        slot = pool.add(key, 1)
+        pool.index()
+        for _ in range(min(missions_per_world, n - len(out))):
+            d, g = _sample_mission_points(pool.free_points[slot], rng, lo, hi)
+            out.append(
+                MissionSpec(
+                    mission_id=len(out),
+                    world_kind=key[0],
+                    world_seed=key[1],
+                    departure_ne_m=(float(d[0]), float(d[1])),
+                    destination_ne_m=(float(g[0]), float(g[1])),
+                    initial_yaw_rad=float(rng.uniform(-math.pi, math.pi)),
+                )
+            )
+    return out
