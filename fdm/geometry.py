@@ -1,0 +1,646 @@
+"""Exact ray casting and proximity queries on building walls, with a uniform-grid index.
+
+Frames and units
+----------------
+Everything is in the world's local frame in metres: ``north_m`` (first coordinate) and
+``east_m`` (second). Headings are radians clockwise from north, so a beam at heading
+``psi`` points along ``(cos psi, sin psi)`` in (north, east). Walls are line segments
+``[n0, e0, n1, e1]`` (the rows of ``World.obstacle_segments``); in 3-D every wall also
+carries its building's height and buildings are prisms from the ground to that height.
+
+Index
+-----
+``ObstacleIndex.build`` lays a uniform grid over a world (its bounds and every segment,
+padded by one cell); each cell lists every segment whose exact traversal touches the
+cell (grown by ``_CELL_PAD_M``), stored as CSR arrays ``cell_start``/``cell_items``.
+``PackedIndex`` concatenates the grids of several worlds so one call serves agents that
+fly in different cities; every query takes ``world_idx`` (N,) naming each agent's world.
+A single world is a pack of one.
+
+Exactness
+---------
+Queries are exact up to floating-point rounding (not rasterised): a beam walks the grid
+cells it crosses (Amanatides-Woo DDA) and intersects every segment listed in each cell,
+stopping once the nearest hit lies within the cells already walked. A beam that grazes a
+corner hits at the corner's distance; a beam along a wall's line hits the nearest
+endpoint (distance 0 if it starts on the wall). Tolerances: segment parameter
+``_S_EPS`` (relative), parallel test ``_PAR_EPS`` (sine of the angle), collinear offset
+``_COL_EPS_M``.
+
+``cast_rays_reference`` is a brute-force numpy implementation kept for the tests.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numba as nb
+import numpy as np
+
+from fdm.errors import UsageError
+
+#: Cells are grown by this much when listing segments, so hits on cell borders are found.
+_CELL_PAD_M = 1e-6
+#: Tolerance on the segment parameter s in [0, 1] (corner grazes count as hits).
+_S_EPS = 1e-9
+#: Beams whose angle to a wall has |sine| below this are treated as parallel to it.
+_PAR_EPS = 1e-10
+#: A parallel beam within this distance of a wall's line runs along the wall.
+_COL_EPS_M = 1e-9
+#: Upper bound on the number of grid cells of one world (the cell grows beyond it).
+_MAX_CELLS_PER_WORLD = 4_000_000
+
+
+# --------------------------------------------------------------------------------------
+# numba kernels
+# --------------------------------------------------------------------------------------
+
+
+@nb.njit(cache=True, fastmath=False, inline="always")
+def _ray_segment(pn, pe, dn, de, an, ae, bn, be):  # type: ignore[no-untyped-def]
+    """Distance t >= 0 along the unit ray p + t d to segment ab, inf if it misses."""
+    qn = bn - an
+    qe = be - ae
+    wn = an - pn
+    we = ae - pe
+    denom = dn * qe - de * qn
+    qlen = np.sqrt(qn * qn + qe * qe)
+    if abs(denom) > _PAR_EPS * qlen:
+        t = (wn * qe - we * qn) / denom
+        s = (wn * de - we * dn) / denom
+        if s >= -_S_EPS and s <= 1.0 + _S_EPS and t >= -_S_EPS * (1.0 + qlen):
+            return max(t, 0.0)
+        return np.inf
+    # parallel (or a degenerate point segment): only a collinear wall can be hit
+    off = wn * de - we * dn
+    if abs(off) > _COL_EPS_M:
+        return np.inf
+    ta = wn * dn + we * de
+    tb = (bn - pn) * dn + (be - pe) * de
+    lo = min(ta, tb)
+    hi = max(ta, tb)
+    if hi < 0.0:
+        return np.inf
+    if lo <= 0.0:
+        return 0.0
+    return lo
+
+
+@nb.njit(cache=True, fastmath=False, inline="always")
+def _point_segment_dist(pn, pe, an, ae, bn, be):  # type: ignore[no-untyped-def]
+    """Euclidean distance from point p to segment ab."""
+    qn = bn - an
+    qe = be - ae
+    l2 = qn * qn + qe * qe
+    u = 0.0
+    if l2 > 0.0:
+        u = ((pn - an) * qn + (pe - ae) * qe) / l2
+        u = min(1.0, max(0.0, u))
+    dn = an + u * qn - pn
+    de = ae + u * qe - pe
+    return np.sqrt(dn * dn + de * de)
+
+
+@nb.njit(cache=True, fastmath=False)
+def _segment_cells(sn0, se0, sn1, se1, gx0, gy0, cell, nx, ny, out):  # type: ignore[no-untyped-def]
+    """Write the (ix*ny + iy) cells the segment touches into ``out``; return the count.
+
+    ``out`` may be of length 0 to only count. A cell is touched when the segment meets
+    the cell box grown by ``_CELL_PAD_M`` (bounding-box overlap plus a separating-axis
+    test on the segment's normal).
+    """
+    pad = _CELL_PAD_M
+    nmin = min(sn0, sn1) - gx0
+    nmax = max(sn0, sn1) - gx0
+    emin = min(se0, se1) - gy0
+    emax = max(se0, se1) - gy0
+    i0 = max(0, int(np.floor((nmin - pad) / cell)))
+    i1 = min(nx - 1, int(np.floor((nmax + pad) / cell)))
+    j0 = max(0, int(np.floor((emin - pad) / cell)))
+    j1 = min(ny - 1, int(np.floor((emax + pad) / cell)))
+    qn = sn1 - sn0
+    qe = se1 - se0
+    k = 0
+    for i in range(i0, i1 + 1):
+        bn0 = i * cell - pad + gx0 - sn0
+        bn1 = (i + 1) * cell + pad + gx0 - sn0
+        for j in range(j0, j1 + 1):
+            be0 = j * cell - pad + gy0 - se0
+            be1 = (j + 1) * cell + pad + gy0 - se0
+            c00 = qn * be0 - qe * bn0
+            c01 = qn * be1 - qe * bn0
+            c10 = qn * be0 - qe * bn1
+            c11 = qn * be1 - qe * bn1
+            if (c00 > 0 and c01 > 0 and c10 > 0 and c11 > 0) or (
+                c00 < 0 and c01 < 0 and c10 < 0 and c11 < 0
+            ):
+                continue
+            if out.shape[0] > 0:
+                out[k] = i * ny + j
+            k += 1
+    return k
+
+
+@nb.njit(cache=True, fastmath=False)
+def _build_csr(seg, seg_world, gx0, gy0, cell, nx, ny, cell_base, total_cells):  # type: ignore[no-untyped-def]
+    """CSR (cell_start, cell_items) of the segments touching each cell of every world."""
+    counts = np.zeros(total_cells + 1, dtype=np.int64)
+    empty = np.zeros(0, dtype=np.int64)
+    scratch = np.zeros(64, dtype=np.int64)
+    m = seg.shape[0]
+    for s in range(m):
+        w = seg_world[s]
+        k = _segment_cells(
+            seg[s, 0], seg[s, 1], seg[s, 2], seg[s, 3], gx0[w], gy0[w], cell[w], nx[w], ny[w], empty
+        )
+        if k > scratch.shape[0]:
+            scratch = np.zeros(2 * k, dtype=np.int64)
+        _segment_cells(
+            seg[s, 0],
+            seg[s, 1],
+            seg[s, 2],
+            seg[s, 3],
+            gx0[w],
+            gy0[w],
+            cell[w],
+            nx[w],
+            ny[w],
+            scratch,
+        )
+        base = cell_base[w]
+        for q in range(k):
+            counts[base + scratch[q] + 1] += 1
+    cell_start = np.cumsum(counts)
+    cursor = cell_start[:-1].copy()
+    items = np.zeros(cell_start[-1], dtype=np.int32)
+    for s in range(m):
+        w = seg_world[s]
+        k = _segment_cells(
+            seg[s, 0],
+            seg[s, 1],
+            seg[s, 2],
+            seg[s, 3],
+            gx0[w],
+            gy0[w],
+            cell[w],
+            nx[w],
+            ny[w],
+            scratch,
+        )
+        base = cell_base[w]
+        for q in range(k):
+            c = base + scratch[q]
+            items[cursor[c]] = s
+            cursor[c] += 1
+    return cell_start, items
+
+
+@nb.njit(cache=True, fastmath=False)
+def _cast_one(pn, pe, dn, de, t_max, seg, cell_start, items, gx0, gy0, cell, nx, ny, base):  # type: ignore[no-untyped-def]
+    """Distance to the first wall along a unit ray within ``t_max``; inf if none."""
+    rn = pn - gx0
+    re = pe - gy0
+    wn = nx * cell
+    we = ny * cell
+    t0 = 0.0
+    t1 = t_max
+    if dn != 0.0:
+        ta = -rn / dn
+        tb = (wn - rn) / dn
+        t0 = max(t0, min(ta, tb))
+        t1 = min(t1, max(ta, tb))
+    elif rn < 0.0 or rn > wn:
+        return np.inf
+    if de != 0.0:
+        ta = -re / de
+        tb = (we - re) / de
+        t0 = max(t0, min(ta, tb))
+        t1 = min(t1, max(ta, tb))
+    elif re < 0.0 or re > we:
+        return np.inf
+    if t0 > t1:
+        return np.inf
+    ix = min(nx - 1, max(0, int(np.floor((rn + t0 * dn) / cell))))
+    iy = min(ny - 1, max(0, int(np.floor((re + t0 * de) / cell))))
+    best = np.inf
+    while True:
+        c = base + ix * ny + iy
+        for q in range(cell_start[c], cell_start[c + 1]):
+            s = items[q]
+            t = _ray_segment(pn, pe, dn, de, seg[s, 0], seg[s, 1], seg[s, 2], seg[s, 3])
+            if t < best:
+                best = t
+        if dn > 0.0:
+            tx = ((ix + 1) * cell - rn) / dn
+        elif dn < 0.0:
+            tx = (ix * cell - rn) / dn
+        else:
+            tx = np.inf
+        if de > 0.0:
+            ty = ((iy + 1) * cell - re) / de
+        elif de < 0.0:
+            ty = (iy * cell - re) / de
+        else:
+            ty = np.inf
+        t_exit = min(tx, ty)
+        if best <= t_exit or t_exit >= t1:
+            break
+        if tx <= ty:
+            ix += 1 if dn > 0.0 else -1
+            if ix < 0 or ix >= nx:
+                break
+        else:
+            iy += 1 if de > 0.0 else -1
+            if iy < 0 or iy >= ny:
+                break
+    if best > t_max:
+        return np.inf
+    return best
+
+
+@nb.njit(cache=True, fastmath=False, parallel=True)
+def _cast_rays_kernel(
+    world_idx, pn, pe, yaw, offsets, max_range, seg, cell_start, items, gx0, gy0, cell, nx, ny, base
+):  # type: ignore[no-untyped-def]
+    n = pn.shape[0]
+    r = offsets.shape[0]
+    out = np.empty((n, r), dtype=np.float64)
+    for i in nb.prange(n):
+        w = world_idx[i]
+        for k in range(r):
+            psi = yaw[i] + offsets[k]
+            t = _cast_one(
+                pn[i],
+                pe[i],
+                np.cos(psi),
+                np.sin(psi),
+                max_range,
+                seg,
+                cell_start,
+                items,
+                gx0[w],
+                gy0[w],
+                cell[w],
+                nx[w],
+                ny[w],
+                base[w],
+            )
+            out[i, k] = t if t < max_range else max_range
+    return out
+
+
+@nb.njit(cache=True, fastmath=False, parallel=True)
+def _crosses_kernel(
+    world_idx, n0, e0, n1, e1, seg, cell_start, items, gx0, gy0, cell, nx, ny, base
+):  # type: ignore[no-untyped-def]
+    n = n0.shape[0]
+    out = np.zeros(n, dtype=np.bool_)
+    for i in nb.prange(n):
+        w = world_idx[i]
+        dn = n1[i] - n0[i]
+        de = e1[i] - e0[i]
+        length = np.sqrt(dn * dn + de * de)
+        if length <= 0.0:
+            continue
+        t = _cast_one(
+            n0[i],
+            e0[i],
+            dn / length,
+            de / length,
+            length,
+            seg,
+            cell_start,
+            items,
+            gx0[w],
+            gy0[w],
+            cell[w],
+            nx[w],
+            ny[w],
+            base[w],
+        )
+        out[i] = t <= length
+    return out
+
+
+@nb.njit(cache=True, fastmath=False, parallel=True)
+def _nearest_kernel(
+    world_idx, pn, pe, radius, seg, cell_start, items, gx0, gy0, cell, nx, ny, base
+):  # type: ignore[no-untyped-def]
+    n = pn.shape[0]
+    out = np.empty(n, dtype=np.float64)
+    for i in nb.prange(n):
+        w = world_idx[i]
+        c_m = cell[w]
+        rn = pn[i] - gx0[w]
+        re = pe[i] - gy0[w]
+        cx = int(np.floor(rn / c_m))
+        cy = int(np.floor(re / c_m))
+        best = radius
+        ring_max = int(np.ceil(radius / c_m)) + 1
+        for ring in range(ring_max + 1):
+            for ix in range(cx - ring, cx + ring + 1):
+                if ix < 0 or ix >= nx[w]:
+                    continue
+                edge_row = ix == cx - ring or ix == cx + ring
+                step = 1 if edge_row else 2 * ring
+                iy = cy - ring
+                while iy <= cy + ring:
+                    if iy >= 0 and iy < ny[w]:
+                        c = base[w] + ix * ny[w] + iy
+                        for q in range(cell_start[c], cell_start[c + 1]):
+                            s = items[q]
+                            d = _point_segment_dist(
+                                pn[i], pe[i], seg[s, 0], seg[s, 1], seg[s, 2], seg[s, 3]
+                            )
+                            if d < best:
+                                best = d
+                    if step == 0:
+                        break
+                    iy += step
+            # every cell outside this ring lies at least this far from the point
+            lo_n = rn - (cx - ring) * c_m
+            hi_n = (cx + ring + 1) * c_m - rn
+            lo_e = re - (cy - ring) * c_m
+            hi_e = (cy + ring + 1) * c_m - re
+            if best <= min(min(lo_n, hi_n), min(lo_e, hi_e)):
+                break
+        out[i] = best
+    return out
+
+
+@nb.njit(cache=True, fastmath=False, parallel=True)
+def _inside_kernel(world_idx, pn, pe, seg, cell_start, items, gx0, gy0, cell, nx, ny, base):  # type: ignore[no-untyped-def]
+    """Even-odd count of walls crossed by a beam due north to the grid's edge."""
+    n = pn.shape[0]
+    out = np.zeros(n, dtype=np.bool_)
+    for i in nb.prange(n):
+        w = world_idx[i]
+        c_m = cell[w]
+        rn = pn[i] - gx0[w]
+        re = pe[i] - gy0[w]
+        if rn < 0.0 or re < 0.0 or rn >= nx[w] * c_m or re >= ny[w] * c_m:
+            continue
+        cx = int(np.floor(rn / c_m))
+        cy = int(np.floor(re / c_m))
+        count = 0
+        for ix in range(cx, nx[w]):
+            c = base[w] + ix * ny[w] + cy
+            for q in range(cell_start[c], cell_start[c + 1]):
+                s = items[q]
+                an = seg[s, 0]
+                ae = seg[s, 1]
+                bn = seg[s, 2]
+                be = seg[s, 3]
+                if (ae > pe[i]) == (be > pe[i]):
+                    continue
+                xn = an + (pe[i] - ae) * (bn - an) / (be - ae)
+                if xn <= pn[i]:
+                    continue
+                row = min(nx[w] - 1, max(0, int(np.floor((xn - gx0[w]) / c_m))))
+                if row == ix:
+                    count += 1
+        out[i] = (count & 1) == 1
+    return out
+
+
+# --------------------------------------------------------------------------------------
+# index containers
+# --------------------------------------------------------------------------------------
+
+
+def _grid_params(
+    segments: np.ndarray, bounds_m: Sequence[float], cell_m: float
+) -> tuple[float, float, float, int, int]:
+    """(origin_n, origin_e, cell, nx, ny) of a grid covering bounds and segments + 1 cell."""
+    if not np.isfinite(cell_m) or cell_m <= 0:
+        raise UsageError(f"geometry: cell_m must be a positive number of metres, got {cell_m}")
+    if len(bounds_m) != 4:
+        raise UsageError("geometry: bounds_m must be (north_min, east_min, north_max, east_max)")
+    nmin, emin, nmax, emax = (float(v) for v in bounds_m)
+    if segments.shape[0]:
+        nmin = min(nmin, float(segments[:, [0, 2]].min()))
+        nmax = max(nmax, float(segments[:, [0, 2]].max()))
+        emin = min(emin, float(segments[:, [1, 3]].min()))
+        emax = max(emax, float(segments[:, [1, 3]].max()))
+    if not (nmax >= nmin and emax >= emin) or not np.isfinite([nmin, emin, nmax, emax]).all():
+        raise UsageError(f"geometry: bounds_m {tuple(bounds_m)} are not a finite box")
+    cell = float(cell_m)
+    while True:
+        nx = int(np.ceil((nmax - nmin) / cell)) + 2
+        ny = int(np.ceil((emax - emin) / cell)) + 2
+        if nx * ny <= _MAX_CELLS_PER_WORLD:
+            break
+        cell *= 2.0
+    return nmin - cell, emin - cell, cell, nx, ny
+
+
+def _as_segments(segments: np.ndarray) -> np.ndarray:
+    seg = np.ascontiguousarray(segments, dtype=np.float64)
+    if seg.size == 0:
+        return np.zeros((0, 4))
+    if seg.ndim != 2 or seg.shape[1] != 4:
+        raise UsageError(f"geometry: segments must be an (m, 4) array, got shape {seg.shape}")
+    if not np.isfinite(seg).all():
+        raise UsageError("geometry: segments contain NaN or infinite coordinates")
+    return seg
+
+
+@dataclass(frozen=True, eq=False)
+class PackedIndex:
+    """Uniform-grid indexes of one or more worlds, packed for numba.
+
+    ``segments`` (S, 4) holds every world's walls back to back (``seg_world`` (S,) names
+    each one's world). World ``w`` has a grid of ``nx[w]`` x ``ny[w]`` square cells of
+    ``cell_m[w]`` metres whose corner is (``origin_north_m[w]``, ``origin_east_m[w]``);
+    its cell (i, j) (i along north) is global cell ``cell_base[w] + i * ny[w] + j`` whose
+    segment indices are ``cell_items[cell_start[c]:cell_start[c + 1]]``.
+    """
+
+    segments: np.ndarray
+    seg_world: np.ndarray
+    origin_north_m: np.ndarray
+    origin_east_m: np.ndarray
+    cell_m: np.ndarray
+    nx: np.ndarray
+    ny: np.ndarray
+    cell_base: np.ndarray
+    cell_start: np.ndarray
+    cell_items: np.ndarray
+
+    @property
+    def num_worlds(self) -> int:
+        """Number of packed worlds."""
+        return int(self.nx.shape[0])
+
+    @classmethod
+    def build(
+        cls,
+        worlds: Sequence[tuple[np.ndarray, Sequence[float]]],
+        cell_m: float = 20.0,
+    ) -> PackedIndex:
+        """Index ``worlds``: a sequence of ``(segments (m, 4), bounds_m)`` pairs."""
+        if len(worlds) == 0:
+            raise UsageError("geometry: PackedIndex.build needs at least one world")
+        segs = [_as_segments(s) for s, _ in worlds]
+        params = [_grid_params(s, b, cell_m) for s, (_, b) in zip(segs, worlds, strict=True)]
+        gx0 = np.array([p[0] for p in params], dtype=np.float64)
+        gy0 = np.array([p[1] for p in params], dtype=np.float64)
+        cell = np.array([p[2] for p in params], dtype=np.float64)
+        nx = np.array([p[3] for p in params], dtype=np.int64)
+        ny = np.array([p[4] for p in params], dtype=np.int64)
+        ncell = nx * ny
+        base = np.concatenate([[0], np.cumsum(ncell)[:-1]]).astype(np.int64)
+        seg = np.ascontiguousarray(np.vstack(segs)) if segs else np.zeros((0, 4))
+        seg_world = np.repeat(np.arange(len(segs), dtype=np.int64), [s.shape[0] for s in segs])
+        cell_start, items = _build_csr(
+            seg, seg_world, gx0, gy0, cell, nx, ny, base, int(ncell.sum())
+        )
+        return cls(seg, seg_world, gx0, gy0, cell, nx, ny, base, cell_start, items)
+
+    def _args(self) -> tuple[np.ndarray, ...]:
+        return (
+            self.segments,
+            self.cell_start,
+            self.cell_items,
+            self.origin_north_m,
+            self.origin_east_m,
+            self.cell_m,
+            self.nx,
+            self.ny,
+            self.cell_base,
+        )
+
+
+class ObstacleIndex:
+    """The grid index of a single world (a ``PackedIndex`` of one)."""
+
+    @staticmethod
+    def build(segments: np.ndarray, bounds_m: Sequence[float], cell_m: float = 20.0) -> PackedIndex:
+        """Index the walls ``segments`` (m, 4) of a world with bounds ``bounds_m``."""
+        return PackedIndex.build([(segments, bounds_m)], cell_m=cell_m)
+
+
+# --------------------------------------------------------------------------------------
+# queries
+# --------------------------------------------------------------------------------------
+
+
+def _agents(
+    pack: PackedIndex, world_idx: np.ndarray | int, *arrays: np.ndarray
+) -> tuple[np.ndarray, ...]:
+    cols = [np.ascontiguousarray(a, dtype=np.float64).reshape(-1) for a in arrays]
+    n = cols[0].shape[0]
+    for c in cols[1:]:
+        if c.shape[0] != n:
+            raise ValueError(f"geometry: agent arrays differ in length ({c.shape[0]} != {n})")
+    widx = np.ascontiguousarray(world_idx, dtype=np.int64).reshape(-1)
+    if widx.shape[0] == 1 and n != 1:
+        widx = np.full(n, widx[0], dtype=np.int64)
+    if widx.shape[0] != n:
+        raise ValueError(f"geometry: world_idx has {widx.shape[0]} entries for {n} agents")
+    if n and (widx.min() < 0 or widx.max() >= pack.num_worlds):
+        raise ValueError(f"geometry: world_idx outside [0, {pack.num_worlds})")
+    return (widx, *cols)
+
+
+def cast_rays(
+    pack: PackedIndex,
+    world_idx: np.ndarray | int,
+    north_m: np.ndarray,
+    east_m: np.ndarray,
+    yaw_rad: np.ndarray,
+    offsets_rad: np.ndarray,
+    max_range_m: float,
+) -> np.ndarray:
+    """Distance to the first wall along each beam, (N, R) metres.
+
+    Beam k of agent i points at heading ``yaw_rad[i] + offsets_rad[k]``; a beam that
+    meets nothing within ``max_range_m`` reads ``max_range_m``.
+    """
+    widx, pn, pe, yaw = _agents(pack, world_idx, north_m, east_m, yaw_rad)
+    off = np.ascontiguousarray(offsets_rad, dtype=np.float64).reshape(-1)
+    return _cast_rays_kernel(widx, pn, pe, yaw, off, float(max_range_m), *pack._args())
+
+
+def nearest_wall(
+    pack: PackedIndex,
+    world_idx: np.ndarray | int,
+    north_m: np.ndarray,
+    east_m: np.ndarray,
+    radius_m: float,
+) -> np.ndarray:
+    """Euclidean distance to the nearest wall, (N,) metres; ``radius_m`` if none within it."""
+    widx, pn, pe = _agents(pack, world_idx, north_m, east_m)
+    return _nearest_kernel(widx, pn, pe, float(radius_m), *pack._args())
+
+
+def crosses_wall(
+    pack: PackedIndex,
+    world_idx: np.ndarray | int,
+    n0: np.ndarray,
+    e0: np.ndarray,
+    n1: np.ndarray,
+    e1: np.ndarray,
+) -> np.ndarray:
+    """Whether the straight move from (n0, e0) to (n1, e1) meets any wall, (N,) bool.
+
+    Touching a wall (including at either end of the move) counts.
+    """
+    widx, a, b, c, d = _agents(pack, world_idx, n0, e0, n1, e1)
+    return _crosses_kernel(widx, a, b, c, d, *pack._args())
+
+
+def inside_obstacle(
+    pack: PackedIndex,
+    world_idx: np.ndarray | int,
+    north_m: np.ndarray,
+    east_m: np.ndarray,
+) -> np.ndarray:
+    """Whether each point lies inside a footprint of the indexed walls, (N,) bool.
+
+    Even-odd rule: a point inside a courtyard hole is outside. Points exactly on a wall
+    may go either way (use ``nearest_wall`` for contact).
+    """
+    widx, pn, pe = _agents(pack, world_idx, north_m, east_m)
+    return _inside_kernel(widx, pn, pe, *pack._args())
+
+
+def cast_rays_reference(
+    segments: np.ndarray,
+    north_m: np.ndarray,
+    east_m: np.ndarray,
+    yaw_rad: np.ndarray,
+    offsets_rad: np.ndarray,
+    max_range_m: float,
+) -> np.ndarray:
+    """Brute-force numpy ray cast against every segment, (N, R) metres (for tests)."""
+    seg = _as_segments(segments)
+    pn = np.asarray(north_m, dtype=np.float64).reshape(-1, 1, 1)
+    pe = np.asarray(east_m, dtype=np.float64).reshape(-1, 1, 1)
+    psi = np.asarray(yaw_rad, dtype=np.float64).reshape(-1, 1, 1) + np.asarray(
+        offsets_rad, dtype=np.float64
+    ).reshape(1, -1, 1)
+    out = np.full((pn.shape[0], psi.shape[1]), float(max_range_m))
+    if seg.shape[0] == 0:
+        return out
+    dn, de = np.cos(psi), np.sin(psi)
+    an, ae, bn, be = (seg[:, k].reshape(1, 1, -1) for k in range(4))
+    qn, qe = bn - an, be - ae
+    wn, we = an - pn, ae - pe
+    qlen = np.hypot(qn, qe)
+    denom = dn * qe - de * qn
+    crossing = np.abs(denom) > _PAR_EPS * qlen
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = (wn * qe - we * qn) / denom
+        s = (wn * de - we * dn) / denom
+    ok = crossing & (s >= -_S_EPS) & (s <= 1 + _S_EPS) & (t >= -_S_EPS * (1 + qlen))
+    t_cross = np.where(ok, np.maximum(t, 0.0), np.inf)
+    off = wn * de - we * dn
+    ta = wn * dn + we * de
+    tb = (bn - pn) * dn + (be - pe) * de
+    lo, hi = np.minimum(ta, tb), np.maximum(ta, tb)
+    coll = ~crossing & (np.abs(off) <= _COL_EPS_M) & (hi >= 0)
+    t_coll = np.where(coll, np.maximum(lo, 0.0), np.inf)
+    best = np.minimum(t_cross, t_coll).min(axis=2)
+    return np.minimum(best, float(max_range_m))

@@ -1,0 +1,299 @@
+"""Exact ray casting and proximity: hand-computed cases and brute-force agreement."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from fdm.errors import UsageError
+from fdm.geometry import (
+    ObstacleIndex,
+    PackedIndex,
+    cast_rays,
+    cast_rays_reference,
+    crosses_wall,
+    inside_obstacle,
+    nearest_wall,
+)
+from fdm.world import Building, World
+
+BOUNDS = (-100.0, -100.0, 100.0, 100.0)
+
+
+def ring_edges(*rings: list[tuple[float, float]]) -> np.ndarray:
+    return Building(tuple(np.array(r, dtype=float) for r in rings), 10.0).edges()
+
+
+def box(n0: float, e0: float, n1: float, e1: float) -> list[tuple[float, float]]:
+    return [(n0, e0), (n1, e0), (n1, e1), (n0, e1)]
+
+
+def cast1(seg: np.ndarray, n: float, e: float, yaw: float, max_range: float = 100.0) -> float:
+    pack = ObstacleIndex.build(seg, BOUNDS)
+    out = cast_rays(pack, 0, np.array([n]), np.array([e]), np.array([yaw]), np.zeros(1), max_range)
+    ref = cast_rays_reference(seg, [n], [e], [yaw], [0.0], max_range)
+    assert out[0, 0] == pytest.approx(ref[0, 0], abs=1e-9)
+    return float(out[0, 0])
+
+
+BOX = ring_edges(box(10, -5, 20, 5))
+
+
+def test_axis_aligned_box() -> None:
+    assert cast1(BOX, 0, 0, 0.0) == pytest.approx(10.0, abs=1e-9)
+    # 22.5 deg hits the near face at e = 10 tan(22.5) < 5
+    assert cast1(BOX, 0, 0, math.radians(22.5)) == pytest.approx(10 / math.cos(math.radians(22.5)))
+    # from the east side, looking west
+    assert cast1(BOX, 15, 30, -math.pi / 2) == pytest.approx(25.0, abs=1e-9)
+    # looking away
+    assert cast1(BOX, 0, 0, math.pi) == 100.0
+
+
+def test_rotated_box() -> None:
+    h = 5 * math.sqrt(2)  # diamond |n - 30| + |e| <= h (a 10 m square turned 45 deg)
+    diamond = ring_edges([(30 - h, 0), (30, h), (30 + h, 0), (30, -h)])
+    assert cast1(diamond, 0, 0, 0.0) == pytest.approx(30 - h, abs=1e-9)
+    # at n = 25 the diamond spans |e| <= h - 5
+    assert cast1(diamond, 25, -10, math.pi / 2) == pytest.approx(10 - (h - 5), abs=1e-9)
+    assert cast1(diamond, 30, -20, math.pi / 2) == pytest.approx(20 - h, abs=1e-9)
+
+
+L_SHAPE = ring_edges([(0, 0), (30, 0), (30, 10), (10, 10), (10, 30), (0, 30)])
+
+
+def test_l_shaped_footprint() -> None:
+    # from inside the notch (outside the building)
+    assert cast1(L_SHAPE, 20, 20, math.pi) == pytest.approx(10.0, abs=1e-9)
+    assert cast1(L_SHAPE, 20, 20, -math.pi / 2) == pytest.approx(10.0, abs=1e-9)
+    # straight into the reflex corner
+    assert cast1(L_SHAPE, 20, 20, -3 * math.pi / 4) == pytest.approx(10 * math.sqrt(2), abs=1e-6)
+    # north out of the notch: nothing
+    assert cast1(L_SHAPE, 20, 20, 0.0) == 100.0
+    pack = ObstacleIndex.build(L_SHAPE, BOUNDS)
+    inside = inside_obstacle(pack, 0, np.array([5.0, 20.0, 25.0, 5.0]), np.array([5.0, 20, 5, 25]))
+    assert inside.tolist() == [True, False, True, True]
+
+
+COURTYARD = ring_edges(box(0, 0, 40, 40), box(10, 10, 30, 30))
+
+
+def test_courtyard_hole() -> None:
+    assert cast1(COURTYARD, 20, 20, 0.0) == pytest.approx(10.0, abs=1e-9)
+    assert cast1(COURTYARD, 20, 15, math.pi / 2) == pytest.approx(15.0, abs=1e-9)
+    assert cast1(COURTYARD, -10, 20, 0.0) == pytest.approx(10.0, abs=1e-9)
+    pack = ObstacleIndex.build(COURTYARD, BOUNDS)
+    inside = inside_obstacle(
+        pack, 0, np.array([20.0, 5.0, 35.0, 50.0]), np.array([20.0, 5, 20, 20])
+    )
+    assert inside.tolist() == [False, True, True, False]
+
+
+def test_exact_corner_graze() -> None:
+    seg = ring_edges(box(10, 0, 20, 10))
+    # into the corner (10, 0) at 45 deg
+    assert cast1(seg, 0, -10, math.pi / 4) == pytest.approx(10 * math.sqrt(2), abs=1e-6)
+    # touching only the corner (20, 10) with the box on the other side
+    assert cast1(seg, 30, 0, 3 * math.pi / 4) == pytest.approx(10 * math.sqrt(2), abs=1e-6)
+
+
+def test_beam_along_wall_line() -> None:
+    seg = ring_edges(box(10, 0, 20, 10))
+    assert cast1(seg, 0, 0, 0.0) == pytest.approx(10.0, abs=1e-9)
+    # cos(pi/2) is not exactly zero: the beam still runs along the line n = 10
+    assert cast1(seg, 10, -20, math.pi / 2) == pytest.approx(20.0, abs=1e-9)
+    # starting on the wall
+    assert cast1(seg, 15, 0, 0.0) == 0.0
+
+
+def test_out_of_range_and_outside_grid() -> None:
+    seg = ring_edges(box(150, -5, 160, 5))
+    assert cast1(seg, 0, 0, 0.0, max_range=100.0) == 100.0
+    assert cast1(seg, 0, 0, 0.0, max_range=200.0) == pytest.approx(150.0)
+    # an agent far outside the map still sees the building
+    pack = ObstacleIndex.build(seg, BOUNDS)
+    r = cast_rays(
+        pack, 0, np.array([155.0]), np.array([-400.0]), np.array([math.pi / 2]), [0.0], 1e3
+    )
+    assert r[0, 0] == pytest.approx(395.0)
+
+
+def test_agent_inside_building() -> None:
+    seg = ring_edges(box(10, 0, 20, 10))
+    pack = ObstacleIndex.build(seg, BOUNDS)
+    offs = np.deg2rad([0.0, 45.0, 90.0, 180.0])
+    r = cast_rays(pack, 0, np.array([15.0]), np.array([5.0]), np.zeros(1), offs, 100.0)
+    np.testing.assert_allclose(r[0], [5.0, 5 * math.sqrt(2), 5.0, 5.0], atol=1e-6)
+    assert inside_obstacle(pack, 0, np.array([15.0]), np.array([5.0]))[0]
+    assert nearest_wall(pack, 0, np.array([15.0]), np.array([5.0]), 50.0)[0] == pytest.approx(5.0)
+
+
+@pytest.mark.parametrize("yaw_deg", [0.0, 90.0, -135.0])
+def test_nine_beams_in_a_square_room(yaw_deg: float) -> None:
+    room = ring_edges(box(-50, -50, 50, 50))
+    pack = ObstacleIndex.build(room, BOUNDS)
+    offs = np.deg2rad(np.arange(-90.0, 90.1, 22.5))
+    yaw = math.radians(yaw_deg)
+    r = cast_rays(pack, 0, np.zeros(1), np.zeros(1), np.array([yaw]), offs, 100.0)[0]
+    expected = []
+    for off in offs:
+        psi = yaw + off
+        c, s = abs(math.cos(psi)), abs(math.sin(psi))
+        expected.append(min(50 / c if c > 1e-12 else np.inf, 50 / s if s > 1e-12 else np.inf))
+    np.testing.assert_allclose(r, expected, atol=1e-6)
+
+
+def random_world(rng: np.random.Generator, count: int, size_m: float) -> np.ndarray:
+    """Rotated rectangles, some L shapes, some axis-aligned boxes sharing grid lines."""
+    parts = []
+    for _ in range(count):
+        cn, ce = rng.uniform(0, size_m, 2)
+        kind = rng.integers(3)
+        if kind == 0:
+            a, b = rng.uniform(3, 40, 2)
+            th = rng.uniform(0, np.pi)
+            corners = np.array([[-a, -b], [a, -b], [a, b], [-a, b]]) / 2
+            rot = np.array([[np.cos(th), -np.sin(th)], [np.sin(th), np.cos(th)]])
+            parts.append(ring_edges((corners @ rot.T + [cn, ce]).tolist()))
+        elif kind == 1:
+            cn, ce = np.round([cn, ce], -1)  # on 20 m grid lines half the time
+            a, b = rng.integers(1, 4, 2) * 10.0
+            parts.append(ring_edges(box(cn, ce, cn + a, ce + b)))
+        else:
+            a, b = rng.uniform(10, 40, 2)
+            parts.append(
+                ring_edges(
+                    [(cn, ce), (cn + a, ce), (cn + a, ce + b / 3), (cn + a / 3, ce + b / 3)]
+                    + [(cn + a / 3, ce + b), (cn, ce + b)]
+                )
+            )
+    return np.vstack(parts)
+
+
+def test_random_worlds_match_brute_force() -> None:
+    rng = np.random.default_rng(7)
+    size = 400.0
+    seg = random_world(rng, 120, size)
+    pack = ObstacleIndex.build(seg, (0.0, 0.0, size, size), cell_m=20.0)
+    n = 600
+    pn = rng.uniform(-20, size + 20, n)
+    pe = rng.uniform(-20, size + 20, n)
+    # a third of the agents sit on 20 m grid lines, where DDA ties happen
+    pn[: n // 3] = np.round(pn[: n // 3], -1)
+    yaw = rng.uniform(-np.pi, np.pi, n)
+    offs = np.deg2rad(np.arange(-90.0, 90.1, 22.5))
+    got = cast_rays(pack, 0, pn, pe, yaw, offs, 100.0)
+    ref = cast_rays_reference(seg, pn, pe, yaw, offs, 100.0)
+    np.testing.assert_allclose(got, ref, atol=1e-7)
+    assert (got < 100.0).mean() > 0.3  # the test world is dense enough to mean something
+    # beams aimed exactly at vertices (grazes and corner hits)
+    k = 400
+    vi = rng.integers(seg.shape[0], size=k)
+    qn, qe = rng.uniform(0, size, k), rng.uniform(0, size, k)
+    aim = np.arctan2(seg[vi, 1] - qe, seg[vi, 0] - qn)
+    got = cast_rays(pack, 0, qn, qe, aim, np.zeros(1), 150.0)
+    ref = cast_rays_reference(seg, qn, qe, aim, np.zeros(1), 150.0)
+    np.testing.assert_allclose(got, ref, atol=1e-7)
+    # and axis-parallel beams (along walls on grid lines)
+    ax = rng.integers(4, size=k) * (np.pi / 2) - np.pi
+    got = cast_rays(pack, 0, np.round(qn, -1), qe, ax, np.zeros(1), 150.0)
+    ref = cast_rays_reference(seg, np.round(qn, -1), qe, ax, np.zeros(1), 150.0)
+    np.testing.assert_allclose(got, ref, atol=1e-7)
+
+
+def brute_nearest(seg: np.ndarray, pn: np.ndarray, pe: np.ndarray) -> np.ndarray:
+    a = seg[None, :, :2]
+    q = seg[None, :, 2:] - a
+    p = np.stack([pn, pe], axis=1)[:, None, :]
+    u = np.clip(((p - a) * q).sum(-1) / (q * q).sum(-1), 0, 1)
+    return np.linalg.norm(a + u[..., None] * q - p, axis=-1).min(axis=1)
+
+
+def test_nearest_wall_hand_and_random() -> None:
+    pack = ObstacleIndex.build(BOX, BOUNDS)
+    d = nearest_wall(pack, 0, np.array([0.0, 25.0, 15.0, -80.0]), np.array([0.0, 10, 0, 0]), 30.0)
+    np.testing.assert_allclose(d, [10.0, math.sqrt(50), 5.0, 30.0], atol=1e-9)
+    rng = np.random.default_rng(3)
+    seg = random_world(rng, 80, 300.0)
+    pack = ObstacleIndex.build(seg, (0.0, 0.0, 300.0, 300.0), cell_m=20.0)
+    pn, pe = rng.uniform(-30, 330, 2000), rng.uniform(-30, 330, 2000)
+    for radius in (5.0, 37.0):
+        got = nearest_wall(pack, 0, pn, pe, radius)
+        np.testing.assert_allclose(got, np.minimum(brute_nearest(seg, pn, pe), radius), atol=1e-9)
+
+
+def test_crosses_wall() -> None:
+    wall = np.array([[10.0, -5.0, 10.0, 5.0]])  # a zero-thickness wall
+    pack = ObstacleIndex.build(wall, BOUNDS)
+    n0 = np.array([8.0, 8.0, 8.0, 12.0, 8.0, 10.0])
+    e0 = np.array([0.0, 0.0, 6.0, 0.0, 4.0, 0.0])
+    n1 = np.array([13.0, 9.9, 13.0, 7.0, 12.0, 10.0])
+    e1 = np.array([0.0, 0.0, 6.0, 0.0, 6.0, 0.0])
+    got = crosses_wall(pack, 0, n0, e0, n1, e1)
+    # through; short of it; beside it; back through; clipping the end; zero-length move
+    assert got.tolist() == [True, False, False, True, True, False]
+
+
+def test_crosses_wall_matches_ray_reference() -> None:
+    rng = np.random.default_rng(11)
+    seg = random_world(rng, 100, 300.0)
+    pack = ObstacleIndex.build(seg, (0.0, 0.0, 300.0, 300.0))
+    n = 3000
+    a = rng.uniform(0, 300, (n, 2))
+    yaw = rng.uniform(-np.pi, np.pi, n)
+    step = rng.uniform(0.1, 8.0, n)
+    b = a + step[:, None] * np.stack([np.cos(yaw), np.sin(yaw)], axis=1)
+    got = crosses_wall(pack, 0, a[:, 0], a[:, 1], b[:, 0], b[:, 1])
+    ref = cast_rays_reference(seg, a[:, 0], a[:, 1], yaw, [0.0], 100.0)[:, 0] <= step - 1e-9
+    near = np.abs(cast_rays_reference(seg, a[:, 0], a[:, 1], yaw, [0.0], 100.0)[:, 0] - step) < 1e-6
+    assert np.array_equal(got[~near], ref[~near])
+    assert got.sum() > 20
+
+
+def test_multi_world_pack() -> None:
+    w0 = ring_edges(box(10, -5, 20, 5))
+    w1 = ring_edges(box(30, -5, 40, 5))
+    pack = PackedIndex.build(
+        [(w0, BOUNDS), (w1, (0.0, 0.0, 500.0, 500.0)), (np.zeros((0, 4)), BOUNDS)]
+    )
+    assert pack.num_worlds == 3
+    widx = np.array([0, 1, 2, 1, 0])
+    z = np.zeros(5)
+    r = cast_rays(pack, widx, z, z, z, np.zeros(1), 100.0)[:, 0]
+    np.testing.assert_allclose(r, [10.0, 30.0, 100.0, 30.0, 10.0])
+    d = nearest_wall(pack, widx, z, z, 100.0)
+    np.testing.assert_allclose(d, [10.0, 30.0, 100.0, 30.0, 10.0])
+    ins = inside_obstacle(pack, widx, np.full(5, 15.0), z)
+    assert ins.tolist() == [True, False, False, False, True]
+
+
+def test_pack_from_world_and_build_time() -> None:
+    import time
+
+    rng = np.random.default_rng(5)
+    worlds = [(random_world(rng, 300, 1300.0), (0.0, 0.0, 1300.0, 1300.0)) for _ in range(16)]
+    PackedIndex.build(worlds[:1])  # compile
+    t0 = time.perf_counter()
+    pack = PackedIndex.build(worlds)
+    dt = time.perf_counter() - t0
+    assert pack.segments.shape[0] == sum(w[0].shape[0] for w in worlds)
+    assert dt < 0.5
+    world = World((Building((np.array(box(10, -5, 20, 5), float),), 50.0),), BOUNDS)
+    low = ObstacleIndex.build(world.obstacle_segments(60.0), world.bounds_m)
+    hi = ObstacleIndex.build(world.obstacle_segments(30.0), world.bounds_m)
+    z = np.zeros(1)
+    assert cast_rays(low, 0, z, z, z, np.zeros(1), 100.0)[0, 0] == 100.0
+    assert cast_rays(hi, 0, z, z, z, np.zeros(1), 100.0)[0, 0] == pytest.approx(10.0)
+
+
+def test_bad_input() -> None:
+    with pytest.raises(UsageError):
+        ObstacleIndex.build(BOX, BOUNDS, cell_m=0.0)
+    with pytest.raises(UsageError):
+        ObstacleIndex.build(np.zeros((3, 3)), BOUNDS)
+    with pytest.raises(UsageError):
+        PackedIndex.build([])
+    pack = ObstacleIndex.build(BOX, BOUNDS)
+    with pytest.raises(ValueError):
+        cast_rays(pack, np.array([1]), np.zeros(1), np.zeros(1), np.zeros(1), [0.0], 100.0)
