@@ -1,0 +1,282 @@
+"""The companion's decision core: telemetry snapshot in, setpoint or verdict out.
+
+This is pure logic on plain values: no MAVSDK, no sockets, no clock. The async driver
+(:mod:`mission.driver`) fills a :class:`Telemetry` snapshot from MAVLink every control
+period, calls :meth:`Companion.step`, and carries out the returned :class:`Decision`
+(stream the velocity + yaw setpoint, or perform the safe action and end).
+
+The observation is built by :func:`fdm.env.build_observation` and the action mapped to a
+heading by :func:`fdm.env.heading_command` -- the same two functions the policy was
+trained with -- from the vehicle's *estimated* state (GLOBAL_POSITION_INT: the Kalman
+estimate) and its nine DISTANCE_SENSOR beams.
+
+Frames and units: ``north_m``/``east_m`` in the world frame, headings radians clockwise
+from north in [-pi, pi), velocities NED m/s, times in seconds of vehicle (simulated) time.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Literal, Protocol
+
+import numpy as np
+
+from fdm.vehicle import wrap_pi
+from mission.geo import Route
+from mission.schema import Mission
+
+#: Number of horizontal range finders (DISTANCE_SENSOR ids 0..8, -90..+90 deg).
+NUM_BEAMS = 9
+
+Verdict = Literal["fly", "hold", "leg", "done", "fault"]
+Outcome = Literal["", "success", "crash", "stray", "aborted"]
+
+
+class PolicyRunner(Protocol):
+    """What the companion needs from a policy: carried state, one action per step."""
+
+    def reset(self) -> None:
+        """Forget the carried (recurrent) state: a new navigation leg starts."""
+
+    def act(self, obs: np.ndarray) -> float:
+        """One action in [-1, 1] for a (12,) float32 observation in [0, 1]."""
+        ...
+
+
+@dataclass(frozen=True)
+class Telemetry:
+    """One snapshot of what the vehicle reported, as the driver assembled it.
+
+    ``time_s`` is the vehicle's clock (GLOBAL_POSITION_INT ``time_boot_ms``);
+    ``position_age_s`` / ``ranges_age_s`` how old the newest position / range-finder
+    messages are on that clock (wall-clock age times the speed-up for a simulator).
+    ``ranges_m`` is (9,) metres for beams -90..+90 deg, NaN where never received.
+    ``flight_mode`` is the PX4 mode name as MAVSDK reports it (``"OFFBOARD"``, ``"HOLD"``,
+    ...). ``crashed`` is set when the vehicle reported a crash (status EMERGENCY or a crash
+    STATUSTEXT, or it disarmed in the air).
+    """
+
+    time_s: float
+    north_m: float
+    east_m: float
+    altitude_m: float
+    yaw_rad: float
+    ranges_m: np.ndarray
+    position_age_s: float = 0.0
+    ranges_age_s: float = 0.0
+    flight_mode: str = "OFFBOARD"
+    armed: bool = True
+    in_air: bool = True
+    connected: bool = True
+    crashed: bool = False
+
+
+@dataclass(frozen=True)
+class Decision:
+    """What the driver must do now.
+
+    ``verdict``: ``fly`` (send the setpoint), ``hold`` (send a zero-velocity setpoint at
+    the current heading: telemetry is stale), ``leg`` (a destination was reached; the
+    setpoint is already for the next one), ``done`` (mission over: perform
+    ``safe_action``), ``fault`` (mission aborted: perform ``safe_action``; ``"none"``
+    means leave the vehicle to whoever took it). ``outcome`` is set with ``done``/``fault``.
+    """
+
+    verdict: Verdict
+    leg: int
+    yaw_cmd_rad: float = 0.0
+    velocity_north_m_s: float = 0.0
+    velocity_east_m_s: float = 0.0
+    distance_to_goal_m: float = math.nan
+    nearest_obstacle_m: float = math.nan
+    action: float = math.nan
+    outcome: Outcome = ""
+    safe_action: str = ""
+    message: str = ""
+
+
+@dataclass(frozen=True)
+class CoreLimits:
+    """Thresholds of the core (seconds of vehicle time, metres).
+
+    Telemetry older than ``stale_s`` makes the core hold; older than ``link_lost_s`` it
+    gives up with a link-loss fault. Leaving the map by more than ``bounds_margin_m`` is a
+    stray.
+    """
+
+    stale_s: float = 2.0
+    link_lost_s: float = 10.0
+    bounds_margin_m: float = 0.0
+
+
+@dataclass
+class Companion:
+    """The stateful-but-pure decision core for one mission.
+
+    ``route`` is in the world frame; ``env_cfg`` the :class:`fdm.env.EnvConfig` the policy
+    was trained with (range normalisation, maximum turn, distance normalisation);
+    ``bounds_m`` the flyable map (north_min, east_min, north_max, east_max) or None.
+    Call :meth:`start` when navigation begins (vehicle at cruise altitude, offboard), then
+    :meth:`step` once per control period.
+    """
+
+    mission: Mission
+    route: Route
+    policy: PolicyRunner
+    env_cfg: object
+    bounds_m: tuple[float, float, float, float] | None = None
+    limits: CoreLimits = field(default_factory=CoreLimits)
+    time_limit_s: float = 0.0
+    leg: int = 0
+    start_time_s: float = math.nan
+    finished: bool = False
+
+    def __post_init__(self) -> None:
+        if self.time_limit_s <= 0:
+            self.time_limit_s = self.mission.effective_time_limit_s(self.route.length_m)
+        from fdm.env import build_observation, heading_command
+
+        self._build_observation = build_observation
+        self._heading_command = heading_command
+        self._max_turn_rad = float(self.env_cfg.max_turn_rad)  # type: ignore[attr-defined]
+        self._range_max_m = float(self.env_cfg.range_max_m)  # type: ignore[attr-defined]
+        self._last_ranges = np.full(NUM_BEAMS, self._range_max_m)
+
+    @property
+    def goal_m(self) -> tuple[float, float]:
+        """Current destination (north_m, east_m)."""
+        return self.route.goals_m[min(self.leg, len(self.route.goals_m) - 1)]
+
+    def start(self, time_s: float, leg: int = 0) -> None:
+        """Begin navigation at vehicle time ``time_s`` with destination ``leg``."""
+        self.leg = int(leg)
+        self.start_time_s = float(time_s)
+        self.finished = False
+        self.policy.reset()
+
+    def _end(
+        self, verdict: Verdict, outcome: Outcome, safe: str, msg: str, **kw: float
+    ) -> Decision:
+        self.finished = True
+        return Decision(verdict, self.leg, outcome=outcome, safe_action=safe, message=msg, **kw)
+
+    def step(self, tel: Telemetry) -> Decision:
+        """One decision from one telemetry snapshot (see :class:`Decision`)."""
+        if self.finished:
+            raise RuntimeError("the mission is over; start() a new one")
+        if math.isnan(self.start_time_s):
+            self.start(tel.time_s)
+        faults = self.mission.on_fault
+        if tel.crashed:
+            return self._end("fault", "crash", "none", "the vehicle reported a crash")
+        age_s = max(tel.position_age_s, tel.ranges_age_s)
+        if not tel.connected or age_s > self.limits.link_lost_s:
+            return self._end(
+                "fault",
+                "aborted",
+                "none",
+                f"link lost: no telemetry for {age_s:.1f} s; the vehicle's failsafe "
+                f"({faults.link_loss}) is in charge",
+            )
+        if tel.flight_mode != "OFFBOARD":
+            return self._end(
+                "fault",
+                "aborted",
+                "none",
+                f"flight mode changed to {tel.flight_mode} by the vehicle or a ground station; "
+                "the companion stops and leaves it in that mode",
+            )
+        if not tel.armed or not tel.in_air:
+            return self._end("fault", "crash", "none", "the vehicle is no longer flying")
+        ranges = np.asarray(tel.ranges_m, dtype=np.float64).reshape(NUM_BEAMS)
+        ok = np.isfinite(ranges)
+        self._last_ranges = np.where(ok, np.clip(ranges, 0.0, self._range_max_m), self._last_ranges)
+        nearest = float(self._last_ranges.min())
+        if age_s > self.limits.stale_s:
+            return Decision(
+                "hold",
+                self.leg,
+                yaw_cmd_rad=float(wrap_pi(tel.yaw_rad)),
+                nearest_obstacle_m=nearest,
+                message=f"telemetry stale ({age_s:.1f} s): holding",
+            )
+        goal_n, goal_e = self.goal_m
+        dist = math.hypot(goal_n - tel.north_m, goal_e - tel.east_m)
+        verdict: Verdict = "fly"
+        message = ""
+        if dist <= self.mission.acceptance_radius_m:
+            if self.leg + 1 >= len(self.route.goals_m):
+                return self._end(
+                    "done",
+                    "success",
+                    self.mission.on_arrival,
+                    f"destination {self.leg + 1} reached",
+                    distance_to_goal_m=dist,
+                    nearest_obstacle_m=nearest,
+                )
+            self.leg += 1
+            self.policy.reset()
+            verdict, message = "leg", f"destination {self.leg} reached"
+            goal_n, goal_e = self.goal_m
+            dist = math.hypot(goal_n - tel.north_m, goal_e - tel.east_m)
+        if tel.time_s - self.start_time_s > self.time_limit_s:
+            return self._end(
+                "fault",
+                "stray",
+                faults.stray,
+                f"time limit {self.time_limit_s:.0f} s exceeded, {dist:.0f} m from the destination",
+                distance_to_goal_m=dist,
+                nearest_obstacle_m=nearest,
+            )
+        if self.bounds_m is not None:
+            n0, e0, n1, e1 = self.bounds_m
+            m = self.limits.bounds_margin_m
+            if not (n0 - m <= tel.north_m <= n1 + m and e0 - m <= tel.east_m <= e1 + m):
+                return self._end(
+                    "fault",
+                    "stray",
+                    faults.stray,
+                    "left the map",
+                    distance_to_goal_m=dist,
+                    nearest_obstacle_m=nearest,
+                )
+        try:
+            obs = self._build_observation(
+                np.array([tel.yaw_rad]),
+                self._last_ranges[None, :],
+                np.array([tel.north_m]),
+                np.array([tel.east_m]),
+                np.array([goal_n]),
+                np.array([goal_e]),
+                self.env_cfg,
+            )[0]
+            action = float(np.clip(float(self.policy.act(obs)), -1.0, 1.0))
+            if not math.isfinite(action):
+                raise ValueError("the policy returned a non-finite action")
+        except Exception as exc:  # noqa: BLE001 - any policy error is a defined fault
+            return self._end(
+                "fault",
+                "aborted",
+                faults.policy_failure,
+                f"policy failure: {exc.__class__.__name__}: {exc}",
+                distance_to_goal_m=dist,
+                nearest_obstacle_m=nearest,
+            )
+        yaw_cmd = float(
+            np.asarray(self._heading_command(tel.yaw_rad, action, self._max_turn_rad)).reshape(-1)[
+                0
+            ]
+        )
+        speed = self.mission.cruise.speed_m_s
+        return Decision(
+            verdict,
+            self.leg,
+            yaw_cmd_rad=yaw_cmd,
+            velocity_north_m_s=speed * math.cos(yaw_cmd),
+            velocity_east_m_s=speed * math.sin(yaw_cmd),
+            distance_to_goal_m=dist,
+            nearest_obstacle_m=nearest,
+            action=action,
+            message=message,
+        )

@@ -1,0 +1,244 @@
+"""Mission files: the validated mission model and its loaders.
+
+A mission is read from YAML (our own format, :func:`load_mission`) or from a
+QGroundControl ``.plan`` file (:mod:`mission.plan`), and validated here with pydantic at
+the file edge. Everything after this module sees a frozen, validated :class:`Mission`.
+
+Frames and units: geodetic positions are WGS84 ``lat_deg``/``lon_deg``; local positions
+are ``north_m``/``east_m`` in metres. The departure may be given in the world frame
+(metres from the world origin); destinations given in metres are relative to the
+departure. Altitudes are above ground (``altitude_m``), speeds in m/s.
+
+Every problem raises :class:`fdm.errors.UsageError` with one line that names the file,
+the field and what is allowed, e.g.::
+
+    missions/bad.yaml: cruise.altitude_m: must be >= 5 (got 1.0)
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Literal
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from fdm.errors import UsageError
+
+#: World types the procedural city generator knows.
+WORLD_TYPES = ("I", "II", "III", "IV", "mixed")
+
+#: What the vehicle does at the end of the mission or on a fault.
+SafeAction = Literal["land", "rtl", "hold"]
+
+
+class _Strict(BaseModel):
+    """Base: unknown keys are errors, models are immutable."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class WorldSpec(_Strict):
+    """The city: a procedural ``type`` + ``seed``, or a GeoJSON file (``geojson``)."""
+
+    type: Literal["I", "II", "III", "IV", "mixed"] | None = None
+    seed: int | None = Field(default=None, ge=0)
+    geojson: str | None = None
+
+    @model_validator(mode="after")
+    def _one_source(self) -> WorldSpec:
+        if self.geojson is not None:
+            if self.type is not None:
+                raise ValueError("give either 'type' (+ 'seed') or 'geojson', not both")
+            return self
+        if self.type is None:
+            raise ValueError(
+                "needs 'type' (one of I, II, III, IV, mixed) with 'seed', or 'geojson'"
+            )
+        if self.seed is None:
+            raise ValueError(f"type {self.type} needs an integer 'seed' >= 0")
+        return self
+
+
+class Point(_Strict):
+    """A position: WGS84 ``lat_deg`` + ``lon_deg``, or local ``north_m`` + ``east_m``."""
+
+    lat_deg: float | None = Field(default=None, ge=-90.0, le=90.0)
+    lon_deg: float | None = Field(default=None, ge=-180.0, le=180.0)
+    north_m: float | None = Field(default=None, ge=-1e5, le=1e5)
+    east_m: float | None = Field(default=None, ge=-1e5, le=1e5)
+
+    @model_validator(mode="after")
+    def _one_form(self) -> Point:
+        geo = (self.lat_deg is not None, self.lon_deg is not None)
+        loc = (self.north_m is not None, self.east_m is not None)
+        if any(geo) and any(loc):
+            raise ValueError("give either lat_deg + lon_deg or north_m + east_m, not both")
+        if any(geo) and not all(geo):
+            raise ValueError("needs both lat_deg and lon_deg")
+        if any(loc) and not all(loc):
+            raise ValueError("needs both north_m and east_m")
+        if not any(geo) and not any(loc):
+            raise ValueError("needs lat_deg + lon_deg or north_m + east_m")
+        return self
+
+    @property
+    def is_geodetic(self) -> bool:
+        """True if the point is given as latitude/longitude."""
+        return self.lat_deg is not None
+
+
+class Cruise(_Strict):
+    """Cruise altitude above ground and ground speed of the navigation legs."""
+
+    altitude_m: float = Field(default=90.0, ge=5.0, le=300.0)
+    speed_m_s: float = Field(default=5.0, gt=0.0, le=20.0)
+
+
+class Faults(_Strict):
+    """Safe actions on faults.
+
+    ``link_loss`` is set on the vehicle before take-off as its offboard-loss failsafe
+    (PX4 ``COM_OBL_RC_ACT``); the vehicle performs it by itself when the companion link
+    goes silent. ``policy_failure`` and ``stray`` (time limit exceeded or map left) are
+    commanded by the companion.
+    """
+
+    link_loss: SafeAction = "rtl"
+    policy_failure: SafeAction = "hold"
+    stray: SafeAction = "hold"
+
+
+class Mission(_Strict):
+    """A validated delivery mission.
+
+    ``destinations`` are flown in order; each is reached when the estimated position is
+    within ``acceptance_radius_m``. ``time_limit_s`` bounds the navigation (simulated /
+    vehicle time, excluding take-off and landing); 0 means "derive it from the route
+    length" (see :meth:`effective_time_limit_s`). ``control_period_s`` is the policy's
+    decision period.
+    """
+
+    name: str = Field(min_length=1, max_length=80, pattern=r"^[A-Za-z0-9_.\-]+$")
+    world: WorldSpec | None = None
+    departure: Point | None = None
+    destinations: tuple[Point, ...] = Field(min_length=1, max_length=50)
+    cruise: Cruise = Cruise()
+    acceptance_radius_m: float = Field(default=15.0, gt=0.0, le=200.0)
+    policy: str = Field(default="fast-rdpg", min_length=1)
+    on_arrival: SafeAction = "land"
+    on_fault: Faults = Faults()
+    time_limit_s: float = Field(default=0.0, ge=0.0, le=36000.0)
+    control_period_s: float = Field(default=1.0, gt=0.0, le=5.0)
+    source: str = Field(default="", exclude=True)
+
+    def effective_time_limit_s(self, route_length_m: float) -> float:
+        """The navigation time limit: the given one, or 3x the straight route + 120 s."""
+        if self.time_limit_s > 0:
+            return self.time_limit_s
+        return 3.0 * route_length_m / self.cruise.speed_m_s + 120.0
+
+
+def _loc(loc: tuple[Any, ...]) -> str:
+    parts: list[str] = []
+    for p in loc:
+        if isinstance(p, int):
+            parts.append(f"[{p}]")
+        else:
+            parts.append(("." if parts else "") + str(p))
+    return "".join(parts) or "(top level)"
+
+
+def format_validation_error(source: str, exc: ValidationError) -> str:
+    """One line naming the file, the first failing field and what is allowed."""
+    err = exc.errors(include_url=False)[0]
+    loc = _loc(tuple(x for x in err["loc"] if not (isinstance(x, str) and "[" in x)))
+    msg = str(err["msg"])
+    kind = err["type"]
+    ctx = err.get("ctx") or {}
+    if kind == "extra_forbidden":
+        model = _model_at(err["loc"][:-1])
+        allowed = ", ".join(model.model_fields) if model else "see the documentation"
+        msg = f"unknown field (allowed here: {allowed})"
+    elif kind == "missing":
+        msg = "required field is missing"
+    elif kind.startswith("literal_error"):
+        msg = f"must be one of {ctx.get('expected', '')} (got {err.get('input')!r})"
+    elif kind in ("greater_than_equal", "less_than_equal", "greater_than", "less_than"):
+        msg = f"{msg.lower()} (got {err.get('input')!r})"
+    elif kind == "value_error":
+        msg = msg.removeprefix("Value error, ")
+    elif kind == "string_pattern_mismatch":
+        msg = "may contain only letters, digits, '.', '_' and '-'"
+    more = len(exc.errors()) - 1
+    suffix = f" (+{more} more)" if more > 0 else ""
+    return f"{source}: {loc}: {msg}{suffix}"
+
+
+def _model_at(loc: tuple[Any, ...]) -> type[BaseModel] | None:
+    """The pydantic model that a location points into (for listing allowed keys)."""
+    model: type[BaseModel] | None = Mission
+    for part in loc:
+        if model is None:
+            return None
+        if isinstance(part, int):
+            continue
+        field = model.model_fields.get(str(part))
+        if field is None:
+            return None
+        model = _model_of(field.annotation)
+    return model
+
+
+def _model_of(annotation: Any) -> type[BaseModel] | None:
+    if isinstance(annotation, type) and issubclass(annotation, BaseModel):
+        return annotation
+    for arg in getattr(annotation, "__args__", ()):
+        found = _model_of(arg)
+        if found is not None:
+            return found
+    return None
+
+
+def mission_from_dict(data: Any, source: str) -> Mission:
+    """Validate a parsed mapping as a :class:`Mission`; errors name ``source``."""
+    if not isinstance(data, dict):
+        raise UsageError(
+            f"{source}: a mission must be a mapping of fields, got {type(data).__name__}"
+        )
+    try:
+        mission = Mission.model_validate(data)
+    except ValidationError as exc:
+        raise UsageError(format_validation_error(source, exc)) from None
+    return mission.model_copy(update={"source": source})
+
+
+def load_mission(path: str | Path) -> Mission:
+    """Load and validate a mission file (``.yaml``/``.yml``, or a QGroundControl ``.plan``).
+
+    A ``.plan`` file carries no world: the caller supplies it (``fly --world``). Raises
+    :class:`fdm.errors.UsageError` with a one-line message on any problem.
+    """
+    p = Path(path)
+    if not p.is_file():
+        raise UsageError(f"{p}: mission file not found")
+    if p.suffix.lower() == ".plan":
+        from mission.plan import load_plan
+
+        return load_plan(p)
+    if p.suffix.lower() not in (".yaml", ".yml"):
+        raise UsageError(f"{p}: unknown mission format '{p.suffix}' (allowed: .yaml, .yml, .plan)")
+    try:
+        text = p.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise UsageError(f"{p}: cannot read mission file ({exc.__class__.__name__})") from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+        problem = getattr(exc, "problem", None) or "invalid YAML"
+        raise UsageError(f"{p}: YAML syntax error{where}: {problem}") from None
+    if data is None:
+        raise UsageError(f"{p}: the mission file is empty")
+    return mission_from_dict(data, str(p))

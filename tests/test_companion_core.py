@@ -1,0 +1,209 @@
+import math
+
+import numpy as np
+import pytest
+
+from fdm.config import make_config
+from fdm.env import build_observation
+from mission.companion import Companion, CoreLimits, Telemetry
+from mission.fallback import ReactivePolicy
+from mission.geo import geodetic_to_local, local_to_geodetic, resolve_route
+from mission.schema import mission_from_dict
+
+CFG = make_config("default")
+FREE = np.full(9, 100.0)
+
+
+def mission(**kw):
+    d = {
+        "name": "core",
+        "world": {"type": "I", "seed": 1},
+        "departure": {"north_m": 0.0, "east_m": 0.0},
+        "destinations": [{"north_m": 100.0, "east_m": 0.0}, {"north_m": 100.0, "east_m": 100.0}],
+    }
+    d.update(kw)
+    return mission_from_dict(d, "test.yaml")
+
+
+class Recorder:
+    def __init__(self, action=0.0):
+        self.action = action
+        self.resets = 0
+        self.obs = []
+
+    def reset(self):
+        self.resets += 1
+
+    def act(self, obs):
+        self.obs.append(np.array(obs))
+        if isinstance(self.action, Exception):
+            raise self.action
+        return self.action
+
+
+def core(policy=None, m=None, **kw):
+    m = m or mission()
+    route = resolve_route(m, 47.0, 8.0)
+    return Companion(m, route, policy or Recorder(), CFG, **kw)
+
+
+def tel(t=0.0, n=0.0, e=0.0, yaw=0.0, ranges=FREE, **kw):
+    return Telemetry(
+        time_s=t, north_m=n, east_m=e, altitude_m=90.0, yaw_rad=yaw, ranges_m=ranges, **kw
+    )
+
+
+def test_observation_is_the_env_one_and_setpoint_follows_heading_command():
+    pol = Recorder(action=0.5)
+    c = core(pol)
+    c.start(0.0)
+    ranges = np.linspace(10, 90, 9)
+    d = c.step(tel(n=10.0, e=5.0, yaw=0.3, ranges=ranges))
+    assert d.verdict == "fly"
+    want = build_observation(
+        np.array([0.3]),
+        ranges[None],
+        np.array([10.0]),
+        np.array([5.0]),
+        np.array([100.0]),
+        np.array([0.0]),
+        CFG,
+    )[0]
+    np.testing.assert_array_equal(pol.obs[0], want)
+    yaw_cmd = 0.3 + 0.5 * CFG.max_turn_rad
+    assert d.yaw_cmd_rad == pytest.approx(yaw_cmd)
+    assert d.velocity_north_m_s == pytest.approx(5.0 * math.cos(yaw_cmd))
+    assert d.velocity_east_m_s == pytest.approx(5.0 * math.sin(yaw_cmd))
+    assert d.distance_to_goal_m == pytest.approx(math.hypot(90, 5))
+    assert d.nearest_obstacle_m == 10.0
+
+
+def test_legs_reset_policy_and_finish_with_on_arrival():
+    pol = Recorder()
+    c = core(pol, mission(on_arrival="rtl"))
+    c.start(0.0)
+    assert pol.resets == 1
+    d = c.step(tel(t=1, n=95.0))  # within 15 m of goal 1
+    assert d.verdict == "leg" and d.leg == 1 and pol.resets == 2
+    assert d.distance_to_goal_m == pytest.approx(math.hypot(5, 100))
+    d = c.step(tel(t=2, n=100.0, e=90.0))
+    assert d.verdict == "done" and d.outcome == "success" and d.safe_action == "rtl"
+    with pytest.raises(RuntimeError):
+        c.step(tel(t=3))
+
+
+def test_missing_ranges_keep_last_value():
+    c = core()
+    c.start(0.0)
+    r = FREE.copy()
+    r[2] = 20.0
+    c.step(tel(ranges=r))
+    r2 = np.full(9, np.nan)
+    d = c.step(tel(t=1, ranges=r2))
+    assert d.verdict == "fly" and d.nearest_obstacle_m == 20.0
+
+
+@pytest.mark.parametrize(
+    ("kw", "outcome", "safe", "text"),
+    [
+        ({"crashed": True}, "crash", "none", "crash"),
+        ({"connected": False}, "aborted", "none", "link lost"),
+        ({"position_age_s": 30.0}, "aborted", "none", "link lost"),
+        ({"flight_mode": "HOLD"}, "aborted", "none", "flight mode changed to HOLD"),
+        ({"armed": False}, "crash", "none", "no longer flying"),
+    ],
+)
+def test_faults(kw, outcome, safe, text):
+    c = core()
+    c.start(0.0)
+    d = c.step(tel(**kw))
+    assert d.verdict == "fault" and d.outcome == outcome and d.safe_action == safe
+    assert text in d.message
+
+
+def test_stale_telemetry_holds_then_recovers():
+    c = core(limits=CoreLimits(stale_s=1.0, link_lost_s=5.0))
+    c.start(0.0)
+    d = c.step(tel(yaw=1.0, ranges_age_s=2.0))
+    assert d.verdict == "hold" and d.velocity_north_m_s == 0 and d.velocity_east_m_s == 0
+    assert d.yaw_cmd_rad == pytest.approx(1.0)
+    assert c.step(tel(t=1)).verdict == "fly"
+
+
+def test_time_limit_is_stray_with_configured_action():
+    m = mission(time_limit_s=50.0, on_fault={"stray": "land"})
+    c = core(m=m)
+    c.start(10.0)
+    assert c.step(tel(t=59.0)).verdict == "fly"
+    d = c.step(tel(t=61.0))
+    assert d.outcome == "stray" and d.safe_action == "land"
+
+
+def test_leaving_map_is_stray():
+    c = core(bounds_m=(-50.0, -50.0, 500.0, 500.0))
+    c.start(0.0)
+    assert c.step(tel(n=-40)).verdict == "fly"
+    d = c.step(tel(t=1, n=-60))
+    assert d.outcome == "stray" and "left the map" in d.message
+
+
+@pytest.mark.parametrize("bad", [RuntimeError("boom"), float("nan")])
+def test_policy_failure_is_a_defined_fault(bad):
+    c = core(Recorder(action=bad), mission(on_fault={"policy_failure": "land"}))
+    c.start(0.0)
+    d = c.step(tel())
+    assert d.verdict == "fault" and d.outcome == "aborted" and d.safe_action == "land"
+    assert "policy failure" in d.message
+
+
+def test_geodesy_roundtrip_and_route():
+    lat, lon = local_to_geodetic(700.0, -300.0, 47.3769, 8.5417)
+    n, e = geodetic_to_local(lat, lon, 47.3769, 8.5417)
+    assert n == pytest.approx(700.0, abs=1e-3) and e == pytest.approx(-300.0, abs=1e-3)
+    m = mission_from_dict(
+        {
+            "name": "g",
+            "departure": {"lat_deg": lat, "lon_deg": lon},
+            "destinations": [{"north_m": 10.0, "east_m": 20.0}],
+        },
+        "x",
+    )
+    r = resolve_route(m, 47.3769, 8.5417)
+    assert r.goals_m[0] == pytest.approx((710.0, -280.0), abs=1e-3)
+    assert r.length_m == pytest.approx(math.hypot(10, 20), abs=1e-3)
+
+
+def test_reactive_policy_seeks_goal_and_avoids_wall():
+    p = ReactivePolicy(max_turn_rad=CFG.max_turn_rad)
+    goal_left = build_observation(
+        np.array([0.0]),
+        FREE[None],
+        np.zeros(1),
+        np.zeros(1),
+        np.array([0.0]),
+        np.array([-100.0]),
+        CFG,
+    )[0]
+    assert p.act(goal_left) == pytest.approx(-1.0)  # goal 90 deg left: full left turn
+    ahead = build_observation(
+        np.array([0.0]),
+        FREE[None],
+        np.zeros(1),
+        np.zeros(1),
+        np.array([100.0]),
+        np.array([0.0]),
+        CFG,
+    )[0]
+    assert p.act(ahead) == pytest.approx(0.0, abs=1e-6)
+    wall = FREE.copy()
+    wall[3:6] = 8.0  # wall straight ahead, goal straight ahead
+    obs = build_observation(
+        np.array([0.0]),
+        wall[None],
+        np.zeros(1),
+        np.zeros(1),
+        np.array([100.0]),
+        np.array([0.0]),
+        CFG,
+    )[0]
+    assert abs(p.act(obs)) > 0.5
