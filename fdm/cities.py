@@ -73,7 +73,8 @@ def _signed_area_en(ring: np.ndarray) -> float:
     """Shoelace area of a (k, 2) north/east ring in the (east, north) plane (CCW > 0)."""
     e = ring[:, 1]
     n = ring[:, 0]
-    return 0.5 * float(np.dot(e, np.roll(n, -1)) - np.dot(np.roll(e, -1), n))
+    inner = float(np.dot(e[:-1], n[1:]) - np.dot(e[1:], n[:-1]))
+    return 0.5 * (inner + float(e[-1] * n[0] - e[0] * n[-1]))
 
 
 def orient_rings(rings: list[np.ndarray] | tuple[np.ndarray, ...]) -> tuple[np.ndarray, ...]:
@@ -206,10 +207,10 @@ def _rotated_rect(
     bb_e = a * s + b * c
     k = min(lot_n / bb_n, lot_e / bb_e)
     hn, he = 0.5 * a * k, 0.5 * b * k
-    local = np.array([[-hn, -he], [hn, -he], [hn, he], [-hn, he]])
     sn = math.sin(ang)
-    rot = np.array([[c, -sn], [sn, c]])
-    return local @ rot.T + np.array([n_c, e_c])
+    # corners (+-hn, +-he) rotated by ang, counter-clockwise in the (east, north) plane
+    pts = [(-hn, -he), (-hn, he), (hn, he), (hn, -he)]
+    return np.array([(n_c + c * pn - sn * pe, e_c + sn * pn + c * pe) for pn, pe in pts])
 
 
 # --------------------------------------------------------------------------------------
