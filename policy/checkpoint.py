@@ -1,0 +1,222 @@
+"""Training checkpoints, the exported actor format, and ``load_policy``.
+
+Training checkpoint (``runs/NAME/checkpoint.pt``): ``torch.save`` of
+``{"format": CHECKPOINT_FORMAT, "version": 1, "trainer": Trainer.state_dict()}`` written
+to a temporary file in the same folder and moved into place with ``os.replace``, so a
+kill never leaves a half-written checkpoint.
+
+Exported policy (``policy/shipped/NAME.npz``): a small ``numpy.savez`` file with the
+actor weights (``w/<param name>``), ``net_config`` (JSON), ``obs_offset`` / ``obs_scale``
+(the observation normalisation ``(obs - offset) / scale`` applied before the actor; the
+city env already normalises to [0, 1], so a trained policy ships identity values) and
+``meta`` (JSON: algorithm, episodes, env preset). Loading needs numpy only.
+
+``load_policy("fast-rdpg-city")`` resolves a shipped name under ``policy/shipped/``; any
+other argument is a path to an exported ``.npz`` or a training checkpoint ``.pt``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from fdm.errors import UsageError
+from policy.numpy_actor import NetConfig, NumpyActor
+
+CHECKPOINT_FORMAT = "uav-companion/train-checkpoint"
+POLICY_FORMAT = "uav-companion/policy"
+SHIPPED_DIR = Path(__file__).resolve().parent / "shipped"
+
+
+def _atomic_write(path: Path, write: Any) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            write(fh)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def save_checkpoint(path: str | Path, trainer_state: dict[str, Any]) -> None:
+    """Atomically write a training checkpoint (temp file + ``os.replace``)."""
+    import torch
+
+    payload = {"format": CHECKPOINT_FORMAT, "version": 1, "trainer": trainer_state}
+    _atomic_write(Path(path), lambda fh: torch.save(payload, fh))
+
+
+def load_checkpoint(path: str | Path) -> dict[str, Any]:
+    """Read a training checkpoint; a missing, corrupt or foreign file is a UsageError."""
+    import torch
+
+    p = Path(path)
+    if not p.is_file():
+        raise UsageError(f"checkpoint {p} does not exist")
+    try:
+        payload = torch.load(p, map_location="cpu", weights_only=False)
+    except Exception as exc:  # noqa: BLE001 - any unpickling failure means "corrupt"
+        raise UsageError(
+            f"checkpoint {p} is corrupt or not a checkpoint ({type(exc).__name__})"
+        ) from None
+    if not isinstance(payload, dict) or payload.get("format") != CHECKPOINT_FORMAT:
+        raise UsageError(f"{p} is not a uav-companion training checkpoint")
+    if payload.get("version") != 1:
+        raise UsageError(f"checkpoint {p} has version {payload.get('version')}, expected 1")
+    return dict(payload["trainer"])
+
+
+def check_compatible(saved: dict[str, Any], current: dict[str, Any], path: str | Path) -> None:
+    """UsageError naming the first field where a checkpoint's config differs from this run's.
+
+    ``episodes`` (the stopping point) may differ: a resumed run may train longer.
+    """
+
+    def flat(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+        out: dict[str, Any] = {}
+        for k, v in d.items():
+            if isinstance(v, dict):
+                out.update(flat(v, f"{prefix}{k}."))
+            else:
+                out[f"{prefix}{k}"] = v
+        return out
+
+    a, b = flat(saved), flat(current)
+    for key in sorted(set(a) | set(b)):
+        if key in ("episodes",):
+            continue
+        if a.get(key) != b.get(key):
+            raise UsageError(
+                f"checkpoint {path} does not match this run: {key} is {a.get(key)!r} there, "
+                f"{b.get(key)!r} here"
+            )
+
+
+# -- exported policies --------------------------------------------------------------------
+
+
+def export_policy(
+    path: str | Path,
+    actor_state: dict[str, Any],
+    net: NetConfig,
+    meta: dict[str, Any] | None = None,
+    obs_offset: np.ndarray | None = None,
+    obs_scale: np.ndarray | None = None,
+) -> None:
+    """Write the small shipped-policy file (atomically)."""
+    arrays = {f"w/{k}": v.detach().cpu().numpy().astype(np.float32) for k, v in actor_state.items()}
+    arrays["net_config"] = np.array(json.dumps(net.to_dict()))
+    arrays["meta"] = np.array(json.dumps({"format": POLICY_FORMAT, **(meta or {})}))
+    arrays["obs_offset"] = np.zeros(net.obs_dim, np.float32) if obs_offset is None else obs_offset
+    arrays["obs_scale"] = np.ones(net.obs_dim, np.float32) if obs_scale is None else obs_scale
+    _atomic_write(Path(path), lambda fh: np.savez(fh, **arrays))
+
+
+class PolicyRunner:
+    """A trained actor flying one vehicle: :meth:`reset` per mission, :meth:`act` per step.
+
+    ``act(obs)`` takes the 12-value observation of ``fdm.env.build_observation`` and
+    returns the steering action rho in [-1, 1] (a float), carrying the LSTM state and the
+    previous action between calls. Plain numpy, ~0.1 ms per call.
+    """
+
+    def __init__(
+        self,
+        net: NetConfig,
+        weights: dict[str, np.ndarray],
+        obs_offset: np.ndarray,
+        obs_scale: np.ndarray,
+        meta: dict[str, Any] | None = None,
+    ) -> None:
+        """Build from exported arrays (see :func:`load_policy`)."""
+        self.net = net
+        self.meta = dict(meta or {})
+        self._actor = NumpyActor(net, weights)
+        self.obs_offset = np.asarray(obs_offset, np.float64).reshape(net.obs_dim)
+        self.obs_scale = np.asarray(obs_scale, np.float64).reshape(net.obs_dim)
+        if np.any(self.obs_scale == 0):
+            raise UsageError("policy obs_scale contains zeros")
+        self.reset()
+
+    @property
+    def obs_dim(self) -> int:
+        """Observation size the policy expects."""
+        return self.net.obs_dim
+
+    def reset(self) -> None:
+        """Forget the history: zero LSTM state and a_{-1} = 0 (start of a mission)."""
+        self._h = np.zeros(self.net.rnn)
+        self._c = np.zeros(self.net.rnn)
+        self._prev = np.zeros(self.net.act_dim)
+
+    def act(self, obs: np.ndarray) -> float:
+        """Steering action for observation ``obs`` (obs_dim,); updates the carried state."""
+        x = np.asarray(obs, np.float64).reshape(-1)
+        if x.shape[0] != self.net.obs_dim:
+            raise UsageError(
+                f"observation has {x.shape[0]} values, the policy expects {self.net.obs_dim}"
+            )
+        x = (x - self.obs_offset) / self.obs_scale
+        a, self._h, self._c = self._actor.step(x, self._prev, self._h, self._c)
+        self._prev = a
+        return float(a[0])
+
+
+def shipped_names() -> list[str]:
+    """Names of the policies shipped under ``policy/shipped/``."""
+    return sorted(p.stem for p in SHIPPED_DIR.glob("*.npz"))
+
+
+def resolve_policy_path(name_or_path: str | Path) -> Path:
+    """A shipped name -> its file; otherwise the path itself (must exist)."""
+    s = str(name_or_path)
+    shipped = SHIPPED_DIR / f"{s}.npz"
+    if "/" not in s and shipped.is_file():
+        return shipped
+    p = Path(s)
+    if p.is_file():
+        return p
+    if p.is_dir() and (p / "checkpoint.pt").is_file():
+        return p / "checkpoint.pt"
+    raise UsageError(
+        f"policy {s!r} is neither a shipped policy ({', '.join(shipped_names()) or 'none'}) "
+        "nor an existing .npz/.pt file or run folder"
+    )
+
+
+def load_policy(name_or_path: str | Path) -> PolicyRunner:
+    """A :class:`PolicyRunner` from a shipped name, an exported ``.npz`` or a ``.pt`` checkpoint."""
+    path = resolve_policy_path(name_or_path)
+    if path.suffix == ".pt":
+        trainer = load_checkpoint(path)
+        from policy.trainer import TrainConfig
+
+        cfg = TrainConfig.from_dict(trainer["config"])
+        weights = {k: v.numpy() for k, v in trainer["learner"]["actor"].items()}
+        n = cfg.algo.net.obs_dim
+        return PolicyRunner(cfg.algo.net, weights, np.zeros(n), np.ones(n), {"algo": cfg.algo.algo})
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            meta = json.loads(str(data["meta"]))
+            net = NetConfig.from_dict(json.loads(str(data["net_config"])))
+            weights = {k[2:]: data[k] for k in data.files if k.startswith("w/")}
+            offset, scale = data["obs_offset"], data["obs_scale"]
+    except UsageError:
+        raise
+    except Exception as exc:  # noqa: BLE001 - zip/json/key errors all mean "not a policy"
+        raise UsageError(
+            f"policy file {path} is corrupt or not a policy ({type(exc).__name__})"
+        ) from None
+    if meta.get("format") != POLICY_FORMAT:
+        raise UsageError(f"{path} is not a uav-companion policy file")
+    return PolicyRunner(net, weights, offset, scale, meta)

@@ -1,0 +1,151 @@
+"""Actor and critic networks (paper Fig. 4) in torch, for the learner.
+
+Both networks have the same shape: ``FC(fc1) -> ReLU -> FC(fc2) -> ReLU -> LSTM(rnn) -> out``.
+
+* Actor ``mu_theta(h_t)``: the input at step ``t`` is ``[o_t, a_{t-1}]`` with ``a_{-1} = 0``
+  (Fig. 4), output ``tanh`` in ``[-1, 1]``.
+* Critic ``Q_omega(h_t, a_t)``: the input at step ``t`` is ``[o_t, a_t]``; the LSTM output
+  after step ``t`` is ``Q(h_t, a_t)`` because ``h_t = (o_0, a_0, ..., o_t)``.
+* Feed-forward variant (DDPG): the LSTM is replaced by ``FC(rnn) -> ReLU`` and the actor
+  sees ``o_t`` only.
+
+The LSTM is unrolled by hand (input projection for all steps in one matmul, then one
+``h @ W_hh`` per step) so that the learner gets the cell state after *every* step: the
+targets ``Q'(h_{t+1}, mu'(h_{t+1}))`` and the actor objective ``Q(h_t, mu(h_t))`` are then
+one extra batched cell step from those states (see :mod:`policy.algos`).
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from policy.numpy_actor import NetConfig
+
+__all__ = ["Actor", "Body", "Critic", "NetConfig", "State"]
+
+#: (h, c) of an LSTM, each (..., rnn); ``None`` for the feed-forward variant.
+State = tuple[torch.Tensor, torch.Tensor] | None
+
+
+class Body(nn.Module):
+    """``FC -> ReLU -> FC -> ReLU -> (LSTM | FC -> ReLU)`` shared by actor and critic."""
+
+    def __init__(self, in_dim: int, cfg: NetConfig) -> None:
+        """Build the layers for inputs of size ``in_dim``."""
+        super().__init__()
+        self.recurrent = cfg.recurrent
+        self.fc1 = nn.Linear(in_dim, cfg.fc1)
+        self.fc2 = nn.Linear(cfg.fc1, cfg.fc2)
+        if cfg.recurrent:
+            self.cell = nn.LSTMCell(cfg.fc2, cfg.rnn)
+        else:
+            self.fc3 = nn.Linear(cfg.fc2, cfg.rnn)
+        self.rnn = cfg.rnn
+
+    def features(self, x: torch.Tensor) -> torch.Tensor:
+        """The two FC layers, applied to the last axis of ``x`` (any leading shape)."""
+        return torch.relu(self.fc2(torch.relu(self.fc1(x))))
+
+    def unroll(self, feat: torch.Tensor) -> tuple[torch.Tensor, State]:
+        """Run over a sequence ``feat`` (B, T, fc2) from a zero state.
+
+        Returns ``(h, (h, c))`` with ``h``, ``c`` of shape (B, T, rnn): the output and cell
+        state *after* each step. Feed-forward: ``(relu(fc3(feat)), None)``.
+        """
+        if not self.recurrent:
+            return torch.relu(self.fc3(feat)), None
+        cell = self.cell
+        batch, steps, _ = feat.shape
+        gates_x = torch.nn.functional.linear(feat, cell.weight_ih, cell.bias_ih + cell.bias_hh)
+        h = feat.new_zeros(batch, self.rnn)
+        c = feat.new_zeros(batch, self.rnn)
+        hs, cs = [], []
+        w_hh_t = cell.weight_hh.t()
+        for t in range(steps):
+            gates = gates_x[:, t] + h @ w_hh_t
+            i, f, g, o = gates.chunk(4, dim=-1)
+            c = torch.sigmoid(f) * c + torch.sigmoid(i) * torch.tanh(g)
+            h = torch.sigmoid(o) * torch.tanh(c)
+            hs.append(h)
+            cs.append(c)
+        h_all = torch.stack(hs, dim=1)
+        return h_all, (h_all, torch.stack(cs, dim=1))
+
+    def step(self, feat: torch.Tensor, state: State) -> tuple[torch.Tensor, State]:
+        """One step from ``state`` (any leading shape, matching ``feat``'s leading shape).
+
+        ``state=None`` for a recurrent body means the zero state.
+        """
+        if not self.recurrent:
+            return torch.relu(self.fc3(feat)), None
+        lead = feat.shape[:-1]
+        flat = feat.reshape(-1, feat.shape[-1])
+        if state is None:
+            hc = None
+        else:
+            hc = (state[0].reshape(-1, self.rnn), state[1].reshape(-1, self.rnn))
+        h, c = self.cell(flat, hc)
+        h = h.reshape(*lead, self.rnn)
+        c = c.reshape(*lead, self.rnn)
+        return h, (h, c)
+
+
+def _small_init(layer: nn.Linear, bound: float = 3e-3) -> None:
+    nn.init.uniform_(layer.weight, -bound, bound)
+    nn.init.uniform_(layer.bias, -bound, bound)
+
+
+class Actor(nn.Module):
+    """Deterministic policy ``mu_theta``; per-step input ``[o_t, a_{t-1}]`` (or ``o_t``)."""
+
+    def __init__(self, cfg: NetConfig) -> None:
+        """Build an actor of the given sizes."""
+        super().__init__()
+        self.cfg = cfg
+        in_dim = cfg.obs_dim + (cfg.act_dim if cfg.recurrent else 0)
+        self.body = Body(in_dim, cfg)
+        self.out = nn.Linear(cfg.rnn, cfg.act_dim)
+        _small_init(self.out)
+
+    def inputs(self, obs: torch.Tensor, prev_act: torch.Tensor) -> torch.Tensor:
+        """The per-step input vector from an observation and the previous action."""
+        return torch.cat([obs, prev_act], dim=-1) if self.cfg.recurrent else obs
+
+    def head(self, h: torch.Tensor) -> torch.Tensor:
+        """Output layer: action in [-1, 1]."""
+        return torch.tanh(self.out(h))
+
+    def unroll(self, obs: torch.Tensor, prev_act: torch.Tensor) -> tuple[torch.Tensor, State]:
+        """Actions ``mu(h_t)`` (B, T, act_dim) for every step of a window, and the states."""
+        h, state = self.body.unroll(self.body.features(self.inputs(obs, prev_act)))
+        return self.head(h), state
+
+    def step(
+        self, obs: torch.Tensor, prev_act: torch.Tensor, state: State
+    ) -> tuple[torch.Tensor, State]:
+        """One acting step from ``state`` (None = start of an episode)."""
+        h, state = self.body.step(self.body.features(self.inputs(obs, prev_act)), state)
+        return self.head(h), state
+
+
+class Critic(nn.Module):
+    """Action value ``Q_omega(h_t, a_t)``; input per step ``[o_t, a_t]``."""
+
+    def __init__(self, cfg: NetConfig) -> None:
+        """Build a critic of the given sizes."""
+        super().__init__()
+        self.cfg = cfg
+        self.body = Body(cfg.obs_dim + cfg.act_dim, cfg)
+        self.out = nn.Linear(cfg.rnn, 1)
+        _small_init(self.out)
+
+    def unroll(self, obs: torch.Tensor, act: torch.Tensor) -> tuple[torch.Tensor, State]:
+        """``Q(h_t, a_t)`` (B, T) for every step of a window, and the states after each step."""
+        h, state = self.body.unroll(self.body.features(torch.cat([obs, act], dim=-1)))
+        return self.out(h).squeeze(-1), state
+
+    def step(self, obs: torch.Tensor, act: torch.Tensor, state: State) -> torch.Tensor:
+        """``Q`` after one more step from ``state`` (batched over any leading shape)."""
+        h, _ = self.body.step(self.body.features(torch.cat([obs, act], dim=-1)), state)
+        return self.out(h).squeeze(-1)

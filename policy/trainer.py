@@ -1,0 +1,296 @@
+"""The training loop: batched env -> replay -> learner, with evaluation and checkpoints.
+
+``Trainer`` is the adapter between a batched env (``fdm.env.CityNavVecEnv`` or the toy
+:class:`policy.toy.CueCorridorVecEnv`) and :class:`policy.algos.RecurrentDPG`. One
+iteration steps all N lanes once with ``mu(h_t) + U(-noise, noise)``, stores the N
+transitions, then updates as the config says ("step": ``updates_per_step`` updates;
+"episode": ``updates_per_step`` per finished episode).
+
+Randomness: one ``numpy.random.Generator`` (exploration noise and replay sampling) and
+the env seed, both from ``TrainConfig.seed``; network initialisation from the same seed.
+Identical seeds give identical runs on one machine (torch with a fixed thread count).
+
+Resume: :meth:`state_dict` holds the learner, the replay memory, the generator state and
+the counters. The episodes in flight at a kill cannot be restored (the env state is not
+saved); a resumed run starts new episodes with env seed ``seed + 7919 * restarts`` and
+the truncated tails stay in the replay as ordinary history (windows never reach past
+them, RDPG ignores incomplete episodes).
+"""
+
+from __future__ import annotations
+
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+
+from fdm.errors import UsageError
+from policy.algos import AlgoConfig, RecurrentDPG, reset_lanes
+from policy.evaluation import TRAIN_SEED_LIMIT, EpisodeRecord, VecEnv, run_missions, summarize
+from policy.networks import State
+from policy.replay import EpisodeReplay
+
+#: ``make_env(num_envs) -> VecEnv``; the trainer seeds it through ``reset(seed=...)``.
+EnvFactory = Callable[[int], VecEnv]
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """A training run.
+
+    Attributes:
+        algo: learner hyper-parameters.
+        num_envs: lanes of the batched env (= replay lanes).
+        episodes: stop after this many finished training episodes.
+        seed: run seed (< 2**31; evaluation seeds are >= 2**31).
+        eval_every_episodes: Fig. 7 evaluation period (0 = never).
+        eval_missions: missions per Fig. 7 evaluation (paper: 200).
+        eval_num_envs: lanes of the evaluation env.
+        checkpoint_every_episodes: checkpoint period (0 = only at the end).
+        success_window: episodes in the running success rate.
+
+    """
+
+    algo: AlgoConfig = field(default_factory=AlgoConfig)
+    num_envs: int = 16
+    episodes: int = 1000
+    seed: int = 0
+    eval_every_episodes: int = 250
+    eval_missions: int = 200
+    eval_num_envs: int = 50
+    checkpoint_every_episodes: int = 100
+    success_window: int = 100
+
+    def __post_init__(self) -> None:
+        """Reject values no run could use."""
+        if not 0 <= self.seed < TRAIN_SEED_LIMIT:
+            raise UsageError(f"--seed must be in [0, 2**31), not {self.seed}")
+        if self.num_envs < 1 or self.episodes < 1:
+            raise UsageError("num_envs and episodes must be >= 1")
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain nested dict."""
+        return asdict(self)
+
+    @staticmethod
+    def from_dict(data: dict[str, Any]) -> TrainConfig:
+        """Inverse of :meth:`to_dict`."""
+        data = dict(data)
+        algo = AlgoConfig.from_dict(data.pop("algo", {}))
+        try:
+            return TrainConfig(algo=algo, **data)
+        except TypeError as exc:
+            raise UsageError(f"training config is not valid: {exc}") from None
+
+
+class TrainLogger(Protocol):
+    """Receives what the trainer reports (the CLI writes CSV, TensorBoard and tqdm)."""
+
+    def episode(self, trainer: Trainer, outcome: str, ret: float, length: int) -> None: ...  # noqa: D102
+
+    def evaluation(self, trainer: Trainer, summary: dict[str, Any]) -> None: ...  # noqa: D102
+
+    def step(self, trainer: Trainer, losses: dict[str, float] | None) -> None: ...  # noqa: D102
+
+
+class Trainer:
+    """Collects experience with the current actor and updates the learner.
+
+    Args:
+        cfg: the run.
+        make_env: builds the training env with N lanes.
+        make_eval_env: builds an evaluation env (None: no Fig. 7 evaluation).
+        obs_dim: observation size of the env.
+        clock: seconds for the speed figures only (never affects learning).
+
+    """
+
+    def __init__(
+        self,
+        cfg: TrainConfig,
+        make_env: EnvFactory,
+        obs_dim: int,
+        make_eval_env: EnvFactory | None = None,
+        clock: Callable[[], float] = time.perf_counter,
+    ) -> None:
+        """Build learner and replay; no env is created until :meth:`run`."""
+        self.cfg = cfg
+        self.make_env = make_env
+        self.make_eval_env = make_eval_env
+        self.clock = clock
+        a = cfg.algo
+        if a.net.obs_dim != obs_dim:
+            raise UsageError(f"network obs_dim {a.net.obs_dim} != env observation size {obs_dim}")
+        self.learner = RecurrentDPG(a, seed=cfg.seed)
+        self.replay = EpisodeReplay(
+            cfg.num_envs, max(2, a.replay_size // cfg.num_envs), obs_dim, a.net.act_dim
+        )
+        self.rng = np.random.default_rng(cfg.seed)
+        self.env_steps = 0
+        self.episodes = 0
+        self.restarts = 0
+        self.recent: deque[str] = deque(maxlen=cfg.success_window)
+        self.recent_returns: deque[float] = deque(maxlen=cfg.success_window)
+        self.eval_history: list[dict[str, Any]] = []
+        self.last_eval_episode = 0
+        self.last_ckpt_episode = 0
+        self.speed = {"env_steps_s": 0.0, "updates_s": 0.0}
+
+    # -- evaluation -----------------------------------------------------------------------
+
+    def evaluate(self, env: VecEnv, missions: int, seed: int) -> list[EpisodeRecord]:
+        """Deterministic (noise-free) episodes of the current actor."""
+        learner = self.learner
+        state: dict[str, Any] = {"s": None, "prev": np.zeros((env.num_envs, 1), np.float32)}
+
+        def policy(obs: np.ndarray, first: np.ndarray) -> np.ndarray:
+            state["s"] = reset_lanes(state["s"], state["prev"], first)
+            act, state["s"] = learner.act(obs, state["prev"], state["s"])
+            state["prev"] = act.astype(np.float32)
+            return act
+
+        return run_missions(env, policy, missions, seed, learner.cfg.gamma)
+
+    # -- training -------------------------------------------------------------------------
+
+    def run(
+        self,
+        logger: TrainLogger | None = None,
+        checkpoint: Callable[[Trainer], None] | None = None,
+        eval_seed: int = 2**31 + 10**6,
+    ) -> None:
+        """Train until ``cfg.episodes`` finished episodes (continues a restored run)."""
+        cfg, a = self.cfg, self.cfg.algo
+        env = self.make_env(cfg.num_envs)
+        eval_env = None
+        try:
+            obs, _ = env.reset(seed=(cfg.seed + 7919 * self.restarts) % TRAIN_SEED_LIMIT)
+            self.restarts += 1
+            n = cfg.num_envs
+            prev_act = np.zeros((n, a.net.act_dim), np.float32)
+            t_in_ep = np.zeros(n, np.int32)
+            state: State = None
+            t0, steps0, upd0 = self.clock(), self.env_steps, self.learner.num_updates
+            while self.episodes < cfg.episodes:
+                mu, state = self.learner.act(obs, prev_act, state)
+                noise = self.rng.uniform(-a.noise, a.noise, size=mu.shape)
+                act = np.clip(mu + noise, -1.0, 1.0).astype(np.float32)
+                next_obs, rew, term, trunc, info = env.step(act)
+                done = np.asarray(term) | np.asarray(trunc)
+                stored_next = next_obs
+                if done.any():
+                    stored_next = np.where(done[:, None], info["final_obs"], next_obs)
+                self.replay.add(obs, act, prev_act, rew, stored_next, term, done, t_in_ep)
+                self.env_steps += n
+                prev_act = act
+                t_in_ep = np.where(done, 0, t_in_ep + 1).astype(np.int32)
+                state = reset_lanes(state, prev_act, done)
+                obs = next_obs
+                n_done = int(done.sum())
+                for i in np.nonzero(done)[0]:
+                    self.episodes += 1
+                    self.recent.append(str(info["outcome"][i]))
+                    self.recent_returns.append(float(info["episode_return"][i]))
+                    if logger is not None:
+                        logger.episode(
+                            self,
+                            str(info["outcome"][i]),
+                            float(info["episode_return"][i]),
+                            int(info["episode_length"][i]),
+                        )
+                losses = self._updates(n_done)
+                now = self.clock()
+                if now - t0 > 2.0:
+                    self.speed = {
+                        "env_steps_s": (self.env_steps - steps0) / (now - t0),
+                        "updates_s": (self.learner.num_updates - upd0) / (now - t0),
+                    }
+                    t0, steps0, upd0 = now, self.env_steps, self.learner.num_updates
+                if logger is not None:
+                    logger.step(self, losses)
+                if (
+                    self.make_eval_env is not None
+                    and cfg.eval_every_episodes > 0
+                    and self.episodes - self.last_eval_episode >= cfg.eval_every_episodes
+                ):
+                    self.last_eval_episode = self.episodes
+                    if eval_env is None:
+                        eval_env = self.make_eval_env(cfg.eval_num_envs)
+                    summary = summarize(self.evaluate(eval_env, cfg.eval_missions, eval_seed))
+                    summary["episode"] = self.episodes
+                    summary["env_steps"] = self.env_steps
+                    self.eval_history.append(summary)
+                    if logger is not None:
+                        logger.evaluation(self, summary)
+                if (
+                    checkpoint is not None
+                    and cfg.checkpoint_every_episodes > 0
+                    and self.episodes - self.last_ckpt_episode >= cfg.checkpoint_every_episodes
+                ):
+                    self.last_ckpt_episode = self.episodes
+                    checkpoint(self)
+        finally:
+            env.close()
+            if eval_env is not None:
+                eval_env.close()
+        if checkpoint is not None:
+            checkpoint(self)
+
+    def _updates(self, n_done: int) -> dict[str, float] | None:
+        a = self.cfg.algo
+        if len(self.replay) < a.learning_starts:
+            return None
+        if a.update_when == "step":
+            count = a.updates_per_step
+        else:
+            count = a.updates_per_step * n_done
+            if count and self.replay.complete_episodes()[0].size == 0:
+                return None
+        losses = None
+        for _ in range(count):
+            losses = self.learner.update(self.learner.sample(self.replay, self.rng))
+        return losses
+
+    @property
+    def success_rate(self) -> float:
+        """Success rate over the last ``success_window`` training episodes."""
+        return sum(o == "success" for o in self.recent) / max(1, len(self.recent))
+
+    # -- checkpointing --------------------------------------------------------------------
+
+    def state_dict(self) -> dict[str, Any]:
+        """Everything a resumed run needs (the env's in-flight episodes excepted)."""
+        return {
+            "config": self.cfg.to_dict(),
+            "learner": self.learner.state_dict(),
+            "replay": self.replay.state_dict(),
+            "rng": self.rng.bit_generator.state,
+            "counters": {
+                "env_steps": self.env_steps,
+                "episodes": self.episodes,
+                "restarts": self.restarts,
+                "last_eval_episode": self.last_eval_episode,
+                "last_ckpt_episode": self.last_ckpt_episode,
+            },
+            "recent": list(self.recent),
+            "recent_returns": list(self.recent_returns),
+            "eval_history": self.eval_history,
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Restore from :meth:`state_dict`."""
+        self.learner.load_state_dict(state["learner"])
+        self.replay.load_state_dict(state["replay"])
+        self.rng.bit_generator.state = state["rng"]
+        c = state["counters"]
+        self.env_steps = int(c["env_steps"])
+        self.episodes = int(c["episodes"])
+        self.restarts = int(c["restarts"])
+        self.last_eval_episode = int(c["last_eval_episode"])
+        self.last_ckpt_episode = int(c["last_ckpt_episode"])
+        self.recent.extend(state["recent"])
+        self.recent_returns.extend(state["recent_returns"])
+        self.eval_history = list(state["eval_history"])

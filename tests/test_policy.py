@@ -1,0 +1,309 @@
+"""Tests of the learner, replay, checkpoints and the shipped-policy runner (toy POMDP)."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from fdm.errors import UsageError
+from policy import load_policy
+from policy.algos import AlgoConfig, RecurrentDPG, preset
+from policy.checkpoint import (
+    check_compatible,
+    export_policy,
+    load_checkpoint,
+    save_checkpoint,
+)
+from policy.evaluation import summarize, wilson_interval
+from policy.networks import Actor
+from policy.numpy_actor import NetConfig, NumpyActor
+from policy.replay import EpisodeReplay
+from policy.toy import CueCorridorVecEnv
+from policy.trainer import TrainConfig, Trainer
+
+torch.set_num_threads(1)
+
+
+def toy_config(algo: str, episodes: int, seed: int = 1) -> TrainConfig:
+    a = preset(algo, obs_dim=2)
+    a = replace(
+        a,
+        net=replace(a.net, fc1=32, fc2=32, rnn=32),
+        window_steps=8,
+        burn_in_steps=0,
+        batch_size=32,
+        tau=0.01,
+        lr_actor=1e-3,
+        critic_weight_decay=0.0,
+        learning_starts=200,
+        replay_size=20_000,
+        noise=0.3,
+    )
+    return TrainConfig(algo=a, num_envs=8, episodes=episodes, seed=seed, eval_every_episodes=0)
+
+
+def toy_trainer(cfg: TrainConfig) -> Trainer:
+    return Trainer(cfg, lambda n: CueCorridorVecEnv(n), obs_dim=2)
+
+
+def toy_success(trainer: Trainer) -> float:
+    recs = trainer.evaluate(CueCorridorVecEnv(10), 200, 2**31)
+    return summarize(recs)["success"]["rate"]
+
+
+# -- replay ---------------------------------------------------------------------------------
+
+
+def fill_replay(replay: EpisodeReplay, steps: int, rng: np.random.Generator) -> None:
+    """Random episode lengths per lane; obs[0] = episode id, obs[1] = step in episode."""
+    n = replay.num_lanes
+    ep_id = np.arange(n, dtype=np.float64)
+    next_id = n
+    t = np.zeros(n, np.int32)
+    length = rng.integers(1, 12, size=n)
+    for _ in range(steps):
+        obs = np.stack([ep_id, t], axis=1).astype(np.float32)
+        done = t + 1 >= length
+        replay.add(
+            obs,
+            np.zeros((n, 1)),
+            np.zeros((n, 1)),
+            np.zeros(n),
+            obs,
+            done,
+            done,
+            t,
+        )
+        for i in np.nonzero(done)[0]:
+            ep_id[i] = next_id
+            next_id += 1
+            length[i] = rng.integers(1, 12)
+        t = np.where(done, 0, t + 1).astype(np.int32)
+
+
+@pytest.mark.parametrize("steps", [50, 333])  # 333 > capacity: the ring has wrapped
+def test_windows_never_cross_episode_boundaries(steps: int) -> None:
+    rng = np.random.default_rng(0)
+    replay = EpisodeReplay(num_lanes=3, capacity_per_lane=100, obs_dim=2, act_dim=1)
+    fill_replay(replay, steps, rng)
+    crossed_start = 0
+    for _ in range(20):
+        b = replay.sample_windows(64, window=6, burn_in=3, rng=rng)
+        obs = b.obs.numpy()
+        mask = b.loss_mask.numpy()
+        for w in range(obs.shape[0]):
+            valid = mask[w] > 0
+            last = int(np.nonzero(valid)[0].max())
+            ids = obs[w, : last + 1, 0]
+            ts = obs[w, : last + 1, 1]
+            assert np.all(ids == ids[0]), "a window mixes two episodes"
+            assert np.all(np.diff(ts) == 1), "a window skips or repeats steps"
+            if ts[0] == 0:
+                crossed_start += 1
+                assert valid[0], "a window starting an episode gets a loss from step 0"
+            else:
+                # burn-in; a window cut short by overwritten data keeps its last step
+                assert not valid[: min(3, last)].any(), "mid-episode windows burn in"
+    assert crossed_start > 0
+
+
+def test_episode_sampling_returns_whole_episodes() -> None:
+    rng = np.random.default_rng(1)
+    replay = EpisodeReplay(num_lanes=2, capacity_per_lane=80, obs_dim=2, act_dim=1)
+    fill_replay(replay, 200, rng)
+    b = replay.sample_episodes(16, rng)
+    obs, mask = b.obs.numpy(), b.loss_mask.numpy()
+    for w in range(16):
+        n = int(mask[w].sum())
+        assert obs[w, 0, 1] == 0
+        assert np.all(obs[w, :n, 0] == obs[w, 0, 0])
+        assert np.all(obs[w, :n, 1] == np.arange(n))
+        assert b.terminated.numpy()[w, n - 1] == 1
+
+
+def test_replay_state_round_trip() -> None:
+    rng = np.random.default_rng(2)
+    a = EpisodeReplay(2, 50, 2, 1)
+    fill_replay(a, 120, rng)
+    b = EpisodeReplay(2, 50, 2, 1)
+    b.load_state_dict(a.state_dict())
+    ba = a.sample_windows(8, 4, 2, np.random.default_rng(5))
+    bb = b.sample_windows(8, 4, 2, np.random.default_rng(5))
+    for x, y in zip(ba, bb, strict=True):
+        assert torch.equal(x, y)
+    with pytest.raises(UsageError, match="lanes"):
+        EpisodeReplay(3, 50, 2, 1).load_state_dict(a.state_dict())
+
+
+# -- networks -------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("recurrent", [True, False])
+def test_numpy_actor_matches_torch_unroll_and_step(recurrent: bool) -> None:
+    cfg = NetConfig(obs_dim=5, fc1=16, fc2=12, rnn=8, recurrent=recurrent)
+    torch.manual_seed(0)
+    actor = Actor(cfg)
+    for p in actor.parameters():  # make the output non-trivial
+        p.data.normal_(0, 0.5)
+    obs = torch.rand(1, 7, 5)
+    prev = torch.cat([torch.zeros(1, 1, 1), torch.rand(1, 6, 1) * 2 - 1], dim=1)
+    with torch.no_grad():
+        seq, _ = actor.unroll(obs, prev)
+    np_actor = NumpyActor(cfg, {k: v.numpy() for k, v in actor.state_dict().items()})
+    h = c = np.zeros(8)
+    state = None
+    for t in range(7):
+        a, h, c = np_actor.step(obs[0, t].numpy(), prev[0, t].numpy(), h, c)
+        with torch.no_grad():
+            a_t, state = actor.step(obs[:, t], prev[:, t], state)
+        assert np.allclose(a, seq[0, t].numpy(), atol=1e-5)
+        assert np.allclose(a, a_t[0].numpy(), atol=1e-5)
+
+
+def test_table_i_typo_is_corrected_targets_track_their_own_nets() -> None:
+    cfg = replace(
+        AlgoConfig(net=NetConfig(obs_dim=2, fc1=8, fc2=8, rnn=8)), tau=0.5, learning_starts=0
+    )
+    learner = RecurrentDPG(cfg, seed=0)
+    rng = np.random.default_rng(0)
+    replay = EpisodeReplay(2, 40, 2, 1)
+    fill_replay(replay, 30, rng)
+    before = [p.clone() for p in learner.actor_target.parameters()]
+    learner.update(learner.sample(replay, rng))
+    for b, t, o in zip(
+        before, learner.actor_target.parameters(), learner.actor.parameters(), strict=True
+    ):
+        assert torch.allclose(t, 0.5 * b + 0.5 * o, atol=1e-6)
+
+
+# -- learning -------------------------------------------------------------------------------
+
+
+def test_fast_rdpg_solves_the_memory_toy_and_ddpg_cannot() -> None:
+    fast = toy_trainer(toy_config("fast-rdpg", 600))
+    fast.run()
+    ddpg = toy_trainer(toy_config("ddpg", 600))
+    ddpg.run()
+    s_fast, s_ddpg = toy_success(fast), toy_success(ddpg)
+    assert s_fast >= 0.9, s_fast
+    assert s_ddpg <= 0.6, s_ddpg
+
+
+def test_rdpg_learns_the_toy() -> None:
+    tr = toy_trainer(toy_config("rdpg", 600))
+    tr.run()
+    assert toy_success(tr) >= 0.8
+
+
+def test_same_seed_same_run_other_seed_differs() -> None:
+    runs = []
+    for seed in (3, 3, 4):
+        tr = toy_trainer(toy_config("fast-rdpg", 60, seed=seed))
+        tr.run()
+        runs.append(torch.cat([p.flatten() for p in tr.learner.actor.parameters()]))
+    assert torch.equal(runs[0], runs[1])
+    assert not torch.equal(runs[0], runs[2])
+
+
+# -- checkpoints ----------------------------------------------------------------------------
+
+
+def test_checkpoint_resume_restores_replay_counters_and_rng(tmp_path: Path) -> None:
+    path = tmp_path / "ckpt.pt"
+    tr = toy_trainer(toy_config("fast-rdpg", 80))
+    tr.run(checkpoint=lambda t: save_checkpoint(path, t.state_dict()))
+    state = load_checkpoint(path)
+    cfg = replace(toy_config("fast-rdpg", 80), episodes=120)
+    check_compatible(state["config"], cfg.to_dict(), path)
+    resumed = toy_trainer(cfg)
+    resumed.load_state_dict(state)
+    assert resumed.episodes == tr.episodes
+    assert len(resumed.replay) == len(tr.replay)
+    assert resumed.learner.num_updates == tr.learner.num_updates
+    assert resumed.rng.random() == tr.rng.random()
+    for p, q in zip(
+        resumed.learner.critic.parameters(), tr.learner.critic.parameters(), strict=True
+    ):
+        assert torch.equal(p, q)
+    # optimiser moments restored too
+    s1 = resumed.learner.actor_opt.state_dict()["state"][0]["exp_avg"]
+    s0 = tr.learner.actor_opt.state_dict()["state"][0]["exp_avg"]
+    assert torch.equal(s0, s1)
+    resumed.run()
+    assert resumed.episodes >= 120
+    assert resumed.restarts == 2
+
+
+def test_corrupt_and_mismatched_checkpoints_give_clear_errors(tmp_path: Path) -> None:
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes(b"\x00not a checkpoint")
+    with pytest.raises(UsageError, match="corrupt"):
+        load_checkpoint(bad)
+    with pytest.raises(UsageError, match="does not exist"):
+        load_checkpoint(tmp_path / "missing.pt")
+    foreign = tmp_path / "foreign.pt"
+    torch.save({"hello": 1}, foreign)
+    with pytest.raises(UsageError, match="not a uav-companion"):
+        load_checkpoint(foreign)
+    a = toy_config("fast-rdpg", 10).to_dict()
+    b = toy_config("ddpg", 10).to_dict()
+    with pytest.raises(UsageError, match="does not match"):
+        check_compatible(a, b, "x.pt")
+    bad_npz = tmp_path / "bad.npz"
+    bad_npz.write_bytes(b"garbage")
+    with pytest.raises(UsageError, match="corrupt"):
+        load_policy(bad_npz)
+    with pytest.raises(UsageError, match="neither a shipped policy"):
+        load_policy("no-such-policy")
+
+
+def test_exported_policy_gives_identical_actions(tmp_path: Path) -> None:
+    tr = toy_trainer(toy_config("fast-rdpg", 40))
+    tr.run(checkpoint=lambda t: save_checkpoint(tmp_path / "c.pt", t.state_dict()))
+    export_policy(tmp_path / "p.npz", tr.learner.actor.state_dict(), tr.cfg.algo.net)
+    from_npz = load_policy(tmp_path / "p.npz")
+    from_pt = load_policy(tmp_path / "c.pt")
+    rng = np.random.default_rng(0)
+    obs_seq = rng.random((12, 2)).astype(np.float32)
+    state, prev = None, np.zeros((1, 1), np.float32)
+    from_npz.reset()
+    from_pt.reset()
+    for o in obs_seq:
+        a_torch, state = tr.learner.act(o[None], prev, state)
+        prev = a_torch.astype(np.float32)
+        assert from_npz.act(o) == pytest.approx(float(a_torch[0, 0]), abs=1e-5)
+        assert from_pt.act(o) == pytest.approx(float(a_torch[0, 0]), abs=1e-5)
+    from_npz.reset()
+    again = from_npz.act(obs_seq[0])
+    from_pt.reset()
+    assert again == pytest.approx(from_pt.act(obs_seq[0]), abs=1e-5)
+    with pytest.raises(UsageError, match="expects 2"):
+        from_npz.act(np.zeros(3))
+
+
+def test_acting_with_the_paper_network_takes_under_a_millisecond(tmp_path: Path) -> None:
+    cfg = NetConfig()  # 400 / 300 / LSTM 300
+    actor = Actor(cfg)
+    export_policy(tmp_path / "big.npz", actor.state_dict(), cfg)
+    runner = load_policy(tmp_path / "big.npz")
+    runner.reset()
+    obs = np.full(12, 0.5)
+    for _ in range(20):
+        runner.act(obs)
+    t0 = time.perf_counter()
+    for _ in range(200):
+        runner.act(obs)
+    per_call_s = (time.perf_counter() - t0) / 200
+    assert per_call_s < 1e-3, per_call_s
+
+
+def test_wilson_interval_known_values() -> None:
+    lo, hi = wilson_interval(50, 100)
+    assert lo == pytest.approx(0.4038, abs=1e-3) and hi == pytest.approx(0.5962, abs=1e-3)
+    lo, hi = wilson_interval(300, 300)
+    assert hi == 1.0 and lo == pytest.approx(0.9874, abs=1e-3)
