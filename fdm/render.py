@@ -43,13 +43,23 @@ OUTCOME_STYLE: dict[str, tuple[str, str]] = {
 
 
 def new_figure(
-    nrows: int = 1, ncols: int = 1, *, panel_in: float = 6.0, dpi: int = 120
+    nrows: int = 1,
+    ncols: int = 1,
+    *,
+    panel_in: float = 6.0,
+    extra_width_in: float = 0.0,
+    dpi: int = 120,
 ) -> tuple[Figure, np.ndarray]:
-    """A figure with an Agg canvas and a (nrows, ncols) array of axes."""
+    """A figure with an Agg canvas and a (nrows, ncols) array of axes.
+
+    Each panel is ``panel_in`` inches square; ``extra_width_in`` leaves room on the right
+    (e.g. for a legend placed outside the axes).
+    """
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    fig = Figure(figsize=(panel_in * ncols, panel_in * nrows), dpi=dpi, layout="constrained")
+    size = (panel_in * ncols + extra_width_in, panel_in * nrows)
+    fig = Figure(figsize=size, dpi=dpi, layout="constrained")
     FigureCanvasAgg(fig)
     axes = fig.subplots(nrows, ncols, squeeze=False)
     return fig, axes
@@ -125,7 +135,7 @@ def plot_world(
     from matplotlib.patches import Patch, PathPatch, Rectangle
 
     if ax is None:
-        fig, axes = new_figure()
+        fig, axes = new_figure(extra_width_in=2.0 if legend else 0.0)
         ax = axes[0, 0]
     else:
         fig = ax.figure  # type: ignore[assignment]
@@ -193,15 +203,17 @@ def plot_world(
     ax.set_ylabel("north [m]")
     if title is None:
         title = (
-            f"{world.name or 'world'} (type {world.kind}"
+            (world.name or f"type {world.kind} city")
             + (f", seed {world.seed}" if world.seed is not None else "")
-            + f") at {altitude_m:g} m: {len(obstacles)}/{len(world.buildings)} obstacles"
+            + f", at {altitude_m:g} m: {len(obstacles)}/{len(world.buildings)} obstacles"
         )
     if isinstance(outcome, str):
         title = f"{title} [{outcome}]"
     ax.set_title(title, fontsize=10)
     if legend and handles:
-        ax.legend(handles=handles, loc="upper right", fontsize=8, framealpha=0.9)
+        ax.legend(
+            handles=handles, loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, frameon=False
+        )
     if scale_bar:
         _add_scale_bar(ax, e1 - e0)
     return fig  # type: ignore[return-value]
