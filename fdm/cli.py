@@ -18,6 +18,8 @@ import argparse
 import csv
 import dataclasses
 import math
+import sys
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -82,7 +84,12 @@ def _world_from_args(args: argparse.Namespace) -> World:
     if (args.kind is None) == (args.geojson is None):
         raise UsageError("world: give exactly one of --type KIND or --geojson FILE")
     if args.geojson is not None:
-        return load_geojson(args.geojson)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            world = load_geojson(args.geojson)
+        for w in caught:
+            print(f"uav-companion: warning: {w.message}", file=sys.stderr)
+        return world
     if args.kind not in (*CITY_KINDS, "mixed"):
         raise UsageError(
             f"--type: unknown city type {args.kind!r}; allowed: {', '.join(CITY_KINDS)}, mixed"
