@@ -34,6 +34,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numba as nb
 import numpy as np
@@ -644,3 +645,365 @@ def cast_rays_reference(
     t_coll = np.where(coll, np.maximum(lo, 0.0), np.inf)
     best = np.minimum(t_cross, t_coll).min(axis=2)
     return np.minimum(best, float(max_range_m))
+
+
+# --------------------------------------------------------------------------------------
+# 3-D: buildings as prisms from the ground to their height
+# --------------------------------------------------------------------------------------
+
+
+@nb.njit(cache=True, fastmath=False)
+def _build_bbox_csr(bbox, b_world, gx0, gy0, cell, nx, ny, cell_base, total_cells):  # type: ignore[no-untyped-def]
+    """CSR (start, items) of the buildings whose bounding box touches each cell."""
+    pad = _CELL_PAD_M
+    counts = np.zeros(total_cells + 1, dtype=np.int64)
+    nb_ = bbox.shape[0]
+    for p in range(2):
+        if p == 1:
+            start = np.cumsum(counts)
+            cursor = start[:-1].copy()
+            items = np.zeros(start[-1], dtype=np.int32)
+        for b in range(nb_):
+            w = b_world[b]
+            i0 = max(0, int(np.floor((bbox[b, 0] - gx0[w] - pad) / cell[w])))
+            i1 = min(nx[w] - 1, int(np.floor((bbox[b, 2] - gx0[w] + pad) / cell[w])))
+            j0 = max(0, int(np.floor((bbox[b, 1] - gy0[w] - pad) / cell[w])))
+            j1 = min(ny[w] - 1, int(np.floor((bbox[b, 3] - gy0[w] + pad) / cell[w])))
+            for i in range(i0, i1 + 1):
+                for j in range(j0, j1 + 1):
+                    c = cell_base[w] + i * ny[w] + j
+                    if p == 0:
+                        counts[c + 1] += 1
+                    else:
+                        items[cursor[c]] = b
+                        cursor[c] += 1
+    return start, items
+
+
+@nb.njit(cache=True, fastmath=False)
+def _inside_building(pn, pe, seg, s0, s1):  # type: ignore[no-untyped-def]
+    """Even-odd test of point p against the rings whose edges are seg[s0:s1]."""
+    inside = False
+    for s in range(s0, s1):
+        ae = seg[s, 1]
+        be = seg[s, 3]
+        if (ae > pe) != (be > pe):
+            xn = seg[s, 0] + (pe - ae) * (seg[s, 2] - seg[s, 0]) / (be - ae)
+            if xn > pn:
+                inside = not inside
+    return inside
+
+
+@nb.njit(cache=True, fastmath=False)
+def _cast_one_3d(
+    pn,
+    pe,
+    alt,
+    psi,
+    el,
+    max_range,
+    seg,
+    seg_h,
+    cell_start,
+    items,
+    b_start,
+    b_items,
+    b_seg0,
+    b_h,
+    gx0,
+    gy0,
+    cell,
+    nx,
+    ny,
+    base,
+    h_max,
+):  # type: ignore[no-untyped-def]
+    """Slant range along one 3-D beam (inf if nothing within ``max_range``)."""
+    ce = np.cos(el)
+    if el == 0.0:
+        tan_el = 0.0
+    else:
+        tan_el = np.tan(el)
+    rn = pn - gx0
+    re = pe - gy0
+    if ce < 1e-9:  # straight up or down: only a roof below or the ground
+        if el > 0.0:
+            return np.inf
+        best = alt
+        ix = int(np.floor(rn / cell))
+        iy = int(np.floor(re / cell))
+        if ix >= 0 and ix < nx and iy >= 0 and iy < ny:
+            c = base + ix * ny + iy
+            for q in range(b_start[c], b_start[c + 1]):
+                b = b_items[q]
+                if b_h[b] < alt and alt - b_h[b] < best:
+                    if _inside_building(pn, pe, seg, b_seg0[b], b_seg0[b + 1]):
+                        best = alt - b_h[b]
+        return best if best <= max_range else np.inf
+    dn = np.cos(psi)
+    de = np.sin(psi)
+    s_end = max_range * ce
+    s_ground = np.inf
+    if el < 0.0:
+        s_ground = alt / (-tan_el)
+        s_end = min(s_end, s_ground)
+    elif el > 0.0:
+        s_end = min(s_end, max(0.0, (h_max - alt) / tan_el))
+    wn = nx * cell
+    we = ny * cell
+    t0 = 0.0
+    t1 = s_end
+    if dn != 0.0:
+        ta = -rn / dn
+        tb = (wn - rn) / dn
+        t0 = max(t0, min(ta, tb))
+        t1 = min(t1, max(ta, tb))
+    elif rn < 0.0 or rn > wn:
+        t1 = -1.0
+    if de != 0.0:
+        ta = -re / de
+        tb = (we - re) / de
+        t0 = max(t0, min(ta, tb))
+        t1 = min(t1, max(ta, tb))
+    elif re < 0.0 or re > we:
+        t1 = -1.0
+    best = np.inf
+    if t0 <= t1:
+        ix = min(nx - 1, max(0, int(np.floor((rn + t0 * dn) / cell))))
+        iy = min(ny - 1, max(0, int(np.floor((re + t0 * de) / cell))))
+        s_enter = t0
+        while True:
+            if dn > 0.0:
+                tx = ((ix + 1) * cell - rn) / dn
+            elif dn < 0.0:
+                tx = (ix * cell - rn) / dn
+            else:
+                tx = np.inf
+            if de > 0.0:
+                ty = ((iy + 1) * cell - re) / de
+            elif de < 0.0:
+                ty = (iy * cell - re) / de
+            else:
+                ty = np.inf
+            s_exit = min(tx, ty)
+            c = base + ix * ny + iy
+            for q in range(cell_start[c], cell_start[c + 1]):
+                s = items[q]
+                t = _ray_segment(pn, pe, dn, de, seg[s, 0], seg[s, 1], seg[s, 2], seg[s, 3])
+                if t < best:
+                    z = alt + t * tan_el
+                    if z >= -1e-9 and z < seg_h[s]:
+                        best = t
+            if el < 0.0:
+                for q in range(b_start[c], b_start[c + 1]):
+                    b = b_items[q]
+                    h = b_h[b]
+                    if h >= alt:
+                        continue
+                    t = (alt - h) / (-tan_el)
+                    if t >= best or t < s_enter - 1e-6 or t > s_exit + 1e-6:
+                        continue
+                    if _inside_building(pn + t * dn, pe + t * de, seg, b_seg0[b], b_seg0[b + 1]):
+                        best = t
+            if best <= s_exit or s_exit >= t1:
+                break
+            s_enter = s_exit
+            if tx <= ty:
+                ix += 1 if dn > 0.0 else -1
+                if ix < 0 or ix >= nx:
+                    break
+            else:
+                iy += 1 if de > 0.0 else -1
+                if iy < 0 or iy >= ny:
+                    break
+    best = min(best, s_ground)
+    slant = best / ce
+    if slant > max_range:
+        return np.inf
+    return slant
+
+
+@nb.njit(cache=True, fastmath=False, parallel=True)
+def _cast_rays_3d_kernel(
+    world_idx,
+    pn,
+    pe,
+    alt,
+    yaw,
+    az,
+    el,
+    max_range,
+    seg,
+    seg_h,
+    cell_start,
+    items,
+    b_start,
+    b_items,
+    b_seg0,
+    b_h,
+    gx0,
+    gy0,
+    cell,
+    nx,
+    ny,
+    base,
+    h_max,
+):  # type: ignore[no-untyped-def]
+    n = pn.shape[0]
+    out = np.empty((n, az.shape[0], el.shape[0]), dtype=np.float64)
+    for i in nb.prange(n):
+        w = world_idx[i]
+        for k in range(az.shape[0]):
+            for j in range(el.shape[0]):
+                t = _cast_one_3d(
+                    pn[i],
+                    pe[i],
+                    alt[i],
+                    yaw[i] + az[k],
+                    el[j],
+                    max_range,
+                    seg,
+                    seg_h,
+                    cell_start,
+                    items,
+                    b_start,
+                    b_items,
+                    b_seg0,
+                    b_h,
+                    gx0[w],
+                    gy0[w],
+                    cell[w],
+                    nx[w],
+                    ny[w],
+                    base[w],
+                    h_max[w],
+                )
+                out[i, k, j] = t if t < max_range else max_range
+    return out
+
+
+@dataclass(frozen=True, eq=False)
+class PackedIndex3D:
+    """Grid indexes of the walls and footprints of one or more worlds, for 3-D beams.
+
+    ``walls`` is a ``PackedIndex`` over every edge of every building (whatever its
+    height) with ``seg_height_m`` (S,) its building's height; building ``b`` (global
+    index, ``building_world`` names its world) owns segments
+    ``building_seg_start[b]:building_seg_start[b + 1]``, has height
+    ``building_height_m[b]`` and is listed (by bounding box) in the cells
+    ``building_cell_items[building_cell_start[c]:building_cell_start[c + 1]]``.
+    """
+
+    walls: PackedIndex
+    seg_height_m: np.ndarray
+    building_world: np.ndarray
+    building_seg_start: np.ndarray
+    building_height_m: np.ndarray
+    building_cell_start: np.ndarray
+    building_cell_items: np.ndarray
+    world_max_height_m: np.ndarray
+
+    @property
+    def num_worlds(self) -> int:
+        """Number of packed worlds."""
+        return self.walls.num_worlds
+
+    @classmethod
+    def build(cls, worlds: Sequence[Any], cell_m: float = 20.0) -> PackedIndex3D:
+        """Index a sequence of ``fdm.world.World`` (their ``buildings`` and ``bounds_m``)."""
+        if len(worlds) == 0:
+            raise UsageError("geometry: PackedIndex3D.build needs at least one world")
+        seg_parts: list[np.ndarray] = []
+        heights: list[np.ndarray] = []
+        counts: list[int] = []
+        b_world: list[int] = []
+        b_h: list[float] = []
+        bbox: list[tuple[float, float, float, float]] = []
+        per_world: list[tuple[np.ndarray, Sequence[float]]] = []
+        h_max = np.zeros(len(worlds))
+        for w, world in enumerate(worlds):
+            parts = []
+            for b in world.buildings:
+                e = b.edges()
+                parts.append(e)
+                heights.append(np.full(e.shape[0], float(b.height_m)))
+                counts.append(e.shape[0])
+                b_world.append(w)
+                b_h.append(float(b.height_m))
+                bbox.append(b.bounds())
+                h_max[w] = max(h_max[w], float(b.height_m))
+            seg_w = np.vstack(parts) if parts else np.zeros((0, 4))
+            seg_parts.append(seg_w)
+            per_world.append((seg_w, world.bounds_m))
+        walls = PackedIndex.build(per_world, cell_m=cell_m)
+        seg_h = np.concatenate(heights) if heights else np.zeros(0)
+        b_seg0 = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+        bw = np.array(b_world, dtype=np.int64)
+        bb = np.array(bbox, dtype=np.float64).reshape(-1, 4)
+        b_start, b_items = _build_bbox_csr(
+            bb,
+            bw,
+            walls.origin_north_m,
+            walls.origin_east_m,
+            walls.cell_m,
+            walls.nx,
+            walls.ny,
+            walls.cell_base,
+            int(walls.cell_start.shape[0] - 1),
+        )
+        return cls(
+            walls, seg_h, bw, b_seg0, np.array(b_h, dtype=np.float64), b_start, b_items, h_max
+        )
+
+
+def cast_rays_3d(
+    pack3d: PackedIndex3D,
+    world_idx: np.ndarray | int,
+    north_m: np.ndarray,
+    east_m: np.ndarray,
+    altitude_m: np.ndarray,
+    yaw_rad: np.ndarray,
+    azimuth_offsets_rad: np.ndarray,
+    elevation_rad: np.ndarray,
+    max_range_m: float,
+) -> np.ndarray:
+    """Slant range to the first wall, roof or ground along each 3-D beam, (N, R, E) metres.
+
+    Beam (k, j) of agent i points at heading ``yaw_rad[i] + azimuth_offsets_rad[k]``
+    and elevation ``elevation_rad[j]`` (positive up). A wall is hit where the beam's
+    altitude is in [0, the building's height); a roof where a descending beam reaches a
+    building's height inside its footprint; the ground at altitude 0. Nothing within
+    ``max_range_m`` reads ``max_range_m``. Elevation 0 equals ``cast_rays`` on
+    ``World.obstacle_segments(altitude)``.
+    """
+    p = pack3d.walls
+    widx, pn, pe, alt, yaw = _agents(p, world_idx, north_m, east_m, altitude_m, yaw_rad)
+    az = np.ascontiguousarray(azimuth_offsets_rad, dtype=np.float64).reshape(-1)
+    el = np.ascontiguousarray(elevation_rad, dtype=np.float64).reshape(-1)
+    if np.any(np.abs(el) > np.pi / 2):
+        raise ValueError("geometry: elevations must lie in [-pi/2, pi/2]")
+    return _cast_rays_3d_kernel(
+        widx,
+        pn,
+        pe,
+        alt,
+        yaw,
+        az,
+        el,
+        float(max_range_m),
+        p.segments,
+        pack3d.seg_height_m,
+        p.cell_start,
+        p.cell_items,
+        pack3d.building_cell_start,
+        pack3d.building_cell_items,
+        pack3d.building_seg_start,
+        pack3d.building_height_m,
+        p.origin_north_m,
+        p.origin_east_m,
+        p.cell_m,
+        p.nx,
+        p.ny,
+        p.cell_base,
+        pack3d.world_max_height_m,
+    )

@@ -11,7 +11,9 @@ from fdm.errors import UsageError
 from fdm.geometry import (
     ObstacleIndex,
     PackedIndex,
+    PackedIndex3D,
     cast_rays,
+    cast_rays_3d,
     cast_rays_reference,
     crosses_wall,
     inside_obstacle,
@@ -297,3 +299,110 @@ def test_bad_input() -> None:
     pack = ObstacleIndex.build(BOX, BOUNDS)
     with pytest.raises(ValueError):
         cast_rays(pack, np.array([1]), np.zeros(1), np.zeros(1), np.zeros(1), [0.0], 100.0)
+
+
+# ------------------------------------------------------------------------------------ 3-D
+
+
+def world_of(*blds: tuple[list[tuple[float, float]], float], bounds=BOUNDS) -> World:
+    return World(tuple(Building((np.array(r, float),), h) for r, h in blds), bounds)
+
+
+def cast3(world: World, n: float, e: float, alt: float, yaw: float, el_deg: float) -> float:
+    pack = PackedIndex3D.build([world])
+    r = cast_rays_3d(pack, 0, [n], [e], [alt], [yaw], np.zeros(1), np.deg2rad([el_deg]), 100.0)
+    return float(r[0, 0, 0])
+
+
+def test_3d_beam_up_over_a_low_building() -> None:
+    w = world_of((box(20, -5, 30, 5), 50.0))
+    t15, t30 = math.tan(math.radians(15)), math.tan(math.radians(30))
+    assert 40 + 20 * t15 < 50 < 40 + 20 * t30
+    assert cast3(w, 0, 0, 40, 0.0, 15.0) == pytest.approx(20 / math.cos(math.radians(15)))
+    assert cast3(w, 0, 0, 40, 0.0, 30.0) == 100.0
+    assert cast3(w, 0, 0, 40, 0.0, 0.0) == pytest.approx(20.0)
+    assert cast3(w, 0, 0, 60, 0.0, 0.0) == 100.0  # above it
+
+
+def test_3d_beam_down_to_a_roof_and_the_ground() -> None:
+    w = world_of((box(20, -5, 40, 5), 60.0))
+    # -30 deg from 80 m reaches 60 m at 20 / tan 30 = 34.6 m, over the roof
+    assert cast3(w, 0, 0, 80, 0.0, -30.0) == pytest.approx(40.0)
+    # -15 deg passes over the whole roof; the ground is 309 m away
+    assert cast3(w, 0, 0, 80, 0.0, -15.0) == 100.0
+    # looking away from the building: the ground at 40 / sin 30 = 80 m
+    assert cast3(w, 0, 0, 40, math.pi, -30.0) == pytest.approx(80.0)
+    # straight down over the roof, and beside it
+    assert cast3(w, 30, 0, 80, 0.0, -90.0) == pytest.approx(20.0)
+    assert cast3(w, 0, 0, 80, 0.0, -90.0) == pytest.approx(80.0)
+    # flying above a big roof: the beam starts over the footprint
+    big = world_of((box(-50, -50, 50, 50), 60.0))
+    assert cast3(big, 0, 0, 80, 0.3, -30.0) == pytest.approx(40.0)
+    # a courtyard: the descending beam falls into the hole and hits the inner wall
+    yard = World((Building((np.array(box(0, 0, 60, 60), float),
+                            np.array(box(10, 10, 50, 50), float)), 30.0),), BOUNDS)  # fmt: skip
+    # from (30, 30) at 35 m, -30 deg northwards: roof level never reached inside the
+    # yard; the inner wall n = 50 is met at s = 20 where z = 35 - 20 tan 30 = 23.5 < 30
+    assert cast3(yard, 30, 30, 35, 0.0, -30.0) == pytest.approx(20 / math.cos(math.radians(30)))
+
+
+def reference_3d(world: World, pn, pe, alt, yaw, az, el, max_range):
+    """Brute force over every wall and roof (shapely for the footprints)."""
+    import shapely
+
+    out = np.full((len(pn), len(az), len(el)), max_range)
+    polys = [shapely.Polygon(b.exterior, b.holes) for b in world.buildings]
+    for j, e in enumerate(el):
+        ce, te = math.cos(e), math.tan(e)
+        for b, poly in zip(world.buildings, polys, strict=True):
+            seg = b.edges()
+            s = cast_rays_reference(seg, pn, pe, yaw, az, 1e9)  # horizontal distance
+            z = alt[:, None] + s * te
+            wall = np.where((z >= 0) & (z < b.height_m), s / ce, np.inf)
+            out[:, :, j] = np.minimum(out[:, :, j], wall)
+            if e < 0:
+                sr = (alt[:, None] - b.height_m) / -te
+                psi = yaw[:, None] + az[None, :]
+                xn, xe = pn[:, None] + sr * np.cos(psi), pe[:, None] + sr * np.sin(psi)
+                hit = (sr >= 0) & shapely.contains_xy(poly, xn, xe)
+                out[:, :, j] = np.minimum(out[:, :, j], np.where(hit, sr / ce, np.inf))
+        if e < 0:
+            out[:, :, j] = np.minimum(out[:, :, j], alt[:, None] / math.sin(-e))
+    return np.minimum(out, max_range)
+
+
+def test_3d_random_world_matches_brute_force_and_elevation_zero_is_2d() -> None:
+    rng = np.random.default_rng(21)
+    size = 300.0
+    blds = []
+    for _ in range(40):
+        n0, e0 = rng.uniform(0, size, 2)
+        a, b = rng.uniform(8, 40, 2)
+        blds.append((box(n0, e0, n0 + a, e0 + b), float(rng.uniform(30, 130))))
+    w = world_of(*blds, bounds=(0.0, 0.0, size, size))
+    pack = PackedIndex3D.build([w])
+    n = 150
+    pn, pe = rng.uniform(0, size, n), rng.uniform(0, size, n)
+    alt = rng.uniform(50, 130, n)
+    yaw = rng.uniform(-np.pi, np.pi, n)
+    az = np.deg2rad(np.arange(-90.0, 90.1, 22.5))
+    el = np.deg2rad([-30.0, -15.0, 0.0, 15.0, 30.0])
+    got = cast_rays_3d(pack, 0, pn, pe, alt, yaw, az, el, 100.0)
+    ref = reference_3d(w, pn, pe, alt, yaw, az, el, 100.0)
+    np.testing.assert_allclose(got, ref, atol=1e-7)
+    assert (got[:, :, 0] < 100).mean() > 0.3 and (got[:, :, -1] < 100).mean() > 0.05
+    # elevation 0 == 2-D at the same altitude
+    for a in (60.0, 90.0):
+        alt_a = np.full(n, a)
+        g3 = cast_rays_3d(pack, 0, pn, pe, alt_a, yaw, az, np.zeros(1), 100.0)[:, :, 0]
+        p2 = ObstacleIndex.build(w.obstacle_segments(a), w.bounds_m)
+        np.testing.assert_allclose(g3, cast_rays(p2, 0, pn, pe, yaw, az, 100.0), atol=1e-12)
+
+
+def test_3d_multi_world_pack() -> None:
+    w0 = world_of((box(20, -5, 30, 5), 50.0))
+    w1 = world_of((box(40, -5, 50, 5), 150.0))
+    pack = PackedIndex3D.build([w0, w1])
+    z = np.zeros(3)
+    r = cast_rays_3d(pack, np.array([0, 1, 0]), z, z, np.full(3, 40.0), z, [0.0], [0.0], 100.0)
+    np.testing.assert_allclose(r[:, 0, 0], [20.0, 40.0, 20.0])
