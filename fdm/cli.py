@@ -87,8 +87,8 @@ def _world_from_args(args: argparse.Namespace) -> World:
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
             world = load_geojson(args.geojson)
-        for w in caught:
-            print(f"uav-companion: warning: {w.message}", file=sys.stderr)
+        for warning in caught:
+            print(f"uav-companion: warning: {warning.message}", file=sys.stderr)
         return world
     if args.kind not in (*CITY_KINDS, "mixed"):
         raise UsageError(

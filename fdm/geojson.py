@@ -25,7 +25,7 @@ import re
 import tempfile
 import warnings
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeGuard
 
 import numpy as np
 import pymap3d
@@ -45,7 +45,7 @@ _HEIGHT_RE = re.compile(
 )
 
 
-def _is_number(x: object) -> bool:
+def _is_number(x: object) -> TypeGuard[int | float]:
     return isinstance(x, int | float) and not isinstance(x, bool)
 
 
@@ -68,7 +68,7 @@ def _feature_label(index: int, feature: object) -> str:
 def _parse_height(value: object, what: str) -> float:
     """A height in metres from a number or an OSM-style string; raises ValueError."""
     if _is_number(value):
-        h = float(value)  # type: ignore[arg-type]
+        h = float(value)
     elif isinstance(value, str):
         m = _HEIGHT_RE.match(value)
         if not m:
@@ -287,7 +287,7 @@ def load_geojson(
     if meta is not None:
         kind = str(meta.get("kind") or kind)
         s = meta.get("seed")
-        seed = int(s) if _is_number(s) else None
+        seed = s if isinstance(s, int) and not isinstance(s, bool) else None
         name = str(meta.get("name") or name)
     return World(
         buildings=tuple(buildings),
