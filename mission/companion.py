@@ -88,6 +88,7 @@ class Decision:
     yaw_cmd_rad: float = 0.0
     velocity_north_m_s: float = 0.0
     velocity_east_m_s: float = 0.0
+    velocity_down_m_s: float = 0.0
     distance_to_goal_m: float = math.nan
     nearest_obstacle_m: float = math.nan
     action: float = math.nan
@@ -108,6 +109,8 @@ class CoreLimits:
     stale_s: float = 2.0
     link_lost_s: float = 10.0
     bounds_margin_m: float = 0.0
+    altitude_gain_1_s: float = 0.5
+    max_climb_m_s: float = 1.5
 
 
 @dataclass
@@ -117,6 +120,7 @@ class Companion:
     ``route`` is in the world frame; ``env_cfg`` the :class:`fdm.env.EnvConfig` the policy
     was trained with (range normalisation, maximum turn, distance normalisation);
     ``bounds_m`` the flyable map (north_min, east_min, north_max, east_max) or None.
+    The vertical setpoint holds the cruise altitude: ``v_down = clip(gain * (alt - cruise))``.
     Call :meth:`start` when navigation begins (vehicle at cruise altitude, offboard), then
     :meth:`step` once per control period.
     """
@@ -193,11 +197,15 @@ class Companion:
         ok = np.isfinite(ranges)
         self._last_ranges = np.where(ok, np.clip(ranges, 0.0, self._range_max_m), self._last_ranges)
         nearest = float(self._last_ranges.min())
+        lim = self.limits
+        v_down = lim.altitude_gain_1_s * (tel.altitude_m - self.mission.cruise.altitude_m)
+        v_down = float(np.clip(v_down, -lim.max_climb_m_s, lim.max_climb_m_s))
         if age_s > self.limits.stale_s:
             return Decision(
                 "hold",
                 self.leg,
                 yaw_cmd_rad=float(wrap_pi(tel.yaw_rad)),
+                velocity_down_m_s=v_down,
                 nearest_obstacle_m=nearest,
                 message=f"telemetry stale ({age_s:.1f} s): holding",
             )
@@ -275,6 +283,7 @@ class Companion:
             yaw_cmd_rad=yaw_cmd,
             velocity_north_m_s=speed * math.cos(yaw_cmd),
             velocity_east_m_s=speed * math.sin(yaw_cmd),
+            velocity_down_m_s=v_down,
             distance_to_goal_m=dist,
             nearest_obstacle_m=nearest,
             action=action,

@@ -125,7 +125,7 @@ class Mission(_Strict):
     destinations: tuple[Point, ...] = Field(min_length=1, max_length=50)
     cruise: Cruise = Cruise()
     acceptance_radius_m: float = Field(default=15.0, gt=0.0, le=200.0)
-    policy: str = Field(default="fast-rdpg", min_length=1)
+    policy: str = Field(default="fast-rdpg-city", min_length=1)
     on_arrival: SafeAction = "land"
     on_fault: Faults = Faults()
     time_limit_s: float = Field(default=0.0, ge=0.0, le=36000.0)

@@ -1,0 +1,685 @@
+"""The async MAVSDK driver: connects, takes off, runs the decision core, lands, reports.
+
+Everything here is an adapter around :class:`mission.companion.Companion`. It uses the
+native MAVSDK 4 binding through ``mavsdk.asyncio``; every wait has a deadline (wall
+seconds; flight phases scale theirs by the simulator's speed-up) and every failure ends in
+a :class:`FlightResult` with an outcome and a one-line message, never in a hang.
+
+Telemetry sources (see ``shared/notes/mavsdk-px4-facts.md``):
+- GLOBAL_POSITION_INT (the vehicle's Kalman estimate: position, ``hdg`` heading, vehicle
+  clock ``time_boot_ms``) and the nine DISTANCE_SENSOR beams (ids 0..8) and HEARTBEAT
+  (``system_status`` EMERGENCY = crashed) through ``MavlinkDirect``, time-stamped in the
+  MAVSDK callback thread so the decision latency is measured from arrival;
+- flight mode, armed, in-air, health, home and STATUSTEXT through ``Telemetry``;
+- connection state from ``System``.
+Setpoints go out with ``Offboard.set_velocity_ned``; MAVSDK re-sends the last one at
+20 Hz while the policy decides once per control period.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import math
+import time
+from collections.abc import Awaitable, Callable
+from dataclasses import dataclass, field
+from typing import Any, TypeVar
+
+import numpy as np
+
+from mission.companion import NUM_BEAMS, Companion, CoreLimits, Decision, Telemetry
+from mission.geo import Route, geodetic_to_local
+
+T = TypeVar("T")
+
+#: MAVLink MAV_STATE_EMERGENCY (the endpoint reports a crash with it).
+_MAV_STATE_EMERGENCY = 6
+#: PX4 COM_OBL_RC_ACT values for the mission's link-loss action.
+OFFBOARD_LOSS_ACTION = {"rtl": 3, "land": 4, "hold": 5}
+
+
+class FlightAbort(Exception):
+    """Ends a flight early with an outcome and a one-line reason."""
+
+    def __init__(self, message: str, outcome: str = "aborted") -> None:
+        super().__init__(message)
+        self.outcome = outcome
+
+
+@dataclass
+class DriverOptions:
+    """How the driver talks to the vehicle.
+
+    ``speedup`` is the vehicle's simulated-time factor (1 for a real vehicle): flight
+    deadlines and the control period are divided by it. ``progress`` receives one-line
+    status strings. ``hooks`` maps a phase name (``"connected"``, ``"offboard"``,
+    ``"navigating"``) to a callback run when it is reached (tests inject faults there).
+    """
+
+    connect_url: str
+    speedup: float = 1.0
+    connect_timeout_s: float = 30.0
+    health_timeout_s: float = 60.0
+    command_timeout_s: float = 10.0
+    mission_wait_s: float = 600.0
+    relink_wait_s: float = 15.0
+    progress_interval_s: float = 1.0
+    progress: Callable[[str], None] = print
+    hooks: dict[str, Callable[[], None]] = field(default_factory=dict)
+
+
+@dataclass
+class FlightResult:
+    """What happened: outcome (success/crash/stray/aborted), message and the records."""
+
+    outcome: str
+    message: str
+    trajectory: list[dict[str, Any]] = field(default_factory=list)
+    latencies_s: list[float] = field(default_factory=list)
+    compute_s: list[float] = field(default_factory=list)
+    legs_reached: int = 0
+    final_mode: str = ""
+    landed: bool = False
+    resumed: bool = False
+    nav_time_s: float = math.nan
+    flight_time_s: float = math.nan
+    min_range_m: float = math.inf
+    events: list[str] = field(default_factory=list)
+
+
+@dataclass
+class TelemetryCache:
+    """Latest values from the vehicle, with wall arrival times (``time.perf_counter``)."""
+
+    lat_deg: float = math.nan
+    lon_deg: float = math.nan
+    relative_alt_m: float = math.nan
+    heading_rad: float = math.nan
+    vehicle_time_s: float = math.nan
+    pos_rx_s: float = -math.inf
+    ranges_m: np.ndarray = field(default_factory=lambda: np.full(NUM_BEAMS, np.nan))
+    range_rx_s: np.ndarray = field(default_factory=lambda: np.full(NUM_BEAMS, -np.inf))
+    flight_mode: str = "UNKNOWN"
+    armed: bool = False
+    in_air: bool = False
+    landed_state: str = "UNKNOWN"
+    connected: bool = True
+    crashed: bool = False
+    crash_text: str = ""
+    global_ok: bool = False
+    home_ok: bool = False
+    home_lat_deg: float = math.nan
+    home_lon_deg: float = math.nan
+    status_texts: list[str] = field(default_factory=list)
+    mission_changed: int = 0
+
+
+def _json(msg: Any) -> dict[str, Any]:
+    try:
+        out = json.loads(msg.fields_json)
+    except (TypeError, ValueError):
+        return {}
+    return out if isinstance(out, dict) else {}
+
+
+class VehicleSession:
+    """One MAVSDK connection to one autopilot, with telemetry feeding a cache.
+
+    ``open()`` connects (with deadlines) and starts the subscriptions; ``close()`` ends
+    them and destroys MAVSDK. Use ``async with``.
+    """
+
+    def __init__(self, url: str, options: DriverOptions) -> None:
+        self.url = url
+        self.opt = options
+        self.cache = TelemetryCache()
+        self.position_event = asyncio.Event()
+        self._unsubs: list[Callable[[], None]] = []
+        self._tasks: list[asyncio.Task[None]] = []
+        self.mavsdk: Any = None
+        self.system: Any = None
+        self.action: Any = None
+        self.offboard: Any = None
+        self.telemetry: Any = None
+        self.param: Any = None
+        self.mission_raw: Any = None
+        self._loop: asyncio.AbstractEventLoop | None = None
+
+    async def __aenter__(self) -> VehicleSession:
+        await self.open()
+        return self
+
+    async def __aexit__(self, *exc: object) -> None:
+        await self.close()
+
+    async def open(self) -> None:
+        """Connect and subscribe; raises :class:`FlightAbort` on a deadline."""
+        from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
+        from mavsdk.asyncio.plugins.action import ActionAsync
+        from mavsdk.asyncio.plugins.mission_raw import MissionRawAsync
+        from mavsdk.asyncio.plugins.offboard import OffboardAsync
+        from mavsdk.asyncio.plugins.param import ParamAsync
+        from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
+
+        self._loop = asyncio.get_running_loop()
+        cfg = Configuration.create_with_component_type(ComponentType.COMPANION_COMPUTER)
+        self.mavsdk = Mavsdk(cfg)
+        try:
+            await _deadline(self.mavsdk.add_any_connection(self.url), 10.0, "add the connection")
+        except FlightAbort:
+            raise
+        except Exception as exc:  # noqa: BLE001 - MAVSDK raises its own types
+            raise FlightAbort(f"cannot open {self.url}: {exc}") from None
+        system = await self.mavsdk.first_autopilot(timeout_s=self.opt.connect_timeout_s)
+        if system is None:
+            raise FlightAbort(
+                f"no autopilot heartbeat on {self.url} within {self.opt.connect_timeout_s:.0f} s"
+            )
+        self.system = system
+        self.action = ActionAsync(system)
+        self.offboard = OffboardAsync(system)
+        self.telemetry = TelemetryAsync(system)
+        self.param = ParamAsync(system)
+        self.mission_raw = MissionRawAsync(system)
+        self._subscribe_all()
+
+    def _subscribe_all(self) -> None:
+        from mavsdk.plugins.mavlink_direct import MavlinkDirect
+        from mavsdk.plugins.mission_raw import MissionRaw
+        from mavsdk.plugins.telemetry import Telemetry as RawTelemetry
+
+        raw_sys = self.system._system
+        direct = MavlinkDirect(raw_sys)
+        tel = RawTelemetry(raw_sys)
+        mraw = MissionRaw(raw_sys)
+        self._plugins = (direct, tel, mraw)
+        loop = self._loop
+        assert loop is not None
+        c = self.cache
+
+        def stamped(handler: Callable[[Any, float], None]) -> Callable[[Any, Any], None]:
+            def cb(data: Any, _ud: Any = None) -> None:
+                t = time.perf_counter()
+                loop.call_soon_threadsafe(handler, data, t)
+
+            return cb
+
+        def on_gpi(msg: Any, t: float) -> None:
+            f = _json(msg)
+            if not f:
+                return
+            c.lat_deg = f.get("lat", 0) * 1e-7
+            c.lon_deg = f.get("lon", 0) * 1e-7
+            c.relative_alt_m = f.get("relative_alt", 0) * 1e-3
+            hdg = f.get("hdg")
+            if hdg is not None and hdg != 65535:
+                c.heading_rad = math.radians(hdg / 100.0)
+            c.vehicle_time_s = f.get("time_boot_ms", 0) * 1e-3
+            c.pos_rx_s = t
+            self.position_event.set()
+
+        def on_dist(msg: Any, t: float) -> None:
+            f = _json(msg)
+            i = f.get("id")
+            if not isinstance(i, int) or not 0 <= i < NUM_BEAMS:
+                return
+            cur, mx = f.get("current_distance"), f.get("max_distance")
+            if cur is None:
+                return
+            r = cur * 0.01
+            if mx and cur >= mx:
+                r = mx * 0.01
+            c.ranges_m[i] = r
+            c.range_rx_s[i] = t
+
+        def on_hb(msg: Any, _t: float) -> None:
+            f = _json(msg)
+            if msg.component_id not in (0, 1) and f.get("autopilot") == 8:
+                return  # MAV_AUTOPILOT_INVALID: another peer's heartbeat
+            if f.get("system_status") == _MAV_STATE_EMERGENCY and not c.crashed:
+                c.crashed = True
+                c.crash_text = c.crash_text or "vehicle status EMERGENCY"
+
+        def on_mode(mode: Any, _t: float) -> None:
+            c.flight_mode = getattr(mode, "name", str(mode))
+
+        def on_armed(armed: Any, _t: float) -> None:
+            c.armed = bool(armed)
+
+        def on_in_air(v: Any, _t: float) -> None:
+            c.in_air = bool(v)
+
+        def on_landed(v: Any, _t: float) -> None:
+            c.landed_state = getattr(v, "name", str(v))
+
+        def on_health(h: Any, _t: float) -> None:
+            c.global_ok = bool(h.is_global_position_ok)
+            c.home_ok = bool(h.is_home_position_ok)
+
+        def on_home(h: Any, _t: float) -> None:
+            c.home_lat_deg = float(h.latitude_deg)
+            c.home_lon_deg = float(h.longitude_deg)
+
+        def on_text(s: Any, _t: float) -> None:
+            text = str(getattr(s, "text", ""))
+            c.status_texts.append(text)
+            self.opt.progress(f"vehicle: {text}")
+            low = text.lower()
+            if ("crash" in low or "collision" in low) and not c.crashed:
+                c.crashed = True
+                c.crash_text = text
+
+        def on_conn(v: Any, _t: float) -> None:
+            c.connected = bool(v)
+
+        def on_mission_changed(_v: Any, _t: float) -> None:
+            c.mission_changed += 1
+
+        def direct_sub(name: str) -> Callable[[Any], Any]:
+            return lambda cb: direct.subscribe_message(name, cb)
+
+        un_direct = direct.unsubscribe_message
+        subs: list[tuple[Callable[..., Any], Callable[..., Any], Callable[[Any, float], None]]] = [
+            (direct_sub("GLOBAL_POSITION_INT"), un_direct, on_gpi),
+            (direct_sub("DISTANCE_SENSOR"), un_direct, on_dist),
+            (direct_sub("HEARTBEAT"), un_direct, on_hb),
+            (tel.subscribe_flight_mode, tel.unsubscribe_flight_mode, on_mode),
+            (tel.subscribe_armed, tel.unsubscribe_armed, on_armed),
+            (tel.subscribe_in_air, tel.unsubscribe_in_air, on_in_air),
+            (tel.subscribe_landed_state, tel.unsubscribe_landed_state, on_landed),
+            (tel.subscribe_health, tel.unsubscribe_health, on_health),
+            (tel.subscribe_home, tel.unsubscribe_home, on_home),
+            (tel.subscribe_status_text, tel.unsubscribe_status_text, on_text),
+            (mraw.subscribe_mission_changed, mraw.unsubscribe_mission_changed, on_mission_changed),
+        ]
+        for sub, unsub, handler in subs:
+            cb = stamped(handler)
+            handle = sub(cb)
+            self._unsubs.append(lambda u=unsub, h=handle, keep=cb: u(h))
+        h = raw_sys.subscribe_is_connected(stamped(on_conn))
+        self._unsubs.append(lambda: raw_sys.unsubscribe_is_connected(h))
+
+    def snapshot(self, route: Route, speedup: float) -> Telemetry:
+        """The cache as a :class:`Telemetry` in the world frame (ages in vehicle seconds)."""
+        c = self.cache
+        now = time.perf_counter()
+        n, e = (math.nan, math.nan)
+        if math.isfinite(c.lat_deg):
+            n, e = geodetic_to_local(
+                c.lat_deg, c.lon_deg, route.origin_lat_deg, route.origin_lon_deg
+            )
+        ranges = np.where(np.isfinite(c.range_rx_s), c.ranges_m, np.nan)
+        newest_range = float(np.max(c.range_rx_s))
+        return Telemetry(
+            time_s=c.vehicle_time_s,
+            north_m=n,
+            east_m=e,
+            altitude_m=c.relative_alt_m,
+            yaw_rad=c.heading_rad if math.isfinite(c.heading_rad) else 0.0,
+            ranges_m=ranges,
+            position_age_s=(now - c.pos_rx_s) * speedup,
+            ranges_age_s=(now - newest_range) * speedup,
+            flight_mode=c.flight_mode,
+            armed=c.armed,
+            in_air=c.in_air,
+            connected=c.connected,
+            crashed=c.crashed,
+        )
+
+    async def close(self) -> None:
+        """End the subscriptions and MAVSDK."""
+        for unsub in self._unsubs:
+            try:
+                unsub()
+            except Exception:  # noqa: BLE001, S110 - best effort on shutdown
+                pass
+        self._unsubs.clear()
+        for plugin in (self.action, self.offboard, self.telemetry, self.param, self.mission_raw):
+            if plugin is not None:
+                try:
+                    plugin.destroy()
+                except Exception:  # noqa: BLE001, S110
+                    pass
+        for p in getattr(self, "_plugins", ()):
+            try:
+                p.destroy()
+            except Exception:  # noqa: BLE001, S110
+                pass
+        if self.mavsdk is not None:
+            self.mavsdk.destroy()
+            self.mavsdk = None
+
+
+async def _deadline(aw: Awaitable[T], timeout_s: float, what: str) -> T:
+    """Await with a deadline; a timeout becomes a :class:`FlightAbort` naming ``what``."""
+    try:
+        return await asyncio.wait_for(aw, timeout=timeout_s)
+    except TimeoutError:
+        raise FlightAbort(f"timed out after {timeout_s:.1f} s waiting to {what}") from None
+
+
+async def _command(aw: Awaitable[T], timeout_s: float, what: str) -> T:
+    """A MAVSDK command with a deadline; its error becomes a :class:`FlightAbort`."""
+    from mavsdk.asyncio import MavsdkError
+
+    try:
+        return await _deadline(aw, timeout_s, what)
+    except MavsdkError as exc:
+        raise FlightAbort(f"could not {what}: {exc}") from None
+
+
+async def wait_until(
+    session: VehicleSession,
+    cond: Callable[[TelemetryCache], bool],
+    timeout_s: float,
+    what: str,
+    *,
+    watch_crash: bool = True,
+    watch_link: bool = True,
+) -> None:
+    """Poll the cache until ``cond`` holds; deadline, crash and link loss end it."""
+    end = time.perf_counter() + timeout_s
+    c = session.cache
+    while not cond(c):
+        if watch_crash and c.crashed:
+            raise FlightAbort(f"crash while waiting to {what}: {c.crash_text}", "crash")
+        if watch_link and not c.connected:
+            raise FlightAbort(f"link lost while waiting to {what}")
+        if time.perf_counter() > end:
+            raise FlightAbort(f"timed out after {timeout_s:.1f} s waiting to {what}")
+        await asyncio.sleep(0.02)
+
+
+class Flight:
+    """One flight of one mission over one session (the sequence, not the policy)."""
+
+    def __init__(
+        self,
+        session: VehicleSession,
+        make_core: Callable[[Route], Companion],
+        route: Route,
+        options: DriverOptions,
+    ) -> None:
+        self.s = session
+        self.make_core = make_core
+        self.route = route
+        self.opt = options
+        self.result = FlightResult("aborted", "")
+        self.core: Companion | None = None
+        self._phase = "connect"
+        self._last_decision: Decision | None = None
+        self._last_progress = -math.inf
+        self._t0_vehicle = math.nan
+
+    # ------------------------------------------------------------------ helpers
+    def _hook(self, name: str) -> None:
+        self._phase = name
+        fn = self.opt.hooks.get(name)
+        if fn is not None:
+            fn()
+
+    def _event(self, text: str) -> None:
+        self.result.events.append(text)
+        self.opt.progress(text)
+
+    def _flight_s(self, v: float) -> float:
+        """Wall deadline for ``v`` vehicle seconds (plus a margin for the link)."""
+        return v / max(self.opt.speedup, 1e-6) + 5.0
+
+    def _record(self, tel: Telemetry, d: Decision | None) -> None:
+        self.result.trajectory.append(
+            {
+                "time_s": round(tel.time_s, 3),
+                "phase": self._phase,
+                "north_m": round(tel.north_m, 3),
+                "east_m": round(tel.east_m, 3),
+                "altitude_m": round(tel.altitude_m, 3),
+                "yaw_deg": round(math.degrees(tel.yaw_rad), 2),
+                "mode": tel.flight_mode,
+                "leg": d.leg if d else "",
+                "distance_to_goal_m": round(d.distance_to_goal_m, 2) if d else "",
+                "nearest_obstacle_m": round(d.nearest_obstacle_m, 2) if d else "",
+                "action": round(d.action, 4) if d and math.isfinite(d.action) else "",
+                "yaw_cmd_deg": round(math.degrees(d.yaw_cmd_rad), 2) if d else "",
+            }
+        )
+
+    async def _recorder(self) -> None:
+        """Log the position every 0.5 vehicle seconds outside navigation."""
+        while True:
+            await asyncio.sleep(0.5 / max(self.opt.speedup, 1e-6))
+            if self._phase != "navigating" and math.isfinite(self.s.cache.lat_deg):
+                self._record(self.s.snapshot(self.route, self.opt.speedup), None)
+
+    async def _setpoint(self, vn: float, ve: float, vd: float, yaw_rad: float) -> None:
+        from mavsdk.asyncio.plugins.offboard import VelocityNedYaw
+
+        sp = VelocityNedYaw(vn, ve, vd, math.degrees(yaw_rad))
+        await _command(
+            self.s.offboard.set_velocity_ned(sp), self.opt.command_timeout_s, "send a setpoint"
+        )
+
+    # ------------------------------------------------------------------ phases
+    async def run(self) -> FlightResult:
+        """Fly: returns a result whatever happens (never raises FlightAbort)."""
+        rec = asyncio.create_task(self._recorder())
+        try:
+            await self._fly()
+        except FlightAbort as exc:
+            self.result.outcome = exc.outcome
+            self.result.message = str(exc)
+            await self._after_fault(exc)
+        finally:
+            rec.cancel()
+            try:
+                await rec
+            except asyncio.CancelledError:
+                pass
+        self.result.final_mode = self.s.cache.flight_mode
+        c = self.s.cache
+        if math.isfinite(self._t0_vehicle) and math.isfinite(c.vehicle_time_s):
+            self.result.flight_time_s = c.vehicle_time_s - self._t0_vehicle
+        return self.result
+
+    async def _after_fault(self, exc: FlightAbort) -> None:
+        """After an abort: if the link was lost, wait for it to report the failsafe."""
+        c = self.s.cache
+        if "link lost" in str(exc):
+            self._event("link lost: waiting for the vehicle to come back to report its failsafe")
+            try:
+                await wait_until(
+                    self.s,
+                    lambda c: c.connected and c.pos_rx_s > time.perf_counter() - 1.0,
+                    self.opt.relink_wait_s,
+                    "see the vehicle again",
+                    watch_crash=False,
+                    watch_link=False,
+                )
+                await asyncio.sleep(0.5)
+                self.result.message += (
+                    f"; link back, the vehicle's failsafe put it in {c.flight_mode}"
+                )
+            except FlightAbort:
+                self.result.message += (
+                    "; the link did not come back (the vehicle's failsafe is in charge)"
+                )
+
+    async def _fly(self) -> None:
+        s, c, opt = self.s, self.s.cache, self.opt
+        self._hook("connected")
+        self._event(f"connected to the autopilot on {s.url}")
+        await wait_until(
+            s,
+            lambda c: c.global_ok and c.home_ok and math.isfinite(c.lat_deg),
+            opt.health_timeout_s,
+            "get a global position and home (health)",
+        )
+        tel = s.snapshot(self.route, opt.speedup)
+        self._t0_vehicle = tel.time_s
+        alt = self.make_core(self.route).mission.cruise.altitude_m
+        resumed = c.armed and c.in_air
+        if resumed:
+            self.result.resumed = True
+            self._event(
+                f"vehicle already flying ({c.flight_mode}, {tel.altitude_m:.0f} m): "
+                "resuming the mission"
+            )
+        else:
+            dep = self.route.departure_m
+            off = math.hypot(tel.north_m - dep[0], tel.east_m - dep[1])
+            if off > 30.0:
+                raise FlightAbort(
+                    f"the vehicle is {off:.0f} m from the mission's departure; "
+                    "move it or fix the mission"
+                )
+            await self._takeoff(alt)
+        await self._navigate()
+
+    async def _takeoff(self, alt: float) -> None:
+        s, opt = self.s, self.opt
+        mission = self.make_core(self.route).mission
+        loss = OFFBOARD_LOSS_ACTION[mission.on_fault.link_loss]
+        try:
+            await _command(s.param.set_param_int("COM_OBL_RC_ACT", loss), opt.command_timeout_s,
+                           "set COM_OBL_RC_ACT")  # fmt: skip
+        except FlightAbort as exc:
+            self._event(f"warning: link-loss action not set on the vehicle ({exc})")
+        self._hook("takeoff")
+        await _command(s.action.set_takeoff_altitude(float(alt)), opt.command_timeout_s,
+                       "set the take-off altitude")  # fmt: skip
+        await wait_until(s, lambda c: c.global_ok and c.home_ok, opt.health_timeout_s, "be armable")
+        await _command(s.action.arm(), opt.command_timeout_s, "arm")
+        self._event("armed")
+        await _command(s.action.takeoff(), opt.command_timeout_s, "take off")
+        self._event(f"taking off to {alt:.0f} m")
+        await wait_until(
+            s,
+            lambda c: c.relative_alt_m >= alt - 2.0,
+            self._flight_s(alt / 0.5 + 30.0),
+            f"reach the take-off altitude {alt:.0f} m",
+        )
+
+    async def _start_offboard(self) -> None:
+        s, opt = self.s, self.opt
+        yaw = s.cache.heading_rad if math.isfinite(s.cache.heading_rad) else 0.0
+        await self._setpoint(0.0, 0.0, 0.0, yaw)
+        await _command(s.offboard.start(), opt.command_timeout_s, "start offboard")
+        await wait_until(s, lambda c: c.flight_mode == "OFFBOARD", 5.0, "see OFFBOARD mode")
+        self._event("offboard: the policy is flying")
+        self._hook("offboard")
+
+    async def _navigate(self) -> None:
+        s, opt, res = self.s, self.opt, self.result
+        await self._start_offboard()
+        core = self.make_core(self.route)
+        self.core = core
+        period_wall = core.mission.control_period_s / max(opt.speedup, 1e-6)
+        tel = s.snapshot(self.route, opt.speedup)
+        core.start(tel.time_s)
+        nav_t0 = tel.time_s
+        self._phase = "navigating"
+        self._hook("navigating")
+        next_wall = time.perf_counter()
+        n_goals = len(self.route.goals_m)
+        while True:
+            try:
+                await asyncio.wait_for(s.position_event.wait(), timeout=max(period_wall, 0.25))
+            except TimeoutError:
+                pass
+            s.position_event.clear()
+            now = time.perf_counter()
+            if now < next_wall:
+                continue
+            next_wall = max(next_wall + period_wall, now + 0.5 * period_wall)
+            rx = s.cache.pos_rx_s
+            t_c0 = time.perf_counter()
+            tel = s.snapshot(self.route, opt.speedup)
+            d = core.step(tel)
+            res.compute_s.append(time.perf_counter() - t_c0)
+            if d.verdict in ("fly", "leg", "hold"):
+                await self._setpoint(d.velocity_north_m_s, d.velocity_east_m_s, d.velocity_down_m_s,
+                                     d.yaw_cmd_rad)  # fmt: skip
+                if d.verdict != "hold" and math.isfinite(rx):
+                    res.latencies_s.append(time.perf_counter() - rx)
+            self._record(tel, d)
+            if math.isfinite(d.nearest_obstacle_m):
+                res.min_range_m = min(res.min_range_m, d.nearest_obstacle_m)
+            if d.verdict == "leg":
+                res.legs_reached = d.leg
+                self._event(f"{d.message}; on to destination {d.leg + 1}/{n_goals}")
+            if d.verdict == "hold" and d.message:
+                self.opt.progress(d.message)
+            if now - self._last_progress >= opt.progress_interval_s:
+                self._last_progress = now
+                opt.progress(
+                    f"[{tel.time_s - nav_t0:6.1f} s] leg {d.leg + 1}/{n_goals}  to go "
+                    f"{d.distance_to_goal_m:6.0f} m  nearest obstacle "
+                    f"{d.nearest_obstacle_m:5.1f} m  "
+                    f"mode {tel.flight_mode}"
+                )
+            if d.verdict in ("done", "fault"):
+                res.nav_time_s = tel.time_s - nav_t0
+                await self._finish(d)
+                return
+
+    async def _finish(self, d: Decision) -> None:
+        res, s, opt = self.result, self.s, self.opt
+        res.message = d.message
+        if d.verdict == "done":
+            res.legs_reached = len(self.route.goals_m)
+        if d.outcome == "crash" and s.cache.crash_text:
+            res.message += f" ({s.cache.crash_text})"
+        res.outcome = d.outcome
+        action = d.safe_action
+        if action in ("", "none"):
+            if d.verdict == "fault" and "link lost" in d.message:
+                raise FlightAbort(d.message)
+            return
+        self._phase = action
+        self._event(
+            f"{'arrived' if d.verdict == 'done' else 'fault'}: {d.message}; {action.upper()}"
+        )
+        alt = max(s.cache.relative_alt_m, 1.0)
+        try:
+            if action == "hold":
+                await self._setpoint(0.0, 0.0, 0.0, s.cache.heading_rad)
+                await _command(s.action.hold(), opt.command_timeout_s, "hold")
+                return
+            if action == "land":
+                await _command(s.action.land(), opt.command_timeout_s, "land")
+                budget = alt / 0.5 + 30.0
+            else:
+                await _command(
+                    s.action.return_to_launch(), opt.command_timeout_s, "return to launch"
+                )
+                here = s.snapshot(self.route, opt.speedup)
+                d_home = math.dist((here.north_m, here.east_m), self.route.departure_m)
+                budget = d_home / 2.0 + 2 * alt / 0.5 + 60.0
+            await wait_until(s, lambda c: not c.in_air, self._flight_s(budget), "land")
+            res.landed = True
+            self._event("landed")
+            await wait_until(s, lambda c: not c.armed, 5.0 + 5.0 / opt.speedup, "disarm",
+                             watch_crash=False)  # fmt: skip
+        except FlightAbort as exc:
+            if res.outcome == "success":
+                res.outcome = exc.outcome if exc.outcome != "aborted" else "aborted"
+            res.message += f"; then: {exc}"
+
+
+def summarize_latency(values_s: list[float]) -> dict[str, float]:
+    """p50/p99/max in milliseconds (NaN when empty)."""
+    if not values_s:
+        return {"p50_ms": math.nan, "p99_ms": math.nan, "max_ms": math.nan, "count": 0}
+    a = np.asarray(values_s) * 1e3
+    return {
+        "p50_ms": float(np.percentile(a, 50)),
+        "p99_ms": float(np.percentile(a, 99)),
+        "max_ms": float(a.max()),
+        "count": int(a.size),
+    }
+
+
+def default_limits(speedup: float) -> CoreLimits:
+    """Core thresholds in vehicle seconds that tolerate wall-clock jitter at ``speedup``."""
+    return CoreLimits(stale_s=max(2.0, 0.3 * speedup), link_lost_s=max(10.0, 4.0 * speedup))

@@ -1,0 +1,541 @@
+"""``uav-companion fly``: fly a mission with the companion computer through MAVSDK.
+
+::
+
+    uav-companion fly --mission missions/delivery.yaml [--connect URL] [--speedup N]
+                      [--out DIR] [--from-vehicle] [--world IV --seed 7 | --geojson FILE]
+
+Without ``--connect`` it starts ``uav-companion sim`` for the mission's world as a child
+process on free local ports, waits for its ``READY`` line and stops it at the end; with
+``--connect`` (``udpin://0.0.0.0:14540``, ``udpout://HOST:PORT``, ``tcpout://...``,
+``serial://...``) it flies whatever vehicle answers, through the same code.
+
+Outputs under ``--out`` (default ``runs/<mission>-<UTC time>/``): ``companion.tlog`` (the
+companion link, both directions, recorded by the relay of :mod:`mission.link` on UDP
+links), ``vehicle.tlog`` (the simulator's own log, when it is started here),
+``trajectory.csv``, ``flight.png``, ``summary.json``, ``mavsdk.log``. Exit code 0 only
+when the mission succeeded (every destination reached and the arrival action done).
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import csv
+import datetime as dt
+import json
+import math
+import os
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from fdm.errors import UsageError
+from mission.companion import Companion
+from mission.driver import (
+    DriverOptions,
+    Flight,
+    FlightAbort,
+    FlightResult,
+    VehicleSession,
+    _command,
+    default_limits,
+    summarize_latency,
+)
+from mission.geo import Route, resolve_route
+from mission.link import UdpRelay, free_udp_port, parse_udp_url
+from mission.plan import items_from_mavsdk, mission_from_items
+from mission.policies import load_runner, policy_env_config
+from mission.schema import Mission, WorldSpec, load_mission
+
+#: Clearance a departure or destination needs from walls at the cruise altitude.
+MIN_POINT_CLEARANCE_M = 3.0
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> None:
+    """Register ``fly`` with the ``uav-companion`` dispatcher."""
+    p = subparsers.add_parser(
+        "fly",
+        help="fly a mission with the companion computer through MAVSDK",
+        description=__doc__.split("\n\n")[0] if __doc__ else None,
+    )
+    p.add_argument("--mission", help="mission file (.yaml, or a QGroundControl .plan)")
+    p.add_argument("--connect", help="vehicle address (default: start `uav-companion sim`)")
+    p.add_argument("--speedup", type=float, default=1.0, help="simulated-time factor (default 1)")
+    p.add_argument("--out", help="output folder (default runs/<mission>-<time>/)")
+    p.add_argument(
+        "--from-vehicle",
+        action="store_true",
+        help="wait for a ground station to upload a mission to the vehicle, then fly it",
+    )
+    p.add_argument("--world", help="world type I|II|III|IV|mixed (for .plan / --from-vehicle)")
+    p.add_argument("--seed", type=int, help="world seed (with --world)")
+    p.add_argument("--geojson", help="world from a GeoJSON file (for .plan / --from-vehicle)")
+    p.add_argument("--policy", help="override the mission's policy (shipped name or checkpoint)")
+    p.add_argument("--fdm", choices=("jsbsim", "kinematic"), help="flight model of the child sim")
+    p.add_argument(
+        "--gcs-port", type=int, help="UDP port the child sim sends ground-station data to"
+    )
+    p.add_argument("--home", help="LAT,LON of the vehicle for --from-vehicle with a child sim")
+    p.add_argument("--timeout", type=float, default=0.0, help="wall-clock limit of the run (s)")
+    p.add_argument("--quiet", action="store_true", help="only the summary on the terminal")
+    p.add_argument("--inject-blackout", help=argparse.SUPPRESS)
+    p.set_defaults(func=run)
+
+
+# ----------------------------------------------------------------------------- world
+
+
+def _world_spec(mission: Mission | None, args: argparse.Namespace) -> WorldSpec:
+    if args.world or args.geojson:
+        try:
+            return WorldSpec(type=args.world, seed=args.seed, geojson=args.geojson)
+        except ValueError as exc:
+            first = exc.errors()[0]["msg"] if hasattr(exc, "errors") else str(exc)  # type: ignore[attr-defined]
+            raise UsageError(
+                f"--world/--seed/--geojson: {first.removeprefix('Value error, ')}"
+            ) from None
+    if mission is not None and mission.world is not None:
+        return mission.world
+    raise UsageError(
+        "no world: the mission has none (a .plan or --from-vehicle); give --world TYPE --seed N "
+        "or --geojson FILE"
+    )
+
+
+def load_world_for(spec: WorldSpec) -> Any:
+    """The World a spec names, generated exactly as the simulator generates it."""
+    from fdm.geojson import load_world
+
+    if spec.geojson is not None:
+        if not Path(spec.geojson).is_file():
+            raise UsageError(f"world.geojson: file not found: {spec.geojson}")
+        return load_world(spec.geojson)
+    assert spec.type is not None
+    return load_world(spec.type, np.random.default_rng(spec.seed))
+
+
+def check_route(world: Any, route: Route, altitude_m: float, source: str) -> None:
+    """Departure and destinations must lie in the map and in free space at the altitude."""
+    from fdm.cities import clearance_at
+
+    names = ["departure"] + [f"destinations[{i}]" for i in range(len(route.goals_m))]
+    for name, (n, e) in zip(names, (route.departure_m, *route.goals_m), strict=True):
+        if not world.contains_xy(n, e):
+            b = world.bounds_m
+            raise UsageError(
+                f"{source}: {name}: ({n:.0f}, {e:.0f}) m is outside the map "
+                f"(north {b[0]:.0f}..{b[2]:.0f}, east {b[1]:.0f}..{b[3]:.0f} m)"
+            )
+        clr = clearance_at(world, altitude_m, n, e)
+        if clr < MIN_POINT_CLEARANCE_M:
+            where = "inside a building" if clr < 0 else f"{clr:.1f} m from a wall"
+            raise UsageError(
+                f"{source}: {name}: ({n:.0f}, {e:.0f}) m is {where} at {altitude_m:.0f} m "
+                f"(needs >= {MIN_POINT_CLEARANCE_M:.0f} m of free space)"
+            )
+
+
+# ----------------------------------------------------------------------------- child sim
+
+
+class ChildSim:
+    """``uav-companion sim`` as a child process; ``start()`` waits for its READY line."""
+
+    def __init__(self, argv: list[str], log_path: Path) -> None:
+        self.argv = argv
+        self.log_path = log_path
+        self.proc: subprocess.Popen[str] | None = None
+        self._ready = threading.Event()
+        self._lines: list[str] = []
+        self._thread: threading.Thread | None = None
+
+    def start(self, timeout_s: float = 90.0) -> None:
+        """Start the process and wait for READY (raises FlightAbort on failure)."""
+        env = dict(os.environ, PYTHONUNBUFFERED="1")
+        self.proc = subprocess.Popen(
+            self.argv,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            stdin=subprocess.DEVNULL,
+            text=True,
+            env=env,
+        )
+        self._thread = threading.Thread(target=self._pump, daemon=True)
+        self._thread.start()
+        end = time.monotonic() + timeout_s
+        while not self._ready.wait(0.1):
+            if self.proc.poll() is not None:
+                tail = " | ".join(self._lines[-3:]) or "no output"
+                raise FlightAbort(f"the simulator exited with code {self.proc.returncode}: {tail}")
+            if time.monotonic() > end:
+                self.stop()
+                raise FlightAbort(f"the simulator did not print READY within {timeout_s:.0f} s")
+
+    def _pump(self) -> None:
+        assert self.proc is not None and self.proc.stdout is not None
+        with self.log_path.open("w", encoding="utf-8") as log:
+            for line in self.proc.stdout:
+                log.write(line)
+                log.flush()
+                self._lines.append(line.rstrip())
+                del self._lines[:-20]
+                if line.strip().startswith("READY") or line.strip() == "READY":
+                    self._ready.set()
+
+    def stop(self) -> None:
+        """Interrupt, then terminate, then kill (each with a deadline)."""
+        p = self.proc
+        if p is None or p.poll() is not None:
+            return
+        import signal
+
+        for sig, wait_s in ((signal.SIGINT, 5.0), (signal.SIGTERM, 3.0), (signal.SIGKILL, 3.0)):
+            try:
+                p.send_signal(sig)
+                p.wait(wait_s)
+                break
+            except subprocess.TimeoutExpired:
+                continue
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+
+
+# ----------------------------------------------------------------------------- outputs
+
+
+def _write_csv(path: Path, rows: list[dict[str, Any]]) -> None:
+    fields = [
+        "time_s", "phase", "north_m", "east_m", "altitude_m", "yaw_deg", "mode", "leg",
+        "distance_to_goal_m", "nearest_obstacle_m", "action", "yaw_cmd_deg",
+    ]  # fmt: skip
+    with path.open("w", newline="", encoding="utf-8") as fh:
+        w = csv.DictWriter(fh, fieldnames=fields)
+        w.writeheader()
+        for r in sorted(rows, key=lambda r: r["time_s"] if math.isfinite(r["time_s"]) else 0.0):
+            w.writerow(r)
+
+
+def _track(rows: list[dict[str, Any]], phases: tuple[str, ...] | None = None) -> np.ndarray:
+    pts = [
+        (r["north_m"], r["east_m"])
+        for r in sorted(rows, key=lambda r: r["time_s"] if math.isfinite(r["time_s"]) else 0.0)
+        if math.isfinite(r["north_m"]) and (phases is None or r["phase"] in phases)
+    ]
+    return np.asarray(pts, dtype=float).reshape(-1, 2)
+
+
+def _min_clearance(world: Any, altitude_m: float, track: np.ndarray) -> float:
+    from fdm.cities import clearance_at
+
+    if not len(track):
+        return math.nan
+    return float(min(clearance_at(world, altitude_m, float(n), float(e)) for n, e in track))
+
+
+def write_outputs(
+    out: Path,
+    mission: Mission,
+    world: Any,
+    route: Route,
+    result: FlightResult,
+    extra: dict[str, Any],
+) -> dict[str, Any]:
+    """trajectory.csv, flight.png and summary.json; returns the summary."""
+    _write_csv(out / "trajectory.csv", result.trajectory)
+    nav = _track(result.trajectory, ("navigating",))
+    full = _track(result.trajectory)
+    dist = float(np.sum(np.hypot(*np.diff(nav, axis=0).T))) if len(nav) > 1 else 0.0
+    summary: dict[str, Any] = {
+        "mission": mission.name,
+        "source": mission.source,
+        "outcome": result.outcome,
+        "success": result.outcome == "success",
+        "message": result.message,
+        "destinations": len(route.goals_m),
+        "destinations_reached": result.legs_reached,
+        "distance_flown_m": round(dist, 1),
+        "straight_route_m": round(route.length_m, 1),
+        "navigation_time_s": result.nav_time_s,
+        "flight_time_s": result.flight_time_s,
+        "min_clearance_m": _min_clearance(world, mission.cruise.altitude_m, nav),
+        "min_range_finder_m": result.min_range_m if math.isfinite(result.min_range_m) else None,
+        "landed": result.landed,
+        "resumed": result.resumed,
+        "final_mode": result.final_mode,
+        "decision_latency": summarize_latency(result.latencies_s),
+        "decision_compute": summarize_latency(result.compute_s),
+        "events": result.events,
+    }
+    summary.update(extra)
+    try:
+        from fdm.render import plot_world
+
+        fig = plot_world(
+            world,
+            mission.cruise.altitude_m,
+            departure=route.departure_m,
+            destination=np.asarray(route.goals_m),
+            trajectories=[full] if len(full) else [],
+            labels=[mission.name],
+            outcome=[result.outcome] if len(full) else None,
+            title=f"{mission.name}: {result.outcome}, {dist:.0f} m flown",
+        )
+        fig.savefig(out / "flight.png", dpi=110, bbox_inches="tight")
+        import matplotlib.pyplot as plt
+
+        plt.close(fig)
+        summary["files"] = sorted(p.name for p in out.iterdir())
+    except Exception as exc:  # noqa: BLE001 - a plot failure must not hide the flight
+        summary["plot_error"] = f"{exc.__class__.__name__}: {exc}"
+    summary["files"] = sorted(p.name for p in out.iterdir()) + ["summary.json"]
+    (out / "summary.json").write_text(json.dumps(summary, indent=2, default=_json_default))
+    return summary
+
+
+def _json_default(x: Any) -> Any:
+    if isinstance(x, float | np.floating):
+        return None if not math.isfinite(float(x)) else float(x)
+    if isinstance(x, np.integer):
+        return int(x)
+    return str(x)
+
+
+# ----------------------------------------------------------------------------- the run
+
+
+def _printer(quiet: bool) -> Callable[[str], None]:
+    def say(text: str) -> None:
+        if not quiet:
+            print(text, flush=True)
+
+    return say
+
+
+async def _download_vehicle_mission(
+    session: VehicleSession, base: Mission | None, args: argparse.Namespace, opt: DriverOptions
+) -> Mission:
+    c = session.cache
+    opt.progress("waiting for a ground station to upload a mission to the vehicle ...")
+    start = c.mission_changed
+    end = time.perf_counter() + opt.mission_wait_s
+    while c.mission_changed == start:
+        if time.perf_counter() > end:
+            raise FlightAbort(f"no mission uploaded within {opt.mission_wait_s:.0f} s")
+        await asyncio.sleep(0.05)
+    items = await _command(session.mission_raw.download_mission(), 20.0, "download the mission")
+    opt.progress(f"mission changed: downloaded {len(items)} items")
+    extra: dict[str, Any] = {}
+    if base is not None:
+        extra = {
+            "policy": base.policy,
+            "on_fault": base.on_fault.model_dump(),
+            "acceptance_radius_m": base.acceptance_radius_m,
+            "control_period_s": base.control_period_s,
+        }
+    if args.policy:
+        extra["policy"] = args.policy
+    lat = c.home_lat_deg if math.isfinite(c.home_lat_deg) else c.lat_deg
+    lon = c.home_lon_deg if math.isfinite(c.home_lon_deg) else c.lon_deg
+    return mission_from_items(
+        items_from_mavsdk(items),
+        name=(base.name if base else "vehicle-mission"),
+        source="mission from the vehicle",
+        home_lat_deg=lat,
+        home_lon_deg=lon,
+        extra=extra,
+    )
+
+
+async def fly_async(
+    mission: Mission | None,
+    world: Any,
+    url: str,
+    args: argparse.Namespace,
+    opt: DriverOptions,
+    holder: dict[str, Any],
+) -> FlightResult:
+    """Connect, (download,) fly; puts the mission and route used into ``holder``."""
+    async with VehicleSession(url, opt) as session:
+        if args.from_vehicle:
+            mission = await _download_vehicle_mission(session, mission, args, opt)
+        assert mission is not None
+        route = resolve_route(mission, world.origin_lat_deg, world.origin_lon_deg)
+        check_route(world, route, mission.cruise.altitude_m, mission.source or mission.name)
+        holder["mission"], holder["route"] = mission, route
+        runner = load_runner(mission.policy, max_turn_rad=math.radians(45.0))
+        cfg = policy_env_config(runner)
+        if cfg is None:
+            from fdm.config import make_config
+
+            cfg = make_config(
+                "default",
+                altitude_m=mission.cruise.altitude_m,
+                speed_m_s=mission.cruise.speed_m_s,
+                control_period_s=mission.control_period_s,
+            )
+        if hasattr(runner, "max_turn_rad"):
+            runner.max_turn_rad = cfg.max_turn_rad  # type: ignore[attr-defined]
+        limits = default_limits(opt.speedup)
+
+        def make_core(r: Route) -> Companion:
+            return Companion(mission, r, runner, cfg, bounds_m=world.bounds_m, limits=limits)
+
+        return await Flight(session, make_core, route, opt).run()
+
+
+def run(args: argparse.Namespace) -> int:
+    """Entry point of ``uav-companion fly``; returns the exit code."""
+    if not math.isfinite(args.speedup) or not 0.1 <= args.speedup <= 200:
+        raise UsageError(f"--speedup must be between 0.1 and 200, got {args.speedup}")
+    mission: Mission | None = None
+    if args.mission:
+        mission = load_mission(args.mission)
+        if args.policy:
+            mission = mission.model_copy(update={"policy": args.policy})
+    elif not args.from_vehicle:
+        raise UsageError("--mission FILE is required (or --from-vehicle)")
+    spec = _world_spec(mission, args)
+    world = load_world_for(spec)
+    if mission is not None and not args.from_vehicle:
+        route = resolve_route(mission, world.origin_lat_deg, world.origin_lon_deg)
+        check_route(world, route, mission.cruise.altitude_m, mission.source or mission.name)
+        load_runner(mission.policy, max_turn_rad=math.radians(45.0))  # fail early
+    name = mission.name if mission else "vehicle-mission"
+    stamp = dt.datetime.now(dt.UTC).strftime("%Y%m%d-%H%M%S")
+    out = Path(args.out) if args.out else Path("runs") / f"{name}-{stamp}"
+    out.mkdir(parents=True, exist_ok=True)
+    say = _printer(args.quiet)
+
+    from mavsdk import log_subscribe
+
+    log_fh = (out / "mavsdk.log").open("a", encoding="utf-8")
+
+    def on_log(level: Any, message: str, _file: Any, _line: int) -> bool:
+        log_fh.write(f"{getattr(level, 'name', level)} {message}\n")
+        return True
+
+    log_subscribe(on_log)
+    sim: ChildSim | None = None
+    relay: UdpRelay | None = None
+    extra: dict[str, Any] = {"speedup": args.speedup}
+    holder: dict[str, Any] = {}
+    t_wall = time.monotonic()
+    try:
+        if args.connect:
+            url = args.connect
+            udp = parse_udp_url(url)
+        else:
+            port = free_udp_port()
+            gcs = args.gcs_port or free_udp_port()
+            if mission is not None and mission.departure is not None and not args.from_vehicle:
+                lat, lon = route.departure_geodetic
+                home = f"{lat:.8f},{lon:.8f}"
+            elif args.home:
+                home = args.home
+            else:
+                raise UsageError("--from-vehicle with a child simulator needs --home LAT,LON")
+            argv = [sys.executable, "-m", "mission.cli", "sim"]
+            if spec.geojson:
+                argv += ["--geojson", spec.geojson]
+            else:
+                argv += ["--world", str(spec.type), "--seed", str(spec.seed)]
+            argv += ["--home", home, "--speedup", f"{args.speedup:g}"]
+            argv += ["--companion", f"udpout:127.0.0.1:{port}", "--gcs", f"udpout:127.0.0.1:{gcs}"]
+            argv += ["--tlog", str(out / "vehicle.tlog")]
+            if args.fdm:
+                argv += ["--fdm", args.fdm]
+            say(f"starting the simulator: {' '.join(argv[2:])}")
+            sim = ChildSim(argv, out / "sim.log")
+            url = f"udpin://127.0.0.1:{port}"
+            udp = ("udpin", "127.0.0.1", port)
+            extra["simulator"] = " ".join(argv[3:])
+            extra["gcs_link"] = f"udpin://0.0.0.0:{gcs}"
+        if udp is not None:
+            relay = UdpRelay(udp[0], udp[1], udp[2], tlog_path=out / "companion.tlog").start()
+            mavsdk_url = relay.mavsdk_url
+        else:
+            mavsdk_url = url
+            say("note: companion.tlog is recorded on UDP links only")
+        if sim is not None:
+            sim.start()
+            say(f"simulator READY; ground station link: {extra['gcs_link']}")
+        opt = DriverOptions(connect_url=url, speedup=args.speedup, progress=say)
+        _inject_blackout(opt, relay, args.inject_blackout)
+        coro = fly_async(mission, world, mavsdk_url, args, opt, holder)
+        result = asyncio.run(_with_timeout(coro, args.timeout))
+    except FlightAbort as exc:
+        result = FlightResult(exc.outcome, str(exc))
+    finally:
+        if sim is not None:
+            sim.stop()
+        if relay is not None:
+            relay.close()
+            extra["companion_tlog_messages"] = relay.tlog.messages if relay.tlog else 0
+        from mavsdk import log_unsubscribe
+
+        log_unsubscribe()
+        log_fh.close()
+    extra["wall_time_s"] = round(time.monotonic() - t_wall, 2)
+    used = holder.get("mission", mission)
+    if used is None:
+        print(f"uav-companion fly: {result.outcome}: {result.message}", file=sys.stderr)
+        return 1
+    route_used = holder.get("route") or resolve_route(
+        used, world.origin_lat_deg, world.origin_lon_deg
+    )
+    summary = write_outputs(out, used, world, route_used, result, extra)
+    lat = summary["decision_latency"]
+    print(
+        f"{used.name}: {result.outcome.upper()} - {result.message}\n"
+        f"  distance flown {summary['distance_flown_m']:.0f} m "
+        f"(straight {route_used.length_m:.0f} m), "
+        f"navigation {_fmt(summary['navigation_time_s'])} s, "
+        f"flight {_fmt(summary['flight_time_s'])} s, "
+        f"min clearance {_fmt(summary['min_clearance_m'])} m, "
+        f"decision latency p99 {_fmt(lat['p99_ms'], 2)} ms\n"
+        f"  outputs in {out}/",
+        flush=True,
+    )
+    return 0 if result.outcome == "success" else 1
+
+
+def _fmt(v: Any, nd: int = 1) -> str:
+    return f"{v:.{nd}f}" if isinstance(v, int | float) and math.isfinite(v) else "n/a"
+
+
+async def _with_timeout(coro: Any, timeout_s: float) -> FlightResult:
+    if timeout_s and timeout_s > 0:
+        try:
+            return await asyncio.wait_for(coro, timeout_s)
+        except TimeoutError:
+            return FlightResult("aborted", f"the run exceeded --timeout {timeout_s:.0f} s")
+    return await coro  # type: ignore[no-any-return]
+
+
+def _inject_blackout(opt: DriverOptions, relay: UdpRelay | None, spec: str | None) -> None:
+    """Fault injection for tests (hidden option ``--inject-blackout PHASE:SECONDS``).
+
+    Blacks the companion link out for SECONDS wall seconds, one second after PHASE
+    (``navigating``, ``offboard``, ...) is reached, so link loss is tested end to end.
+    """
+    if not spec:
+        return
+    if relay is None:
+        raise UsageError("--inject-blackout needs a UDP link")
+    phase, _, seconds = spec.partition(":")
+    try:
+        duration_s = float(seconds or 8.0)
+    except ValueError:
+        raise UsageError(f"--inject-blackout {spec}: use PHASE:SECONDS") from None
+
+    def fire() -> None:
+        threading.Timer(1.0, relay.blackout, args=(duration_s,)).start()
+
+    opt.hooks[phase] = fire
