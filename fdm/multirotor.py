@@ -171,7 +171,7 @@ class ControllerLimits:
     ``max_horizontal_speed_m_s`` (MPC_XY_VEL_MAX), ``max_horizontal_accel_m_s2``
     (MPC_ACC_HOR), ``max_climb_rate_m_s`` / ``max_descent_rate_m_s`` (MPC_Z_VEL_MAX_UP/DN),
     ``max_vertical_accel_m_s2``, ``max_yaw_rate_rad_s`` (MPC_YAWRAUTO_MAX is 45 deg/s; we use
-    60 deg/s so a 45 deg heading change fits in one 1 s control period).
+    40 deg/s, inside the 0.75 rad/s body-rate authority of the JSBSim F450's rate loops).
     Takeoff climbs at ``takeoff_speed_m_s`` (MPC_TKO_SPEED); landing descends at
     ``max_descent_rate_m_s`` down to ``land_slow_altitude_m`` and then at ``land_speed_m_s``
     (MPC_LAND_SPEED). Gains: position error to velocity ``position_gain_1_s`` (MPC_XY_P),
@@ -187,7 +187,7 @@ class ControllerLimits:
     max_climb_rate_m_s: float = 3.0
     max_descent_rate_m_s: float = 1.5
     max_vertical_accel_m_s2: float = 4.0
-    max_yaw_rate_rad_s: float = math.radians(60.0)
+    max_yaw_rate_rad_s: float = math.radians(40.0)
     takeoff_speed_m_s: float = 1.5
     land_speed_m_s: float = 0.7
     land_slow_altitude_m: float = 8.0
@@ -230,11 +230,11 @@ def _optional_finite(name: str, value: float | None) -> float | None:
 
 
 def steps_for(duration_s: float, dt_s: float) -> int:
-    """Number of whole physics steps for ``duration_s`` (rounded to nearest)."""
+    """Number of whole physics steps for ``duration_s`` (rounded to nearest, halves up)."""
     duration_s = float(duration_s)
     if not (math.isfinite(duration_s) and duration_s >= 0.0):
         raise UsageError(f"step duration_s must be a finite number >= 0, got {duration_s}")
-    return int(round(duration_s / dt_s))
+    return int(math.floor(duration_s / dt_s + 0.5 + 1e-9))
 
 
 @dataclass(frozen=True)
