@@ -1,0 +1,140 @@
+"""The parameter table: every parameter with its unit, default, minimum and maximum.
+
+Names follow PX4 where PX4 has the parameter (``MIS_TAKEOFF_ALT``, ``RTL_RETURN_ALT``,
+``COM_OF_LOSS_T``, ``COM_OBL_RC_ACT``, ``GF_ACTION``, ...) so ground stations and MAVSDK
+find them; simulator-only ones start with ``SIM_``. Integer parameters travel as
+``MAV_PARAM_TYPE_INT32`` in PX4's byte-wise encoding (the int's four bytes in the float
+field), reals as ``MAV_PARAM_TYPE_REAL32``.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+from dataclasses import dataclass
+
+MAV_PARAM_TYPE_INT32 = 6
+MAV_PARAM_TYPE_REAL32 = 9
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    """One parameter: ``name`` (<= 16 chars), ``default``, inclusive ``[minimum, maximum]``,
+    ``unit`` (SI, "" when unitless), ``is_int`` for enum/integer parameters, one-line
+    ``description``."""
+
+    name: str
+    default: float
+    minimum: float
+    maximum: float
+    unit: str
+    is_int: bool
+    description: str
+
+    def __post_init__(self) -> None:
+        if len(self.name) > 16:
+            raise ValueError(f"parameter name {self.name!r} is longer than 16 characters")
+        if not self.minimum <= self.default <= self.maximum:
+            raise ValueError(f"default of {self.name} outside [{self.minimum}, {self.maximum}]")
+
+
+def _f(name: str, default: float, lo: float, hi: float, unit: str, text: str) -> ParamSpec:
+    return ParamSpec(name, default, lo, hi, unit, False, text)
+
+
+def _i(name: str, default: int, lo: int, hi: int, text: str) -> ParamSpec:
+    return ParamSpec(name, float(default), float(lo), float(hi), "", True, text)
+
+
+#: The table, in the order PARAM_REQUEST_LIST sends it (param_index is the position).
+PARAM_SPECS: tuple[ParamSpec, ...] = (
+    _f("MIS_TAKEOFF_ALT", 2.5, 0.0, 80.0, "m", "takeoff altitude above home when p7 is NaN"),
+    _f("RTL_RETURN_ALT", 60.0, 0.0, 150.0, "m", "RTL climbs to this altitude above home"),
+    _f("MPC_XY_CRUISE", 5.0, 1.0, 12.0, "m/s", "horizontal speed in Mission and RTL"),
+    _f("MPC_Z_VEL_MAX_UP", 3.0, 0.5, 8.0, "m/s", "climb rate in Mission and RTL"),
+    _f("MPC_Z_VEL_MAX_DN", 1.5, 0.5, 4.0, "m/s", "descent rate in Mission and RTL"),
+    _f("NAV_ACC_RAD", 2.0, 0.05, 200.0, "m", "waypoint acceptance radius"),
+    _f("COM_OF_LOSS_T", 0.5, 0.0, 60.0, "s", "offboard setpoint loss timeout (wall clock)"),
+    _i("COM_OBL_RC_ACT", 0, 0, 5, "offboard loss action: 0-2,5 Hold, 3 RTL, 4 Land"),
+    _f("COM_DISARM_LAND", 2.0, -1.0, 20.0, "s", "auto-disarm after landing (-1 never)"),
+    _i("GF_ACTION", 2, 0, 5, "geofence action: 0 none,1 warn,2 Hold,3 RTL,4 terminate,5 Land"),
+    _f("GF_MAX_HOR_DIST", 0.0, 0.0, 10000.0, "m", "max distance from home (0 off)"),
+    _f("GF_MAX_VER_DIST", 0.0, 0.0, 1000.0, "m", "max altitude above home (0 off)"),
+    _i("NAV_DLL_ACT", 0, 0, 5, "ground-station link loss action: 0 off, 2 Hold, 3 RTL, 5 Land"),
+    _f("COM_DL_LOSS_T", 10.0, 5.0, 300.0, "s", "ground-station heartbeat loss timeout (wall)"),
+    _f("SIM_RNG_RATE", 20.0, 0.0, 50.0, "Hz", "DISTANCE_SENSOR rate (each of the nine)"),
+    _f("SIM_POS_RATE", 50.0, 0.0, 100.0, "Hz", "position/attitude telemetry rate"),
+    _i("MAV_SYS_ID", 1, 1, 1, "system id (read-only here)"),
+    _i("MAV_TYPE", 2, 2, 2, "MAV_TYPE_QUADROTOR (read-only)"),
+    _i("SYS_AUTOSTART", 4001, 4001, 4001, "airframe (generic quadrotor, read-only)"),
+)
+
+
+def encode_value(spec: ParamSpec, value: float) -> tuple[float, int]:
+    """(float field, param_type) of PARAM_VALUE for ``value``; ints are byte-wise."""
+    if spec.is_int:
+        (as_float,) = struct.unpack("<f", struct.pack("<i", int(value)))
+        return as_float, MAV_PARAM_TYPE_INT32
+    return float(value), MAV_PARAM_TYPE_REAL32
+
+
+def decode_value(spec: ParamSpec, raw: float, param_type: int) -> float:
+    """The value a PARAM_SET carries, for ``spec``.
+
+    INT32 (and the other integer types) are byte-wise; a REAL32 sent for an integer
+    parameter (some ground stations do) is taken as a number and must be integral.
+    """
+    if param_type in (1, 2, 3, 4, 5, 6):  # UINT8..INT32: PX4 byte-wise encoding
+        (as_int,) = struct.unpack("<i", struct.pack("<f", raw))
+        return float(as_int)
+    return float(raw)
+
+
+class ParamTable:
+    """Current values of every parameter in :data:`PARAM_SPECS`, with validated writes."""
+
+    def __init__(self, specs: tuple[ParamSpec, ...] = PARAM_SPECS) -> None:
+        self.specs = specs
+        self._index = {s.name: i for i, s in enumerate(specs)}
+        self._values = [s.default for s in specs]
+
+    def __len__(self) -> int:
+        return len(self.specs)
+
+    def __contains__(self, name: object) -> bool:
+        return name in self._index
+
+    def __getitem__(self, name: str) -> float:
+        return self._values[self._index[name]]
+
+    def index_of(self, name: str) -> int:
+        """Position of ``name`` in the table (KeyError when unknown)."""
+        return self._index[name]
+
+    def spec(self, name: str) -> ParamSpec:
+        """The spec of ``name`` (KeyError when unknown)."""
+        return self.specs[self._index[name]]
+
+    def check(self, name: str, value: float) -> str | None:
+        """Why ``value`` cannot be written to ``name``, or None when it can."""
+        if name not in self._index:
+            return f"unknown parameter {name}"
+        spec = self.spec(name)
+        if not math.isfinite(value):
+            return f"{name}: value must be finite"
+        if not spec.minimum <= value <= spec.maximum:
+            return f"{name}: {value:g} outside [{spec.minimum:g}, {spec.maximum:g}]"
+        if spec.is_int and value != int(value):
+            return f"{name}: must be an integer"
+        return None
+
+    def set(self, name: str, value: float) -> str | None:
+        """Write ``value``; returns None on success or the reason it was refused."""
+        reason = self.check(name, value)
+        if reason is None:
+            self._values[self._index[name]] = float(value)
+        return reason
+
+    def reset(self) -> None:
+        """Back to the defaults."""
+        self._values = [s.default for s in self.specs]

@@ -1,0 +1,445 @@
+"""The software-in-the-loop simulation: vehicle + world + sensors + estimator + links.
+
+:class:`WorldSensors` turns the vehicle's ground truth into a
+:class:`~autopilot.snapshot.VehicleSnapshot`: nine horizontal range finders against the
+walls taller than the vehicle, the distance to the nearest wall, collision with a building,
+noisy GPS / compass / gyro and the filterpy Kalman estimate (``fdm.estimator``). Everything
+random comes from one ``numpy.random.Generator`` seeded by the config.
+
+:class:`Sitl` runs the loop: each ``control_period_s`` of simulated time it steps the
+vehicle, builds the snapshot, lets :class:`~autopilot.protocol.Endpoint` react and sends the
+replies on the links. ``speedup`` paces simulated time against the wall clock (0 = as fast
+as the CPU allows). :func:`run_sitl` is the blocking entry point used by the CLI and by
+tests (give it a ``threading.Event`` to stop it).
+"""
+
+from __future__ import annotations
+
+import math
+import selectors
+import sys
+import threading
+import time
+from bisect import bisect_right
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any, TextIO
+
+import numpy as np
+
+from autopilot.protocol import Endpoint, EndpointConfig
+from autopilot.snapshot import Clock, GeoOrigin, VehicleSnapshot
+from autopilot.tlog import TlogWriter
+from autopilot.transport import Link, LinkSpec
+from fdm.errors import UsageError
+
+FDM_CHOICES = ("jsbsim", "kinematic")
+
+
+@dataclass(frozen=True)
+class SitlConfig:
+    """Everything ``uav-companion sim`` takes (see :mod:`autopilot` for the defaults).
+
+    ``world`` is a city kind (``I``..``IV``, ``mixed``) generated from ``seed``, or a
+    GeoJSON path (``geojson`` wins when both are given). ``home_lat_lon_deg`` places the
+    vehicle (must be inside the world and in free space); None picks a free point from the
+    seed. ``links`` are link specs (``udpout:127.0.0.1:14550`` ...); ``speedup`` 0 runs
+    as fast as possible. ``duration_s`` stops after that much simulated time (None: run
+    until stopped). ``signing_key`` (32 bytes) turns MAVLink 2 signing on.
+    """
+
+    world: str = "IV"
+    geojson: str | None = None
+    seed: int = 7
+    home_lat_lon_deg: tuple[float, float] | None = None
+    fdm: str = "jsbsim"
+    speedup: float = 1.0
+    links: tuple[str, ...] = ("udpout:127.0.0.1:14550", "udpout:127.0.0.1:14540")
+    tlog: str | None = None
+    signing_key: bytes | None = None
+    control_period_s: float = 0.02
+    status_interval_s: float = 1.0
+    duration_s: float | None = None
+    sensor_noise: bool = True
+
+    def __post_init__(self) -> None:
+        if self.fdm not in FDM_CHOICES:
+            raise UsageError(f"--fdm {self.fdm!r}: allowed {', '.join(FDM_CHOICES)}")
+        if not (math.isfinite(self.speedup) and 0.0 <= self.speedup <= 1000.0):
+            raise UsageError(f"--speedup {self.speedup}: must be in [0, 1000] (0 = unpaced)")
+        if not (0.001 <= self.control_period_s <= 0.1):
+            raise UsageError("control_period_s must be in [0.001, 0.1] s")
+        if self.signing_key is not None and len(self.signing_key) != 32:
+            raise UsageError("--signing-key: the key must be exactly 32 bytes")
+
+
+@dataclass
+class SitlStatus:
+    """What one status line shows, and the loop's counters."""
+
+    sim_s: float = 0.0
+    wall_s: float = 0.0
+    steps: int = 0
+    ready: bool = False
+    ports: list[int] = field(default_factory=list)
+
+
+class WorldSensors:
+    """Range finders, collision and navigation sensors of one vehicle in a world."""
+
+    def __init__(
+        self,
+        world: Any,
+        rng: np.random.Generator,
+        noise: bool = True,
+    ) -> None:
+        from fdm import sensors
+        from fdm.estimator import EstimatorParams, NavEstimator
+
+        self.world = world
+        self.rng = rng
+        self.noise = noise
+        self.offsets_rad = np.asarray(sensors.RANGE_FINDER_OFFSETS_RAD, dtype=float)
+        self.range_max_m = float(sensors.RANGE_MAX_M)
+        self._heights = sorted(float(b.height_m) for b in world.buildings)
+        self._bands: dict[int, Any] = {}
+        if noise:
+            self.gps = sensors.GpsModel(1)
+            self.compass = sensors.CompassModel()
+            self.gyro = sensors.GyroModel(1)
+        else:
+            self.gps = sensors.GpsModel(1, sensors.GpsParams(sigma_m=0.0, velocity_sigma_m_s=0.0))
+            self.compass = sensors.CompassModel(sensors.CompassParams(sigma_rad=0.0))
+            self.gyro = sensors.GyroModel(1, sensors.GyroParams(0.0, 0.0))
+        self.estimator = NavEstimator(EstimatorParams())
+        self._gps_last: tuple[float, float, float, float] | None = None
+        self._compass_next_s = 0.0
+        self._prev: tuple[float, float, float] | None = None
+
+    def _index(self, altitude_m: float) -> Any:
+        """Grid index of the walls a vehicle at ``altitude_m`` can hit (cached per band)."""
+        from fdm.geometry import PackedIndex
+
+        band = bisect_right(self._heights, altitude_m)  # buildings taller: heights[band:]
+        idx = self._bands.get(band)
+        if idx is None:
+            seg = self.world.obstacle_segments(altitude_m)
+            idx = PackedIndex.build([(seg, self.world.bounds_m)]) if len(seg) else False
+            self._bands[band] = idx
+        return idx
+
+    def reset(self, truth: Any) -> None:
+        """Start the sensors and an unconverged estimate at the vehicle's pose."""
+        self.gps.reset()
+        self.gyro.reset(np.ones(1, dtype=bool), self.rng)
+        self.estimator.reset(truth.north_m, truth.east_m, truth.yaw_rad, position_sigma_m=10.0)
+        self._gps_last = None
+        self._compass_next_s = 0.0
+        self._prev = (truth.north_m, truth.east_m, truth.altitude_m)
+
+    def collided(self, truth: Any) -> bool:
+        """True when the move since the last call met a wall of a building taller than us."""
+        from fdm.geometry import crosses_wall, inside_obstacle
+
+        prev = self._prev
+        self._prev = (truth.north_m, truth.east_m, truth.altitude_m)
+        if prev is None or truth.landed and truth.altitude_m <= 0.0 and prev[2] <= 0.0:
+            return False
+        idx = self._index(min(truth.altitude_m, prev[2]))
+        if idx is False:
+            return False
+        n = np.array([truth.north_m])
+        e = np.array([truth.east_m])
+        hit = crosses_wall(idx, 0, np.array([prev[0]]), np.array([prev[1]]), n, e)[0]
+        return bool(hit or inside_obstacle(idx, 0, n, e)[0])
+
+    def ranges(self, truth: Any) -> tuple[np.ndarray, float]:
+        """(9,) ranges (range_max_m when nothing is hit) and the nearest-wall distance."""
+        from fdm.geometry import cast_rays, nearest_wall
+
+        idx = self._index(truth.altitude_m)
+        if idx is False:
+            return np.full(len(self.offsets_rad), self.range_max_m), math.inf
+        n, e = np.array([truth.north_m]), np.array([truth.east_m])
+        r = cast_rays(idx, 0, n, e, np.array([truth.yaw_rad]), self.offsets_rad, self.range_max_m)
+        near = float(nearest_wall(idx, 0, n, e, self.range_max_m)[0])
+        return r[0], (near if near < self.range_max_m else math.inf)
+
+    def snapshot(self, truth: Any, dt_s: float) -> VehicleSnapshot:
+        """Advance the sensors and estimator by ``dt_s`` and describe the vehicle now."""
+        t = truth.time_s
+        est = self.estimator
+        gyro = float(self.gyro.measure(np.array([truth.yaw_rate_rad_s]), self.rng)[0])
+        est.predict(dt_s, gyro)
+        fix = self.gps.measure(
+            np.array([truth.north_m]), np.array([truth.east_m]),
+            np.array([truth.velocity_north_m_s]), np.array([truth.velocity_east_m_s]),
+            t, self.rng,
+        )  # fmt: skip
+        if bool(fix.valid[0]):
+            g = (float(fix.north_m[0]), float(fix.east_m[0]),
+                 float(fix.velocity_north_m_s[0]), float(fix.velocity_east_m_s[0]))  # fmt: skip
+            self._gps_last = g
+            est.update_gps(*g)
+        if t >= self._compass_next_s:
+            self._compass_next_s = t + 0.1
+            est.update_compass(float(self.compass.measure(np.array([truth.yaw_rad]), self.rng)[0]))
+        collided = self.collided(truth)
+        ranges, near = self.ranges(truth)
+        g = self._gps_last or (truth.north_m, truth.east_m, 0.0, 0.0)
+        return VehicleSnapshot(
+            truth=truth,
+            est_north_m=est.north_m,
+            est_east_m=est.east_m,
+            est_altitude_m=truth.altitude_m,
+            est_velocity_ned_m_s=(est.velocity_north_m_s, est.velocity_east_m_s,
+                                  truth.velocity_down_m_s),  # fmt: skip
+            est_yaw_rad=est.yaw_rad,
+            estimator_converged=est.converged,
+            gps_north_m=g[0],
+            gps_east_m=g[1],
+            gps_altitude_m=truth.altitude_m,
+            gps_velocity_ned_m_s=(g[2], g[3], truth.velocity_down_m_s),
+            gps_fix=self._gps_last is not None,
+            ranges_m=ranges,
+            beam_offsets_rad=self.offsets_rad,
+            range_max_m=self.range_max_m,
+            nearest_obstacle_m=near,
+            collided=collided,
+        )
+
+
+def make_vehicle(fdm_name: str) -> Any:
+    """A ``Multirotor`` by backend name."""
+    if fdm_name == "kinematic":
+        from fdm.multirotor import KinematicMultirotor
+
+        return KinematicMultirotor(dt_s=0.02)
+    from fdm.jsbsim_backend import JSBSimMultirotor
+
+    return JSBSimMultirotor(dt_s=0.004)
+
+
+def load_sitl_world(config: SitlConfig) -> Any:
+    """The world of a config (procedural from the seed, or a GeoJSON file)."""
+    from fdm.geojson import load_world
+
+    spec = config.geojson or config.world
+    return load_world(spec, np.random.default_rng(config.seed))
+
+
+def pick_home(world: Any, config: SitlConfig) -> tuple[float, float]:
+    """(north_m, east_m) of home: ``--home`` checked, or a free point drawn from the seed."""
+    from fdm.cities import free_mask, sample_mission
+
+    origin = GeoOrigin(world.origin_lat_deg, world.origin_lon_deg)
+    if config.home_lat_lon_deg is not None:
+        lat, lon = config.home_lat_lon_deg
+        if not (math.isfinite(lat) and math.isfinite(lon) and abs(lat) <= 90 and abs(lon) <= 180):
+            raise UsageError(f"--home {lat},{lon}: not a valid LAT,LON in degrees")
+        n, e = origin.to_local(lat, lon)
+        if not world.contains_xy(n, e):
+            raise UsageError(f"--home {lat},{lon}: outside the world (N {n:.0f} m, E {e:.0f} m)")
+        if not free_mask(world, 0.0, np.array([n]), np.array([e]), clearance_m=1.0)[0]:
+            raise UsageError(f"--home {lat},{lon}: inside or within 1 m of a building")
+        return n, e
+    rng = np.random.default_rng([config.seed, 0x484F4D45])
+    dep, _dst = sample_mission(
+        world, rng, altitude_m=0.0, min_distance_m=0.0, max_distance_m=50.0, clearance_m=10.0
+    )
+    return float(dep[0]), float(dep[1])
+
+
+class Sitl:
+    """The simulation loop. ``open()`` builds everything and binds the links."""
+
+    def __init__(self, config: SitlConfig, out: TextIO | None = None) -> None:
+        self.config = config
+        self.out = out
+        self.status = SitlStatus()
+        self.links: list[Link] = []
+        self.endpoint: Endpoint | None = None
+        self.vehicle: Any = None
+        self.sensors: WorldSensors | None = None
+        self.world: Any = None
+        self._tlog: TlogWriter | None = None
+        self._sel: selectors.BaseSelector | None = None
+        self._snapshot: VehicleSnapshot | None = None
+
+    def open(self) -> Sitl:
+        """Load the world, place the vehicle, open the tlog and the links."""
+        cfg = self.config
+        specs = [LinkSpec.parse(s, "link") for s in cfg.links]
+        self.world = load_sitl_world(cfg)
+        home = pick_home(self.world, cfg)
+        self.vehicle = make_vehicle(cfg.fdm)
+        yaw = 0.0
+        truth = self.vehicle.reset(home[0], home[1], yaw, altitude_m=0.0)
+        self.sensors = WorldSensors(
+            self.world, np.random.default_rng([cfg.seed, 0x53454E53]), noise=cfg.sensor_noise
+        )
+        self.sensors.reset(truth)
+        self.endpoint = Endpoint(
+            self.vehicle,
+            EndpointConfig(
+                GeoOrigin(self.world.origin_lat_deg, self.world.origin_lon_deg),
+                tuple(self.world.bounds_m),
+                home[0],
+                home[1],
+            ),
+        )
+        if cfg.tlog:
+            self._tlog = TlogWriter(cfg.tlog).open()
+        self._sel = selectors.DefaultSelector()
+        for i, spec in enumerate(specs):
+            link = Link(spec, i, cfg.signing_key, self._tlog).open()
+            self.links.append(link)
+        self.status.ports = [lk.local_port for lk in self.links]
+        self._snapshot = self.sensors.snapshot(truth, 0.0)
+        return self
+
+    def close(self) -> None:
+        """Close links, tlog and the vehicle."""
+        for link in self.links:
+            link.close()
+        self.links = []
+        if self._tlog is not None:
+            self._tlog.close()
+        if self.vehicle is not None:
+            self.vehicle.close()
+        if self._sel is not None:
+            self._sel.close()
+
+    def __enter__(self) -> Sitl:
+        return self.open()
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # ------------------------------------------------------------------ loop pieces
+    def _send(self, replies: list[tuple[int | None, Any]]) -> None:
+        for link_id, msg in replies:
+            if link_id is None:
+                for link in self.links:
+                    link.send(msg)
+            elif 0 <= link_id < len(self.links):
+                self.links[link_id].send(msg)
+
+    def _service_links(self, timeout_s: float, clock: Clock) -> None:
+        """Wait up to ``timeout_s`` for traffic, handle every message that arrived."""
+        sel = self._sel
+        assert sel is not None and self.endpoint is not None
+        for link in self.links:
+            link.register(sel)
+        ready = sel.select(timeout=max(timeout_s, 0.0)) if self.links else []
+        if not self.links and timeout_s > 0:
+            time.sleep(timeout_s)
+        ready_links = {key.data for key, _ in ready}
+        for link in self.links:
+            if link in ready_links or link.spec.kind.startswith("tcp"):
+                for msg in link.poll():
+                    self._send(self.endpoint.handle(msg, link.link_id, clock))
+            link.unregister(sel)
+
+    def status_line(self) -> str:
+        """One human-readable line: time, mode, armed, position, altitude, nearest wall."""
+        ep, snap = self.endpoint, self._snapshot
+        assert ep is not None and snap is not None
+        t: Any = snap.truth
+        near = snap.nearest_obstacle_m
+        near_text = f"{near:5.1f}m" if math.isfinite(near) else "  none"
+        flags = " CRASHED" if ep.crashed else ""
+        return (
+            f"t={self.status.sim_s:8.2f}s mode={ep.mode.label:<8} armed={'yes' if ep.armed else 'no '} "
+            f"N={t.north_m:8.1f} E={t.east_m:8.1f} alt={t.altitude_m:6.1f}m "
+            f"nearest={near_text}{flags}"
+        )
+
+    def _print(self, text: str) -> None:
+        if self.out is not None:
+            print(text, file=self.out, flush=True)
+
+    def run(
+        self,
+        stop_event: threading.Event | None = None,
+        on_ready: Callable[[Sitl], None] | None = None,
+    ) -> SitlStatus:
+        """Run until ``stop_event`` is set or ``duration_s`` of simulated time has passed."""
+        cfg = self.config
+        ep, sensors, vehicle = self.endpoint, self.sensors, self.vehicle
+        assert ep is not None and sensors is not None
+        period = cfg.control_period_s
+        wall0 = time.monotonic()
+        sim_s = 0.0
+        next_status = 0.0
+        self.status.ready = True
+        self._print(f"READY ports={','.join(str(p) for p in self.status.ports)}")
+        if on_ready is not None:
+            on_ready(self)
+        while stop_event is None or not stop_event.is_set():
+            if cfg.duration_s is not None and sim_s >= cfg.duration_s:
+                break
+            wall = time.monotonic() - wall0
+            clock = Clock(sim_s, wall)
+            if cfg.speedup > 0:
+                target = sim_s / cfg.speedup
+                if wall > target + 0.25:  # too far behind: do not burst to catch up
+                    wall0 += wall - target - 0.25
+                self._service_links(max(target - wall, 0.0), clock)
+                while True:  # keep serving links until this step is due
+                    wall = time.monotonic() - wall0
+                    if wall >= target:
+                        break
+                    self._service_links(target - wall, Clock(sim_s, wall))
+            else:
+                self._service_links(0.0, clock)
+            truth = vehicle.step(period)
+            sim_s = truth.time_s if truth.time_s > 0 else sim_s + period
+            self._snapshot = sensors.snapshot(truth, period)
+            wall = time.monotonic() - wall0
+            self._send(ep.tick(self._snapshot, Clock(sim_s, wall)))
+            self.status.sim_s, self.status.wall_s = sim_s, wall
+            self.status.steps += 1
+            if cfg.status_interval_s > 0 and wall >= next_status:
+                next_status = wall + cfg.status_interval_s
+                self._print(self.status_line())
+        return self.status
+
+
+def run_sitl(
+    config: SitlConfig,
+    stop_event: threading.Event | None = None,
+    out: TextIO | None = sys.stdout,
+    on_ready: Callable[[Sitl], None] | None = None,
+) -> SitlStatus:
+    """Build, run and close a :class:`Sitl`; blocks until stopped (see the module doc)."""
+    with Sitl(config, out=out) as sitl:
+        return sitl.run(stop_event, on_ready)
+
+
+def start_sitl_thread(config: SitlConfig, ready_timeout_s: float = 60.0) -> tuple[threading.Thread, threading.Event, Sitl]:
+    """Run a SITL in a daemon thread; returns (thread, stop_event, sitl) once it is READY.
+
+    Set ``stop_event`` and join the thread to stop it. Raises RuntimeError when the loop
+    does not come up within ``ready_timeout_s`` (or dies while starting).
+    """
+    stop = threading.Event()
+    ready = threading.Event()
+    box: dict[str, Any] = {}
+
+    def target() -> None:
+        try:
+            sitl = Sitl(config, out=None)
+            box["sitl"] = sitl
+            with sitl:
+                sitl.run(stop, on_ready=lambda _s: ready.set())
+        except BaseException as exc:  # noqa: BLE001 - reported to the starter
+            box["error"] = exc
+            ready.set()
+
+    th = threading.Thread(target=target, name="uav-companion-sitl", daemon=True)
+    th.start()
+    if not ready.wait(ready_timeout_s) or "error" in box:
+        stop.set()
+        raise RuntimeError(f"SITL did not start: {box.get('error', 'timeout')}")
+    return th, stop, box["sitl"]
