@@ -218,8 +218,20 @@ def _rotated_rect(
 # --------------------------------------------------------------------------------------
 
 
+#: Shortest side of a lot that gets a building, metres.
+_MIN_LOT_M = 20.0
+
+#: Shortest map side accepted by :func:`generate_city`, metres.
+MIN_SIDE_M = 200.0
+
+
 def _split(lo: float, hi: float, parts: int, gap_m: float) -> list[tuple[float, float]]:
-    """Split [lo, hi] into ``parts`` equal intervals separated by ``gap_m``."""
+    """Split [lo, hi] into ``parts`` equal intervals separated by ``gap_m``.
+
+    Fewer parts are used when a part would be shorter than ``_MIN_LOT_M``.
+    """
+    while parts > 1 and (hi - lo - gap_m * (parts - 1)) / parts < _MIN_LOT_M:
+        parts -= 1
     size = (hi - lo - gap_m * (parts - 1)) / parts
     return [(lo + i * (size + gap_m), lo + i * (size + gap_m) + size) for i in range(parts)]
 
@@ -400,6 +412,11 @@ def generate_city(
     side = math.sqrt(scale)
     len_n = float(size_m[0]) * side
     len_e = float(size_m[1]) * side
+    if not (len_n >= MIN_SIDE_M and len_e >= MIN_SIDE_M):
+        raise ValueError(
+            f"map sides must be >= {MIN_SIDE_M:g} m, got {len_n:g} x {len_e:g} m "
+            f"(size_m={tuple(size_m)}, scale={scale})"
+        )
     rows = _street_grid(len_n, p, rng)
     cols = _street_grid(len_e, p, rng)
     layout = _LAYOUTS[kind]

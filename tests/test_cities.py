@@ -231,3 +231,16 @@ def test_sample_mission_impossible_raises() -> None:
     # the same world is free above its roof
     dep, dst = sample_mission(full, rng, altitude_m=160, min_distance_m=10, max_distance_m=50)
     assert 10 <= np.hypot(*(dst - dep)) <= 50
+
+
+def test_small_and_odd_map_sizes_stay_valid() -> None:
+    sizes = np.random.default_rng(42).uniform(200.0, 700.0, size=(24, 2))
+    for t, (sn, se) in enumerate(sizes):
+        kind = CITY_KINDS[t % 4]
+        w = generate_city(kind, np.random.default_rng(t), size_m=(float(sn), float(se)))
+        polys = _polys(w)
+        assert polys and all(p.is_valid and p.area > 1.0 for p in polys)
+        a, b = shapely.STRtree(polys).query(polys, predicate="intersects")
+        assert int(np.sum(a < b)) == 0, (kind, sn, se)
+    with pytest.raises(ValueError, match="map sides"):
+        generate_city("IV", np.random.default_rng(0), size_m=(150.0, 1000.0))
