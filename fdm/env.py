@@ -107,6 +107,7 @@ class _WorldPool:
         self.refcount: list[int] = []
         self.free_points: list[np.ndarray] = []
         self.pack: Any = None
+        self.bounds_m = np.zeros((0, 4))
         self._dirty = True
 
     def slot_of(self, key: tuple[str, int]) -> int | None:
@@ -163,6 +164,7 @@ class _WorldPool:
             for w in self.worlds:
                 items.append((w.obstacle_segments(alt), w.bounds_m))
             self.pack = PackedIndex.build(items)
+            self.bounds_m = np.array([w.bounds_m for w in self.worlds], dtype=np.float64)
             self._dirty = False
             for slot, w in enumerate(self.worlds):
                 if len(self.free_points[slot]) == 0:
@@ -221,8 +223,28 @@ def _sample_mission_points(
     return best[1], best[2]
 
 
-def _parse_world_spec(spec: str) -> tuple[str, World | None]:
-    """('I'..'IV'|'mixed', None) for procedural cities, ('geojson', World) for a file."""
+def _sample_mission_batch(
+    pts: np.ndarray, rng: np.random.Generator, lo_m: float, hi_m: float, k: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """``k`` (departure, destination) pairs at once, as :func:`_sample_mission_points`."""
+    dep = pts[rng.integers(len(pts), size=k)]
+    cand = pts[rng.integers(len(pts), size=(k, 64))]
+    dist = np.hypot(cand[..., 0] - dep[:, None, 0], cand[..., 1] - dep[:, None, 1])
+    ok = (dist >= lo_m) & (dist <= hi_m)
+    first = ok.argmax(axis=1)
+    goal = cand[np.arange(k), first]
+    for i in np.flatnonzero(~ok.any(axis=1)):
+        dep[i], goal[i] = _sample_mission_points(pts, rng, lo_m, hi_m)
+    return dep, goal
+
+
+def _parse_world_spec(spec: str | World) -> tuple[str, World | None]:
+    """Parse a world spec: ('I'..'IV'|'mixed', None) or ('geojson', World).
+
+    A .geojson path is loaded; a :class:`World` object is used as it is.
+    """
+    if isinstance(spec, World):
+        return "geojson", spec
     s = str(spec)
     if s.upper() in ("I", "II", "III", "IV"):
         return s.upper(), None
@@ -251,12 +273,13 @@ class NavCore:
         pool_size: int | None = None,
         refresh_resets: int | None = None,
         missions: Sequence[MissionSpec] | None = None,
+        world: World | None = None,
     ) -> None:
         from fdm.sensors import RANGE_FINDER_OFFSETS_RAD, SensorSuite
 
         self.cfg = cfg
         self.n = int(num_agents)
-        self.kind, fixed = _parse_world_spec(cfg.world)
+        self.kind, fixed = _parse_world_spec(world if world is not None else cfg.world)
         self.pool = _WorldPool(cfg, fixed)
         self.pool_size = 1 if fixed is not None else int(pool_size or cfg.world_pool_size)
         # a big batch starts many episodes per step: scale the refresh interval with it
@@ -359,9 +382,12 @@ class NavCore:
                 self.pool.refcount[slot] += 1
             self.pool.index()
             lo, hi = self.cfg.mission_min_distance_m, self.cfg.mission_max_distance_m
-            for i in idx:
-                pts = self.pool.free_points[int(self.slot[i])]
-                dep[i], self.goal[i] = _sample_mission_points(pts, self.rng, lo, hi)
+            slots = self.slot[idx]
+            for slot in np.unique(slots):
+                agents = idx[slots == slot]
+                pts = self.pool.free_points[int(slot)]
+                d, g = _sample_mission_batch(pts, self.rng, lo, hi, agents.size)
+                dep[agents], self.goal[agents] = d, g
             yaw0[idx] = self.rng.uniform(-math.pi, math.pi, idx.size)
         self.backend.reset(mask, dep[:, 0], dep[:, 1], yaw0)
         self.sensors.reset(mask, self.backend.state, self.rng)
@@ -376,32 +402,36 @@ class NavCore:
         self._sense(idx)
 
     def _sense(self, idx: np.ndarray | None = None) -> None:
-        """Range finders on the true pose, observation from the estimate."""
+        """Range finders on the true pose, observation from the estimate.
+
+        ``idx`` restricts the update to those agents (after a partial reset).
+        """
         from fdm.geometry import cast_rays
 
+        sel = slice(None) if idx is None else idx
         truth = self.backend.state
         pack = self.pool.index()
         ranges = cast_rays(
             pack,
-            self.slot,
-            truth.north_m,
-            truth.east_m,
-            truth.yaw_rad,
+            self.slot[sel],
+            truth.north_m[sel],
+            truth.east_m[sel],
+            truth.yaw_rad[sel],
             self.offsets_rad,
             self.cfg.range_max_m,
         )
         if self.cfg.range_noise_sigma_m > 0:
             noisy = ranges + self.rng.normal(0.0, self.cfg.range_noise_sigma_m, ranges.shape)
             ranges = np.clip(noisy, 0.0, self.cfg.range_max_m)
-        self.ranges_m = ranges
+        self.ranges_m[sel] = ranges
         est = self.sensors.estimate
-        self.obs = build_observation(
-            est.yaw_rad,
+        self.obs[sel] = build_observation(
+            est.yaw_rad[sel],
             ranges,
-            est.north_m,
-            est.east_m,
-            self.goal[:, 0],
-            self.goal[:, 1],
+            est.north_m[sel],
+            est.east_m[sel],
+            self.goal[sel, 0],
+            self.goal[sel, 1],
             self.cfg,
         )
 
@@ -434,12 +464,8 @@ class NavCore:
         crashed |= truth.altitude_m < 1.0  # flew into the ground
         dist = np.hypot(self.goal[:, 0] - n1, self.goal[:, 1] - e1)
         arrived = (dist <= cfg.goal_radius_m) & ~crashed
-        left = np.zeros(self.n, dtype=bool)
-        for slot in np.unique(self.slot):
-            w = self.pool.worlds[int(slot)]
-            bn0, be0, bn1, be1 = w.bounds_m
-            sel = self.slot == slot
-            left[sel] = (n1[sel] < bn0) | (n1[sel] > bn1) | (e1[sel] < be0) | (e1[sel] > be1)
+        b = self.pool.bounds_m[self.slot]
+        left = (n1 < b[:, 0]) | (e1 < b[:, 1]) | (n1 > b[:, 2]) | (e1 > b[:, 3])
         self._sense()
         reward = rw.sigma * (self.dist_prev - dist) / rw.transition_scale_m
         reward -= rw.alpha * np.exp(-rw.beta * clearance / rw.obstacle_scale_m)
@@ -461,6 +487,20 @@ class NavCore:
 
 
 def _make_cfg(
+    preset: str,
+    config: EnvConfig | None,
+    world: str | World | None,
+    fdm: str | None,
+    kw: dict[str, Any],
+) -> tuple[EnvConfig, World | None]:
+    """The config, and the world object when one was given instead of a spec."""
+    obj = None
+    if isinstance(world, World):
+        obj, world = world, "custom"
+    return _make_cfg_spec(preset, config, world, fdm, kw), obj
+
+
+def _make_cfg_spec(
     preset: str, config: EnvConfig | None, world: str | None, fdm: str | None, kw: dict[str, Any]
 ) -> EnvConfig:
     if config is not None:
@@ -496,7 +536,7 @@ class CityNavEnv(gym.Env[np.ndarray, np.ndarray]):
 
     def __init__(
         self,
-        world: str | None = None,
+        world: str | World | None = None,
         fdm: str | None = None,
         preset: str = "default",
         config: EnvConfig | None = None,
@@ -504,8 +544,10 @@ class CityNavEnv(gym.Env[np.ndarray, np.ndarray]):
         missions: Sequence[MissionSpec] | None = None,
         **kwargs: Any,
     ) -> None:
-        self.cfg = _make_cfg(preset, config, world, fdm, kwargs)
-        self.core = NavCore(self.cfg, 1, pool_size=1, refresh_resets=1, missions=missions)
+        self.cfg, world_obj = _make_cfg(preset, config, world, fdm, kwargs)
+        self.core = NavCore(
+            self.cfg, 1, pool_size=1, refresh_resets=1, missions=missions, world=world_obj
+        )
         self.observation_space, self.action_space = _spaces(self.cfg)
         self.render_mode = render_mode
         self._trajectory: list[tuple[float, float]] = []
@@ -613,7 +655,7 @@ class CityNavVecEnv(gym.vector.VectorEnv):
     def __init__(
         self,
         num_envs: int = 8,
-        world: str | None = None,
+        world: str | World | None = None,
         fdm: str | None = None,
         preset: str = "default",
         config: EnvConfig | None = None,
@@ -622,9 +664,9 @@ class CityNavVecEnv(gym.vector.VectorEnv):
     ) -> None:
         if num_envs < 1:
             raise UsageError(f"num_envs must be >= 1, got {num_envs}")
-        self.cfg = _make_cfg(preset, config, world, fdm, kwargs)
+        self.cfg, world_obj = _make_cfg(preset, config, world, fdm, kwargs)
         self.num_envs = int(num_envs)
-        self.core = NavCore(self.cfg, self.num_envs, missions=missions)
+        self.core = NavCore(self.cfg, self.num_envs, missions=missions, world=world_obj)
         self.single_observation_space, self.single_action_space = _spaces(self.cfg)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)

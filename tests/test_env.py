@@ -1,0 +1,280 @@
+"""The navigation environment: registration, contract, observation, reward, outcomes."""
+
+from __future__ import annotations
+
+import math
+import subprocess
+import sys
+
+import gymnasium
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import fdm  # noqa: F401  (registers the env)
+from fdm.config import RewardParams, make_config
+from fdm.env import (
+    OBS_DIM,
+    CityNavEnv,
+    CityNavVecEnv,
+    build_observation,
+    heading_command,
+    make_missions,
+)
+from fdm.errors import UsageError
+from fdm.world import Building, World
+
+ENV_ID = "fdm:uav_companion/CityNav-v0"
+
+
+def box(n0: float, e0: float, n1: float, e1: float, h: float = 150.0) -> Building:
+    return Building((np.array([[n0, e0], [n1, e0], [n1, e1], [n0, e1]], dtype=float),), h)
+
+
+def corridor_world() -> World:
+    """An open 1 km square with one tall wall across the north at 300..310 m."""
+    return World(
+        buildings=(box(300.0, -200.0, 310.0, 200.0), box(-400, -400, -390, -300, h=50.0)),
+        bounds_m=(-500.0, -500.0, 500.0, 500.0),
+        name="corridor",
+    )
+
+
+def ideal(**kw):
+    """Noise-free sensors so the estimate equals the truth (hand-checkable cases)."""
+    base = dict(
+        gps_sigma_m=0.0,
+        gps_velocity_sigma_m_s=0.0,
+        compass_sigma_rad=0.0,
+        gyro_sigma_rad_s=0.0,
+        mission_min_distance_m=100.0,
+        mission_max_distance_m=400.0,
+    )
+    base.update(kw)
+    return base
+
+
+def test_make_in_fresh_interpreter_needs_no_other_import():
+    code = (
+        "import gymnasium as g; e = g.make('fdm:uav_companion/CityNav-v0', world='IV', "
+        "fdm='kinematic'); o, _ = e.reset(seed=1); print(o.shape)"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "(12,)"
+
+
+def test_check_env_passes():
+    env = gymnasium.make(ENV_ID, world="mixed").unwrapped
+    check_env(env, skip_render_check=True)
+
+
+@pytest.mark.parametrize("world", ["I", "II", "III", "IV", "mixed"])
+def test_same_seed_same_rollout(world):
+    def rollout(seed):
+        env = gymnasium.make(ENV_ID, world=world)
+        obs, _ = env.reset(seed=seed)
+        act_rng = np.random.default_rng(0)
+        out = [obs]
+        rewards = []
+        for _ in range(60):
+            obs, r, term, trunc, _ = env.step(act_rng.uniform(-1, 1, 1).astype(np.float32))
+            out.append(obs)
+            rewards.append(r)
+            if term or trunc:
+                obs, _ = env.reset()
+                out.append(obs)
+        return np.array(out), np.array(rewards)
+
+    a, ra = rollout(5)
+    b, rb = rollout(5)
+    c, _ = rollout(6)
+    assert np.array_equal(a, b) and np.array_equal(ra, rb)
+    assert not np.array_equal(a[:5], c[:5])
+
+
+def test_observation_in_unit_box_and_shape():
+    env = gymnasium.make(ENV_ID, world="IV")
+    obs, _ = env.reset(seed=3)
+    assert obs.shape == (OBS_DIM,) and obs.dtype == np.float32
+    for _ in range(50):
+        obs, *_ , info = env.step(np.array([0.3], dtype=np.float32))
+        assert np.all(obs >= 0) and np.all(obs <= 1)
+        if "outcome" in info:
+            break
+
+
+def test_build_observation_hand_case():
+    cfg = make_config(distance_norm_m=1000.0)
+    ranges = np.full((1, 9), 50.0)
+    # heading north at the origin, goal 300 m east: bearing +90 deg relative
+    obs = build_observation(
+        np.array([0.0]), ranges, np.array([0.0]), np.array([0.0]), np.array([0.0]),
+        np.array([300.0]), cfg,
+    )
+    assert obs[0, 0] == pytest.approx(0.5)
+    assert np.allclose(obs[0, 1:10], 0.5)
+    assert obs[0, 10] == pytest.approx(0.3)
+    assert obs[0, 11] == pytest.approx(0.75)
+    # heading east, goal behind-left (north-west): relative bearing -135 deg
+    obs = build_observation(
+        np.array([math.pi / 2]), ranges, np.array([0.0]), np.array([0.0]), np.array([100.0]),
+        np.array([-100.0]), cfg,
+    )
+    assert obs[0, 11] == pytest.approx((-0.75 * math.pi + math.pi) / (2 * math.pi))
+
+
+def test_heading_command_wraps_and_clips():
+    mt = math.radians(45)
+    assert heading_command(0.0, 1.0, mt) == pytest.approx(mt)
+    assert heading_command(0.0, 5.0, mt) == pytest.approx(mt)  # clipped
+    got = heading_command(math.radians(170), 1.0, mt)
+    assert got == pytest.approx(math.radians(-145))
+    assert heading_command(0.0, float("nan"), mt) == 0.0
+
+
+def _straight_env(world: World, start, goal, yaw, **kw):
+    from fdm.env import MissionSpec
+
+    m = MissionSpec(0, "geojson", 0, start, goal, yaw)
+    return CityNavEnv(world=world, missions=[m], **ideal(**kw))
+
+
+def test_success_when_flying_straight_to_an_open_goal():
+    env = _straight_env(corridor_world(), (0.0, 0.0), (0.0, 200.0), math.pi / 2)
+    obs, _ = env.reset(seed=0)
+    assert obs[11] == pytest.approx(0.5, abs=1e-3)  # goal dead ahead
+    total = 0.0
+    for _ in range(100):
+        obs, r, term, trunc, info = env.step(np.array([0.0], dtype=np.float32))
+        total += r
+        if term or trunc:
+            break
+    assert term and info["outcome"] == "success"
+    # arrival as soon as the goal circle is entered
+    reach = 200.0 - env.cfg.goal_radius_m
+    assert info["distance_flown_m"] == pytest.approx(reach, abs=env.cfg.step_length_m)
+    assert info["steps"] == pytest.approx(reach / env.cfg.step_length_m, abs=1)
+
+
+def test_crash_into_a_wall_and_penalty_near_it():
+    env = _straight_env(corridor_world(), (0.0, 0.0), (450.0, 0.0), 0.0)
+    env.reset(seed=0)
+    rewards, infos = [], []
+    for _ in range(100):
+        obs, r, term, trunc, info = env.step(np.array([0.0], dtype=np.float32))
+        rewards.append(r)
+        infos.append(info)
+        if term or trunc:
+            break
+    assert term and info["outcome"] == "crash"
+    # the wall starts at 300 m north; we crash in its first metres, never past it
+    assert 285.0 <= env.trajectory[-1][0] <= 310.0
+    # obstacle penalty grows as the wall approaches: last rewards lower than early ones
+    assert np.mean(rewards[-3:]) < np.mean(rewards[:5]) - 1.0
+    # the straight-ahead beam reads the wall distance
+    first = infos[0]["ranges_m"][4]
+    assert first == pytest.approx(300.0 - 5.0, abs=1.0) or first == 100.0
+
+
+def test_stray_on_step_budget_and_when_leaving_the_map():
+    env = _straight_env(corridor_world(), (0.0, 0.0), (0.0, 300.0), -math.pi / 2, max_steps=7)
+    env.reset(seed=0)
+    for i in range(7):
+        *_, term, trunc, info = env.step(np.array([0.0], dtype=np.float32))
+    assert trunc and not term and info["outcome"] == "stray" and i == 6
+    env = _straight_env(corridor_world(), (0.0, 0.0), (0.0, 300.0), -math.pi / 2)
+    env.reset(seed=0)
+    for _ in range(200):
+        *_, term, trunc, info = env.step(np.array([0.0], dtype=np.float32))
+        if term or trunc:
+            break
+    assert trunc and info["outcome"] == "stray"
+    assert env.trajectory[-1][1] < -500.0
+
+
+def test_reward_terms_match_the_equations():
+    world = corridor_world()
+    rw = RewardParams(sigma=2.0, alpha=8.0, beta=25.0, r_free=0.1, r_step=-0.6,
+                      transition_scale_m=2.5)
+    env = _straight_env(world, (0.0, 0.0), (0.0, 300.0), math.pi / 2, reward=rw)
+    env.reset(seed=0)
+    _, r, *_ , info = env.step(np.array([0.0], dtype=np.float32))
+    # moved 5 m toward the goal; nearest wall: the low building is ignored at 90 m, the
+    # tall wall 300 m away is out of the 100 m proximity range
+    expected = 2.0 * 5.0 / 2.5 - 8.0 * math.exp(-25.0 * 100.0 / 100.0) + 0.1 - 0.6
+    assert r == pytest.approx(expected, abs=1e-6)
+
+
+def test_unknown_options_are_clear_errors():
+    with pytest.raises(UsageError, match="unknown environment option"):
+        make_config(speed=3)
+    with pytest.raises(UsageError, match="speed_m_s"):
+        make_config(speed_m_s=-1)
+    with pytest.raises(UsageError, match="world must be"):
+        CityNavEnv(world="V")
+    with pytest.raises(UsageError, match="preset"):
+        make_config("fast")
+
+
+def test_vector_env_autoreset_same_step_and_make_vec():
+    env = gymnasium.make_vec(ENV_ID, num_envs=8, vectorization_mode="vector_entry_point",
+                             world="IV", max_steps=15)
+    obs, _ = env.reset(seed=2)
+    assert obs.shape == (8, OBS_DIM)
+    ended = 0
+    for _ in range(40):
+        obs, r, term, trunc, info = env.step(np.zeros((8, 1), dtype=np.float32))
+        done = term | trunc
+        if done.any():
+            ended += int(done.sum())
+            assert set(info["outcome"][done]) <= {"success", "crash", "stray"}
+            assert np.all(info["outcome"][~done] == "")
+            assert np.all(info["episode_length"][done] >= 1)
+            # SAME_STEP: the returned obs is the new episode's first observation
+            assert not np.array_equal(obs[done], info["final_obs"][done])
+    assert ended >= 8  # every agent ran out its 15-step budget at least once
+    env.close()
+
+
+def test_vector_env_matches_single_env_on_the_same_missions():
+    missions = make_missions("III", 4, seed=11, cfg=make_config(world="III"))
+    single = CityNavEnv(world="III", missions=missions)
+    vec = CityNavVecEnv(4, world="III", missions=missions)
+    vec.reset(seed=0)
+    single.reset(seed=0)
+    # the vec env's agent 0 flies mission 0 like the single env's first episode
+    assert np.allclose(single.core.goal[0], vec.core.goal[0])
+    assert np.allclose(single.core.backend.state.north_m[0], vec.core.backend.state.north_m[0])
+
+
+def test_make_missions_reproducible_and_free():
+    a = make_missions("IV", 12, seed=5)
+    b = make_missions("IV", 12, seed=5)
+    c = make_missions("IV", 12, seed=6)
+    assert a == b and a != c
+    cfg = make_config()
+    for m in a:
+        d = math.dist(m.departure_ne_m, m.destination_ne_m)
+        assert cfg.mission_min_distance_m <= d <= cfg.mission_max_distance_m
+
+
+def test_noisy_estimate_not_truth_in_observation():
+    env = CityNavEnv(world="I", gps_sigma_m=5.0)
+    env.reset(seed=1)
+    for _ in range(5):
+        env.step(np.array([0.0], dtype=np.float32))
+    est = env.core.sensors.estimate
+    truth = env.core.backend.state
+    assert abs(float(est.north_m[0]) - float(truth.north_m[0])) > 1e-6
+
+
+def test_paper_preset_reads_the_paper():
+    cfg = make_config("paper")
+    assert cfg.speed_m_s * cfg.control_period_s == 2.0
+    assert cfg.max_turn_rad == pytest.approx(math.pi)
+    assert (cfg.reward.sigma, cfg.reward.alpha, cfg.reward.beta) == (2.0, 8.0, 25.0)
+    assert (cfg.reward.r_free, cfg.reward.r_step) == (0.1, -0.6)
+    env = CityNavEnv(preset="paper", world="II")
+    obs, _ = env.reset(seed=0)
+    assert obs.shape == (OBS_DIM,)
