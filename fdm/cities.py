@@ -71,10 +71,13 @@ _PARAMS: dict[str, _KindParams] = {
 
 def _signed_area_en(ring: np.ndarray) -> float:
     """Shoelace area of a (k, 2) north/east ring in the (east, north) plane (CCW > 0)."""
-    e = ring[:, 1]
-    n = ring[:, 0]
-    inner = float(np.dot(e[:-1], n[1:]) - np.dot(e[1:], n[:-1]))
-    return 0.5 * (inner + float(e[-1] * n[0] - e[0] * n[-1]))
+    pts = ring.tolist()  # rings are short: plain Python beats numpy call overhead
+    acc = 0.0
+    n_prev, e_prev = pts[-1]
+    for n, e in pts:
+        acc += e_prev * n - e * n_prev
+        n_prev, e_prev = n, e
+    return 0.5 * acc
 
 
 def orient_rings(rings: list[np.ndarray] | tuple[np.ndarray, ...]) -> tuple[np.ndarray, ...]:
@@ -194,25 +197,6 @@ def _notched(w: float, h: float, rng: np.random.Generator) -> np.ndarray:
     return np.array(pts, dtype=np.float64)
 
 
-def _rotated_rect(
-    n_c: float, e_c: float, lot_n: float, lot_e: float, rng: np.random.Generator
-) -> np.ndarray:
-    """A rectangle rotated by a random angle, scaled to fit a lot of the given size."""
-    ang = rng.uniform(-math.pi / 6.0, math.pi / 6.0)
-    c, s = math.cos(ang), abs(math.sin(ang))
-    a = rng.uniform(0.6, 1.0)  # relative side lengths
-    b = rng.uniform(0.6, 1.0)
-    # bounding box of the rotated rectangle with sides (a, b) along (north, east) before rotation
-    bb_n = a * c + b * s
-    bb_e = a * s + b * c
-    k = min(lot_n / bb_n, lot_e / bb_e)
-    hn, he = 0.5 * a * k, 0.5 * b * k
-    sn = math.sin(ang)
-    # corners (+-hn, +-he) rotated by ang, counter-clockwise in the (east, north) plane
-    pts = [(-hn, -he), (-hn, he), (hn, he), (hn, -he)]
-    return np.array([(n_c + c * pn - sn * pe, e_c + sn * pn + c * pe) for pn, pe in pts])
-
-
 # --------------------------------------------------------------------------------------
 # block layouts per type
 # --------------------------------------------------------------------------------------
@@ -266,15 +250,30 @@ def _blocks_type_ii(block: tuple[float, float, float, float], rng: np.random.Gen
     ln = (n1 - n0) / parts_n
     le = (e1 - e0) / parts_e
     pad = 3.0  # each side of a lot, so rotated neighbours stay >= 6 m apart
-    shapes = []
-    for i in range(parts_n):
-        for j in range(parts_e):
-            if rng.random() < 0.12:
-                continue
-            nc = n0 + (i + 0.5) * ln
-            ec = e0 + (j + 0.5) * le
-            shapes.append([_rotated_rect(nc, ec, ln - 2 * pad, le - 2 * pad, rng)])
-    return shapes
+    count = parts_n * parts_e
+    keep = rng.random(count) >= 0.12
+    ang = rng.uniform(-math.pi / 6.0, math.pi / 6.0, count)
+    a = rng.uniform(0.6, 1.0, count)  # relative side lengths (north, east before rotation)
+    b = rng.uniform(0.6, 1.0, count)
+    c, sn = np.cos(ang), np.sin(ang)
+    s_abs = np.abs(sn)
+    # scale each rotated rectangle so its bounding box fits the lot
+    k = np.minimum((ln - 2 * pad) / (a * c + b * s_abs), (le - 2 * pad) / (a * s_abs + b * c))
+    hn, he = 0.5 * a * k, 0.5 * b * k
+    ii, jj = np.divmod(np.arange(count), parts_e)
+    nc = n0 + (ii + 0.5) * ln
+    ec = e0 + (jj + 0.5) * le
+    # corners (+-hn, +-he) rotated by ang: counter-clockwise in the (east, north) plane
+    pn = np.stack([-hn, -hn, hn, hn], axis=1)
+    pe = np.stack([-he, he, he, -he], axis=1)
+    corners = np.stack(
+        [
+            nc[:, None] + c[:, None] * pn - sn[:, None] * pe,
+            ec[:, None] + sn[:, None] * pn + c[:, None] * pe,
+        ],
+        axis=2,
+    )
+    return [[corners[q]] for q in np.flatnonzero(keep)]
 
 
 def _blocks_type_iii(block: tuple[float, float, float, float], rng: np.random.Generator) -> list:
@@ -422,15 +421,18 @@ def generate_city(
     layout = _LAYOUTS[kind]
     off_n = -0.5 * len_n
     off_e = -0.5 * len_e
-    buildings: list[Building] = []
-    lo_h, hi_h = HEIGHT_RANGE_M
-    for a0, a1 in rows:
-        for b0, b1 in cols:
-            sb = rng.uniform(*p.setback_m)
+    shapes: list[list[np.ndarray]] = []
+    setbacks = rng.uniform(*p.setback_m, size=(len(rows), len(cols))).tolist()
+    for r, (a0, a1) in enumerate(rows):
+        for c, (b0, b1) in enumerate(cols):
+            sb = setbacks[r][c]
             block = (off_n + a0 + sb, off_e + b0 + sb, off_n + a1 - sb, off_e + b1 - sb)
-            for shape in layout(block, rng):
-                height = float(rng.uniform(lo_h, hi_h))
-                buildings.append(Building(rings=orient_rings(shape), height_m=height))
+            shapes.extend(layout(block, rng))
+    heights = rng.uniform(*HEIGHT_RANGE_M, size=len(shapes)).tolist()
+    buildings = [
+        Building(rings=orient_rings(shape), height_m=h)
+        for shape, h in zip(shapes, heights, strict=True)
+    ]
     return World(
         buildings=tuple(buildings),
         bounds_m=(off_n, off_e, -off_n, -off_e),
