@@ -44,13 +44,23 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
     show = wsub.add_parser("show", help="render a top view of a world to a PNG")
     _add_world_source(show)
-    show.add_argument("--altitude", type=float, default=90.0, help="flight altitude, m (90)")
+    show.add_argument(
+        "--altitude", type=float, default=90.0, metavar="M", help="flight altitude, m (90)"
+    )
     show.add_argument("-o", "--output", default="world.png", help="PNG path (world.png)")
-    show.add_argument("--departure", metavar="N,E", help="departure north,east in m")
+    show.add_argument(
+        "--departure", metavar="N,E", help="departure north,east in m (negative: --departure=-5,9)"
+    )
     show.add_argument("--destination", metavar="N,E", help="destination north,east in m")
-    show.add_argument("--mission-seed", type=int, help="draw a random free mission with this seed")
-    show.add_argument("--min-distance", type=float, default=300.0, help="sampled mission, m")
-    show.add_argument("--max-distance", type=float, default=800.0, help="sampled mission, m")
+    show.add_argument(
+        "--mission-seed", type=int, metavar="S", help="draw a random free mission with this seed"
+    )
+    show.add_argument(
+        "--min-distance", type=float, default=300.0, metavar="M", help="sampled mission, m (300)"
+    )
+    show.add_argument(
+        "--max-distance", type=float, default=800.0, metavar="M", help="sampled mission, m (800)"
+    )
     show.add_argument(
         "--trajectory",
         action="append",
@@ -68,7 +78,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
     info = wsub.add_parser("info", help="print a one-line summary of a world")
     _add_world_source(info)
-    info.add_argument("--altitude", type=float, default=90.0, help="flight altitude, m (90)")
+    info.add_argument(
+        "--altitude", type=float, default=90.0, metavar="M", help="flight altitude, m (90)"
+    )
     info.set_defaults(func=_cmd_info)
 
     def _no_action(_args: argparse.Namespace) -> int:
