@@ -32,8 +32,8 @@ GRAVITY_M_S2 = 9.80665
 #: at cruise (90 m, 5 m/s, 1 s control period) by ``bench/bench_jsbsim.py --fit``: heading
 #: lag time constant and heading-rate limit. Used by the environment's physical preset.
 JSBSIM_ALIGNED_KINEMATICS: dict[str, float] = {
-    "turn_time_constant_s": 0.45,
-    "max_yaw_rate_rad_s": 1.0,
+    "turn_time_constant_s": 0.25,
+    "max_yaw_rate_rad_s": 0.56,
 }
 
 

@@ -184,11 +184,11 @@ def test_reset_is_fast_and_repeatable(cruiser):
 
 
 def test_env_step_overhead_vs_bare_run(cruiser):
-    """Min of interleaved repeats, so that a busy machine does not decide the result."""
+    """Median of adjacent-pair ratios, so that a busy machine does not decide the result."""
     fdm = cruiser._fdm
     steps = int(round(1.0 / cruiser.dt_s))
     env_s, bare_s = [], []
-    for rep in range(30):
+    for rep in range(40):
         t0 = time.perf_counter()
         cruiser.set_cruise(0.3 * rep, CRUISE_SPEED_M_S, CRUISE_ALT_M)
         cruiser.step(1.0)
@@ -197,7 +197,8 @@ def test_env_step_overhead_vs_bare_run(cruiser):
         for _ in range(steps):
             fdm.run()
         bare_s.append(time.perf_counter() - t0)
-    assert min(env_s) / min(bare_s) <= 1.3
+    ratios = [e / b for e, b in zip(env_s, bare_s, strict=True)]
+    assert statistics.median(ratios) <= 1.3
 
 
 def test_fleet_backend_contract():

@@ -1,0 +1,339 @@
+"""JSBSim multirotor acceptance bench (issue 3): prints the figures, writes plots.
+
+    python bench/bench_jsbsim.py [--out runs/bench-jsbsim] [--minutes 5] [--seed 0]
+
+Sections (all on simulated time; wall-clock only for the overhead figures):
+
+1. cruise hold: ``--minutes`` of random heading commands at 90 m / 5 m/s, the env's way
+   (1 s control period, at most 45 deg heading change per step, a new goal heading every
+   10 s): max altitude error, ground-speed error in steady flight (>= 6 s after a goal
+   change), also with wind + moderate turbulence;
+2. a 90 deg heading step: time to settle within 5 deg (and 1 deg), overshoot, peak yaw
+   rate (plot ``heading_step.png``);
+3. take-off from the ground to 90 m, hold, land: durations and the landed flag
+   (plot ``takeoff_landing.png``);
+4. overhead: the env-style step (``set_cruise`` + ``step(1.0)``) against the bare
+   ``fdm.run()`` loop of the same JSBSim instance for the same simulated seconds, timed
+   in adjacent pairs of 1 s (the machine is noisy: the median of the pair ratios is the
+   figure), and the reset time;
+5. kinematic alignment: fits ``turn_time_constant_s`` and ``max_yaw_rate_rad_s`` of
+   ``fdm.vehicle.KinematicParams`` to the JSBSim vehicle (grid search, minimising the mean
+   position error plus speed x period x mean heading error over 25-step episodes on shared
+   heading-command sequences of at most 45 deg per 1 s step), then reports
+   the divergence of the fitted model and of the paper's eq. 8 (no lag) on fresh sequences
+   (plot ``alignment.png``). Compare the fit with ``fdm.multirotor.JSBSIM_ALIGNED_KINEMATICS``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import platform
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from fdm.jsbsim_backend import JSBSimMultirotor  # noqa: E402
+from fdm.multirotor import JSBSIM_ALIGNED_KINEMATICS, FlightPhase, wrap_angle  # noqa: E402
+from fdm.vehicle import KinematicFleet, KinematicParams  # noqa: E402
+
+ALT_M = 90.0
+SPEED_M_S = 5.0
+PERIOD_S = 1.0
+MAX_TURN_RAD = math.radians(45.0)
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def cruise_hold(minutes: float, command_seed: int, **vehicle_kw) -> dict[str, float]:
+    v = JSBSimMultirotor(**vehicle_kw)
+    v.reset(0.0, 0.0, 0.0, altitude_m=ALT_M, speed_m_s=SPEED_M_S)
+    rng = np.random.default_rng(command_seed)
+    goal = 0.0
+    alt_err, speed_err, alts = [], [], []
+    for k in range(int(minutes * 60 / PERIOD_S)):
+        if k % 10 == 0:
+            goal = wrap_angle(goal + rng.uniform(-math.pi, math.pi))
+        yaw = v.state.yaw_rad
+        cmd = yaw + float(np.clip(wrap_angle(goal - yaw), -MAX_TURN_RAD, MAX_TURN_RAD))
+        v.set_cruise(cmd, SPEED_M_S, ALT_M)
+        for _ in range(10):
+            s = v.step(PERIOD_S / 10)
+            alt_err.append(abs(s.altitude_m - ALT_M))
+            alts.append(s.altitude_m)
+        if k % 10 >= 6:
+            speed_err.append(abs(s.ground_speed_m_s - SPEED_M_S) / SPEED_M_S)
+    return {
+        "max_alt_err_m": max(alt_err),
+        "rms_alt_err_m": float(np.sqrt(np.mean(np.square(alt_err)))),
+        "max_speed_err_pct": 100 * max(speed_err),
+        "mean_speed_err_pct": 100 * float(np.mean(speed_err)),
+    }
+
+
+def heading_step(out: Path) -> dict[str, float]:
+    v = JSBSimMultirotor()
+    v.reset(0.0, 0.0, 0.0, altitude_m=ALT_M, speed_m_s=SPEED_M_S)
+    v.step(2.0)
+    target = math.pi / 2
+    v.set_cruise(target, SPEED_M_S, ALT_M)
+    t, yaw, course, speed, roll = [], [], [], [], []
+    for _ in range(500):
+        s = v.step(0.02)
+        t.append(s.time_s - 2.0)
+        yaw.append(s.yaw_rad)
+        course.append(math.atan2(s.velocity_east_m_s, s.velocity_north_m_s))
+        speed.append(s.ground_speed_m_s)
+        roll.append(s.roll_rad)
+    t_a, yaw_a = np.array(t), np.unwrap(np.array(yaw))
+    err = np.abs(yaw_a - target)
+
+    def settle(tol: float) -> float:
+        outside = np.flatnonzero(err > tol)
+        return float(t_a[outside[-1] + 1]) if len(outside) else 0.0
+
+    # The aligned kinematic model on the same step, for the plot.
+    kin = KinematicFleet(1, KinematicParams(substeps=1, **JSBSIM_ALIGNED_KINEMATICS))
+    kin.reset(np.array([True]), np.zeros(1), np.zeros(1), np.zeros(1))
+    kin_yaw = [float(kin.step(np.array([target]), 0.02).yaw_rad[0]) for _ in t]
+    plt = _plt()
+    fig, ax = plt.subplots(2, 1, figsize=(7, 6), sharex=True)
+    ax[0].plot(t_a, np.degrees(yaw_a), label="JSBSim F450 yaw")
+    ax[0].plot(t_a, np.degrees(np.unwrap(course)), ":", label="JSBSim course over ground")
+    ax[0].plot(t_a, np.degrees(kin_yaw), "--", label="aligned kinematic model")
+    ax[0].axhline(90, color="k", lw=0.5)
+    ax[0].axhspan(85, 95, color="g", alpha=0.1, label="±5°")
+    ax[0].set_ylabel("heading (deg)")
+    ax[0].legend()
+    ax[0].set_title("90° heading step at 5 m/s, 90 m")
+    ax[1].plot(t_a, speed, label="ground speed (m/s)")
+    ax[1].plot(t_a, np.degrees(roll), label="roll (deg)")
+    ax[1].set_xlabel("time after the step (s)")
+    ax[1].legend()
+    fig.tight_layout()
+    fig.savefig(out / "heading_step.png", dpi=110)
+    plt.close(fig)
+    course_a = np.unwrap(np.array(course))
+    outside = np.flatnonzero(np.abs(course_a - target) > math.radians(5))
+    return {
+        "settle_5deg_s": settle(math.radians(5)),
+        "course_settle_5deg_s": float(t_a[outside[-1] + 1]) if len(outside) else 0.0,
+        "settle_1deg_s": settle(math.radians(1)),
+        "overshoot_pct": 100 * max(0.0, float(yaw_a.max() - target)) / target,
+        "peak_yaw_rate_deg_s": float(np.degrees(np.max(np.abs(np.diff(yaw_a)) / 0.02))),
+        "min_speed_in_turn_m_s": float(min(speed)),
+    }
+
+
+def takeoff_landing(out: Path) -> dict[str, float]:
+    v = JSBSimMultirotor()
+    v.reset(0.0, 0.0, 0.0)
+    v.takeoff(ALT_M)
+    t, alt, phase_changes = [], [], {}
+    prev = FlightPhase.LANDED
+    for _ in range(4000):
+        s = v.step(0.1)
+        t.append(s.time_s)
+        alt.append(s.altitude_m)
+        if s.phase is not prev:
+            phase_changes.setdefault(s.phase.value, s.time_s)
+            prev = s.phase
+        if s.phase is FlightPhase.HOLD and s.time_s > phase_changes["hold"] + 5.0:
+            break
+    v.land()
+    land_start = v.state.time_s
+    for _ in range(4000):
+        s = v.step(0.1)
+        t.append(s.time_s)
+        alt.append(s.altitude_m)
+        if s.landed:
+            break
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(7, 3.5))
+    ax.plot(t, alt)
+    ax.axvline(land_start, color="k", lw=0.5)
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("altitude above ground (m)")
+    ax.set_title("take-off to 90 m, hold, land (JSBSim F450)")
+    fig.tight_layout()
+    fig.savefig(out / "takeoff_landing.png", dpi=110)
+    plt.close(fig)
+    return {
+        "takeoff_to_hold_s": phase_changes["hold"],
+        "hold_alt_m": alt[int(round((phase_changes["hold"] + 4.0) / 0.1))],
+        "land_duration_s": s.time_s - land_start,
+        "landed": float(s.landed),
+        "final_alt_m": s.altitude_m,
+        "battery_remaining": s.battery_remaining,
+    }
+
+
+def overhead(repeats: int) -> dict[str, float]:
+    v = JSBSimMultirotor()
+    v.reset(0.0, 0.0, 0.0, altitude_m=ALT_M, speed_m_s=SPEED_M_S)
+    fdm = v._fdm
+    assert fdm is not None
+    steps = int(round(PERIOD_S / v.dt_s))
+    rng = np.random.default_rng(0)
+    env_s, bare_s = [], []
+    for _ in range(repeats):  # adjacent pairs see the same machine load
+        t0 = time.perf_counter()
+        v.set_cruise(v.state.yaw_rad + rng.uniform(-1, 1) * MAX_TURN_RAD, SPEED_M_S, ALT_M)
+        v.step(PERIOD_S)
+        env_s.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        for _ in range(steps):
+            fdm.run()
+        bare_s.append(time.perf_counter() - t0)
+    resets = []
+    for _ in range(500):
+        t0 = time.perf_counter()
+        v.reset(0.0, 0.0, 0.0, altitude_m=ALT_M, speed_m_s=SPEED_M_S)
+        resets.append(time.perf_counter() - t0)
+    me, mb = statistics.median(env_s), statistics.median(bare_s)
+    return {
+        "env_step_ms_median": 1e3 * me,
+        "bare_run_ms_median": 1e3 * mb,
+        "ratio_of_medians": me / mb,
+        "median_pair_ratio": statistics.median(e / b for e, b in zip(env_s, bare_s, strict=True)),
+        "env_steps_per_s": 1.0 / me,
+        "reset_ms_median": 1e3 * statistics.median(resets),
+        "reset_ms_p95": 1e3 * float(np.percentile(resets, 95)),
+    }
+
+
+def command_sequences(n_seq: int, n_steps: int, seed: int) -> np.ndarray:
+    """(n_seq, n_steps) absolute heading commands, each at most 45 deg from the last."""
+    rng = np.random.default_rng(seed)
+    start = rng.uniform(-math.pi, math.pi, size=(n_seq, 1))
+    turns = rng.uniform(-MAX_TURN_RAD, MAX_TURN_RAD, size=(n_seq, n_steps))
+    return wrap_angle(start + np.cumsum(turns, axis=1))  # type: ignore[return-value]
+
+
+def fly_jsbsim(cmds: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """North, east, yaw (n_seq, n_steps + 1) of JSBSim flights starting at heading cmd[0]."""
+    n_seq, n_steps = cmds.shape
+    north, east, yaw = (np.zeros((n_seq, n_steps + 1)) for _ in range(3))
+    v = JSBSimMultirotor()
+    for i in range(n_seq):
+        s = v.reset(0.0, 0.0, float(cmds[i, 0]), altitude_m=ALT_M, speed_m_s=SPEED_M_S)
+        north[i, 0], east[i, 0], yaw[i, 0] = s.north_m, s.east_m, s.yaw_rad
+        for k in range(n_steps):
+            v.set_cruise(float(cmds[i, k]), SPEED_M_S, ALT_M)
+            s = v.step(PERIOD_S)
+            north[i, k + 1], east[i, k + 1], yaw[i, k + 1] = s.north_m, s.east_m, s.yaw_rad
+    return north, east, yaw
+
+
+def fly_kinematic(cmds: np.ndarray, params: KinematicParams):
+    n_seq, n_steps = cmds.shape
+    kin = KinematicFleet(n_seq, params)
+    s = kin.reset(np.ones(n_seq, bool), np.zeros(n_seq), np.zeros(n_seq), cmds[:, 0].copy())
+    north, east, yaw = (np.zeros((n_seq, n_steps + 1)) for _ in range(3))
+    north[:, 0], east[:, 0], yaw[:, 0] = s.north_m, s.east_m, s.yaw_rad
+    for k in range(n_steps):
+        s = kin.step(cmds[:, k], PERIOD_S)
+        north[:, k + 1], east[:, k + 1], yaw[:, k + 1] = s.north_m, s.east_m, s.yaw_rad
+    return north, east, yaw
+
+
+def divergence(ref, other) -> tuple[np.ndarray, np.ndarray]:
+    """Mean position error (m) and mean |heading error| (deg) per step, over sequences."""
+    pos = np.hypot(ref[0] - other[0], ref[1] - other[1]).mean(axis=0)
+    head = np.degrees(np.abs(wrap_angle(ref[2] - other[2]))).mean(axis=0)
+    return pos, head
+
+
+def alignment(out: Path, seed: int) -> dict[str, float]:
+    fit_cmds = command_sequences(24, 25, seed)
+    ref = fly_jsbsim(fit_cmds)
+    best = (math.inf, 0.0, 0.0)
+    for tau in np.arange(0.05, 1.501, 0.05):
+        for rate in np.arange(0.40, 1.201, 0.02):
+            p = KinematicParams(turn_time_constant_s=float(tau), max_yaw_rate_rad_s=float(rate))
+            pos, head = divergence(ref, fly_kinematic(fit_cmds, p))
+            # 1 rad of heading error moves the next step's position by speed * period.
+            cost = float(pos.mean() + SPEED_M_S * PERIOD_S * np.radians(head).mean())
+            if cost < best[0]:
+                best = (cost, float(tau), float(rate))
+    _, tau, rate = best
+    # Validate on fresh sequences: fitted, shipped constant, and the paper's eq. 8.
+    val_cmds = command_sequences(24, 25, seed + 1)
+    ref = fly_jsbsim(val_cmds)
+    models = {
+        "fitted": KinematicParams(turn_time_constant_s=tau, max_yaw_rate_rad_s=rate),
+        "shipped": KinematicParams(**JSBSIM_ALIGNED_KINEMATICS),
+        "eq8": KinematicParams(),
+    }
+    res: dict[str, float] = {"fit_turn_time_constant_s": tau, "fit_max_yaw_rate_rad_s": rate}
+    plt = _plt()
+    fig, ax = plt.subplots(1, 2, figsize=(10, 3.8))
+    for name, p in models.items():
+        pos, head = divergence(ref, fly_kinematic(val_cmds, p))
+        res[f"{name}_pos_err_m_at_10"] = float(pos[10])
+        res[f"{name}_pos_err_m_at_25"] = float(pos[25])
+        res[f"{name}_mean_heading_err_deg"] = float(head[1:].mean())
+        ax[0].plot(pos, label=name)
+        ax[1].plot(head, label=name)
+    ax[0].set_xlabel("control step (1 s)")
+    ax[0].set_ylabel("mean position error vs JSBSim (m)")
+    ax[1].set_xlabel("control step (1 s)")
+    ax[1].set_ylabel("mean |heading error| (deg)")
+    ax[0].legend()
+    ax[0].set_title("kinematic model vs JSBSim, same commands")
+    fig.tight_layout()
+    fig.savefig(out / "alignment.png", dpi=110)
+    plt.close(fig)
+    return res
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--out", default="runs/bench-jsbsim", help="directory for the PNG plots")
+    ap.add_argument("--minutes", type=float, default=5.0, help="simulated cruise minutes")
+    ap.add_argument("--repeats", type=int, default=200, help="overhead timing pairs (1 s each)")
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args(argv)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    cpu = platform.processor() or platform.machine()
+    print(f"# JSBSim bench on {cpu}, python {sys.version.split()[0]}")
+
+    def show(title: str, d: dict[str, float]) -> None:
+        print(f"## {title}")
+        for k, v in d.items():
+            print(f"  {k:32s} {v:10.4g}")
+
+    show(f"cruise hold, {args.minutes:g} min, calm", cruise_hold(args.minutes, args.seed))
+    show(
+        f"cruise hold, {args.minutes:g} min, wind (-4, 3, 0) m/s + moderate turbulence",
+        cruise_hold(
+            args.minutes, args.seed, wind_ned_m_s=(-4.0, 3.0, 0.0), turbulence="moderate", seed=1
+        ),
+    )
+    show("90 deg heading step", heading_step(out))
+    show("take-off / hold / land", takeoff_landing(out))
+    show("overhead (env-style step vs bare fdm.run loop, same simulated seconds)",
+         overhead(args.repeats))  # fmt: skip
+    show(
+        "kinematic alignment (fit on 24 x 25 steps, validated on 24 fresh)",
+        alignment(out, args.seed),
+    )
+    print(f"plots in {out}/")
+
+
+if __name__ == "__main__":
+    main()
