@@ -45,6 +45,8 @@ from fdm.errors import UsageError
 _CELL_PAD_M = 1e-6
 #: Tolerance on the segment parameter s in [0, 1] (corner grazes count as hits).
 _S_EPS = 1e-9
+#: A hit this far behind the beam's origin (rounding) still counts, at distance 0.
+_T_EPS_M = 1e-9
 #: Beams whose angle to a wall has |sine| below this are treated as parallel to it.
 _PAR_EPS = 1e-10
 #: A parallel beam within this distance of a wall's line runs along the wall.
@@ -66,13 +68,15 @@ def _ray_segment(pn, pe, dn, de, an, ae, bn, be):  # type: ignore[no-untyped-def
     wn = an - pn
     we = ae - pe
     denom = dn * qe - de * qn
-    qlen = np.sqrt(qn * qn + qe * qe)
-    if abs(denom) > _PAR_EPS * qlen:
-        t = (wn * qe - we * qn) / denom
-        s = (wn * de - we * dn) / denom
-        if s >= -_S_EPS and s <= 1.0 + _S_EPS and t >= -_S_EPS * (1.0 + qlen):
-            return max(t, 0.0)
-        return np.inf
+    if denom * denom > _PAR_EPS * _PAR_EPS * (qn * qn + qe * qe):
+        inv = 1.0 / denom
+        t = (wn * qe - we * qn) * inv
+        if t < -_T_EPS_M:
+            return np.inf
+        s = (wn * de - we * dn) * inv
+        if s < -_S_EPS or s > 1.0 + _S_EPS:
+            return np.inf
+        return max(t, 0.0)
     # parallel (or a degenerate point segment): only a collinear wall can be hit
     off = wn * de - we * dn
     if abs(off) > _COL_EPS_M:
@@ -197,122 +201,115 @@ def _build_csr(seg, seg_world, gx0, gy0, cell, nx, ny, cell_base, total_cells): 
     return cell_start, items
 
 
-@nb.njit(cache=True, fastmath=False)
-def _cast_one(pn, pe, dn, de, t_max, seg, cell_start, items, gx0, gy0, cell, nx, ny, base):  # type: ignore[no-untyped-def]
-    """Distance to the first wall along a unit ray within ``t_max``; inf if none."""
+@nb.njit(cache=True, fastmath=False, inline="always")
+def _cast_one(pn, pe, dn, de, t_max, cseg, cell_start, gx0, gy0, cell, nx, ny, base):  # type: ignore[no-untyped-def]
+    """Distance to the first wall along a unit ray within ``t_max``; inf if none.
+
+    ``cseg`` holds the segments of every cell back to back (``cell_start`` CSR).
+    """
     rn = pn - gx0
     re = pe - gy0
-    wn = nx * cell
-    we = ny * cell
     t0 = 0.0
     t1 = t_max
+    inv_n = np.inf
+    inv_e = np.inf
     if dn != 0.0:
-        ta = -rn / dn
-        tb = (wn - rn) / dn
+        inv_n = 1.0 / dn
+        ta = -rn * inv_n
+        tb = (nx * cell - rn) * inv_n
         t0 = max(t0, min(ta, tb))
         t1 = min(t1, max(ta, tb))
-    elif rn < 0.0 or rn > wn:
+    elif rn < 0.0 or rn > nx * cell:
         return np.inf
     if de != 0.0:
-        ta = -re / de
-        tb = (we - re) / de
+        inv_e = 1.0 / de
+        ta = -re * inv_e
+        tb = (ny * cell - re) * inv_e
         t0 = max(t0, min(ta, tb))
         t1 = min(t1, max(ta, tb))
-    elif re < 0.0 or re > we:
+    elif re < 0.0 or re > ny * cell:
         return np.inf
     if t0 > t1:
         return np.inf
     ix = min(nx - 1, max(0, int(np.floor((rn + t0 * dn) / cell))))
     iy = min(ny - 1, max(0, int(np.floor((re + t0 * de) / cell))))
+    sx = 1 if dn > 0.0 else -1
+    sy = 1 if de > 0.0 else -1
+    # distance at which the beam leaves the current cell along each axis
+    tx = np.inf
+    if dn != 0.0:
+        tx = ((ix + (1 if dn > 0.0 else 0)) * cell - rn) * inv_n
+    ty = np.inf
+    if de != 0.0:
+        ty = ((iy + (1 if de > 0.0 else 0)) * cell - re) * inv_e
     best = np.inf
+    row = base + ix * ny
     while True:
-        c = base + ix * ny + iy
+        c = row + iy
         for q in range(cell_start[c], cell_start[c + 1]):
-            s = items[q]
-            t = _ray_segment(pn, pe, dn, de, seg[s, 0], seg[s, 1], seg[s, 2], seg[s, 3])
+            t = _ray_segment(pn, pe, dn, de, cseg[q, 0], cseg[q, 1], cseg[q, 2], cseg[q, 3])
             if t < best:
                 best = t
-        if dn > 0.0:
-            tx = ((ix + 1) * cell - rn) / dn
-        elif dn < 0.0:
-            tx = (ix * cell - rn) / dn
-        else:
-            tx = np.inf
-        if de > 0.0:
-            ty = ((iy + 1) * cell - re) / de
-        elif de < 0.0:
-            ty = (iy * cell - re) / de
-        else:
-            ty = np.inf
         t_exit = min(tx, ty)
         if best <= t_exit or t_exit >= t1:
             break
         if tx <= ty:
-            ix += 1 if dn > 0.0 else -1
+            ix += sx
             if ix < 0 or ix >= nx:
                 break
+            row += sx * ny
+            tx = ((ix + (1 if dn > 0.0 else 0)) * cell - rn) * inv_n
         else:
-            iy += 1 if de > 0.0 else -1
+            iy += sy
             if iy < 0 or iy >= ny:
                 break
+            ty = ((iy + (1 if de > 0.0 else 0)) * cell - re) * inv_e
     if best > t_max:
         return np.inf
     return best
 
 
-@nb.njit(cache=True, fastmath=False, parallel=True)
-def _cast_rays_kernel(
-    world_idx, pn, pe, yaw, offsets, max_range, seg, cell_start, items, gx0, gy0, cell, nx, ny, base
-):  # type: ignore[no-untyped-def]
-    n = pn.shape[0]
-    r = offsets.shape[0]
-    out = np.empty((n, r), dtype=np.float64)
-    for i in nb.prange(n):
-        w = world_idx[i]
-        for k in range(r):
-            psi = yaw[i] + offsets[k]
-            t = _cast_one(
-                pn[i],
-                pe[i],
-                np.cos(psi),
-                np.sin(psi),
-                max_range,
-                seg,
-                cell_start,
-                items,
-                gx0[w],
-                gy0[w],
-                cell[w],
-                nx[w],
-                ny[w],
-                base[w],
-            )
-            out[i, k] = t if t < max_range else max_range
-    return out
+@nb.njit(cache=True, fastmath=False, inline="always")
+def _cast_rays_agent(i, out, world_idx, pn, pe, yaw, offsets, max_range, grid):  # type: ignore[no-untyped-def]
+    cseg, cell_start, gx0, gy0, cell, nx, ny, base = grid
+    w = world_idx[i]
+    for k in range(offsets.shape[0]):
+        psi = yaw[i] + offsets[k]
+        t = _cast_one(
+            pn[i],
+            pe[i],
+            np.cos(psi),
+            np.sin(psi),
+            max_range,
+            cseg,
+            cell_start,
+            gx0[w],
+            gy0[w],
+            cell[w],
+            nx[w],
+            ny[w],
+            base[w],
+        )
+        out[i, k] = t if t < max_range else max_range
 
 
-@nb.njit(cache=True, fastmath=False, parallel=True)
-def _crosses_kernel(
-    world_idx, n0, e0, n1, e1, seg, cell_start, items, gx0, gy0, cell, nx, ny, base
-):  # type: ignore[no-untyped-def]
-    n = n0.shape[0]
-    out = np.zeros(n, dtype=np.bool_)
-    for i in nb.prange(n):
-        w = world_idx[i]
-        dn = n1[i] - n0[i]
-        de = e1[i] - e0[i]
-        length = np.sqrt(dn * dn + de * de)
-        if length <= 0.0:
-            continue
+@nb.njit(cache=True, fastmath=False, inline="always")
+def _crosses_agent(i, out, world_idx, n0, e0, n1, e1, grid):  # type: ignore[no-untyped-def]
+    cseg, cell_start, gx0, gy0, cell, nx, ny, base = grid
+    w = world_idx[i]
+    dn = n1[i] - n0[i]
+    de = e1[i] - e0[i]
+    length = np.sqrt(dn * dn + de * de)
+    out[i] = False
+    if length > 0.0:
         t = _cast_one(
             n0[i],
             e0[i],
             dn / length,
             de / length,
             length,
-            seg,
+            cseg,
             cell_start,
-            items,
             gx0[w],
             gy0[w],
             cell[w],
@@ -321,88 +318,129 @@ def _crosses_kernel(
             base[w],
         )
         out[i] = t <= length
-    return out
 
 
-@nb.njit(cache=True, fastmath=False, parallel=True)
-def _nearest_kernel(
-    world_idx, pn, pe, radius, seg, cell_start, items, gx0, gy0, cell, nx, ny, base
-):  # type: ignore[no-untyped-def]
-    n = pn.shape[0]
-    out = np.empty(n, dtype=np.float64)
-    for i in nb.prange(n):
-        w = world_idx[i]
-        c_m = cell[w]
-        rn = pn[i] - gx0[w]
-        re = pe[i] - gy0[w]
-        cx = int(np.floor(rn / c_m))
-        cy = int(np.floor(re / c_m))
-        best = radius
-        ring_max = int(np.ceil(radius / c_m)) + 1
-        for ring in range(ring_max + 1):
-            for ix in range(cx - ring, cx + ring + 1):
-                if ix < 0 or ix >= nx[w]:
-                    continue
-                edge_row = ix == cx - ring or ix == cx + ring
-                step = 1 if edge_row else 2 * ring
-                iy = cy - ring
-                while iy <= cy + ring:
-                    if iy >= 0 and iy < ny[w]:
-                        c = base[w] + ix * ny[w] + iy
-                        for q in range(cell_start[c], cell_start[c + 1]):
-                            s = items[q]
-                            d = _point_segment_dist(
-                                pn[i], pe[i], seg[s, 0], seg[s, 1], seg[s, 2], seg[s, 3]
-                            )
-                            if d < best:
-                                best = d
-                    if step == 0:
-                        break
-                    iy += step
-            # every cell outside this ring lies at least this far from the point
-            lo_n = rn - (cx - ring) * c_m
-            hi_n = (cx + ring + 1) * c_m - rn
-            lo_e = re - (cy - ring) * c_m
-            hi_e = (cy + ring + 1) * c_m - re
-            if best <= min(min(lo_n, hi_n), min(lo_e, hi_e)):
-                break
-        out[i] = best
-    return out
+@nb.njit(cache=True, fastmath=False, inline="always")
+def _nearest_agent(i, out, world_idx, pn, pe, radius, grid):  # type: ignore[no-untyped-def]
+    cseg, cell_start, gx0, gy0, cell, nx, ny, base = grid
+    w = world_idx[i]
+    c_m = cell[w]
+    rn = pn[i] - gx0[w]
+    re = pe[i] - gy0[w]
+    cx = int(np.floor(rn / c_m))
+    cy = int(np.floor(re / c_m))
+    best = radius
+    ring_max = int(np.ceil(radius / c_m)) + 1
+    for ring in range(ring_max + 1):
+        for ix in range(cx - ring, cx + ring + 1):
+            if ix < 0 or ix >= nx[w]:
+                continue
+            # the first and last row of the ring are full, the others only their ends
+            step = 1 if (ix == cx - ring or ix == cx + ring) else 2 * ring
+            iy = cy - ring
+            while iy <= cy + ring:
+                if iy >= 0 and iy < ny[w]:
+                    c = base[w] + ix * ny[w] + iy
+                    for q in range(cell_start[c], cell_start[c + 1]):
+                        d = _point_segment_dist(
+                            pn[i], pe[i], cseg[q, 0], cseg[q, 1], cseg[q, 2], cseg[q, 3]
+                        )
+                        if d < best:
+                            best = d
+                iy += step
+        # every cell outside this ring lies at least this far from the point
+        lo_n = rn - (cx - ring) * c_m
+        hi_n = (cx + ring + 1) * c_m - rn
+        lo_e = re - (cy - ring) * c_m
+        hi_e = (cy + ring + 1) * c_m - re
+        if best <= min(min(lo_n, hi_n), min(lo_e, hi_e)):
+            break
+    out[i] = best
 
 
-@nb.njit(cache=True, fastmath=False, parallel=True)
-def _inside_kernel(world_idx, pn, pe, seg, cell_start, items, gx0, gy0, cell, nx, ny, base):  # type: ignore[no-untyped-def]
+@nb.njit(cache=True, fastmath=False, inline="always")
+def _inside_agent(i, out, world_idx, pn, pe, grid):  # type: ignore[no-untyped-def]
     """Even-odd count of walls crossed by a beam due north to the grid's edge."""
-    n = pn.shape[0]
-    out = np.zeros(n, dtype=np.bool_)
-    for i in nb.prange(n):
-        w = world_idx[i]
-        c_m = cell[w]
-        rn = pn[i] - gx0[w]
-        re = pe[i] - gy0[w]
-        if rn < 0.0 or re < 0.0 or rn >= nx[w] * c_m or re >= ny[w] * c_m:
-            continue
-        cx = int(np.floor(rn / c_m))
-        cy = int(np.floor(re / c_m))
-        count = 0
-        for ix in range(cx, nx[w]):
-            c = base[w] + ix * ny[w] + cy
-            for q in range(cell_start[c], cell_start[c + 1]):
-                s = items[q]
-                an = seg[s, 0]
-                ae = seg[s, 1]
-                bn = seg[s, 2]
-                be = seg[s, 3]
-                if (ae > pe[i]) == (be > pe[i]):
-                    continue
-                xn = an + (pe[i] - ae) * (bn - an) / (be - ae)
-                if xn <= pn[i]:
-                    continue
-                row = min(nx[w] - 1, max(0, int(np.floor((xn - gx0[w]) / c_m))))
-                if row == ix:
-                    count += 1
-        out[i] = (count & 1) == 1
-    return out
+    cseg, cell_start, gx0, gy0, cell, nx, ny, base = grid
+    w = world_idx[i]
+    c_m = cell[w]
+    rn = pn[i] - gx0[w]
+    re = pe[i] - gy0[w]
+    out[i] = False
+    if rn < 0.0 or re < 0.0 or rn >= nx[w] * c_m or re >= ny[w] * c_m:
+        return
+    cx = int(np.floor(rn / c_m))
+    cy = int(np.floor(re / c_m))
+    count = 0
+    for ix in range(cx, nx[w]):
+        c = base[w] + ix * ny[w] + cy
+        for q in range(cell_start[c], cell_start[c + 1]):
+            an = cseg[q, 0]
+            ae = cseg[q, 1]
+            bn = cseg[q, 2]
+            be = cseg[q, 3]
+            if (ae > pe[i]) == (be > pe[i]):
+                continue
+            xn = an + (pe[i] - ae) * (bn - an) / (be - ae)
+            if xn <= pn[i]:
+                continue
+            # count each wall once: in the cell of the crossing point
+            row = min(nx[w] - 1, max(0, int(np.floor((xn - gx0[w]) / c_m))))
+            if row == ix:
+                count += 1
+    out[i] = (count & 1) == 1
+
+
+@nb.njit(cache=True, fastmath=False, parallel=True)
+def _cast_rays_par(out, world_idx, pn, pe, yaw, offsets, max_range, grid):  # type: ignore[no-untyped-def]
+    for i in nb.prange(pn.shape[0]):
+        _cast_rays_agent(i, out, world_idx, pn, pe, yaw, offsets, max_range, grid)
+
+
+@nb.njit(cache=True, fastmath=False)
+def _cast_rays_ser(out, world_idx, pn, pe, yaw, offsets, max_range, grid):  # type: ignore[no-untyped-def]
+    for i in range(pn.shape[0]):
+        _cast_rays_agent(i, out, world_idx, pn, pe, yaw, offsets, max_range, grid)
+
+
+@nb.njit(cache=True, fastmath=False, parallel=True)
+def _crosses_par(out, world_idx, n0, e0, n1, e1, grid):  # type: ignore[no-untyped-def]
+    for i in nb.prange(n0.shape[0]):
+        _crosses_agent(i, out, world_idx, n0, e0, n1, e1, grid)
+
+
+@nb.njit(cache=True, fastmath=False)
+def _crosses_ser(out, world_idx, n0, e0, n1, e1, grid):  # type: ignore[no-untyped-def]
+    for i in range(n0.shape[0]):
+        _crosses_agent(i, out, world_idx, n0, e0, n1, e1, grid)
+
+
+@nb.njit(cache=True, fastmath=False, parallel=True)
+def _nearest_par(out, world_idx, pn, pe, radius, grid):  # type: ignore[no-untyped-def]
+    for i in nb.prange(pn.shape[0]):
+        _nearest_agent(i, out, world_idx, pn, pe, radius, grid)
+
+
+@nb.njit(cache=True, fastmath=False)
+def _nearest_ser(out, world_idx, pn, pe, radius, grid):  # type: ignore[no-untyped-def]
+    for i in range(pn.shape[0]):
+        _nearest_agent(i, out, world_idx, pn, pe, radius, grid)
+
+
+@nb.njit(cache=True, fastmath=False, parallel=True)
+def _inside_par(out, world_idx, pn, pe, grid):  # type: ignore[no-untyped-def]
+    for i in nb.prange(pn.shape[0]):
+        _inside_agent(i, out, world_idx, pn, pe, grid)
+
+
+@nb.njit(cache=True, fastmath=False)
+def _inside_ser(out, world_idx, pn, pe, grid):  # type: ignore[no-untyped-def]
+    for i in range(pn.shape[0]):
+        _inside_agent(i, out, world_idx, pn, pe, grid)
+
+
+#: Queries over fewer agents than this run on one thread (thread start-up costs more).
+PARALLEL_MIN_AGENTS = 512
 
 
 # --------------------------------------------------------------------------------------
@@ -468,6 +506,7 @@ class PackedIndex:
     cell_base: np.ndarray
     cell_start: np.ndarray
     cell_items: np.ndarray
+    cell_segments: np.ndarray
 
     @property
     def num_worlds(self) -> int:
@@ -497,13 +536,13 @@ class PackedIndex:
         cell_start, items = _build_csr(
             seg, seg_world, gx0, gy0, cell, nx, ny, base, int(ncell.sum())
         )
-        return cls(seg, seg_world, gx0, gy0, cell, nx, ny, base, cell_start, items)
+        cseg = np.ascontiguousarray(seg[items]) if items.shape[0] else np.zeros((0, 4))
+        return cls(seg, seg_world, gx0, gy0, cell, nx, ny, base, cell_start, items, cseg)
 
     def _args(self) -> tuple[np.ndarray, ...]:
         return (
-            self.segments,
+            self.cell_segments,
             self.cell_start,
-            self.cell_items,
             self.origin_north_m,
             self.origin_east_m,
             self.cell_m,
@@ -561,7 +600,10 @@ def cast_rays(
     """
     widx, pn, pe, yaw = _agents(pack, world_idx, north_m, east_m, yaw_rad)
     off = np.ascontiguousarray(offsets_rad, dtype=np.float64).reshape(-1)
-    return _cast_rays_kernel(widx, pn, pe, yaw, off, float(max_range_m), *pack._args())
+    out = np.empty((pn.shape[0], off.shape[0]))
+    kernel = _cast_rays_par if pn.shape[0] >= PARALLEL_MIN_AGENTS else _cast_rays_ser
+    kernel(out, widx, pn, pe, yaw, off, float(max_range_m), pack._args())
+    return out
 
 
 def nearest_wall(
@@ -573,7 +615,10 @@ def nearest_wall(
 ) -> np.ndarray:
     """Euclidean distance to the nearest wall, (N,) metres; ``radius_m`` if none within it."""
     widx, pn, pe = _agents(pack, world_idx, north_m, east_m)
-    return _nearest_kernel(widx, pn, pe, float(radius_m), *pack._args())
+    out = np.empty(pn.shape[0])
+    kernel = _nearest_par if pn.shape[0] >= PARALLEL_MIN_AGENTS else _nearest_ser
+    kernel(out, widx, pn, pe, float(radius_m), pack._args())
+    return out
 
 
 def crosses_wall(
@@ -589,7 +634,10 @@ def crosses_wall(
     Touching a wall (including at either end of the move) counts.
     """
     widx, a, b, c, d = _agents(pack, world_idx, n0, e0, n1, e1)
-    return _crosses_kernel(widx, a, b, c, d, *pack._args())
+    out = np.empty(a.shape[0], dtype=np.bool_)
+    kernel = _crosses_par if a.shape[0] >= PARALLEL_MIN_AGENTS else _crosses_ser
+    kernel(out, widx, a, b, c, d, pack._args())
+    return out
 
 
 def inside_obstacle(
@@ -604,7 +652,10 @@ def inside_obstacle(
     may go either way (use ``nearest_wall`` for contact).
     """
     widx, pn, pe = _agents(pack, world_idx, north_m, east_m)
-    return _inside_kernel(widx, pn, pe, *pack._args())
+    out = np.empty(pn.shape[0], dtype=np.bool_)
+    kernel = _inside_par if pn.shape[0] >= PARALLEL_MIN_AGENTS else _inside_ser
+    kernel(out, widx, pn, pe, pack._args())
+    return out
 
 
 def cast_rays_reference(
@@ -635,7 +686,7 @@ def cast_rays_reference(
     with np.errstate(divide="ignore", invalid="ignore"):
         t = (wn * qe - we * qn) / denom
         s = (wn * de - we * dn) / denom
-    ok = crossing & (s >= -_S_EPS) & (s <= 1 + _S_EPS) & (t >= -_S_EPS * (1 + qlen))
+    ok = crossing & (s >= -_S_EPS) & (s <= 1 + _S_EPS) & (t >= -_T_EPS_M)
     t_cross = np.where(ok, np.maximum(t, 0.0), np.inf)
     off = wn * de - we * dn
     ta = wn * dn + we * de
