@@ -240,7 +240,11 @@ def load_geojson(
         lon0 = _meta_float(meta, "origin_lon_deg", path)
     elif parts:
         allpts = np.vstack([r for rings, _, _ in parts for r in rings])
-        lon0 = 0.5 * float(allpts[:, 0].min() + allpts[:, 0].max())
+        lons = allpts[:, 0]
+        if lons.max() - lons.min() > 180.0:  # straddles the antimeridian
+            lons = np.where(lons < 0.0, lons + 360.0, lons)
+        lon0 = 0.5 * float(lons.min() + lons.max())
+        lon0 = lon0 - 360.0 if lon0 >= 180.0 else lon0
         lat0 = 0.5 * float(allpts[:, 1].min() + allpts[:, 1].max())
     else:
         raise UsageError(f"{path}: no buildings and no {FOREIGN_MEMBER}.origin to anchor the map")

@@ -263,3 +263,25 @@ def test_load_world_specs(tmp_path: Path) -> None:
         load_world("V")
     with pytest.raises(UsageError, match="no such file"):
         load_world(str(tmp_path / "missing.json"))
+
+
+@pytest.mark.parametrize(("lat0", "lon0"), [(0.0, 0.0), (-80.0, 170.0), (64.0, 179.999)])
+def test_round_trip_at_other_origins(lat0: float, lon0: float, tmp_path: Path) -> None:
+    base = generate_city("III", np.random.default_rng(1))
+    w = World(
+        buildings=base.buildings, bounds_m=base.bounds_m, origin_lat_deg=lat0, origin_lon_deg=lon0
+    )
+    assert w.same_as(load_geojson(save_geojson(w, tmp_path / "w.geojson")), tol_m=1e-6)
+
+
+def test_foreign_file_across_the_antimeridian(tmp_path: Path) -> None:
+    d = 2e-4
+    ring = [[179.9999, 10.0], [-179.9999, 10.0], [-179.9999, 10.0 + d], [179.9999, 10.0 + d]]
+    geom = {"type": "Polygon", "coordinates": [ring + [ring[0]]]}
+    path = tmp_path / "am.geojson"
+    path.write_text(json.dumps(_fc(_feat(geometry=geom))))
+    w = load_geojson(path)
+    assert abs(w.origin_lon_deg) == pytest.approx(180.0)
+    n0, e0, n1, e1 = w.buildings[0].bounds()
+    assert e1 - e0 == pytest.approx(21.9, abs=0.2)  # 2e-4 deg of longitude at 10 deg N
+    assert n1 - n0 == pytest.approx(22.1, abs=0.2)
