@@ -539,8 +539,8 @@ class Endpoint:
 
     def _on_heartbeat(self, msg: Any, link: int) -> list[Reply]:
         src = msg.get_srcSystem()
-        if src == SYSTEM_ID:
-            return []
+        if (src, msg.get_srcComponent()) == (SYSTEM_ID, COMPONENT_ID):
+            return []  # our own heartbeat echoed back
         self.peers[link] = _Peer(src, msg.get_srcComponent(), msg.type, self.clock.wall_s)
         return []
 
