@@ -24,6 +24,15 @@ those in Python at ``CONTROL_RATE_HZ`` (50 Hz: one controller update every
 4. attitude loop: P on roll/pitch error → Euler rates, with the yaw-rate setpoint, turned
    into body rates and written to the rate loops.
 
+Measured at 90 m / 5 m/s, dt 0.004 s (``python bench/bench_jsbsim.py``): a 90 deg heading
+step settles within 5 deg in 2.3 s (within 1 deg in 2.7 s) with no overshoot, the yaw rate
+saturating at ``max_yaw_rate_rad_s`` (40 deg/s); the course over ground follows within
+5 deg after 2.6 s. Over 5 minutes of random heading commands the altitude stays within
+0.3 m of the command and the steady ground speed within 2.5 %. Take-off to 90 m takes 60 s
+(1.5 m/s), landing from 90 m 67 s. The airframe's aerodynamic drag is small (the F450 model
+has a 0.016 m² reference area), so wind and turbulence move it mostly through the
+propellers' inflow: they change the tilt the controller needs much more than the track.
+
 Wind is JSBSim's steady wind vector; turbulence is JSBSim's MIL-F-8785C (Milspec)
 model, its severity picked by name, driven by JSBSim's random generator seeded from
 ``seed`` at every reset, so the same seed gives the same flight.
@@ -475,12 +484,14 @@ class JSBSimMultirotor(_GuidedMultirotor):
             vn_sp = speed * cpsi
             ve_sp = speed * spsi
             climb = c.kz_alt * (g.target_altitude_m - alt)
-            vd_sp = -min(max(climb, -c.max_descent), c.max_climb)
+            climb = c.max_climb if climb > c.max_climb else climb
+            vd_sp = c.max_descent if climb < -c.max_descent else -climb
             tgt = g.target_yaw_rad
             if tgt is None:
                 tgt = psi
             r_sp = c.k_yaw * ((tgt - psi + math.pi) % c.two_pi - math.pi)
-            r_sp = min(max(r_sp, -c.max_yaw_rate), c.max_yaw_rate)
+            lim_r = c.max_yaw_rate
+            r_sp = lim_r if r_sp > lim_r else (-lim_r if r_sp < -lim_r else r_sp)
             g._ground_time_s = 0.0
         else:
             if phase is FlightPhase.VELOCITY:
@@ -506,14 +517,18 @@ class JSBSimMultirotor(_GuidedMultirotor):
         ee = ve_sp - ve
         if en * en + ee * ee < c.i_band2:  # integrate only near the setpoint
             ilim = c.i_lim
-            self._i_n = min(max(self._i_n + c.ki_T * en, -ilim), ilim)
-            self._i_e = min(max(self._i_e + c.ki_T * ee, -ilim), ilim)
+            i_n = self._i_n + c.ki_T * en
+            i_e = self._i_e + c.ki_T * ee
+            self._i_n = ilim if i_n > ilim else (-ilim if i_n < -ilim else i_n)
+            self._i_e = ilim if i_e > ilim else (-ilim if i_e < -ilim else i_e)
         an = c.kp * en + self._i_n
         ae = c.kp * ee + self._i_e
         if self._have_prev:
             flim = c.ff_lim
-            an += min(max((vn_sp - self._prev_vn_sp) * c.inv_T, -flim), flim)
-            ae += min(max((ve_sp - self._prev_ve_sp) * c.inv_T, -flim), flim)
+            fn = (vn_sp - self._prev_vn_sp) * c.inv_T
+            fe = (ve_sp - self._prev_ve_sp) * c.inv_T
+            an += flim if fn > flim else (-flim if fn < -flim else fn)
+            ae += flim if fe > flim else (-flim if fe < -flim else fe)
         self._prev_vn_sp = vn_sp
         self._prev_ve_sp = ve_sp
         self._have_prev = True
@@ -524,21 +539,25 @@ class JSBSimMultirotor(_GuidedMultirotor):
             ae *= scale
         ed = vd_sp - vd
         vlim = c.iz_lim
-        self._i_d = iz = min(max(self._i_d + c.kiz_T * ed, -vlim), vlim)
-        ad = min(max(c.kpz * ed + iz, -c.az_max), c.az_max)
+        iz = self._i_d + c.kiz_T * ed
+        self._i_d = iz = vlim if iz > vlim else (-vlim if iz < -vlim else iz)
+        ad = c.kpz * ed + iz
+        az = c.az_max
+        ad = az if ad > az else (-az if ad < -az else ad)
         # Acceleration -> tilt in the heading frame, and collective thrust.
         up = GRAVITY_M_S2 - ad
         tilt = c.tilt
-        pitch_sp = min(max(math.atan2(-(an * cpsi + ae * spsi), up), -tilt), tilt)
-        roll_sp = min(
-            max(math.atan2((ae * cpsi - an * spsi) * math.cos(pitch_sp), up), -tilt), tilt
-        )
+        pitch_sp = math.atan2(-(an * cpsi + ae * spsi), up)
+        pitch_sp = tilt if pitch_sp > tilt else (-tilt if pitch_sp < -tilt else pitch_sp)
+        roll_sp = math.atan2((ae * cpsi - an * spsi) * math.cos(pitch_sp), up)
+        roll_sp = tilt if roll_sp > tilt else (-tilt if roll_sp < -tilt else roll_sp)
         cphi = math.cos(phi)
         sphi = math.sin(phi)
         cth = math.cos(theta)
-        ratio = up * c.inv_g / max(cphi * cth, 0.5)
+        tilt_cos = cphi * cth
+        ratio = up * c.inv_g / (tilt_cos if tilt_cos > 0.5 else 0.5)
         thr = _HOVER_THROTTLE * math.sqrt(ratio) if ratio > 0.0025 else 0.02
-        self._throttle = thr = min(max(thr, 0.05), 0.95)
+        self._throttle = thr = 0.95 if thr > 0.95 else (0.05 if thr < 0.05 else thr)
         # Attitude loop -> Euler rates -> body rates (in rate-command units) -> rate loops.
         thd = c.k_att * (pitch_sp - theta)
         rc = r_sp * c.inv_rate

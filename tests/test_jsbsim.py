@@ -225,6 +225,24 @@ def test_fleet_backend_contract():
     fleet.close()
 
 
+def test_fleet_same_seed_same_rollout_with_turbulence():
+    def rollout(seed: int) -> np.ndarray:
+        fleet = make_backend("jsbsim", 2, turbulence="moderate", wind_east_m_s=2.0, seed=seed)
+        mask = np.ones(2, dtype=bool)
+        out = []
+        for _ in range(2):  # two episodes: the second reset draws new turbulence
+            fleet.reset(mask, np.zeros(2), np.zeros(2), np.array([0.0, 1.0]))
+            for k in range(4):
+                s = fleet.step(np.array([0.3 * k, -0.3 * k]), 1.0)
+                out.append(np.stack([s.north_m, s.east_m, s.yaw_rad]).copy())
+        return np.array(out)
+
+    a, b, c = rollout(3), rollout(3), rollout(4)
+    np.testing.assert_array_equal(a, b)
+    assert not np.array_equal(a, c)
+    assert not np.array_equal(a[:4], a[4:])  # episodes differ (advanced seed), deterministically
+
+
 def test_bad_options_raise_usage_error():
     with pytest.raises(UsageError):
         JSBSimMultirotor(dt_s=0.02)
