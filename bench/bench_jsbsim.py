@@ -41,8 +41,12 @@ sys.path.insert(0, str(ROOT))
 
 from fdm.jsbsim_backend import JSBSimMultirotor  # noqa: E402
 from fdm.multirotor import JSBSIM_ALIGNED_KINEMATICS, FlightPhase, wrap_angle  # noqa: E402
-from fdm.vehicle import KinematicFleet, KinematicParams  # noqa: E402
+from fdm.vehicle import KinematicFleet, KinematicParams, wrap_pi  # noqa: E402
 
+ALIGNED = KinematicParams(
+    turn_time_constant_s=JSBSIM_ALIGNED_KINEMATICS["turn_time_constant_s"],
+    max_yaw_rate_rad_s=JSBSIM_ALIGNED_KINEMATICS["max_yaw_rate_rad_s"],
+)
 ALT_M = 90.0
 SPEED_M_S = 5.0
 PERIOD_S = 1.0
@@ -106,7 +110,7 @@ def heading_step(out: Path) -> dict[str, float]:
         return float(t_a[outside[-1] + 1]) if len(outside) else 0.0
 
     # The aligned kinematic model on the same step, for the plot.
-    kin = KinematicFleet(1, KinematicParams(substeps=1, **JSBSIM_ALIGNED_KINEMATICS))
+    kin = KinematicFleet(1, ALIGNED)
     kin.reset(np.array([True]), np.zeros(1), np.zeros(1), np.zeros(1))
     kin_yaw = [float(kin.step(np.array([target]), 0.02).yaw_rad[0]) for _ in t]
     plt = _plt()
@@ -142,7 +146,9 @@ def takeoff_landing(out: Path) -> dict[str, float]:
     v = JSBSimMultirotor()
     v.reset(0.0, 0.0, 0.0)
     v.takeoff(ALT_M)
-    t, alt, phase_changes = [], [], {}
+    t: list[float] = []
+    alt: list[float] = []
+    phase_changes: dict[str, float] = {}
     prev = FlightPhase.LANDED
     for _ in range(4000):
         s = v.step(0.1)
@@ -220,7 +226,7 @@ def command_sequences(n_seq: int, n_steps: int, seed: int) -> np.ndarray:
     rng = np.random.default_rng(seed)
     start = rng.uniform(-math.pi, math.pi, size=(n_seq, 1))
     turns = rng.uniform(-MAX_TURN_RAD, MAX_TURN_RAD, size=(n_seq, n_steps))
-    return wrap_angle(start + np.cumsum(turns, axis=1))  # type: ignore[return-value]
+    return np.asarray(wrap_pi(start + np.cumsum(turns, axis=1)))
 
 
 def fly_jsbsim(cmds: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -253,7 +259,7 @@ def fly_kinematic(cmds: np.ndarray, params: KinematicParams):
 def divergence(ref, other) -> tuple[np.ndarray, np.ndarray]:
     """Mean position error (m) and mean |heading error| (deg) per step, over sequences."""
     pos = np.hypot(ref[0] - other[0], ref[1] - other[1]).mean(axis=0)
-    head = np.degrees(np.abs(wrap_angle(ref[2] - other[2]))).mean(axis=0)
+    head = np.degrees(np.abs(wrap_pi(ref[2] - other[2]))).mean(axis=0)
     return pos, head
 
 
@@ -275,7 +281,7 @@ def alignment(out: Path, seed: int) -> dict[str, float]:
     ref = fly_jsbsim(val_cmds)
     models = {
         "fitted": KinematicParams(turn_time_constant_s=tau, max_yaw_rate_rad_s=rate),
-        "shipped": KinematicParams(**JSBSIM_ALIGNED_KINEMATICS),
+        "shipped": ALIGNED,
         "eq8": KinematicParams(),
     }
     res: dict[str, float] = {"fit_turn_time_constant_s": tau, "fit_max_yaw_rate_rad_s": rate}
