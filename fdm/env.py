@@ -172,25 +172,24 @@ class _WorldPool:
         return self.pack
 
     def _sample_free_points(self, slot: int, world: World, n: int = 4096) -> np.ndarray:
-        """Points in free space at the flight altitude with the mission clearance."""
-        from fdm.geometry import inside_obstacle, nearest_wall
+        """Points in free space at the flight altitude with the mission clearance.
+
+        A closed courtyard of an obstacle counts as blocked (it cannot be flown into).
+        """
+        from fdm.cities import free_mask
 
         c = self.cfg.mission_clearance_m
         n0, e0, n1, e1 = world.bounds_m
         margin = max(c, 2.0 * self.cfg.goal_radius_m)
-        key = self.keys[slot]
-        kind_code = (
-            ("I", "II", "III", "IV", "geojson").index(key[0])
-            if key[0] in ("I", "II", "III", "IV", "geojson")
-            else 9
-        )
-        rng = np.random.default_rng([kind_code, key[1], 7])
+        kind, seed = self.keys[slot]
+        kinds = ("I", "II", "III", "IV", "geojson")
+        rng = np.random.default_rng([kinds.index(kind) if kind in kinds else 9, seed, 7])
         pts = np.column_stack(
             [rng.uniform(n0 + margin, n1 - margin, n), rng.uniform(e0 + margin, e1 - margin, n)]
         )
-        idx = np.full(n, slot, dtype=np.int64)
-        ok = ~inside_obstacle(self.pack, idx, pts[:, 0], pts[:, 1])
-        ok &= nearest_wall(self.pack, idx, pts[:, 0], pts[:, 1], c) >= c
+        ok = free_mask(
+            world, self.cfg.altitude_m, pts[:, 0], pts[:, 1], clearance_m=c, margin_m=margin
+        )
         free = pts[ok]
         if len(free) < 2:
             raise UsageError(

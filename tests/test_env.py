@@ -253,10 +253,16 @@ def test_make_missions_reproducible_and_free():
     b = make_missions("IV", 12, seed=5)
     c = make_missions("IV", 12, seed=6)
     assert a == b and a != c
+    from fdm.cities import free_mask, generate_city
+
     cfg = make_config()
-    for m in a:
+    for m in make_missions("IV", 40, seed=5, missions_per_world=4):
         d = math.dist(m.departure_ne_m, m.destination_ne_m)
         assert cfg.mission_min_distance_m <= d <= cfg.mission_max_distance_m
+        world = generate_city("IV", np.random.default_rng(m.world_seed))
+        pts = np.array([m.departure_ne_m, m.destination_ne_m])
+        # free at the flight altitude with the clearance, and never in a closed courtyard
+        assert free_mask(world, 90.0, pts[:, 0], pts[:, 1], clearance_m=14.9).all()
 
 
 def test_noisy_estimate_not_truth_in_observation():
