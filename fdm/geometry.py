@@ -201,8 +201,62 @@ def _build_csr(seg, seg_world, gx0, gy0, cell, nx, ny, cell_base, total_cells): 
     return cell_start, items
 
 
+@nb.njit(cache=True, fastmath=False)
+def _cell_clearance(cell_start, cell, nx, ny, cell_base):  # type: ignore[no-untyped-def]
+    """Free distance around every cell (inf in a world without walls).
+
+    It is (k - 1) * cell_m with k the Chebyshev distance in cells to the nearest cell
+    that lists a segment. Every point closer than that to any point of the cell is
+    free of walls, so a beam may jump that far without testing anything.
+    """
+    out = np.empty(cell_start.shape[0] - 1, dtype=np.float64)
+    big = 1 << 40
+    for w in range(nx.shape[0]):
+        mx = nx[w]
+        my = ny[w]
+        b = cell_base[w]
+        d = np.empty((mx, my), dtype=np.int64)
+        for i in range(mx):
+            for j in range(my):
+                c = b + i * my + j
+                d[i, j] = 0 if cell_start[c + 1] > cell_start[c] else big
+        for i in range(mx):  # forward chamfer pass (8-neighbourhood, unit weights)
+            for j in range(my):
+                v = d[i, j]
+                if i > 0:
+                    v = min(v, d[i - 1, j] + 1)
+                    if j > 0:
+                        v = min(v, d[i - 1, j - 1] + 1)
+                    if j < my - 1:
+                        v = min(v, d[i - 1, j + 1] + 1)
+                if j > 0:
+                    v = min(v, d[i, j - 1] + 1)
+                d[i, j] = v
+        for i in range(mx - 1, -1, -1):  # backward pass
+            for j in range(my - 1, -1, -1):
+                v = d[i, j]
+                if i < mx - 1:
+                    v = min(v, d[i + 1, j] + 1)
+                    if j > 0:
+                        v = min(v, d[i + 1, j - 1] + 1)
+                    if j < my - 1:
+                        v = min(v, d[i + 1, j + 1] + 1)
+                if j < my - 1:
+                    v = min(v, d[i, j + 1] + 1)
+                d[i, j] = v
+        for i in range(mx):
+            for j in range(my):
+                k = d[i, j]
+                c = b + i * my + j
+                if k >= big // 2:
+                    out[c] = np.inf
+                else:
+                    out[c] = max(0, k - 1) * cell[w]
+    return out
+
+
 @nb.njit(cache=True, fastmath=False, inline="always")
-def _cast_one(pn, pe, dn, de, t_max, cseg, cell_start, gx0, gy0, cell, nx, ny, base):  # type: ignore[no-untyped-def]
+def _cast_one(pn, pe, dn, de, t_max, cseg, cell_start, clear, gx0, gy0, cell, nx, ny, base):  # type: ignore[no-untyped-def]
     """Distance to the first wall along a unit ray within ``t_max``; inf if none.
 
     ``cseg`` holds the segments of every cell back to back (``cell_start`` CSR).
@@ -244,8 +298,23 @@ def _cast_one(pn, pe, dn, de, t_max, cseg, cell_start, gx0, gy0, cell, nx, ny, b
         ty = ((iy + (1 if de > 0.0 else 0)) * cell - re) * inv_e
     best = np.inf
     row = base + ix * ny
+    t_cur = t0
     while True:
         c = row + iy
+        free = clear[c]
+        if free > 0.0:
+            # no wall within ``free`` of this cell: jump along the beam
+            t_cur += free
+            if t_cur >= t1:
+                break
+            ix = min(nx - 1, max(0, int(np.floor((rn + t_cur * dn) / cell))))
+            iy = min(ny - 1, max(0, int(np.floor((re + t_cur * de) / cell))))
+            row = base + ix * ny
+            if dn != 0.0:
+                tx = ((ix + (1 if dn > 0.0 else 0)) * cell - rn) * inv_n
+            if de != 0.0:
+                ty = ((iy + (1 if de > 0.0 else 0)) * cell - re) * inv_e
+            continue
         for q in range(cell_start[c], cell_start[c + 1]):
             t = _ray_segment(pn, pe, dn, de, cseg[q, 0], cseg[q, 1], cseg[q, 2], cseg[q, 3])
             if t < best:
@@ -253,6 +322,7 @@ def _cast_one(pn, pe, dn, de, t_max, cseg, cell_start, gx0, gy0, cell, nx, ny, b
         t_exit = min(tx, ty)
         if best <= t_exit or t_exit >= t1:
             break
+        t_cur = t_exit
         if tx <= ty:
             ix += sx
             if ix < 0 or ix >= nx:
@@ -271,7 +341,7 @@ def _cast_one(pn, pe, dn, de, t_max, cseg, cell_start, gx0, gy0, cell, nx, ny, b
 
 @nb.njit(cache=True, fastmath=False, inline="always")
 def _cast_rays_agent(i, out, world_idx, pn, pe, yaw, offsets, max_range, grid):  # type: ignore[no-untyped-def]
-    cseg, cell_start, gx0, gy0, cell, nx, ny, base = grid
+    cseg, cell_start, clear, gx0, gy0, cell, nx, ny, base = grid
     w = world_idx[i]
     for k in range(offsets.shape[0]):
         psi = yaw[i] + offsets[k]
@@ -283,6 +353,7 @@ def _cast_rays_agent(i, out, world_idx, pn, pe, yaw, offsets, max_range, grid): 
             max_range,
             cseg,
             cell_start,
+            clear,
             gx0[w],
             gy0[w],
             cell[w],
@@ -295,7 +366,7 @@ def _cast_rays_agent(i, out, world_idx, pn, pe, yaw, offsets, max_range, grid): 
 
 @nb.njit(cache=True, fastmath=False, inline="always")
 def _crosses_agent(i, out, world_idx, n0, e0, n1, e1, grid):  # type: ignore[no-untyped-def]
-    cseg, cell_start, gx0, gy0, cell, nx, ny, base = grid
+    cseg, cell_start, clear, gx0, gy0, cell, nx, ny, base = grid
     w = world_idx[i]
     dn = n1[i] - n0[i]
     de = e1[i] - e0[i]
@@ -310,6 +381,7 @@ def _crosses_agent(i, out, world_idx, n0, e0, n1, e1, grid):  # type: ignore[no-
             length,
             cseg,
             cell_start,
+            clear,
             gx0[w],
             gy0[w],
             cell[w],
@@ -322,7 +394,7 @@ def _crosses_agent(i, out, world_idx, n0, e0, n1, e1, grid):  # type: ignore[no-
 
 @nb.njit(cache=True, fastmath=False, inline="always")
 def _nearest_agent(i, out, world_idx, pn, pe, radius, grid):  # type: ignore[no-untyped-def]
-    cseg, cell_start, gx0, gy0, cell, nx, ny, base = grid
+    cseg, cell_start, clear, gx0, gy0, cell, nx, ny, base = grid
     w = world_idx[i]
     c_m = cell[w]
     rn = pn[i] - gx0[w]
@@ -330,6 +402,10 @@ def _nearest_agent(i, out, world_idx, pn, pe, radius, grid):  # type: ignore[no-
     cx = int(np.floor(rn / c_m))
     cy = int(np.floor(re / c_m))
     best = radius
+    if cx >= 0 and cx < nx[w] and cy >= 0 and cy < ny[w]:
+        if clear[base[w] + cx * ny[w] + cy] >= radius:
+            out[i] = radius
+            return
     ring_max = int(np.ceil(radius / c_m)) + 1
     for ring in range(ring_max + 1):
         for ix in range(cx - ring, cx + ring + 1):
@@ -361,7 +437,7 @@ def _nearest_agent(i, out, world_idx, pn, pe, radius, grid):  # type: ignore[no-
 @nb.njit(cache=True, fastmath=False, inline="always")
 def _inside_agent(i, out, world_idx, pn, pe, grid):  # type: ignore[no-untyped-def]
     """Even-odd count of walls crossed by a beam due north to the grid's edge."""
-    cseg, cell_start, gx0, gy0, cell, nx, ny, base = grid
+    cseg, cell_start, clear, gx0, gy0, cell, nx, ny, base = grid
     w = world_idx[i]
     c_m = cell[w]
     rn = pn[i] - gx0[w]
@@ -507,6 +583,7 @@ class PackedIndex:
     cell_start: np.ndarray
     cell_items: np.ndarray
     cell_segments: np.ndarray
+    cell_clearance_m: np.ndarray
 
     @property
     def num_worlds(self) -> int:
@@ -537,12 +614,14 @@ class PackedIndex:
             seg, seg_world, gx0, gy0, cell, nx, ny, base, int(ncell.sum())
         )
         cseg = np.ascontiguousarray(seg[items]) if items.shape[0] else np.zeros((0, 4))
-        return cls(seg, seg_world, gx0, gy0, cell, nx, ny, base, cell_start, items, cseg)
+        clear = _cell_clearance(cell_start, cell, nx, ny, base)
+        return cls(seg, seg_world, gx0, gy0, cell, nx, ny, base, cell_start, items, cseg, clear)
 
     def _args(self) -> tuple[np.ndarray, ...]:
         return (
             self.cell_segments,
             self.cell_start,
+            self.cell_clearance_m,
             self.origin_north_m,
             self.origin_east_m,
             self.cell_m,
