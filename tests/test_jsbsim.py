@@ -243,6 +243,36 @@ def test_fleet_same_seed_same_rollout_with_turbulence():
     assert not np.array_equal(a[:4], a[4:])  # episodes differ (advanced seed), deterministically
 
 
+def test_offboard_climb_from_the_ground_and_descent_onto_it():
+    v = JSBSimMultirotor()
+    v.reset(0.0, 0.0, 0.0)
+    v.set_velocity_ned(0.0, 0.0, 0.0, yaw_rad=None)  # no climb: stays landed
+    s = v.step(2.0)
+    assert s.landed and s.altitude_m < 0.02
+    v.set_velocity_ned(1.0, 0.0, -2.0, yaw_rad=0.0)
+    s = v.step(5.0)
+    assert not s.landed and s.phase is FlightPhase.VELOCITY
+    assert s.altitude_m > 5.0 and s.velocity_down_m_s == pytest.approx(-2.0, abs=0.2)
+    v.set_velocity_ned(0.0, 0.0, 1.0, yaw_rad=None)
+    for _ in range(40):
+        s = v.step(0.5)
+        if s.landed:
+            break
+    assert s.landed and s.phase is FlightPhase.LANDED and s.altitude_m < 0.05
+
+
+def test_close_and_reopen():
+    with JSBSimMultirotor() as v:
+        v.reset(0.0, 0.0, 0.0, altitude_m=CRUISE_ALT_M, speed_m_s=CRUISE_SPEED_M_S)
+        a = v.step(3.0)
+    assert v._fdm is None
+    with pytest.raises(UsageError):
+        v.step(1.0)
+    v.reset(0.0, 0.0, 0.0, altitude_m=CRUISE_ALT_M, speed_m_s=CRUISE_SPEED_M_S)
+    assert v.step(3.0) == a  # a reload flies the same as before
+    v.close()
+
+
 def test_bad_options_raise_usage_error():
     with pytest.raises(UsageError):
         JSBSimMultirotor(dt_s=0.02)
