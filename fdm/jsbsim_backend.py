@@ -37,6 +37,10 @@ Wind is JSBSim's steady wind vector; turbulence is JSBSim's MIL-F-8785C (Milspec
 model, its severity picked by name, driven by JSBSim's random generator seeded from
 ``seed`` at every reset, so the same seed gives the same flight.
 
+No model XML is shipped (``fdm/models/`` stays empty): the wheel's F450 with this Python
+loop meets the issue's targets, including the overhead one (the loop costs ~3.5 us per
+update, i.e. the env-style step ~1.15-1.25 x the bare ``fdm.run()`` loop).
+
 Lifecycle: the constructor does no I/O; the model is loaded (with JSBSim's C++ start-up
 chatter redirected away from file descriptors 1 and 2) on :meth:`JSBSimMultirotor.open`
 or the first :meth:`~JSBSimMultirotor.reset`. Every later reset is JSBSim's
@@ -396,7 +400,9 @@ class JSBSimMultirotor(_GuidedMultirotor):
         """Place the vehicle (see ``Multirotor.reset``) by resetting JSBSim's initial state.
 
         Airborne (``altitude_m`` > 0): level, at ``speed_m_s`` over ground along ``yaw_rad``,
-        motors at hover throttle. On the ground: resting on its contacts, motors idle.
+        motors at hover throttle (JSBSim restarts the propellers from rest, so the vehicle
+        sags ~0.3 m in the first second while they spin up). On the ground: resting on its
+        contacts, motors idle.
         """
         north_m, east_m = _finite("reset north_m", north_m), _finite("reset east_m", east_m)
         yaw_rad = wrap_angle(_finite("reset yaw_rad", yaw_rad))
