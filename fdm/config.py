@@ -10,7 +10,9 @@ step; we read it as a typo and use 1,000 steps (2 km of flight).
 and 5 m/s (a delivery quadrotor's economical cruise; the JSBSim F450 holds it with
 margin), a 1.0 s control period (the companion's decision rate; within PX4's >= 2 Hz
 setpoint rule since MAVSDK re-sends the setpoint at 20 Hz), at most 45 deg of heading
-change per step (a 45 deg/s yaw rate, well inside a quadrotor's envelope), noisy GPS
+change per step, the kinematic model aligned to the JSBSim vehicle (heading lag and
+yaw-rate limit fitted by ``bench/bench_jsbsim.py``, so a policy trained on the fast
+kinematic model flies the JSBSim vehicle the same way), noisy GPS
 (sigma 1.5 m at 5 Hz), compass and gyro fused by the Kalman estimate, and the paper's
 reward constants with the transition reward scaled so that its per-step magnitude
 matches the paper's (sigma * 2 m at full progress: ``transition_scale_m = 2.5`` for 5 m
@@ -27,6 +29,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from fdm.errors import UsageError
+from fdm.multirotor import JSBSIM_ALIGNED_KINEMATICS
 
 
 @dataclass(frozen=True)
@@ -106,6 +109,9 @@ class EnvConfig:
 
 PRESETS: dict[str, dict[str, Any]] = {
     "default": {
+        # heading lag and yaw-rate limit fitted to the JSBSim multirotor (bench_jsbsim.py)
+        "kinematic_turn_time_constant_s": JSBSIM_ALIGNED_KINEMATICS["turn_time_constant_s"],
+        "kinematic_max_yaw_rate_rad_s": JSBSIM_ALIGNED_KINEMATICS["max_yaw_rate_rad_s"],
         "reward": RewardParams(transition_scale_m=2.5),
     },
     "paper": {
