@@ -11,7 +11,7 @@ import pytest
 
 from fdm.errors import UsageError
 from fdm.jsbsim_backend import JSBSimFleet, JSBSimMultirotor, quiet_fds
-from fdm.multirotor import FlightPhase, Multirotor, wrap_angle
+from fdm.multirotor import FlightPhase, KinematicMultirotor, Multirotor, wrap_angle
 from fdm.vehicle import FlightBackend, make_backend
 
 CRUISE_ALT_M = 90.0
@@ -271,6 +271,27 @@ def test_close_and_reopen():
     v.reset(0.0, 0.0, 0.0, altitude_m=CRUISE_ALT_M, speed_m_s=CRUISE_SPEED_M_S)
     assert v.step(3.0) == a  # a reload flies the same as before
     v.close()
+
+
+def test_kinematic_multirotor_tracks_the_jsbsim_one():
+    """The fast stand-in used by autopilot tests flies like the JSBSim vehicle."""
+
+    def track(v: Multirotor) -> np.ndarray:
+        v.reset(0.0, 0.0, 0.0, altitude_m=CRUISE_ALT_M, speed_m_s=CRUISE_SPEED_M_S)
+        rng = np.random.default_rng(0)
+        cmd, out = 0.0, []
+        for k in range(60):
+            if k % 5 == 0:
+                cmd += rng.uniform(-math.pi / 4, math.pi / 4)
+            v.set_cruise(cmd, CRUISE_SPEED_M_S, CRUISE_ALT_M)
+            s = v.step(1.0)
+            out.append((s.north_m, s.east_m, s.yaw_rad))
+        return np.array(out)
+
+    a, b = track(JSBSimMultirotor()), track(KinematicMultirotor())
+    assert np.hypot(a[:, 0] - b[:, 0], a[:, 1] - b[:, 1]).max() < 3.0
+    heading_err = np.abs((a[:, 2] - b[:, 2] + math.pi) % (2 * math.pi) - math.pi)
+    assert np.degrees(heading_err).mean() < 1.0
 
 
 def test_bad_options_raise_usage_error():
