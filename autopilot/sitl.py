@@ -265,6 +265,7 @@ class Sitl:
         self._tlog: TlogWriter | None = None
         self._sel: selectors.BaseSelector | None = None
         self._snapshot: VehicleSnapshot | None = None
+        self._wall0 = 0.0
 
     def open(self) -> Sitl:
         """Load the world, place the vehicle, open the tlog and the links."""
@@ -296,6 +297,7 @@ class Sitl:
             self.links.append(link)
         self.status.ports = [lk.local_port for lk in self.links]
         self._snapshot = self.sensors.snapshot(truth, 0.0)
+        self._wall0 = time.monotonic()
         return self
 
     def close(self) -> None:
@@ -359,49 +361,54 @@ class Sitl:
         if self.out is not None:
             print(text, file=self.out, flush=True)
 
+    def step(self, link_timeout_s: float = 0.0) -> VehicleSnapshot:
+        """One control period: serve the links, step the vehicle, tick the endpoint."""
+        ep, sensors = self.endpoint, self.sensors
+        assert ep is not None and sensors is not None
+        sim_s = self.status.sim_s
+        self._service_links(link_timeout_s, Clock(sim_s, self._wall()))
+        truth = self.vehicle.step(self.config.control_period_s)
+        sim_s = truth.time_s
+        self._snapshot = sensors.snapshot(truth, self.config.control_period_s)
+        wall = self._wall()
+        self._send(ep.tick(self._snapshot, Clock(sim_s, wall)))
+        self.status.sim_s, self.status.wall_s = sim_s, wall
+        self.status.steps += 1
+        return self._snapshot
+
+    def _wall(self) -> float:
+        return time.monotonic() - self._wall0
+
     def run(
         self,
         stop_event: threading.Event | None = None,
         on_ready: Callable[[Sitl], None] | None = None,
     ) -> SitlStatus:
-        """Run until ``stop_event`` is set or ``duration_s`` of simulated time has passed."""
+        """Run until ``stop_event`` is set or ``duration_s`` of simulated time has passed.
+
+        With ``speedup`` > 0 simulated time is paced against the wall clock (a loop that
+        falls more than 0.25 s behind drops the backlog instead of bursting); with 0 it
+        runs as fast as it can. Incoming traffic is served while waiting.
+        """
         cfg = self.config
-        ep, sensors, vehicle = self.endpoint, self.sensors, self.vehicle
-        assert ep is not None and sensors is not None
-        period = cfg.control_period_s
-        wall0 = time.monotonic()
-        sim_s = 0.0
         next_status = 0.0
         self.status.ready = True
         self._print(f"READY ports={','.join(str(p) for p in self.status.ports)}")
         if on_ready is not None:
             on_ready(self)
         while stop_event is None or not stop_event.is_set():
-            if cfg.duration_s is not None and sim_s >= cfg.duration_s:
+            if cfg.duration_s is not None and self.status.sim_s >= cfg.duration_s - 1e-9:
                 break
-            wall = time.monotonic() - wall0
-            clock = Clock(sim_s, wall)
             if cfg.speedup > 0:
-                target = sim_s / cfg.speedup
-                if wall > target + 0.25:  # too far behind: do not burst to catch up
-                    wall0 += wall - target - 0.25
-                self._service_links(max(target - wall, 0.0), clock)
-                while True:  # keep serving links until this step is due
-                    wall = time.monotonic() - wall0
-                    if wall >= target:
-                        break
-                    self._service_links(target - wall, Clock(sim_s, wall))
-            else:
-                self._service_links(0.0, clock)
-            truth = vehicle.step(period)
-            sim_s = truth.time_s if truth.time_s > 0 else sim_s + period
-            self._snapshot = sensors.snapshot(truth, period)
-            wall = time.monotonic() - wall0
-            self._send(ep.tick(self._snapshot, Clock(sim_s, wall)))
-            self.status.sim_s, self.status.wall_s = sim_s, wall
-            self.status.steps += 1
-            if cfg.status_interval_s > 0 and wall >= next_status:
-                next_status = wall + cfg.status_interval_s
+                target = self.status.sim_s / cfg.speedup
+                wall = self._wall()
+                if wall > target + 0.25:
+                    self._wall0 += wall - target - 0.25
+                while (wall := self._wall()) < target:
+                    self._service_links(target - wall, Clock(self.status.sim_s, wall))
+            self.step(0.0)
+            if cfg.status_interval_s > 0 and self.status.wall_s >= next_status:
+                next_status = self.status.wall_s + cfg.status_interval_s
                 self._print(self.status_line())
         return self.status
 
