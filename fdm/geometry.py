@@ -149,56 +149,50 @@ def _segment_cells(sn0, se0, sn1, se1, gx0, gy0, cell, nx, ny, out):  # type: ig
 
 @nb.njit(cache=True, fastmath=False)
 def _build_csr(seg, seg_world, gx0, gy0, cell, nx, ny, cell_base, total_cells):  # type: ignore[no-untyped-def]
-    """CSR (cell_start, cell_items) of the segments touching each cell of every world."""
-    counts = np.zeros(total_cells + 1, dtype=np.int64)
-    empty = np.zeros(0, dtype=np.int64)
-    scratch = np.zeros(64, dtype=np.int64)
+    """CSR (cell_start, cell_items, cell_segments) of the segments touching each cell."""
     m = seg.shape[0]
+    pad = _CELL_PAD_M
+    # upper bound on the (segment, cell) pairs: the bounding-box cells
+    upper = 0
     for s in range(m):
         w = seg_world[s]
-        k = _segment_cells(
-            seg[s, 0], seg[s, 1], seg[s, 2], seg[s, 3], gx0[w], gy0[w], cell[w], nx[w], ny[w], empty
+        c = cell[w]
+        di = int(np.floor((max(seg[s, 0], seg[s, 2]) + pad - gx0[w]) / c)) - int(
+            np.floor((min(seg[s, 0], seg[s, 2]) - pad - gx0[w]) / c)
         )
-        if k > scratch.shape[0]:
-            scratch = np.zeros(2 * k, dtype=np.int64)
-        _segment_cells(
-            seg[s, 0],
-            seg[s, 1],
-            seg[s, 2],
-            seg[s, 3],
-            gx0[w],
-            gy0[w],
-            cell[w],
-            nx[w],
-            ny[w],
-            scratch,
+        dj = int(np.floor((max(seg[s, 1], seg[s, 3]) + pad - gy0[w]) / c)) - int(
+            np.floor((min(seg[s, 1], seg[s, 3]) - pad - gy0[w]) / c)
         )
+        upper += (di + 1) * (dj + 1)
+    pair_cell = np.empty(upper, dtype=np.int64)
+    pair_seg = np.empty(upper, dtype=np.int32)
+    counts = np.zeros(total_cells + 1, dtype=np.int64)
+    k = 0
+    for s in range(m):
+        w = seg_world[s]
+        got = _segment_cells(
+            seg[s, 0], seg[s, 1], seg[s, 2], seg[s, 3], gx0[w], gy0[w], cell[w], nx[w], ny[w],
+            pair_cell[k:],
+        )  # fmt: skip
         base = cell_base[w]
-        for q in range(k):
-            counts[base + scratch[q] + 1] += 1
+        for q in range(k, k + got):
+            pair_cell[q] += base
+            pair_seg[q] = s
+            counts[pair_cell[q] + 1] += 1
+        k += got
     cell_start = np.cumsum(counts)
     cursor = cell_start[:-1].copy()
-    items = np.zeros(cell_start[-1], dtype=np.int32)
-    for s in range(m):
-        w = seg_world[s]
-        k = _segment_cells(
-            seg[s, 0],
-            seg[s, 1],
-            seg[s, 2],
-            seg[s, 3],
-            gx0[w],
-            gy0[w],
-            cell[w],
-            nx[w],
-            ny[w],
-            scratch,
-        )
-        base = cell_base[w]
-        for q in range(k):
-            c = base + scratch[q]
-            items[cursor[c]] = s
-            cursor[c] += 1
-    return cell_start, items
+    items = np.empty(k, dtype=np.int32)
+    cseg = np.empty((k, 4), dtype=np.float64)
+    for q in range(k):
+        c = pair_cell[q]
+        pos = cursor[c]
+        cursor[c] += 1
+        s = pair_seg[q]
+        items[pos] = s
+        for j in range(4):
+            cseg[pos, j] = seg[s, j]
+    return cell_start, items, cseg
 
 
 @nb.njit(cache=True, fastmath=False)
@@ -610,10 +604,9 @@ class PackedIndex:
         base = np.concatenate([[0], np.cumsum(ncell)[:-1]]).astype(np.int64)
         seg = np.ascontiguousarray(np.vstack(segs)) if segs else np.zeros((0, 4))
         seg_world = np.repeat(np.arange(len(segs), dtype=np.int64), [s.shape[0] for s in segs])
-        cell_start, items = _build_csr(
+        cell_start, items, cseg = _build_csr(
             seg, seg_world, gx0, gy0, cell, nx, ny, base, int(ncell.sum())
         )
-        cseg = np.ascontiguousarray(seg[items]) if items.shape[0] else np.zeros((0, 4))
         clear = _cell_clearance(cell_start, cell, nx, ny, base)
         return cls(seg, seg_world, gx0, gy0, cell, nx, ny, base, cell_start, items, cseg, clear)
 
