@@ -16,6 +16,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
+import numba
 import numpy as np
 
 
@@ -160,23 +161,42 @@ class KinematicFleet:
             s.north_m += v * duration_s * np.cos(s.yaw_rad)
             s.east_m += v * duration_s * np.sin(s.yaw_rad)
         else:
-            h = duration_s / p.substeps
-            unwrapped = s.yaw_rad.copy()
-            for _ in range(p.substeps):
-                err = wrap_pi(yaw_cmd_rad - unwrapped)
-                tau = max(p.turn_time_constant_s, h)
-                rate = np.clip(err / tau, -p.max_yaw_rate_rad_s, p.max_yaw_rate_rad_s)
-                unwrapped = unwrapped + rate * h
-                s.north_m += v * h * np.cos(unwrapped)
-                s.east_m += v * h * np.sin(unwrapped)
-                s.yaw_rate_rad_s[:] = rate
-            s.yaw_rad[:] = wrap_pi(unwrapped)
+            _lagged_turn(
+                s.north_m,
+                s.east_m,
+                s.yaw_rad,
+                s.yaw_rate_rad_s,
+                np.ascontiguousarray(yaw_cmd_rad, dtype=np.float64),
+                v,
+                duration_s / p.substeps,
+                p.substeps,
+                p.turn_time_constant_s,
+                p.max_yaw_rate_rad_s,
+            )
         s.velocity_north_m_s[:] = v * np.cos(s.yaw_rad)
         s.velocity_east_m_s[:] = v * np.sin(s.yaw_rad)
         return s
 
     def close(self) -> None:
         """Nothing to release."""
+
+
+@numba.njit(cache=True)
+def _lagged_turn(north, east, yaw, rate_out, cmd, v, h, substeps, tau, rate_max):  # type: ignore[no-untyped-def]
+    """Euler-integrate heading lag + rate limit and the motion, in place, per agent."""
+    tau = max(tau, h)
+    for i in range(north.shape[0]):
+        psi = yaw[i]
+        err = (cmd[i] - psi + np.pi) % (2.0 * np.pi) - np.pi
+        rate = 0.0
+        for _ in range(substeps):
+            rate = min(max(err / tau, -rate_max), rate_max)
+            psi += rate * h
+            err -= rate * h
+            north[i] += v * h * np.cos(psi)
+            east[i] += v * h * np.sin(psi)
+        yaw[i] = (psi + np.pi) % (2.0 * np.pi) - np.pi
+        rate_out[i] = rate
 
 
 BackendFactory = Callable[..., FlightBackend]

@@ -284,3 +284,26 @@ def test_paper_preset_reads_the_paper():
     env = CityNavEnv(preset="paper", world="II")
     obs, _ = env.reset(seed=0)
     assert obs.shape == (OBS_DIM,)
+
+
+def test_kinematic_model_eq8_and_aligned_lag():
+    from fdm.vehicle import KinematicFleet, KinematicParams
+
+    ideal_fleet = KinematicFleet(1, KinematicParams(speed_m_s=2.0))
+    one = np.ones(1, dtype=bool)
+    ideal_fleet.reset(one, np.zeros(1), np.zeros(1), np.zeros(1))
+    s = ideal_fleet.step(np.array([math.pi / 2]), 1.0)
+    # eq. 8: heading jumps to the command, then one step of v along it
+    assert s.yaw_rad[0] == pytest.approx(math.pi / 2)
+    assert (s.north_m[0], s.east_m[0]) == pytest.approx((0.0, 2.0), abs=1e-12)
+    lag = KinematicFleet(1, KinematicParams(turn_time_constant_s=0.25, max_yaw_rate_rad_s=0.5))
+    lag.reset(one, np.zeros(1), np.zeros(1), np.zeros(1))
+    s = lag.step(np.array([math.pi / 2]), 1.0)
+    assert s.yaw_rad[0] == pytest.approx(0.5, abs=1e-9)  # rate-limited for the whole second
+    for _ in range(5):
+        s = lag.step(np.array([math.pi / 2]), 1.0)
+    assert s.yaw_rad[0] == pytest.approx(math.pi / 2, abs=1e-3)
+    # across north: from 170 deg to -170 deg turns 20 deg clockwise, not 340 back
+    lag.reset(one, np.zeros(1), np.zeros(1), np.array([math.radians(170)]))
+    s = lag.step(np.array([math.radians(-170)]), 1.0)
+    assert abs(s.yaw_rad[0]) > math.radians(170)
