@@ -14,8 +14,9 @@ Sections (all on simulated time; wall-clock only for the overhead figures):
    (plot ``takeoff_landing.png``);
 4. overhead: the env-style step (``set_cruise`` + ``step(1.0)``) against the bare
    ``fdm.run()`` loop of the same JSBSim instance for the same simulated seconds, timed
-   in adjacent pairs of 1 s (the machine is noisy: the median of the pair ratios is the
-   figure), and the reset time;
+   in adjacent pairs of 1 s on this thread's CPU clock (``time.thread_time``: preemption
+   on a busy machine is not counted; the median of the pair ratios is the figure), and the
+   reset time (wall clock);
 5. kinematic alignment: fits ``turn_time_constant_s`` and ``max_yaw_rate_rad_s`` of
    ``fdm.vehicle.KinematicParams`` to the JSBSim vehicle (grid search, minimising the mean
    position error plus speed x period x mean heading error over 25-step episodes on shared
@@ -196,14 +197,14 @@ def overhead(repeats: int) -> dict[str, float]:
     rng = np.random.default_rng(0)
     env_s, bare_s = [], []
     for _ in range(repeats):  # adjacent pairs see the same machine load
-        t0 = time.perf_counter()
+        t0 = time.thread_time()
         v.set_cruise(v.state.yaw_rad + rng.uniform(-1, 1) * MAX_TURN_RAD, SPEED_M_S, ALT_M)
         v.step(PERIOD_S)
-        env_s.append(time.perf_counter() - t0)
-        t0 = time.perf_counter()
+        env_s.append(time.thread_time() - t0)
+        t0 = time.thread_time()
         for _ in range(steps):
             fdm.run()
-        bare_s.append(time.perf_counter() - t0)
+        bare_s.append(time.thread_time() - t0)
     resets = []
     for _ in range(500):
         t0 = time.perf_counter()
@@ -211,11 +212,11 @@ def overhead(repeats: int) -> dict[str, float]:
         resets.append(time.perf_counter() - t0)
     me, mb = statistics.median(env_s), statistics.median(bare_s)
     return {
-        "env_step_ms_median": 1e3 * me,
-        "bare_run_ms_median": 1e3 * mb,
+        "env_step_cpu_ms_median": 1e3 * me,
+        "bare_run_cpu_ms_median": 1e3 * mb,
         "ratio_of_medians": me / mb,
         "median_pair_ratio": statistics.median(e / b for e, b in zip(env_s, bare_s, strict=True)),
-        "env_steps_per_s": 1.0 / me,
+        "env_steps_per_cpu_s": 1.0 / me,
         "reset_ms_median": 1e3 * statistics.median(resets),
         "reset_ms_p95": 1e3 * float(np.percentile(resets, 95)),
     }

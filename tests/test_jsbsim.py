@@ -184,19 +184,19 @@ def test_reset_is_fast_and_repeatable(cruiser):
 
 
 def test_env_step_overhead_vs_bare_run(cruiser):
-    """Median of adjacent-pair ratios, so that a busy machine does not decide the result."""
+    """Thread CPU time (preemption on a busy machine excluded), median of adjacent pairs."""
     fdm = cruiser._fdm
     steps = int(round(1.0 / cruiser.dt_s))
     env_s, bare_s = [], []
     for rep in range(40):
-        t0 = time.perf_counter()
+        t0 = time.thread_time()
         cruiser.set_cruise(0.3 * rep, CRUISE_SPEED_M_S, CRUISE_ALT_M)
         cruiser.step(1.0)
-        env_s.append(time.perf_counter() - t0)
-        t0 = time.perf_counter()
+        env_s.append(time.thread_time() - t0)
+        t0 = time.thread_time()
         for _ in range(steps):
             fdm.run()
-        bare_s.append(time.perf_counter() - t0)
+        bare_s.append(time.thread_time() - t0)
     ratios = [e / b for e, b in zip(env_s, bare_s, strict=True)]
     assert statistics.median(ratios) <= 1.3
 
