@@ -35,6 +35,8 @@ T = TypeVar("T")
 
 #: MAVLink MAV_STATE_EMERGENCY (the endpoint reports a crash with it).
 _MAV_STATE_EMERGENCY = 6
+#: PX4's upper limit of MIS_TAKEOFF_ALT; higher cruise altitudes are reached in offboard.
+TAKEOFF_ALT_MAX_M = 80.0
 #: PX4 COM_OBL_RC_ACT values for the mission's link-loss action.
 OFFBOARD_LOSS_ACTION = {"rtl": 3, "land": 4, "hold": 5}
 
@@ -64,6 +66,8 @@ class DriverOptions:
     command_timeout_s: float = 10.0
     mission_wait_s: float = 600.0
     relink_wait_s: float = 15.0
+    link_grace_s: float = 4.0
+    vehicle_label: str = ""
     progress_interval_s: float = 1.0
     progress: Callable[[str], None] = print
     hooks: dict[str, Callable[[], None]] = field(default_factory=dict)
@@ -105,6 +109,7 @@ class TelemetryCache:
     in_air: bool = False
     landed_state: str = "UNKNOWN"
     connected: bool = True
+    disconnected_since_s: float = math.inf
     crashed: bool = False
     crash_text: str = ""
     global_ok: bool = False
@@ -270,8 +275,9 @@ class VehicleSession:
                 c.crashed = True
                 c.crash_text = text
 
-        def on_conn(v: Any, _t: float) -> None:
+        def on_conn(v: Any, t: float) -> None:
             c.connected = bool(v)
+            c.disconnected_since_s = math.inf if c.connected else t
 
         def on_mission_changed(_v: Any, _t: float) -> None:
             c.mission_changed += 1
@@ -323,9 +329,15 @@ class VehicleSession:
             flight_mode=c.flight_mode,
             armed=c.armed,
             in_air=c.in_air,
-            connected=c.connected,
+            connected=self.link_up(now),
             crashed=c.crashed,
         )
+
+    def link_up(self, now_s: float | None = None) -> bool:
+        """False once MAVSDK has reported the link down for longer than the grace time."""
+        c = self.cache
+        now = time.perf_counter() if now_s is None else now_s
+        return c.connected or now - c.disconnected_since_s < self.opt.link_grace_s
 
     async def close(self) -> None:
         """End the subscriptions and MAVSDK."""
@@ -384,7 +396,7 @@ async def wait_until(
     while not cond(c):
         if watch_crash and c.crashed:
             raise FlightAbort(f"crash while waiting to {what}: {c.crash_text}", "crash")
-        if watch_link and not c.connected:
+        if watch_link and not session.link_up():
             raise FlightAbort(f"link lost while waiting to {what}")
         if time.perf_counter() > end:
             raise FlightAbort(f"timed out after {timeout_s:.1f} s waiting to {what}")
@@ -508,7 +520,7 @@ class Flight:
     async def _fly(self) -> None:
         s, c, opt = self.s, self.s.cache, self.opt
         self._hook("connected")
-        self._event(f"connected to the autopilot on {s.url}")
+        self._event(f"connected to the autopilot on {opt.vehicle_label or s.url}")
         await wait_until(
             s,
             lambda c: c.global_ok and c.home_ok and math.isfinite(c.lat_deg),
@@ -546,19 +558,43 @@ class Flight:
         except FlightAbort as exc:
             self._event(f"warning: link-loss action not set on the vehicle ({exc})")
         self._hook("takeoff")
-        await _command(s.action.set_takeoff_altitude(float(alt)), opt.command_timeout_s,
-                       "set the take-off altitude")  # fmt: skip
+        takeoff_alt = min(alt, TAKEOFF_ALT_MAX_M)
+        try:
+            await _command(s.action.set_takeoff_altitude(float(takeoff_alt)), opt.command_timeout_s,
+                           "set the take-off altitude")  # fmt: skip
+        except FlightAbort as exc:
+            self._event(f"warning: {exc}; taking off to the vehicle's own MIS_TAKEOFF_ALT")
+            takeoff_alt = min(alt, 5.0)
         await wait_until(s, lambda c: c.global_ok and c.home_ok, opt.health_timeout_s, "be armable")
         await _command(s.action.arm(), opt.command_timeout_s, "arm")
         self._event("armed")
         await _command(s.action.takeoff(), opt.command_timeout_s, "take off")
-        self._event(f"taking off to {alt:.0f} m")
+        self._event(f"taking off to {takeoff_alt:.0f} m")
         await wait_until(
             s,
-            lambda c: c.relative_alt_m >= alt - 2.0,
-            self._flight_s(alt / 0.5 + 30.0),
-            f"reach the take-off altitude {alt:.0f} m",
+            lambda c: c.relative_alt_m >= takeoff_alt - 2.0,
+            self._flight_s(takeoff_alt / 0.5 + 30.0),
+            f"reach the take-off altitude {takeoff_alt:.0f} m",
         )
+
+    async def _climb(self, alt: float) -> None:
+        """In offboard, climb (or descend) vertically to the cruise altitude."""
+        s = self.s
+        self._phase = "climb"
+        end = time.perf_counter() + self._flight_s(abs(alt - s.cache.relative_alt_m) / 0.5 + 30.0)
+        yaw = s.cache.heading_rad if math.isfinite(s.cache.heading_rad) else 0.0
+        while abs(s.cache.relative_alt_m - alt) > 1.5:
+            if s.cache.crashed:
+                raise FlightAbort(f"crash while climbing: {s.cache.crash_text}", "crash")
+            if not s.link_up():
+                raise FlightAbort("link lost while climbing to the cruise altitude")
+            if s.cache.flight_mode != "OFFBOARD":
+                raise FlightAbort(f"flight mode changed to {s.cache.flight_mode} while climbing")
+            if time.perf_counter() > end:
+                raise FlightAbort(f"timed out climbing to the cruise altitude {alt:.0f} m")
+            v_down = float(np.clip(0.8 * (s.cache.relative_alt_m - alt), -2.0, 2.0))
+            await self._setpoint(0.0, 0.0, v_down, yaw)
+            await asyncio.sleep(0.1 / max(self.opt.speedup, 1.0))
 
     async def _start_offboard(self) -> None:
         s, opt = self.s, self.opt
@@ -573,6 +609,7 @@ class Flight:
         s, opt, res = self.s, self.opt, self.result
         await self._start_offboard()
         core = self.make_core(self.route)
+        await self._climb(core.mission.cruise.altitude_m)
         self.core = core
         period_wall = core.mission.control_period_s / max(opt.speedup, 1e-6)
         tel = s.snapshot(self.route, opt.speedup)

@@ -56,6 +56,8 @@ from mission.schema import Mission, WorldSpec, load_mission
 
 #: Clearance a departure or destination needs from walls at the cruise altitude.
 MIN_POINT_CLEARANCE_M = 3.0
+#: Clearance from any building (of any height) for take-off and landing points.
+MIN_GROUND_CLEARANCE_M = 1.0
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
@@ -123,7 +125,7 @@ def load_world_for(spec: WorldSpec) -> Any:
 
 def check_route(world: Any, route: Route, altitude_m: float, source: str) -> None:
     """Departure and destinations must lie in the map and in free space at the altitude."""
-    from fdm.cities import clearance_at
+    from fdm.cities import clearance_at, free_mask
 
     names = ["departure"] + [f"destinations[{i}]" for i in range(len(route.goals_m))]
     for name, (n, e) in zip(names, (route.departure_m, *route.goals_m), strict=True):
@@ -133,13 +135,45 @@ def check_route(world: Any, route: Route, altitude_m: float, source: str) -> Non
                 f"{source}: {name}: ({n:.0f}, {e:.0f}) m is outside the map "
                 f"(north {b[0]:.0f}..{b[2]:.0f}, east {b[1]:.0f}..{b[3]:.0f} m)"
             )
-        clr = clearance_at(world, altitude_m, n, e)
-        if clr < MIN_POINT_CLEARANCE_M:
+        at = np.array([n]), np.array([e])
+        if not free_mask(world, altitude_m, *at, clearance_m=MIN_POINT_CLEARANCE_M)[0]:
+            clr = clearance_at(world, altitude_m, n, e)
             where = "inside a building" if clr < 0 else f"{clr:.1f} m from a wall"
             raise UsageError(
                 f"{source}: {name}: ({n:.0f}, {e:.0f}) m is {where} at {altitude_m:.0f} m "
-                f"(needs >= {MIN_POINT_CLEARANCE_M:.0f} m of free space)"
+                f"(needs >= {MIN_POINT_CLEARANCE_M:.0f} m of free space, outside courtyards)"
             )
+        if not free_mask(world, 0.0, *at, clearance_m=MIN_GROUND_CLEARANCE_M)[0]:
+            raise UsageError(
+                f"{source}: {name}: ({n:.0f}, {e:.0f}) m is inside or within "
+                f"{MIN_GROUND_CLEARANCE_M:.0f} m of a building at ground level (no take-off or "
+                "landing there)"
+            )
+    free = _free_region_of(world, altitude_m, route.departure_m)
+    if free is not None:
+        import shapely
+
+        for name, (n, e) in zip(names[1:], route.goals_m, strict=True):
+            if not free.covers(shapely.Point(n, e)):
+                raise UsageError(
+                    f"{source}: {name}: ({n:.0f}, {e:.0f}) m cannot be reached from the departure "
+                    f"at {altitude_m:.0f} m (enclosed, e.g. a closed courtyard)"
+                )
+
+
+def _free_region_of(world: Any, altitude_m: float, point: tuple[float, float]) -> Any:
+    """The connected free space (shapely polygon) at the altitude that contains ``point``."""
+    import shapely
+
+    polys = [shapely.Polygon(b.rings[0], b.rings[1:]) for b in world.obstacles_at(altitude_m)]
+    if not polys:
+        return None
+    free = shapely.box(*world.bounds_m).difference(shapely.union_all(polys))
+    pt = shapely.Point(*point)
+    for part in getattr(free, "geoms", [free]):
+        if part.covers(pt):
+            return part
+    return None
 
 
 # ----------------------------------------------------------------------------- child sim
@@ -295,8 +329,19 @@ def write_outputs(
     except Exception as exc:  # noqa: BLE001 - a plot failure must not hide the flight
         summary["plot_error"] = f"{exc.__class__.__name__}: {exc}"
     summary["files"] = sorted(p.name for p in out.iterdir()) + ["summary.json"]
-    (out / "summary.json").write_text(json.dumps(summary, indent=2, default=_json_default))
+    (out / "summary.json").write_text(json.dumps(_finite(summary), indent=2, default=_json_default))
     return summary
+
+
+def _finite(x: Any) -> Any:
+    """NaN/inf -> None, recursively (strict JSON)."""
+    if isinstance(x, dict):
+        return {k: _finite(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [_finite(v) for v in x]
+    if isinstance(x, float | np.floating):
+        return float(x) if math.isfinite(float(x)) else None
+    return x
 
 
 def _json_default(x: Any) -> Any:
@@ -467,6 +512,7 @@ def run(args: argparse.Namespace) -> int:
             sim.start()
             say(f"simulator READY; ground station link: {extra['gcs_link']}")
         opt = DriverOptions(connect_url=url, speedup=args.speedup, progress=say)
+        opt.vehicle_label = url
         _inject_blackout(opt, relay, args.inject_blackout)
         coro = fly_async(mission, world, mavsdk_url, args, opt, holder)
         result = asyncio.run(_with_timeout(coro, args.timeout))

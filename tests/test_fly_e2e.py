@@ -1,0 +1,245 @@
+"""End-to-end: ``uav-companion fly`` against ``uav-companion sim`` over MAVLink/MAVSDK.
+
+Every test starts real processes on free loopback ports with ``--speedup`` so that a
+flight of a few simulated minutes takes seconds. The short street mission uses the
+reactive development policy (it exercises the companion, not the learned policy); the
+delivery test flies ``missions/delivery.yaml`` with the shipped policy.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+
+ROOT = Path(__file__).resolve().parent.parent
+SPEEDUP = "20"
+
+#: A 252 m flight along a street of world IV seed 7 (no building within 25 m of the line).
+SHORT = {
+    "name": "street",
+    "world": {"type": "IV", "seed": 7},
+    "departure": {"north_m": -591.5, "east_m": 327.8},
+    "destinations": [{"north_m": 244.9, "east_m": -58.3}],
+    "cruise": {"altitude_m": 90.0, "speed_m_s": 5.0},
+    "policy": "reactive",
+    "on_arrival": "land",
+    "on_fault": {"link_loss": "rtl"},
+}
+
+
+def _sim_available() -> bool:
+    r = subprocess.run(
+        [sys.executable, "-m", "mission.cli", "sim", "--help"], capture_output=True, text=True
+    )
+    return r.returncode == 0 and "--companion" in r.stdout
+
+
+pytestmark = [
+    pytest.mark.skipif(not _sim_available(), reason="uav-companion sim is not available"),
+]
+
+
+def _fly(tmp_path: Path, *extra: str, mission: dict | None = None, timeout: float = 120):
+    mpath = tmp_path / "m.yaml"
+    mpath.write_text(yaml.safe_dump(mission or SHORT))
+    out = tmp_path / "out"
+    cmd = [sys.executable, "-m", "mission.cli", "fly", "--mission", str(mpath), "--out", str(out),
+           "--speedup", SPEEDUP, "--fdm", "kinematic", "--timeout", str(timeout - 10), *extra]  # fmt: skip
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, cwd=ROOT)
+    summary = (
+        json.loads((out / "summary.json").read_text()) if (out / "summary.json").exists() else {}
+    )
+    return r, out, summary
+
+
+def _tlog_types(path: Path) -> set[str]:
+    os.environ.setdefault("MAVLINK20", "1")
+    from pymavlink import mavutil
+
+    mlog = mavutil.mavlink_connection(str(path), dialect="common")
+    types = set()
+    while True:
+        m = mlog.recv_match()
+        if m is None:
+            break
+        types.add(m.get_type())
+    return types
+
+
+def test_short_flight_end_to_end(tmp_path):
+    r, out, s = _fly(tmp_path)
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
+    assert s["outcome"] == "success" and s["landed"] is True
+    assert s["destinations_reached"] == 1
+    assert 230.0 < s["distance_flown_m"] < 400.0  # 252 m less the 15 m acceptance radius
+    assert s["min_clearance_m"] > 5.0
+    assert s["decision_latency"]["count"] > 20
+    assert s["decision_latency"]["p99_ms"] < 50.0  # loaded CI box; the bench checks 5 ms
+    for name in ("companion.tlog", "vehicle.tlog", "trajectory.csv", "flight.png", "summary.json"):
+        assert (out / name).stat().st_size > 0, name
+    types = _tlog_types(out / "companion.tlog")
+    # both directions of the companion link are in the log
+    assert {"HEARTBEAT", "GLOBAL_POSITION_INT", "DISTANCE_SENSOR"} <= types
+    assert "SET_POSITION_TARGET_LOCAL_NED" in types and "COMMAND_LONG" in types
+    rows = (out / "trajectory.csv").read_text().splitlines()
+    assert rows[0].startswith("time_s,phase,north_m") and len(rows) > 30
+    assert "leg 1/1" in r.stdout and "to go" in r.stdout  # live progress
+
+
+def test_link_loss_mid_flight_vehicle_failsafe_reported(tmp_path):
+    r, out, s = _fly(tmp_path, "--inject-blackout", "navigating:7")
+    assert r.returncode == 1, r.stdout[-2000:]
+    assert s["outcome"] == "aborted"
+    assert "link lost" in s["message"]
+    # the vehicle's offboard-loss failsafe (COM_OBL_RC_ACT = RTL from the mission) acted
+    assert "RETURN_TO_LAUNCH" in s["message"] or "LAND" in s["message"], s["message"]
+
+
+def _start_sim(tmp_path: Path, port: int, gcs: int, home: str) -> subprocess.Popen:
+    p = subprocess.Popen(
+        [sys.executable, "-m", "mission.cli", "sim", "--world", "IV", "--seed", "7", "--home", home,
+         "--speedup", SPEEDUP, "--fdm", "kinematic", "--companion", f"udpout:127.0.0.1:{port}",
+         "--gcs", f"udpout:127.0.0.1:{gcs}", "--tlog", str(tmp_path / "v.tlog")],  # fmt: skip
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=ROOT,
+    )  # fmt: skip
+    end = time.monotonic() + 60
+    assert p.stdout is not None
+    while time.monotonic() < end:
+        line = p.stdout.readline()
+        if line.startswith("READY"):
+            return p
+        if p.poll() is not None:
+            break
+    p.kill()
+    raise AssertionError("simulator did not start")
+
+
+def _home_of(mission: dict) -> str:
+    from mission.geo import local_to_geodetic
+
+    dep = mission["departure"]
+    lat, lon = local_to_geodetic(dep["north_m"], dep["east_m"], 47.3769, 8.5417)
+    return f"{lat:.8f},{lon:.8f}"
+
+
+def _stop(p: subprocess.Popen) -> None:
+    if p.poll() is None:
+        p.send_signal(signal.SIGINT)
+        try:
+            p.wait(5)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.wait(5)
+
+
+def test_companion_restart_mid_flight_resumes(tmp_path):
+    from mission.link import free_udp_port
+
+    port, gcs = free_udp_port(), free_udp_port()
+    sim = _start_sim(tmp_path, port, gcs, _home_of(SHORT))
+    try:
+        mpath = tmp_path / "m.yaml"
+        mpath.write_text(yaml.safe_dump(SHORT))
+        base = [sys.executable, "-m", "mission.cli", "fly", "--mission", str(mpath),
+                "--connect", f"udpin://0.0.0.0:{port}", "--speedup", SPEEDUP]  # fmt: skip
+        first = subprocess.Popen(base + ["--out", str(tmp_path / "first")], stdout=subprocess.PIPE,
+                                 stderr=subprocess.STDOUT, text=True, cwd=ROOT)  # fmt: skip
+        assert first.stdout is not None
+        end = time.monotonic() + 60
+        seen = []
+        while time.monotonic() < end:
+            line = first.stdout.readline()
+            seen.append(line)
+            if "to go" in line:  # navigating: kill the companion hard
+                break
+        first.kill()
+        first.wait(5)
+        assert any("to go" in ln for ln in seen), "".join(seen)[-2000:]
+        time.sleep(1.0)
+        r = subprocess.run(base + ["--out", str(tmp_path / "second")], capture_output=True,
+                           text=True, timeout=90, cwd=ROOT)  # fmt: skip
+        s = json.loads((tmp_path / "second" / "summary.json").read_text())
+        assert s["resumed"] is True, r.stdout[-2000:]
+        assert r.returncode == 0 and s["outcome"] == "success" and s["landed"], r.stdout[-2000:]
+    finally:
+        _stop(sim)
+
+
+def test_from_vehicle_ground_station_upload(tmp_path):
+    from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
+    from mavsdk.asyncio.plugins.mission_raw import MissionItem, MissionRawAsync
+
+    from mission.geo import local_to_geodetic
+    from mission.link import free_udp_port
+
+    gcs = free_udp_port()
+    out = tmp_path / "out"
+    base = {k: v for k, v in SHORT.items() if k not in ("departure", "destinations")}
+    mpath = tmp_path / "settings.yaml"
+    mpath.write_text(yaml.safe_dump({**base, "destinations": [{"north_m": 0.0, "east_m": 0.0}]}))
+    cmd = [sys.executable, "-m", "mission.cli", "fly", "--from-vehicle", "--mission", str(mpath),
+           "--home", _home_of(SHORT), "--gcs-port", str(gcs), "--speedup", SPEEDUP, "--fdm",
+           "kinematic", "--out", str(out), "--timeout", "100"]  # fmt: skip
+    fly = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                           cwd=ROOT)  # fmt: skip
+    try:
+        dep, dst = SHORT["departure"], SHORT["destinations"][0]
+        goal = (dep["north_m"] + dst["north_m"], dep["east_m"] + dst["east_m"])
+        lat, lon = local_to_geodetic(*goal, 47.3769, 8.5417)
+
+        def item(seq: int, cmd: int, la: float, lo: float, alt: float) -> MissionItem:
+            return MissionItem(seq, 6, cmd, 1 if seq == 0 else 0, 1, 0.0, 0.0, 0.0, 0.0,
+                               int(round(la * 1e7)), int(round(lo * 1e7)), alt, 0)  # fmt: skip
+
+        async def upload() -> None:
+            cfg = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
+            async with Mavsdk(cfg) as gs:
+                await gs.add_any_connection(f"udpin://0.0.0.0:{gcs}")
+                system = await gs.first_autopilot(timeout_s=60)
+                assert system is not None
+                mr = MissionRawAsync(system)
+                await asyncio.sleep(2.0)  # let the companion subscribe to mission-changed
+                items = [item(0, 16, lat, lon, 90.0), item(1, 21, lat, lon, 0.0)]
+                await asyncio.wait_for(mr.upload_mission(items), 30)
+                mr.destroy()
+
+        asyncio.run(upload())
+        stdout, _ = fly.communicate(timeout=100)
+    finally:
+        if fly.poll() is None:
+            fly.kill()
+    s = json.loads((out / "summary.json").read_text())
+    assert "downloaded 2 items" in stdout, stdout[-2000:]
+    assert fly.returncode == 0 and s["outcome"] == "success", stdout[-2000:]
+    assert s["source"] == "mission from the vehicle"
+
+
+@pytest.mark.slow
+def test_delivery_mission_with_shipped_policy(tmp_path):
+    from mission.schema import load_mission
+
+    m = load_mission(ROOT / "missions" / "delivery.yaml")
+    try:
+        from policy import load_policy
+
+        load_policy(m.policy)
+    except Exception as exc:  # noqa: BLE001
+        pytest.fail(f"the shipped policy {m.policy!r} is not loadable: {exc}")
+    out = tmp_path / "delivery"
+    r = subprocess.run(
+        [sys.executable, "-m", "mission.cli", "fly", "--mission", "missions/delivery.yaml",
+         "--speedup", SPEEDUP, "--out", str(out), "--timeout", "170"],  # fmt: skip
+        capture_output=True, text=True, timeout=180, cwd=ROOT,
+    )  # fmt: skip
+    s = json.loads((out / "summary.json").read_text())
+    assert r.returncode == 0 and s["outcome"] == "success", r.stdout[-3000:]
+    assert s["distance_flown_m"] > 800.0
