@@ -56,6 +56,7 @@ import os
 import sys
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import jsbsim
 import numpy as np
@@ -716,24 +717,33 @@ class JSBSimFleet:
             v.close()
 
 
+_FLEET_OPTIONS = (
+    "dt_s",
+    "wind_north_m_s",
+    "wind_east_m_s",
+    "wind_down_m_s",
+    "turbulence",
+    "seed",
+    "limits",
+    "gains",
+)
+#: Options of the kinematic backend, accepted and ignored so a config can switch backends.
+_KINEMATIC_ONLY_OPTIONS = ("turn_time_constant_s", "max_yaw_rate_rad_s")
+
+
 def _make_jsbsim(
     num_agents: int,
     altitude_m: float = 90.0,
     speed_m_s: float = 5.0,
-    **options: object,
+    **options: Any,
 ) -> JSBSimFleet:
-    known = {
-        "dt_s",
-        "wind_north_m_s",
-        "wind_east_m_s",
-        "wind_down_m_s",
-        "turbulence",
-        "seed",
-        "limits",
-        "gains",
-    }
-    kwargs = {k: v for k, v in options.items() if k in known}
-    return JSBSimFleet(num_agents, altitude_m=altitude_m, speed_m_s=speed_m_s, **kwargs)  # type: ignore[arg-type]
+    """Backend-table factory: ``JSBSimFleet`` from the environment's fdm options."""
+    unknown = sorted(set(options) - set(_FLEET_OPTIONS) - set(_KINEMATIC_ONLY_OPTIONS))
+    if unknown:
+        allowed = ", ".join(_FLEET_OPTIONS)
+        raise UsageError(f"unknown jsbsim fdm option(s) {', '.join(unknown)}; allowed: {allowed}")
+    kwargs = {k: v for k, v in options.items() if k in _FLEET_OPTIONS}
+    return JSBSimFleet(num_agents, altitude_m=altitude_m, speed_m_s=speed_m_s, **kwargs)
 
 
 register_backend("jsbsim", _make_jsbsim)

@@ -303,6 +303,9 @@ def test_bad_options_raise_usage_error():
         JSBSimMultirotor(wind_ned_m_s=(1.0, float("nan"), 0.0))
     with pytest.raises(UsageError):
         JSBSimFleet(0)
+    with pytest.raises(UsageError, match="turbulance"):
+        make_backend("jsbsim", 1, turbulance="light")
+    make_backend("jsbsim", 1, turn_time_constant_s=0.3).close()  # kinematic-only: ignored
     v = JSBSimMultirotor()
     with pytest.raises(UsageError):
         v.step(1.0)  # before reset
