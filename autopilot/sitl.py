@@ -82,6 +82,7 @@ class SitlStatus:
     steps: int = 0
     ready: bool = False
     ports: list[int] = field(default_factory=list)
+    handler_errors: int = 0
 
 
 class WorldSensors:
@@ -340,7 +341,14 @@ class Sitl:
         for link in self.links:
             if link in ready_links or link.spec.kind.startswith("tcp"):
                 for msg in link.poll():
-                    self._send(self.endpoint.handle(msg, link.link_id, clock))
+                    try:
+                        replies = self.endpoint.handle(msg, link.link_id, clock)
+                    except Exception as exc:  # noqa: BLE001 - one bad message must not stop the vehicle
+                        self.status.handler_errors += 1
+                        if self.status.handler_errors <= 5:
+                            self._print(f"warning: dropped {msg.get_type()}: {exc!r}")
+                        continue
+                    self._send(replies)
             link.unregister(sel)
 
     def status_line(self) -> str:
