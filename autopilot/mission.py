@@ -73,7 +73,9 @@ class MissionItem:
             if self.frame not in GLOBAL_FRAMES:
                 return mavlink.MAV_MISSION_UNSUPPORTED_FRAME
             if self.command in (CMD_WAYPOINT, CMD_LOITER_UNLIM, CMD_TAKEOFF) and not (
-                math.isfinite(self.z) and abs(self.x) <= 900_000_000 and abs(self.y) <= 1_800_000_000
+                math.isfinite(self.z)
+                and abs(self.x) <= 900_000_000
+                and abs(self.y) <= 1_800_000_000
             ):
                 return mavlink.MAV_MISSION_INVALID_PARAM7
         if not all(math.isfinite(p) or math.isnan(p) for p in (self.param1, self.param2)):
@@ -165,7 +167,9 @@ class MissionProtocol:
         up.last_request_wall_s = wall_s
         if up.retries > MAX_RETRIES:
             self._upload = None
-            return [(up.link, self._ack((up.sysid, up.compid), mavlink.MAV_MISSION_OPERATION_CANCELLED))]
+            return [
+                (up.link, self._ack((up.sysid, up.compid), mavlink.MAV_MISSION_OPERATION_CANCELLED))
+            ]
         return [(up.link, self._request(len(up.items)))]
 
     # -- download, clear, current -----------------------------------------------------
@@ -229,7 +233,9 @@ class MissionProtocol:
         assert up is not None
         return self.mav.mission_request_int_encode(up.sysid, up.compid, seq, 0)
 
-    def _ack(self, src: tuple[int, int], result: int, mission_type: int = 0) -> mavlink.MAVLink_message:
+    def _ack(
+        self, src: tuple[int, int], result: int, mission_type: int = 0
+    ) -> mavlink.MAVLink_message:
         return self.mav.mission_ack_encode(src[0], src[1], result, mission_type)
 
 
@@ -271,7 +277,11 @@ def item_target(
     alt = item.z if item.frame in RELATIVE_FRAMES else item.z - ground_amsl_m
     if kind == "land":
         alt = here[2]
-    acc = item.param2 if (kind == "waypoint" and math.isfinite(item.param2) and item.param2 > 0) else acceptance_m
+    acc = (
+        item.param2
+        if (kind == "waypoint" and math.isfinite(item.param2) and item.param2 > 0)
+        else acceptance_m
+    )
     return Target(n, e, alt, kind, acc, item.seq)
 
 

@@ -19,9 +19,11 @@ MAV_PARAM_TYPE_REAL32 = 9
 
 @dataclass(frozen=True)
 class ParamSpec:
-    """One parameter: ``name`` (<= 16 chars), ``default``, inclusive ``[minimum, maximum]``,
-    ``unit`` (SI, "" when unitless), ``is_int`` for enum/integer parameters, one-line
-    ``description``."""
+    """One parameter of the table.
+
+    ``name`` (<= 16 chars), ``default``, inclusive ``[minimum, maximum]``, ``unit`` (SI,
+    "" when unitless), ``is_int`` for enum/integer parameters, one-line ``description``.
+    """
 
     name: str
     default: float

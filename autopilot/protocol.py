@@ -28,7 +28,14 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 from autopilot import telemetry as tm
-from autopilot.mission import MissionItem, MissionProtocol, Reply, Target, goto_velocity, item_target
+from autopilot.mission import (
+    MissionItem,
+    MissionProtocol,
+    Reply,
+    Target,
+    goto_velocity,
+    item_target,
+)
 from autopilot.modes import FlightMode, base_mode, mode_from_custom, mode_from_main_sub
 from autopilot.params import ParamTable, decode_value, encode_value
 from autopilot.snapshot import Clock, GeoOrigin, VehicleSnapshot
@@ -268,7 +275,9 @@ class Endpoint:
         gcs = [p for p in self.peers.values() if p.mav_type == mavlink.MAV_TYPE_GCS]
         if action == 0 or not gcs:
             return []
-        lost = all(clock.wall_s - p.last_heartbeat_wall_s > self.params["COM_DL_LOSS_T"] for p in gcs)
+        lost = all(
+            clock.wall_s - p.last_heartbeat_wall_s > self.params["COM_DL_LOSS_T"] for p in gcs
+        )
         was, self._gcs_lost = self._gcs_lost, lost
         if lost and not was:
             return self._failsafe({2: 5, 3: 3, 5: 4}.get(action, 5), "ground station link lost")
@@ -382,11 +391,17 @@ class Endpoint:
                 return self._mission_done()
             self._mission_target = tgt
             if tgt.kind == "takeoff" or (truth.landed and tgt.kind != "land"):
-                alt = tgt.altitude_m if tgt.kind == "takeoff" else max(tgt.altitude_m, self.params["MIS_TAKEOFF_ALT"])
+                alt = (
+                    tgt.altitude_m
+                    if tgt.kind == "takeoff"
+                    else max(tgt.altitude_m, self.params["MIS_TAKEOFF_ALT"])
+                )
                 self._takeoff_target_m = max(alt, 0.5)
                 self.vehicle.takeoff(self._takeoff_target_m)
                 if tgt.kind != "takeoff":
-                    self._mission_target = Target(here[0], here[1], self._takeoff_target_m, "takeoff", 0.0, -1)
+                    self._mission_target = Target(
+                        here[0], here[1], self._takeoff_target_m, "takeoff", 0.0, -1
+                    )
                 return out
             if tgt.kind == "land":
                 self.vehicle.land()
@@ -678,7 +693,11 @@ class Endpoint:
         if not self.armed or self.vehicle.state.landed:
             return TEMPORARILY_REJECTED, "DO_REPOSITION: not flying", []
         n, e = self.config.origin.to_local(lat, lon)
-        alt_m = alt - self.config.origin.ground_amsl_m if math.isfinite(alt) else self.vehicle.state.altitude_m
+        alt_m = (
+            alt - self.config.origin.ground_amsl_m
+            if math.isfinite(alt)
+            else self.vehicle.state.altitude_m
+        )
         yaw = math.radians(p[3]) if math.isfinite(p[3]) else None
         self._set_mode(FlightMode.HOLD)
         self.vehicle.set_position_ned(n, e, max(alt_m, 0.5), yaw)
@@ -695,7 +714,11 @@ class Endpoint:
         if not math.isfinite(p[0]) or not self.streams.supports(int(p[0])):
             return DENIED, "", []
         mid = int(p[0])
-        return ACCEPTED, "", [(-1, self.mav.message_interval_encode(mid, self.streams.interval_us(mid)))]
+        return (
+            ACCEPTED,
+            "",
+            [(-1, self.mav.message_interval_encode(mid, self.streams.interval_us(mid)))],
+        )
 
     def _cmd_request_message(self, p: tuple[float, ...]) -> tuple[int, str, list[Reply]]:
         if not math.isfinite(p[0]):
@@ -751,18 +774,24 @@ class Endpoint:
                 return []
             name = self.params.specs[msg.param_index].name
         if name not in self.params:
-            return [(link, self._statustext(mavlink.MAV_SEVERITY_WARNING, f"unknown parameter {name}"))]
+            return [
+                (link, self._statustext(mavlink.MAV_SEVERITY_WARNING, f"unknown parameter {name}"))
+            ]
         return [(link, self._param_value(name))]
 
     def _on_param_set(self, msg: Any, link: int) -> list[Reply]:
         name = _param_name(msg.param_id)
         if name not in self.params:
-            return [(link, self._statustext(mavlink.MAV_SEVERITY_WARNING, f"unknown parameter {name}"))]
+            return [
+                (link, self._statustext(mavlink.MAV_SEVERITY_WARNING, f"unknown parameter {name}"))
+            ]
         value = decode_value(self.params.spec(name), msg.param_value, msg.param_type)
         why = self.params.set(name, value)
         out: list[Reply] = []
         if why is not None:
-            out.append((link, self._statustext(mavlink.MAV_SEVERITY_WARNING, f"param refused: {why}")))
+            out.append(
+                (link, self._statustext(mavlink.MAV_SEVERITY_WARNING, f"param refused: {why}"))
+            )
             out.append((link, self._param_value(name)))  # the unchanged value: the set failed
             return out
         if name in ("SIM_RNG_RATE", "SIM_POS_RATE"):
@@ -772,7 +801,8 @@ class Endpoint:
     def _apply_rate_params(self) -> None:
         self.streams.set_rate_hz([tm.DISTANCE_SENSOR], self.params["SIM_RNG_RATE"])
         self.streams.set_rate_hz(
-            [tm.ATTITUDE, tm.LOCAL_POSITION_NED, tm.GLOBAL_POSITION_INT], self.params["SIM_POS_RATE"]
+            [tm.ATTITUDE, tm.LOCAL_POSITION_NED, tm.GLOBAL_POSITION_INT],
+            self.params["SIM_POS_RATE"],
         )
 
     # -- mission messages
@@ -844,7 +874,9 @@ class Endpoint:
             return mavlink.MAV_LANDED_STATE_LANDING
         return mavlink.MAV_LANDED_STATE_IN_AIR
 
-    def _stream_message(self, msg_id: int, requested: bool = False) -> list[mavlink.MAVLink_message]:
+    def _stream_message(
+        self, msg_id: int, requested: bool = False
+    ) -> list[mavlink.MAVLink_message]:
         """The message(s) of one stream now; [] when it cannot be produced."""
         s = self.snapshot
         mav = self.mav
@@ -877,19 +909,37 @@ class Endpoint:
             bat = float(truth.battery_remaining)
             return [
                 mav.sys_status_encode(
-                    _SENSORS, _SENSORS, health, 200, int(14800 + 2000 * bat), 500,
-                    int(round(100 * bat)), 0, 0, 0, 0, 0, 0,
+                    _SENSORS,
+                    _SENSORS,
+                    health,
+                    200,
+                    int(14800 + 2000 * bat),
+                    500,
+                    int(round(100 * bat)),
+                    0,
+                    0,
+                    0,
+                    0,
+                    0,
+                    0,
                 )  # fmt: skip
             ]
         if msg_id == tm.BATTERY_STATUS:
             bat = float(truth.battery_remaining)
             cells = [int(3700 + 500 * bat)] * 4 + [65535] * 6
-            return [mav.battery_status_encode(0, 1, 3, 2500, cells, 500, -1, -1, int(round(100 * bat)))]
+            return [
+                mav.battery_status_encode(0, 1, 3, 2500, cells, 500, -1, -1, int(round(100 * bat)))
+            ]
         if msg_id == tm.ATTITUDE:
             return [
                 mav.attitude_encode(
-                    tb, truth.roll_rad, truth.pitch_rad, s.est_yaw_rad,
-                    truth.roll_rate_rad_s, truth.pitch_rate_rad_s, truth.yaw_rate_rad_s,
+                    tb,
+                    truth.roll_rad,
+                    truth.pitch_rad,
+                    s.est_yaw_rad,
+                    truth.roll_rate_rad_s,
+                    truth.pitch_rate_rad_s,
+                    truth.yaw_rate_rad_s,
                 )  # fmt: skip
             ]
         vn, ve, vd = s.est_velocity_ned_m_s
@@ -903,8 +953,15 @@ class Endpoint:
             hdg = int(round(math.degrees(s.est_yaw_rad) * 100)) % 36000
             return [
                 mav.global_position_int_encode(
-                    tb, int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(amsl * 1e3)),
-                    int(round(s.est_altitude_m * 1e3)), _cm(vn), _cm(ve), _cm(vd), hdg,
+                    tb,
+                    int(round(lat * 1e7)),
+                    int(round(lon * 1e7)),
+                    int(round(amsl * 1e3)),
+                    int(round(s.est_altitude_m * 1e3)),
+                    _cm(vn),
+                    _cm(ve),
+                    _cm(vd),
+                    hdg,
                 )  # fmt: skip
             ]
         if msg_id == tm.GPS_RAW_INT:
@@ -915,9 +972,16 @@ class Endpoint:
             cog = int(round(math.degrees(math.atan2(gve, gvn)) * 100)) % 36000
             return [
                 mav.gps_raw_int_encode(
-                    int(self.clock.sim_s * 1e6), 3 if s.gps_fix else 1, int(round(lat * 1e7)),
-                    int(round(lon * 1e7)), int(round(amsl * 1e3)), 80, 120,
-                    int(round(math.hypot(gvn, gve) * 100)), cog, 12,
+                    int(self.clock.sim_s * 1e6),
+                    3 if s.gps_fix else 1,
+                    int(round(lat * 1e7)),
+                    int(round(lon * 1e7)),
+                    int(round(amsl * 1e3)),
+                    80,
+                    120,
+                    int(round(math.hypot(gvn, gve) * 100)),
+                    cog,
+                    12,
                 )  # fmt: skip
             ]
         if msg_id == tm.DISTANCE_SENSOR:
@@ -927,8 +991,11 @@ class Endpoint:
         if msg_id == tm.OBSTACLE_DISTANCE:
             return [
                 tm.obstacle_distance_message(
-                    mav, int(self.clock.sim_s * 1e6), np.asarray(s.ranges_m),
-                    np.asarray(s.beam_offsets_rad), s.range_max_m,
+                    mav,
+                    int(self.clock.sim_s * 1e6),
+                    np.asarray(s.ranges_m),
+                    np.asarray(s.beam_offsets_rad),
+                    s.range_max_m,
                 )  # fmt: skip
             ]
         del requested

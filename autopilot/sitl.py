@@ -193,8 +193,11 @@ class WorldSensors:
             est_north_m=est.north_m,
             est_east_m=est.east_m,
             est_altitude_m=truth.altitude_m,
-            est_velocity_ned_m_s=(est.velocity_north_m_s, est.velocity_east_m_s,
-                                  truth.velocity_down_m_s),  # fmt: skip
+            est_velocity_ned_m_s=(
+                est.velocity_north_m_s,
+                est.velocity_east_m_s,
+                truth.velocity_down_m_s,
+            ),  # fmt: skip
             est_yaw_rad=est.yaw_rad,
             estimator_converged=est.converged,
             gps_north_m=g[0],
@@ -359,8 +362,9 @@ class Sitl:
         near = snap.nearest_obstacle_m
         near_text = f"{near:5.1f}m" if math.isfinite(near) else "  none"
         flags = " CRASHED" if ep.crashed else ""
+        armed = "yes" if ep.armed else "no "
         return (
-            f"t={self.status.sim_s:8.2f}s mode={ep.mode.label:<8} armed={'yes' if ep.armed else 'no '} "
+            f"t={self.status.sim_s:8.2f}s mode={ep.mode.label:<8} armed={armed} "
             f"N={t.north_m:8.1f} E={t.east_m:8.1f} alt={t.altitude_m:6.1f}m "
             f"nearest={near_text}{flags}"
         )
@@ -432,7 +436,9 @@ def run_sitl(
         return sitl.run(stop_event, on_ready)
 
 
-def start_sitl_thread(config: SitlConfig, ready_timeout_s: float = 60.0) -> tuple[threading.Thread, threading.Event, Sitl]:
+def start_sitl_thread(
+    config: SitlConfig, ready_timeout_s: float = 60.0
+) -> tuple[threading.Thread, threading.Event, Sitl]:
     """Run a SITL in a daemon thread; returns (thread, stop_event, sitl) once it is READY.
 
     Set ``stop_event`` and join the thread to stop it. Raises RuntimeError when the loop

@@ -36,7 +36,9 @@ class GeoOrigin:
     lon_deg: float
     ground_amsl_m: float = 488.0
 
-    def to_geodetic(self, north_m: float, east_m: float, altitude_m: float) -> tuple[float, float, float]:
+    def to_geodetic(
+        self, north_m: float, east_m: float, altitude_m: float
+    ) -> tuple[float, float, float]:
         """(lat_deg, lon_deg, amsl_m) of a local point."""
         lat, lon, h = pymap3d.ned2geodetic(
             north_m, east_m, -altitude_m, self.lat_deg, self.lon_deg, self.ground_amsl_m

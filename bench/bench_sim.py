@@ -57,7 +57,22 @@ def headless(fdm: str, sim_s: float) -> float:
         def setpoint(t: float):
             psi = 0.3 * t
             return peer.set_position_target_local_ned_encode(
-                0, 1, 1, 1, 0x09C7, 0, 0, 0, 1.5 * math.cos(psi), 1.5 * math.sin(psi), 0, 0, 0, 0, psi, 0
+                0,
+                1,
+                1,
+                1,
+                0x09C7,
+                0,
+                0,
+                0,
+                1.5 * math.cos(psi),
+                1.5 * math.sin(psi),
+                0,
+                0,
+                0,
+                0,
+                psi,
+                0,
             )
 
         send(setpoint(0.0))
@@ -131,7 +146,10 @@ def cpu(window_s: float) -> tuple[float, dict[str, float]]:
                 send(peer.set_position_target_local_ned_encode(
                     0, 1, 1, 1, 0x09C7, 0, 0, 0, 1.0, 0.5, 0, 0, 0, 0, 0.5, 0))  # fmt: skip
 
-        while last.get("GLOBAL_POSITION_INT") is None or last["GLOBAL_POSITION_INT"].relative_alt < 14000:
+        while (
+            last.get("GLOBAL_POSITION_INT") is None
+            or last["GLOBAL_POSITION_INT"].relative_alt < 14000
+        ):
             pump(0.2)
             if time.monotonic() > deadline + 60:
                 raise RuntimeError("takeoff did not finish")

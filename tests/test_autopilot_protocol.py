@@ -138,7 +138,9 @@ def test_ack_targets_the_sender_and_refusals_are_never_silent():
     assert wire[0].get_srcSystem() == 1 and wire[0].get_srcComponent() == 1
     assert acks(h.command(31337, 1), 31337) == [mavlink.MAV_RESULT_UNSUPPORTED]
     assert acks(h.command(mavlink.MAV_CMD_DO_SET_MODE, 1, 9, 0), 176) == [mavlink.MAV_RESULT_DENIED]
-    assert acks(h.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 7), 400) == [mavlink.MAV_RESULT_DENIED]
+    assert acks(h.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 7), 400) == [
+        mavlink.MAV_RESULT_DENIED
+    ]
     assert acks(h.command(mavlink.MAV_CMD_NAV_TAKEOFF, *[NAN] * 6, -3.0), 22) == [
         mavlink.MAV_RESULT_DENIED
     ]
@@ -239,9 +241,17 @@ def test_parameter_protocol():
     assert len(values) == n and {v.param_index for v in values} == set(range(n))
     assert all(v.param_count == n for v in values)
     names = {v.param_id for v in values}
-    assert {"MIS_TAKEOFF_ALT", "RTL_RETURN_ALT", "COM_OF_LOSS_T", "COM_OBL_RC_ACT", "GF_ACTION"} <= names
+    assert {
+        "MIS_TAKEOFF_ALT",
+        "RTL_RETURN_ALT",
+        "COM_OF_LOSS_T",
+        "COM_OBL_RC_ACT",
+        "GF_ACTION",
+    } <= names
     r = h.send(h.gcs.param_set_encode(1, 1, b"RTL_RETURN_ALT", 35.0, 9))
-    assert of_type(r, "PARAM_VALUE")[0].param_value == 35.0 and h.ep.params["RTL_RETURN_ALT"] == 35.0
+    assert (
+        of_type(r, "PARAM_VALUE")[0].param_value == 35.0 and h.ep.params["RTL_RETURN_ALT"] == 35.0
+    )
     # out of range and NaN are refused: the echo carries the unchanged value
     for bad in (1e6, NAN):
         r = h.send(h.gcs.param_set_encode(1, 1, b"RTL_RETURN_ALT", bad, 9))
@@ -310,7 +320,10 @@ def test_mission_upload_retransmits_and_refuses_unsupported_items():
 def test_mission_mode_flies_waypoints_in_straight_lines():
     h = Harness()
     here = h.vehicle.state
-    wps = [(here.north_m + 40.0, here.east_m, 12.0), (here.north_m + 40.0, here.east_m + 30.0, 12.0)]
+    wps = [
+        (here.north_m + 40.0, here.east_m, 12.0),
+        (here.north_m + 40.0, here.east_m + 30.0, 12.0),
+    ]
     upload(h, [ORIGIN.to_geodetic(n, e, 0.0)[:2] + (a,) for n, e, a in wps])
     h.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
     assert acks(h.command(mavlink.MAV_CMD_DO_SET_MODE, 129, 4, 4), 176) == [0]
@@ -379,7 +392,9 @@ def test_geofence_breach_runs_gf_action():
 
 def test_set_message_interval_and_request_message():
     h = Harness()
-    r = h.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, 100000)
+    r = h.command(
+        mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, 100000
+    )
     assert acks(r, 511) == [0]
     assert 9 <= len(of_type(h.run(1.0), "EXTENDED_SYS_STATE")) <= 11
     h.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, -1)

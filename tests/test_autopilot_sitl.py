@@ -44,7 +44,7 @@ def test_world_sensors_ranges_and_collision_on_a_box():
     ws.reset(truth)
     vehicle.set_velocity_ned(10.0, 0.0, 0.0, 0.0)
     hit_at = None
-    for k in range(1000):
+    for _k in range(1000):
         truth = vehicle.step(0.02)
         if ws.snapshot(truth, 0.02).collided:
             hit_at = truth.north_m
@@ -78,7 +78,12 @@ def test_bad_config_is_a_usage_error():
         SitlConfig(speedup=-1)
     from autopilot.transport import LinkSpec
 
-    for bad in ("udp:127.0.0.1:1", "udpout:10.0.0.1:14550", "udpout:127.0.0.1:x", "tcpin:1.2.3.4:5"):
+    for bad in (
+        "udp:127.0.0.1:1",
+        "udpout:10.0.0.1:14550",
+        "udpout:127.0.0.1:x",
+        "tcpin:1.2.3.4:5",
+    ):
         with pytest.raises(UsageError):
             LinkSpec.parse(bad)
 
@@ -155,7 +160,12 @@ def _fly_offboard(peer: RawPeer, sitl, altitude_m: float = 4.0) -> None:
     _ready(peer, sitl)
     assert peer.command(400, 1) == 0
     assert peer.command(22, *[NAN] * 6, altitude_m) == 0
-    peer.wait(lambda m: m.get_type() == "GLOBAL_POSITION_INT" and m.relative_alt > (altitude_m - 0.5) * 1000, 20.0)
+    peer.wait(
+        lambda m: (
+            m.get_type() == "GLOBAL_POSITION_INT" and m.relative_alt > (altitude_m - 0.5) * 1000
+        ),
+        20.0,
+    )
     peer.velocity(0, 0, 0, 0.0)
     assert peer.command(176, 129, 6, 0) == 0
 
@@ -181,8 +191,10 @@ def test_offboard_loss_on_loopback_within_com_of_loss_t():
         assert sitl.endpoint.mode is FlightMode.OFFBOARD
         t_stop = time.monotonic()
         hb = peer.wait(
-            lambda m: m.get_type() == "HEARTBEAT"
-            and mode_from_custom(m.custom_mode) is not FlightMode.OFFBOARD,
+            lambda m: (
+                m.get_type() == "HEARTBEAT"
+                and mode_from_custom(m.custom_mode) is not FlightMode.OFFBOARD
+            ),
             3.0,
         )
         elapsed = time.monotonic() - t_stop
@@ -200,7 +212,10 @@ def test_flying_into_a_building_crashes(tmp_path):
     tlog = tmp_path / "crash.tlog"
     th, stop, sitl = start_sitl_thread(
         SitlConfig(
-            fdm="kinematic", speedup=20.0, links=(f"udpout:127.0.0.1:{peer.port}",), seed=4,
+            fdm="kinematic",
+            speedup=20.0,
+            links=(f"udpout:127.0.0.1:{peer.port}",),
+            seed=4,
             tlog=str(tlog),
         )  # fmt: skip
     )

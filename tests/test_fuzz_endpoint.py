@@ -51,7 +51,9 @@ class Rig:
     def __init__(self) -> None:
         self.vehicle = KinematicMultirotor(dt_s=0.02)
         self.vehicle.reset(0.0, 0.0, 0.0)
-        self.ep = Endpoint(self.vehicle, EndpointConfig(GeoOrigin(47.0, 8.0), (-1e3, -1e3, 1e3, 1e3)))
+        self.ep = Endpoint(
+            self.vehicle, EndpointConfig(GeoOrigin(47.0, 8.0), (-1e3, -1e3, 1e3, 1e3))
+        )
         self.link = Link(LinkSpec.parse("udpin:127.0.0.1:0"), 0)
         self.link._budget = 1e12  # no flood limit here: every frame reaches the core
         self.t = 0.0
@@ -152,7 +154,9 @@ def test_flood_is_rate_limited_and_the_vehicle_still_answers():
         acks = []
         while not acks and time.monotonic() < deadline:
             for m in link.poll():
-                acks += [r for _l, r in ep.handle(m, 0, Clock(0.1, 0.1)) if r.get_type() == "COMMAND_ACK"]
+                acks += [
+                    r for _l, r in ep.handle(m, 0, Clock(0.1, 0.1)) if r.get_type() == "COMMAND_ACK"
+                ]
         assert acks and acks[0].result == 0
     finally:
         sender.close()

@@ -8,14 +8,13 @@ import socket
 
 import pytest
 
-from autopilot.sitl import SitlConfig, start_sitl_thread
 from autopilot.params import PARAM_SPECS
+from autopilot.sitl import SitlConfig, start_sitl_thread
 
 mavsdk = pytest.importorskip("mavsdk")
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk  # noqa: E402
 from mavsdk.asyncio.plugins.mission_raw import MissionItem, MissionRawAsync  # noqa: E402
 from mavsdk.asyncio.plugins.param import ParamAsync  # noqa: E402
-
 
 
 def free_udp_port() -> int:
@@ -81,8 +80,19 @@ async def _session(gcs_port: int, comp_port: int, sitl) -> None:
             lat, lon, _ = origin.to_geodetic(ep.home_north_m + 25.0 * k, ep.home_east_m, 0.0)
             items.append(
                 MissionItem(
-                    k, 6, 16, int(k == 0), 1, 0.0, 2.0, 0.0, math.nan,
-                    int(round(lat * 1e7)), int(round(lon * 1e7)), 20.0 + k, 0,
+                    k,
+                    6,
+                    16,
+                    int(k == 0),
+                    1,
+                    0.0,
+                    2.0,
+                    0.0,
+                    math.nan,
+                    int(round(lat * 1e7)),
+                    int(round(lon * 1e7)),
+                    20.0 + k,
+                    0,
                 )  # fmt: skip
             )
         gmission = MissionRawAsync(gsys)

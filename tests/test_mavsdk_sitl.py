@@ -60,7 +60,10 @@ async def wait_until(coro_fn, timeout_s: float, period_s: float = 0.05):
 def test_mavsdk_offboard_flight_end_to_end():
     port = free_udp_port()
     cfg = SitlConfig(
-        fdm="kinematic", speedup=SPEEDUP, links=(f"udpout:127.0.0.1:{port}",), seed=3,
+        fdm="kinematic",
+        speedup=SPEEDUP,
+        links=(f"udpout:127.0.0.1:{port}",),
+        seed=3,
         sensor_noise=True,
     )
     th, stop, sitl = start_sitl_thread(cfg)
@@ -86,7 +89,9 @@ async def _flight(port: int, sitl) -> None:
         direct = MavlinkDirectAsync(system)
 
         health = await first(
-            tel.subscribe_health(), lambda h: h.is_global_position_ok and h.is_home_position_ok and h.is_armable, 20.0
+            tel.subscribe_health(),
+            lambda h: h.is_global_position_ok and h.is_home_position_ok and h.is_armable,
+            20.0,
         )
         assert health is not None, "health never became ok"
 
