@@ -817,36 +817,20 @@ def _inside_building(pn, pe, seg, s0, s1):  # type: ignore[no-untyped-def]
     return inside
 
 
-@nb.njit(cache=True, fastmath=False)
-def _cast_one_3d(
-    pn,
-    pe,
-    alt,
-    psi,
-    el,
-    max_range,
-    seg,
-    seg_h,
-    cell_start,
-    items,
-    b_start,
-    b_items,
-    b_seg0,
-    b_h,
-    gx0,
-    gy0,
-    cell,
-    nx,
-    ny,
-    base,
-    h_max,
-):  # type: ignore[no-untyped-def]
-    """Slant range along one 3-D beam (inf if nothing within ``max_range``)."""
+@nb.njit(cache=True, fastmath=False, inline="always")
+def _cast_one_3d(pn, pe, alt, psi, el, max_range, w, grid3):  # type: ignore[no-untyped-def]
+    """Slant range along one 3-D beam of an agent in world ``w`` (inf if none in range)."""
+    (cseg, cseg_h, cell_start, clear, b_start, b_items, b_seg0, b_h, seg,
+     gx0_, gy0_, cell_, nx_, ny_, base_, h_max_) = grid3  # fmt: skip
+    gx0 = gx0_[w]
+    gy0 = gy0_[w]
+    cell = cell_[w]
+    nx = nx_[w]
+    ny = ny_[w]
+    base = base_[w]
+    h_max = h_max_[w]
     ce = np.cos(el)
-    if el == 0.0:
-        tan_el = 0.0
-    else:
-        tan_el = np.tan(el)
+    tan_el = 0.0 if el == 0.0 else np.tan(el)
     rn = pn - gx0
     re = pe - gy0
     if ce < 1e-9:  # straight up or down: only a roof below or the ground
@@ -872,50 +856,59 @@ def _cast_one_3d(
         s_end = min(s_end, s_ground)
     elif el > 0.0:
         s_end = min(s_end, max(0.0, (h_max - alt) / tan_el))
-    wn = nx * cell
-    we = ny * cell
     t0 = 0.0
     t1 = s_end
+    inv_n = np.inf
+    inv_e = np.inf
     if dn != 0.0:
-        ta = -rn / dn
-        tb = (wn - rn) / dn
+        inv_n = 1.0 / dn
+        ta = -rn * inv_n
+        tb = (nx * cell - rn) * inv_n
         t0 = max(t0, min(ta, tb))
         t1 = min(t1, max(ta, tb))
-    elif rn < 0.0 or rn > wn:
+    elif rn < 0.0 or rn > nx * cell:
         t1 = -1.0
     if de != 0.0:
-        ta = -re / de
-        tb = (we - re) / de
+        inv_e = 1.0 / de
+        ta = -re * inv_e
+        tb = (ny * cell - re) * inv_e
         t0 = max(t0, min(ta, tb))
         t1 = min(t1, max(ta, tb))
-    elif re < 0.0 or re > we:
+    elif re < 0.0 or re > ny * cell:
         t1 = -1.0
     best = np.inf
     if t0 <= t1:
         ix = min(nx - 1, max(0, int(np.floor((rn + t0 * dn) / cell))))
         iy = min(ny - 1, max(0, int(np.floor((re + t0 * de) / cell))))
-        s_enter = t0
+        sx = 1 if dn > 0.0 else -1
+        sy = 1 if de > 0.0 else -1
+        tx = np.inf
+        if dn != 0.0:
+            tx = ((ix + (1 if dn > 0.0 else 0)) * cell - rn) * inv_n
+        ty = np.inf
+        if de != 0.0:
+            ty = ((iy + (1 if de > 0.0 else 0)) * cell - re) * inv_e
+        t_cur = t0
         while True:
-            if dn > 0.0:
-                tx = ((ix + 1) * cell - rn) / dn
-            elif dn < 0.0:
-                tx = (ix * cell - rn) / dn
-            else:
-                tx = np.inf
-            if de > 0.0:
-                ty = ((iy + 1) * cell - re) / de
-            elif de < 0.0:
-                ty = (iy * cell - re) / de
-            else:
-                ty = np.inf
-            s_exit = min(tx, ty)
             c = base + ix * ny + iy
+            free = clear[c]
+            if free > 0.0:  # no wall and no footprint within ``free``: jump
+                t_cur += free
+                if t_cur >= t1:
+                    break
+                ix = min(nx - 1, max(0, int(np.floor((rn + t_cur * dn) / cell))))
+                iy = min(ny - 1, max(0, int(np.floor((re + t_cur * de) / cell))))
+                if dn != 0.0:
+                    tx = ((ix + (1 if dn > 0.0 else 0)) * cell - rn) * inv_n
+                if de != 0.0:
+                    ty = ((iy + (1 if de > 0.0 else 0)) * cell - re) * inv_e
+                continue
+            s_exit = min(tx, ty)
             for q in range(cell_start[c], cell_start[c + 1]):
-                s = items[q]
-                t = _ray_segment(pn, pe, dn, de, seg[s, 0], seg[s, 1], seg[s, 2], seg[s, 3])
+                t = _ray_segment(pn, pe, dn, de, cseg[q, 0], cseg[q, 1], cseg[q, 2], cseg[q, 3])
                 if t < best:
                     z = alt + t * tan_el
-                    if z >= -1e-9 and z < seg_h[s]:
+                    if z >= -1e-9 and z < cseg_h[q]:
                         best = t
             if el < 0.0:
                 for q in range(b_start[c], b_start[c + 1]):
@@ -924,21 +917,24 @@ def _cast_one_3d(
                     if h >= alt:
                         continue
                     t = (alt - h) / (-tan_el)
-                    if t >= best or t < s_enter - 1e-6 or t > s_exit + 1e-6:
+                    # test each roof once, in the cell where the beam reaches its height
+                    if t >= best or t < t_cur - 1e-6 or t > s_exit + 1e-6:
                         continue
                     if _inside_building(pn + t * dn, pe + t * de, seg, b_seg0[b], b_seg0[b + 1]):
                         best = t
             if best <= s_exit or s_exit >= t1:
                 break
-            s_enter = s_exit
+            t_cur = s_exit
             if tx <= ty:
-                ix += 1 if dn > 0.0 else -1
+                ix += sx
                 if ix < 0 or ix >= nx:
                     break
+                tx = ((ix + (1 if dn > 0.0 else 0)) * cell - rn) * inv_n
             else:
-                iy += 1 if de > 0.0 else -1
+                iy += sy
                 if iy < 0 or iy >= ny:
                     break
+                ty = ((iy + (1 if de > 0.0 else 0)) * cell - re) * inv_e
     best = min(best, s_ground)
     slant = best / ce
     if slant > max_range:
@@ -946,63 +942,25 @@ def _cast_one_3d(
     return slant
 
 
+@nb.njit(cache=True, fastmath=False, inline="always")
+def _cast_3d_agent(i, out, world_idx, pn, pe, alt, yaw, az, el, max_range, grid3):  # type: ignore[no-untyped-def]
+    w = world_idx[i]
+    for k in range(az.shape[0]):
+        for j in range(el.shape[0]):
+            t = _cast_one_3d(pn[i], pe[i], alt[i], yaw[i] + az[k], el[j], max_range, w, grid3)
+            out[i, k, j] = t if t < max_range else max_range
+
+
 @nb.njit(cache=True, fastmath=False, parallel=True)
-def _cast_rays_3d_kernel(
-    world_idx,
-    pn,
-    pe,
-    alt,
-    yaw,
-    az,
-    el,
-    max_range,
-    seg,
-    seg_h,
-    cell_start,
-    items,
-    b_start,
-    b_items,
-    b_seg0,
-    b_h,
-    gx0,
-    gy0,
-    cell,
-    nx,
-    ny,
-    base,
-    h_max,
-):  # type: ignore[no-untyped-def]
-    n = pn.shape[0]
-    out = np.empty((n, az.shape[0], el.shape[0]), dtype=np.float64)
-    for i in nb.prange(n):
-        w = world_idx[i]
-        for k in range(az.shape[0]):
-            for j in range(el.shape[0]):
-                t = _cast_one_3d(
-                    pn[i],
-                    pe[i],
-                    alt[i],
-                    yaw[i] + az[k],
-                    el[j],
-                    max_range,
-                    seg,
-                    seg_h,
-                    cell_start,
-                    items,
-                    b_start,
-                    b_items,
-                    b_seg0,
-                    b_h,
-                    gx0[w],
-                    gy0[w],
-                    cell[w],
-                    nx[w],
-                    ny[w],
-                    base[w],
-                    h_max[w],
-                )
-                out[i, k, j] = t if t < max_range else max_range
-    return out
+def _cast_3d_par(out, world_idx, pn, pe, alt, yaw, az, el, max_range, grid3):  # type: ignore[no-untyped-def]
+    for i in nb.prange(pn.shape[0]):
+        _cast_3d_agent(i, out, world_idx, pn, pe, alt, yaw, az, el, max_range, grid3)
+
+
+@nb.njit(cache=True, fastmath=False)
+def _cast_3d_ser(out, world_idx, pn, pe, alt, yaw, az, el, max_range, grid3):  # type: ignore[no-untyped-def]
+    for i in range(pn.shape[0]):
+        _cast_3d_agent(i, out, world_idx, pn, pe, alt, yaw, az, el, max_range, grid3)
 
 
 @dataclass(frozen=True, eq=False)
@@ -1025,6 +983,8 @@ class PackedIndex3D:
     building_cell_start: np.ndarray
     building_cell_items: np.ndarray
     world_max_height_m: np.ndarray
+    cell_seg_height_m: np.ndarray
+    cell_clearance_m: np.ndarray
 
     @property
     def num_worlds(self) -> int:
@@ -1074,8 +1034,43 @@ class PackedIndex3D:
             walls.cell_base,
             int(walls.cell_start.shape[0] - 1),
         )
+        # cells clear of walls *and* footprints (a roof can lie under a wall-free cell)
+        clear = _cell_clearance(
+            walls.cell_start + b_start, walls.cell_m, walls.nx, walls.ny, walls.cell_base
+        )
+        cell_h = np.ascontiguousarray(seg_h[walls.cell_items]) if seg_h.size else np.zeros(0)
         return cls(
-            walls, seg_h, bw, b_seg0, np.array(b_h, dtype=np.float64), b_start, b_items, h_max
+            walls,
+            seg_h,
+            bw,
+            b_seg0,
+            np.array(b_h, dtype=np.float64),
+            b_start,
+            b_items,
+            h_max,
+            cell_h,
+            clear,
+        )
+
+    def _args(self) -> tuple[np.ndarray, ...]:
+        p = self.walls
+        return (
+            p.cell_segments,
+            self.cell_seg_height_m,
+            p.cell_start,
+            self.cell_clearance_m,
+            self.building_cell_start,
+            self.building_cell_items,
+            self.building_seg_start,
+            self.building_height_m,
+            p.segments,
+            p.origin_north_m,
+            p.origin_east_m,
+            p.cell_m,
+            p.nx,
+            p.ny,
+            p.cell_base,
+            self.world_max_height_m,
         )
 
 
@@ -1105,28 +1100,7 @@ def cast_rays_3d(
     el = np.ascontiguousarray(elevation_rad, dtype=np.float64).reshape(-1)
     if np.any(np.abs(el) > np.pi / 2):
         raise ValueError("geometry: elevations must lie in [-pi/2, pi/2]")
-    return _cast_rays_3d_kernel(
-        widx,
-        pn,
-        pe,
-        alt,
-        yaw,
-        az,
-        el,
-        float(max_range_m),
-        p.segments,
-        pack3d.seg_height_m,
-        p.cell_start,
-        p.cell_items,
-        pack3d.building_cell_start,
-        pack3d.building_cell_items,
-        pack3d.building_seg_start,
-        pack3d.building_height_m,
-        p.origin_north_m,
-        p.origin_east_m,
-        p.cell_m,
-        p.nx,
-        p.ny,
-        p.cell_base,
-        pack3d.world_max_height_m,
-    )
+    out = np.empty((pn.shape[0], az.shape[0], el.shape[0]))
+    kernel = _cast_3d_par if pn.shape[0] >= PARALLEL_MIN_AGENTS else _cast_3d_ser
+    kernel(out, widx, pn, pe, alt, yaw, az, el, float(max_range_m), pack3d._args())
+    return out

@@ -355,11 +355,11 @@ def reference_3d(world: World, pn, pe, alt, yaw, az, el, max_range):
     for j, e in enumerate(el):
         ce, te = math.cos(e), math.tan(e)
         for b, poly in zip(world.buildings, polys, strict=True):
-            seg = b.edges()
-            s = cast_rays_reference(seg, pn, pe, yaw, az, 1e9)  # horizontal distance
-            z = alt[:, None] + s * te
-            wall = np.where((z >= 0) & (z < b.height_m), s / ce, np.inf)
-            out[:, :, j] = np.minimum(out[:, :, j], wall)
+            for seg in b.edges():  # one wall at a time: a far wall may be hit lower down
+                s = cast_rays_reference(seg[None], pn, pe, yaw, az, 1e9)  # horizontal distance
+                z = alt[:, None] + s * te
+                wall = np.where((z >= 0) & (z < b.height_m), s / ce, np.inf)
+                out[:, :, j] = np.minimum(out[:, :, j], wall)
             if e < 0:
                 sr = (alt[:, None] - b.height_m) / -te
                 psi = yaw[:, None] + az[None, :]
@@ -375,11 +375,19 @@ def test_3d_random_world_matches_brute_force_and_elevation_zero_is_2d() -> None:
     rng = np.random.default_rng(21)
     size = 300.0
     blds = []
-    for _ in range(40):
+    for k in range(40):
         n0, e0 = rng.uniform(0, size, 2)
         a, b = rng.uniform(8, 40, 2)
-        blds.append((box(n0, e0, n0 + a, e0 + b), float(rng.uniform(30, 130))))
-    w = world_of(*blds, bounds=(0.0, 0.0, size, size))
+        h = float(rng.uniform(30, 130))
+        rings = [np.array(box(n0, e0, n0 + a, e0 + b), float)]
+        if k % 4 == 0:  # a courtyard building, 60 x 60 m with a 40 x 40 m hole
+            rings = [np.array(box(n0, e0, n0 + 60, e0 + 60), float)]
+            rings.append(np.array(box(n0 + 10, e0 + 10, n0 + 50, e0 + 50), float))
+        elif k % 4 == 1:  # an L
+            rings = [np.array([(n0, e0), (n0 + a, e0), (n0 + a, e0 + 8), (n0 + 8, e0 + 8),
+                               (n0 + 8, e0 + b + 8), (n0, e0 + b + 8)], float)]  # fmt: skip
+        blds.append(Building(tuple(rings), h))
+    w = World(tuple(blds), (0.0, 0.0, size, size))
     pack = PackedIndex3D.build([w])
     n = 150
     pn, pe = rng.uniform(0, size, n), rng.uniform(0, size, n)
