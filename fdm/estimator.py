@@ -308,11 +308,14 @@ class FleetEstimator:
             na = a - (k00 * a + k01 * b)
             nb = b - (k00 * b + k01 * c)
             nc = c - (k10 * b + k11 * c)
-        self.pos = np.where(v, new_pos, self.pos)
-        self.vel = np.where(v, new_vel, self.vel)
-        self.p_pp = np.where(v, na, a)
-        self.p_pv = np.where(v, nb, b)
-        self.p_vv = np.where(v, nc, c)
+        if v.all():
+            self.pos, self.vel, self.p_pp, self.p_pv, self.p_vv = new_pos, new_vel, na, nb, nc
+        else:
+            self.pos = np.where(v, new_pos, self.pos)
+            self.vel = np.where(v, new_vel, self.vel)
+            self.p_pp = np.where(v, na, a)
+            self.p_pv = np.where(v, nb, b)
+            self.p_vv = np.where(v, nc, c)
 
     def update_compass(self, yaw_rad: np.ndarray, valid: np.ndarray | None = None) -> None:
         """Fuse compass headings (N,) (where ``valid``); innovation wrapped to [-pi, pi)."""

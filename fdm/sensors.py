@@ -429,10 +429,10 @@ class SensorSuite:
                 fix.valid, fix.north_m, fix.east_m, fix.velocity_north_m_s, fix.velocity_east_m_s
             )
             f.update_compass(heading)
-        self._publish(truth, np.ones(self.num_agents, dtype=bool), fix.valid)
+        self._publish(truth, slice(None), fix.valid)
         return self._estimate
 
-    def _publish(self, truth: Any, mask: np.ndarray, valid: np.ndarray) -> None:
+    def _publish(self, truth: Any, mask: np.ndarray | slice, valid: np.ndarray) -> None:
         e, f = self._estimate, self.filter
         if self.ideal_position:
             e.north_m[mask] = np.asarray(truth.north_m)[mask]

@@ -1,0 +1,166 @@
+"""Throughput of the exact ray casting and proximity queries, and of the fleet estimator.
+
+Usage: python bench/bench_rays.py [--repeats 20] [--threads 1 2]
+
+World: ``fdm.cities.generate_city("IV", rng)`` (a random dense city of ~1500 rotated
+rectangles over 1.3 km x 1.3 km when ``fdm.cities`` is missing), walls at 90 m. Agents
+sit at random free points with random headings; 9 beams, 100 m. Prints medians.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numba
+import numpy as np
+
+from fdm.geometry import (
+    ObstacleIndex,
+    PackedIndex,
+    PackedIndex3D,
+    cast_rays,
+    cast_rays_3d,
+    crosses_wall,
+    inside_obstacle,
+    nearest_wall,
+)
+from fdm.sensors import RANGE_FINDER_ELEVATIONS_RAD, RANGE_FINDER_OFFSETS_RAD, SensorSuite
+from fdm.vehicle import FleetState
+from fdm.world import Building, World
+
+
+def dense_world(rng: np.random.Generator, count: int = 1500, size_m: float = 1300.0) -> World:
+    blds = []
+    for _ in range(count):
+        c = rng.uniform(0, size_m, 2)
+        a, b = rng.uniform(8, 30, 2)
+        th = rng.uniform(0, np.pi)
+        rot = np.array([[np.cos(th), -np.sin(th)], [np.sin(th), np.cos(th)]])
+        corners = np.array([[-a, -b], [a, -b], [a, b], [-a, b]]) / 2 @ rot.T + c
+        blds.append(Building((corners,), float(rng.uniform(30, 200))))
+    return World(tuple(blds), (0.0, 0.0, size_m, size_m), kind="dense")
+
+
+def make_world(seed: int) -> World:
+    try:
+        from fdm.cities import generate_city
+    except ImportError:
+        return dense_world(np.random.default_rng(seed))
+    return generate_city("IV", np.random.default_rng(seed))
+
+
+def median_time(fn, repeats: int) -> float:  # type: ignore[no-untyped-def]
+    fn()
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return float(np.median(times))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeats", type=int, default=20)
+    max_threads = numba.get_num_threads()
+    ap.add_argument("--threads", type=int, nargs="+", default=sorted({1, max_threads}))
+    args = ap.parse_args()
+    alt = 90.0
+    world = make_world(0)
+    seg = world.obstacle_segments(alt)
+    pack = ObstacleIndex.build(seg, world.bounds_m)
+    print(
+        f"world {world.kind}: {len(world.buildings)} buildings, {seg.shape[0]} walls at {alt} m, "
+        f"grid {pack.nx[0]}x{pack.ny[0]} cells of {pack.cell_m[0]} m, "
+        f"{pack.cell_items.shape[0]} cell entries"
+    )
+    rng = np.random.default_rng(1)
+    n0, e0, n1, e1 = world.bounds_m
+    pts = np.column_stack([rng.uniform(n0, n1, 20000), rng.uniform(e0, e1, 20000)])
+    free = pts[~inside_obstacle(pack, 0, pts[:, 0], pts[:, 1])]
+    offs = RANGE_FINDER_OFFSETS_RAD
+    pack3 = PackedIndex3D.build([world])
+    el = RANGE_FINDER_ELEVATIONS_RAD
+    for threads in args.threads:
+        numba.set_num_threads(threads)
+        print(f"-- numba threads: {threads}")
+        for n in (1, 256, 4096):
+            p = free[rng.integers(len(free), size=n)]
+            yaw = rng.uniform(-np.pi, np.pi, n)
+            widx = np.zeros(n, dtype=np.int64)
+            t = median_time(
+                lambda p=p, yaw=yaw, widx=widx: cast_rays(
+                    pack, widx, p[:, 0], p[:, 1], yaw, offs, 100.0
+                ),
+                args.repeats,
+            )
+            rays = n * len(offs)
+            t_near = median_time(
+                lambda p=p, widx=widx: nearest_wall(pack, widx, p[:, 0], p[:, 1], 100.0),
+                args.repeats,
+            )
+            q = p + 5.0 * np.column_stack([np.cos(yaw), np.sin(yaw)])
+            t_cross = median_time(
+                lambda p=p, q=q, widx=widx: crosses_wall(
+                    pack, widx, p[:, 0], p[:, 1], q[:, 0], q[:, 1]
+                ),
+                args.repeats,
+            )
+            print(
+                f"N={n:5d}: cast_rays 9x100 m {t * 1e3:8.3f} ms = {rays / t / 1e6:6.2f} M rays/s;"
+                f" nearest_wall(100 m) {t_near * 1e3:7.3f} ms; crosses_wall(5 m) "
+                f"{t_cross * 1e3:7.3f} ms"
+            )
+        n = 4096
+        p = free[rng.integers(len(free), size=n)]
+        yaw = rng.uniform(-np.pi, np.pi, n)
+        alt_n = np.full(n, alt)
+        t3 = median_time(
+            lambda p=p, yaw=yaw, alt_n=alt_n: cast_rays_3d(
+                pack3, 0, p[:, 0], p[:, 1], alt_n, yaw, offs, el, 100.0
+            ),
+            max(3, args.repeats // 4),
+        )
+        print(
+            f"N= 4096: cast_rays_3d 9x4 beams {t3 * 1e3:8.3f} ms = "
+            f"{n * 36 / t3 / 1e6:6.2f} M rays/s"
+        )
+    numba.set_num_threads(max_threads)
+
+    worlds = [make_world(s) for s in range(64)]
+    items = [(w.obstacle_segments(alt), w.bounds_m) for w in worlds]
+    t_build = median_time(lambda: PackedIndex.build(items), max(3, args.repeats // 4))
+    mean_seg = np.mean([i[0].shape[0] for i in items])
+    print(f"PackedIndex.build of 64 worlds (~{mean_seg:.0f} walls each): {t_build * 1e3:.1f} ms")
+
+    n = 4096
+    suite = SensorSuite(n)
+    truth = FleetState.zeros(n)
+    srng = np.random.default_rng(0)
+    suite.reset(np.ones(n, bool), truth, srng)
+    f = suite.filter
+    z = np.zeros(n)
+    valid = np.ones(n, bool)
+
+    def fleet_step() -> None:
+        f.predict(1.0, z)
+        f.update_gps(valid, z, z, z, z)
+        f.update_compass(z)
+
+    t_f = median_time(fleet_step, args.repeats)
+    clock = [0.0]
+
+    def suite_step() -> None:
+        clock[0] += 1.0
+        suite.step(truth, 1.0, clock[0], srng)
+
+    t_s = median_time(suite_step, args.repeats)
+    print(
+        f"N= 4096: FleetEstimator predict+update {t_f * 1e3:.3f} ms; "
+        f"SensorSuite.step (sampling + filter) {t_s * 1e3:.3f} ms"
+    )
+
+
+if __name__ == "__main__":
+    main()
