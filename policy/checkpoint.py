@@ -93,7 +93,7 @@ def check_compatible(saved: dict[str, Any], current: dict[str, Any], path: str |
 
     a, b = flat(saved), flat(current)
     for key in sorted(set(a) | set(b)):
-        if key in ("episodes",):
+        if key.rsplit(".", 1)[-1] in ("episodes",):
             continue
         if a.get(key) != b.get(key):
             raise UsageError(
@@ -170,6 +170,32 @@ class PolicyRunner:
         a, self._h, self._c = self._actor.step(x, self._prev, self._h, self._c)
         self._prev = a
         return float(a[0])
+
+    def batch(self, num: int) -> BatchRunner:
+        """A runner for ``num`` vehicles at once with the same weights (for evaluation)."""
+        return BatchRunner(self, num)
+
+
+class BatchRunner:
+    """``num`` vehicles flown by one policy: ``act(obs (N, obs_dim), reset (N,)) -> (N, 1)``."""
+
+    def __init__(self, runner: PolicyRunner, num: int) -> None:
+        """Zero state for every vehicle."""
+        self.runner = runner
+        self.h = np.zeros((num, runner.net.rnn))
+        self.c = np.zeros((num, runner.net.rnn))
+        self.prev = np.zeros((num, runner.net.act_dim))
+
+    def __call__(self, obs: np.ndarray, reset: np.ndarray) -> np.ndarray:
+        """Actions for all vehicles; lanes with ``reset`` start a new history first."""
+        r = self.runner
+        self.h[reset] = 0.0
+        self.c[reset] = 0.0
+        self.prev[reset] = 0.0
+        x = (np.asarray(obs, np.float64) - r.obs_offset) / r.obs_scale
+        a, self.h, self.c = r._actor.step(x, self.prev, self.h, self.c)
+        self.prev = a
+        return a.astype(np.float32)
 
 
 def shipped_names() -> list[str]:

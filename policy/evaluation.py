@@ -65,7 +65,7 @@ def run_missions(
     episodes: int,
     seed: int,
     gamma: float = 0.99,
-    on_step: Callable[[np.ndarray], None] | None = None,
+    on_step: Callable[[np.ndarray, dict[str, Any]], None] | None = None,
 ) -> list[EpisodeRecord]:
     """The first ``episodes`` episodes after ``env.reset(seed=seed)``, deterministic policy.
 
@@ -73,7 +73,7 @@ def run_missions(
     result is one record per mission id ``0 .. episodes - 1`` in id order. Otherwise lane
     ``i`` contributes its first ``episodes // N (+1 for i < episodes % N)`` episodes. Either
     way the result depends only on the seed, not on which episodes end first.
-    ``on_step(done)`` is called after every env step (for trajectory recording).
+    ``on_step(done, info)`` is called after every env step (for trajectory recording).
     """
     n = env.num_envs
     quota = np.full(n, episodes // n) + (np.arange(n) < episodes % n)
@@ -94,7 +94,7 @@ def run_missions(
         k += 1
         done = np.asarray(term) | np.asarray(trunc)
         if on_step is not None:
-            on_step(done)
+            on_step(done, info)
         mission_id = info.get("mission_id")
         for i in np.nonzero(done)[0]:
             d = info.get("distance_flown_m")

@@ -81,19 +81,23 @@ class NumpyActor:
     def step(
         self, obs: np.ndarray, prev_act: np.ndarray, h: np.ndarray, c: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """One step: ``(action (act_dim,), h, c)`` from obs (obs_dim,) and the carried state."""
-        x = np.concatenate([obs, prev_act]) if self.cfg.recurrent else obs
-        z = np.maximum(self.w1 @ x + self.b1, 0.0)
-        z = np.maximum(self.w2 @ z + self.b2, 0.0)
+        """One step: ``(action, h, c)`` from obs and the carried state.
+
+        Shapes: obs (..., obs_dim), prev_act (..., act_dim), h and c (..., rnn); a single
+        vehicle uses 1-D arrays, a batch of N vehicles (N, ...).
+        """
+        x = np.concatenate([obs, prev_act], axis=-1) if self.cfg.recurrent else obs
+        z = np.maximum(x @ self.w1.T + self.b1, 0.0)
+        z = np.maximum(z @ self.w2.T + self.b2, 0.0)
         if self.cfg.recurrent:
-            gates = self.w_ih @ z + self.w_hh @ h + self.b_cell
-            i, f, g, o = np.split(gates, 4)
+            gates = z @ self.w_ih.T + h @ self.w_hh.T + self.b_cell
+            i, f, g, o = np.split(gates, 4, axis=-1)
             c = _sigmoid(f) * c + _sigmoid(i) * np.tanh(g)
             h = _sigmoid(o) * np.tanh(c)
             z = h
         else:
-            z = np.maximum(self.w3 @ z + self.b3, 0.0)
-        return np.tanh(self.wo @ z + self.bo), h, c
+            z = np.maximum(z @ self.w3.T + self.b3, 0.0)
+        return np.tanh(z @ self.wo.T + self.bo), h, c
 
 
 def _sigmoid(x: np.ndarray) -> np.ndarray:

@@ -1,0 +1,366 @@
+"""``uav-companion eval``: Table II, altitude/scale sweeps and figures for one policy.
+
+Missions come from ``fdm.env.make_missions(world, episodes, eval_seed(seed))``: the same
+missions for every policy evaluated with the same seed, and all evaluation seeds are
+``>= 2**31`` while training seeds are ``< 2**31`` (:mod:`policy.evaluation`).
+
+Outputs in ``--out``: ``table2.md`` / ``table2.json`` (success / crash / stray per world
+and averaged, each with a 95 % Wilson interval), ``trajectories.png`` (Fig. 5 style, a
+few missions per world), ``convergence.png`` (Fig. 7, from the run's ``eval.csv`` when
+the policy is a run folder/checkpoint or ``--train-log`` is given), and with
+``--altitudes`` / ``--scale`` the sweeps ``altitude_sweep.{md,json,png}`` and
+``scale_sweep.{md,json,png}`` (Fig. 8 / 9).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from fdm.errors import UsageError
+from policy.checkpoint import load_policy, resolve_policy_path
+from policy.evaluation import eval_seed, run_missions, summarize
+
+WORLDS = ("I", "II", "III", "IV")
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    """Register ``eval``."""
+    p = sub.add_parser(
+        "eval",
+        help="evaluate a policy: Table II, altitude and scale sweeps, figures",
+        description="Evaluate a policy on held-out missions (seeds >= 2**31).",
+    )
+    p.add_argument(
+        "--policy", required=True, help="shipped name, policy .npz, checkpoint .pt, or run folder"
+    )
+    p.add_argument("--world", default="I,II,III,IV", help="comma-separated worlds")
+    p.add_argument("--episodes", type=int, default=300, help="missions per world")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--fdm", choices=["kinematic", "jsbsim"], default="kinematic")
+    p.add_argument("--preset", default="default")
+    p.add_argument("--out", required=True)
+    p.add_argument("--num-envs", type=int, default=50)
+    p.add_argument("--altitudes", default=None, help="e.g. 50,60,70,80,90 (Fig. 8)")
+    p.add_argument("--scale", default=None, help="e.g. 1,2,4 (Fig. 9)")
+    p.add_argument("--sweep-world", default="IV", help="world of the sweeps (paper: complex)")
+    p.add_argument("--sweep-episodes", type=int, default=None, help="missions per sweep point")
+    p.add_argument("--train-log", default=None, help="eval.csv of a training run for Fig. 7")
+    p.add_argument("--trajectories", type=int, default=4, help="missions drawn per world")
+    p.add_argument(
+        "--set", action="append", default=[], metavar="FIELD=VALUE", help="env option override"
+    )
+    p.set_defaults(func=run)
+
+
+def _floats(text: str, option: str) -> list[float]:
+    try:
+        vals = [float(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise UsageError(f"{option} must be comma-separated numbers, got {text!r}") from None
+    if not vals:
+        raise UsageError(f"{option} is empty")
+    return vals
+
+
+def _env_overrides(items: list[str]) -> dict[str, Any]:
+    import yaml
+
+    out: dict[str, Any] = {}
+    for item in items:
+        if "=" not in item:
+            raise UsageError(f"--set {item!r}: expected field=value")
+        k, v = item.split("=", 1)
+        out[k.strip()] = yaml.safe_load(v)
+    return out
+
+
+def evaluate_world(
+    runner: Any,
+    world: str,
+    episodes: int,
+    seed: int,
+    num_envs: int,
+    env_kw: dict[str, Any],
+    trajectories: int = 0,
+) -> tuple[dict[str, Any], list[dict[str, Any]]]:
+    """Summary of ``episodes`` held-out missions in ``world`` and up to ``trajectories`` flights."""
+    from fdm.config import make_config
+    from fdm.env import CityNavVecEnv, make_missions
+
+    kw = dict(env_kw)
+    preset = kw.pop("preset", "default")
+    cfg = make_config(preset, world=world, **kw)
+    missions = make_missions(world, episodes, eval_seed(seed), cfg)
+    n = max(1, min(num_envs, episodes))
+    env = CityNavVecEnv(n, config=cfg, missions=missions)
+    batch = runner.batch(n)
+    flights: dict[int, dict[str, Any]] = {}
+    current: list[dict[str, Any] | None] = [None] * n
+
+    def start(i: int) -> None:
+        c = env.core
+        mid = int(c.mission_id[i])
+        if trajectories and 0 <= mid < trajectories:
+            s = c.backend.state
+            current[i] = {
+                "mission_id": mid,
+                "world": c.world_of(i),
+                "goal": c.goal[i].copy(),
+                "path": [(float(s.north_m[i]), float(s.east_m[i]))],
+            }
+        else:
+            current[i] = None
+
+    started = [False]
+
+    def on_step(done: np.ndarray, info: dict[str, Any]) -> None:
+        s = env.core.backend.state
+        for i in range(n):
+            fl = current[i]
+            if fl is not None:
+                if done[i]:
+                    fl["outcome"] = str(info["outcome"][i])
+                    flights[fl["mission_id"]] = fl
+                else:
+                    fl["path"].append((float(s.north_m[i]), float(s.east_m[i])))
+            if done[i]:
+                start(i)
+
+    def policy(obs: np.ndarray, reset: np.ndarray) -> np.ndarray:
+        if not started[0]:
+            started[0] = True
+            for i in range(n):
+                start(i)
+        return batch(obs, reset)
+
+    try:
+        records = run_missions(env, policy, episodes, eval_seed(seed), on_step=on_step)
+    finally:
+        env.close()
+    summary = summarize(records)
+    summary["world"] = world
+    return summary, [flights[k] for k in sorted(flights)]
+
+
+def table_markdown(per_world: dict[str, dict[str, Any]], title: str) -> str:
+    """Table II as Markdown: rate and 95 % Wilson interval per outcome and world."""
+
+    def cell(s: dict[str, Any], k: str) -> str:
+        lo, hi = s[k]["ci95"]
+        return f"{100 * s[k]['rate']:.2f} % [{100 * lo:.1f}, {100 * hi:.1f}]"
+
+    lines = [
+        f"### {title}",
+        "",
+        "| world | missions | success | crash | stray | mean success distance (m) |",
+        "|---|---|---|---|---|---|",
+    ]
+    for w, s in per_world.items():
+        lines.append(
+            f"| {w} | {s['episodes']} | {cell(s, 'success')} | {cell(s, 'crash')} | "
+            f"{cell(s, 'stray')} | {s['mean_success_distance_m']:.0f} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def _average(per_world: dict[str, dict[str, Any]]) -> dict[str, Any]:
+    from policy.evaluation import wilson_interval
+
+    n = sum(s["episodes"] for s in per_world.values())
+    avg: dict[str, Any] = {"episodes": n}
+    for k in ("success", "crash", "stray"):
+        count = sum(s[k]["count"] for s in per_world.values())
+        lo, hi = wilson_interval(count, n)
+        avg[k] = {"rate": count / n if n else 0.0, "count": count, "ci95": [lo, hi]}
+    dists = [s["mean_success_distance_m"] for s in per_world.values()]
+    avg["mean_success_distance_m"] = float(np.nanmean(dists)) if dists else float("nan")
+    return avg
+
+
+def plot_trajectories(
+    flights: dict[str, list[dict[str, Any]]], altitude_m: float, path: Path
+) -> None:
+    """Fig. 5 style: one panel per world with its first missions."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from fdm.render import plot_world
+
+    worlds = [w for w in flights if flights[w]]
+    if not worlds:
+        return
+    fig, axes = plt.subplots(1, len(worlds), figsize=(6 * len(worlds), 6), squeeze=False)
+    for ax, w in zip(axes[0], worlds, strict=True):
+        fl = [f for f in flights[w] if f["world"] is flights[w][0]["world"]]
+        plot_world(
+            fl[0]["world"],
+            altitude_m,
+            ax=ax,
+            departure=np.array([f["path"][0] for f in fl]),
+            destination=np.array([f["goal"] for f in fl]),
+            trajectories=[np.array(f["path"]) for f in fl],
+            labels=[f"mission {f['mission_id']}: {f['outcome']}" for f in fl],
+            title=f"ENV {w}",
+        )
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def plot_convergence(csv_paths: list[Path], path: Path) -> bool:
+    """Fig. 7: mean discounted return of the periodic evaluations vs training episodes."""
+    import csv
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    drawn = False
+    for p in csv_paths:
+        if not p.is_file():
+            continue
+        rows = list(csv.DictReader(p.open()))
+        if not rows:
+            continue
+        ep = [int(r["episode"]) for r in rows]
+        ret = [float(r["mean_discounted_return"]) for r in rows]
+        ax.plot(ep, ret, marker="o", label=p.parent.name)
+        drawn = True
+    if not drawn:
+        plt.close(fig)
+        return False
+    ax.set_xlabel("training episodes")
+    ax.set_ylabel("mean discounted return (200 missions)")
+    ax.grid(alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return True
+
+
+def _sweep(
+    runner: Any,
+    args: argparse.Namespace,
+    env_kw: dict[str, Any],
+    field: str,
+    values: list[float],
+    name: str,
+    out: Path,
+) -> dict[str, Any]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    episodes = args.sweep_episodes or args.episodes
+    results: dict[str, Any] = {}
+    for v in values:
+        kw = {**env_kw, field: v}
+        s, _ = evaluate_world(runner, args.sweep_world, episodes, args.seed, args.num_envs, kw)
+        results[f"{v:g}"] = s
+        print(f"{name} {field}={v:g}: success {s['success']['rate']:.3f}", flush=True)
+    (out / f"{name}.json").write_text(json.dumps(results, indent=1))
+    (out / f"{name}.md").write_text(
+        table_markdown(
+            {f"{field}={k}": s for k, s in results.items()}, f"{name} (ENV {args.sweep_world})"
+        )
+    )
+    fig, axes = plt.subplots(1, 4, figsize=(16, 3.8))
+    xs = values
+    for ax, key in zip(axes[:3], ("success", "stray", "crash"), strict=True):
+        r = [results[f"{v:g}"][key] for v in values]
+        rate = [x["rate"] for x in r]
+        err = np.array([[x["rate"] - x["ci95"][0], x["ci95"][1] - x["rate"]] for x in r]).T
+        ax.errorbar(xs, rate, yerr=err, marker="o", capsize=3)
+        ax.set_title(f"{key} rate")
+        ax.set_xlabel(field)
+        ax.grid(alpha=0.3)
+    axes[3].plot(xs, [results[f"{v:g}"]["mean_success_distance_m"] for v in values], marker="o")
+    axes[3].set_title("mean flight distance of successes (m)")
+    axes[3].set_xlabel(field)
+    axes[3].grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(out / f"{name}.png", dpi=110)
+    plt.close(fig)
+    return results
+
+
+def run(args: argparse.Namespace) -> int:
+    """Entry point of ``uav-companion eval``."""
+    worlds = [w.strip() for w in args.world.split(",") if w.strip()]
+    bad = [w for w in worlds if w not in (*WORLDS, "mixed")]
+    if bad or not worlds:
+        raise UsageError(f"--world must list worlds from I, II, III, IV, mixed; got {args.world!r}")
+    if args.episodes < 1:
+        raise UsageError("--episodes must be >= 1")
+    eval_seed(args.seed)  # validates
+    runner = load_policy(args.policy)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    env_kw = {"preset": args.preset, "fdm": args.fdm, **_env_overrides(args.set)}
+    per_world: dict[str, dict[str, Any]] = {}
+    flights: dict[str, list[dict[str, Any]]] = {}
+    for w in worlds:
+        s, fl = evaluate_world(
+            runner, w, args.episodes, args.seed, args.num_envs, env_kw, args.trajectories
+        )
+        per_world[w] = s
+        flights[w] = fl
+        print(
+            f"ENV {w}: success {s['success']['rate']:.3f} crash {s['crash']['rate']:.3f} "
+            f"stray {s['stray']['rate']:.3f} ({s['episodes']} missions)",
+            flush=True,
+        )
+    table = dict(per_world)
+    if len(per_world) > 1:
+        table["average"] = _average(per_world)
+    title = (
+        f"Table II: {args.policy} ({args.fdm}, seed {args.seed}, {args.episodes} missions/world)"
+    )
+    md = table_markdown(table, title)
+    (out / "table2.md").write_text(md)
+    meta = {"policy": str(args.policy), "fdm": args.fdm, "seed": args.seed, "env": env_kw}
+    (out / "table2.json").write_text(json.dumps({"meta": meta, "table": table}, indent=1))
+    print(md)
+    from fdm.config import make_config
+
+    altitude_m = make_config(
+        args.preset, **{k: v for k, v in env_kw.items() if k != "preset"}
+    ).altitude_m
+    if args.trajectories:
+        plot_trajectories(flights, altitude_m, out / "trajectories.png")
+    logs: list[Path] = []
+    if args.train_log:
+        logs.append(Path(args.train_log))
+    else:
+        try:
+            p = resolve_policy_path(args.policy)
+            logs.append(p.parent / "eval.csv")
+        except UsageError:
+            pass
+    plot_convergence(logs, out / "convergence.png")
+    if args.altitudes:
+        _sweep(
+            runner,
+            args,
+            env_kw,
+            "altitude_m",
+            _floats(args.altitudes, "--altitudes"),
+            "altitude_sweep",
+            out,
+        )
+    if args.scale:
+        _sweep(
+            runner, args, env_kw, "world_scale", _floats(args.scale, "--scale"), "scale_sweep", out
+        )
+    return 0

@@ -1,0 +1,268 @@
+"""``uav-companion train``: train Fast-RDPG / RDPG / DDPG on the city env.
+
+Writes into ``--out`` (e.g. ``runs/NAME``): ``config.yaml`` (the resolved run),
+``checkpoint.pt`` (atomic; ``--resume`` continues from it), ``policy.npz`` (the exported
+actor, loadable by ``load_policy``), ``episodes.csv`` (one row per training episode),
+``eval.csv`` (Fig. 7: mean discounted return over fresh missions every
+``eval_every_episodes``) and ``tb/`` (TensorBoard).
+
+``--world toy`` trains on the memory toy of :mod:`policy.toy` (for smoke tests).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import dataclasses
+import time
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from fdm.errors import UsageError
+from policy.config_file import apply_set, build_train_config, load_yaml, parse_run
+from policy.evaluation import eval_seed
+from policy.trainer import TrainConfig, Trainer
+
+TRAIN_EVAL_SEED_OFFSET = 10**6
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    """Register ``train``."""
+    p = sub.add_parser(
+        "train",
+        help="train Fast-RDPG / RDPG / DDPG",
+        description="Train a navigation policy. Precedence: preset < --config < flags < --set.",
+    )
+    p.add_argument("--algo", choices=["fast-rdpg", "rdpg", "ddpg"], default=None)
+    p.add_argument("--world", default=None, help="mixed (default), I, II, III, IV, or toy")
+    p.add_argument("--fdm", choices=["kinematic", "jsbsim"], default=None)
+    p.add_argument("--preset", default=None, help="env preset: default or paper")
+    p.add_argument("--episodes", type=int, default=None)
+    p.add_argument("--seed", type=int, default=None, help="run seed in [0, 2**31)")
+    p.add_argument("--num-envs", type=int, default=None)
+    p.add_argument("--threads", type=int, default=None, help="torch threads (default 1)")
+    p.add_argument("--out", required=True, help="run folder, e.g. runs/NAME")
+    p.add_argument("--config", default=None, help="YAML config (see configs/)")
+    p.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint.pt")
+    p.add_argument("--init-from", default=None, help="start from this checkpoint's networks")
+    p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="FIELD=VALUE",
+        help="override any config field, e.g. learner.tau=0.005 or env.max_steps=300",
+    )
+    p.add_argument("--no-progress", action="store_true", help="no tqdm bar")
+    p.set_defaults(func=run)
+
+
+def resolve(args: argparse.Namespace) -> tuple[TrainConfig, dict[str, Any], int, dict[str, Any]]:
+    """(train config, env kwargs, threads, raw resolved mapping) from file, flags, --set."""
+    config = args.config
+    if config is None and args.resume and (Path(args.out) / "config.yaml").is_file():
+        config = str(Path(args.out) / "config.yaml")  # a resumed run keeps its settings
+    data: dict[str, Any] = load_yaml(config) if config else {}
+    source = config or "command line"
+    for flag, key in (
+        ("algo", "algo"),
+        ("episodes", "episodes"),
+        ("seed", "seed"),
+        ("num_envs", "num_envs"),
+        ("threads", "threads"),
+    ):
+        v = getattr(args, flag)
+        if v is not None:
+            data[key] = v
+    env = dict(data.get("env") or {})
+    for flag in ("world", "fdm", "preset"):
+        v = getattr(args, flag)
+        if v is not None:
+            env[flag] = v
+    data["env"] = env
+    for assignment in args.set:
+        apply_set(data, assignment)
+        source = f"{source} / --set"
+    run_file = parse_run(data, source)
+    cfg = build_train_config(run_file)
+    env_kwargs = {"preset": "default", "world": "mixed", "fdm": "kinematic", **run_file.env}
+    return cfg, env_kwargs, run_file.threads, data
+
+
+def env_factories(env_kwargs: dict[str, Any], cfg: TrainConfig) -> tuple[Any, Any, int]:
+    """(make_env, make_eval_env, obs_dim) for the configured world."""
+    kw = dict(env_kwargs)
+    if kw.get("world") == "toy":
+        from policy.toy import OBS_DIM, CueCorridorVecEnv
+
+        return (lambda n: CueCorridorVecEnv(n)), (lambda n: CueCorridorVecEnv(n)), OBS_DIM
+    from fdm.config import make_config
+    from fdm.env import OBS_DIM, CityNavVecEnv, make_missions
+
+    preset_name = kw.pop("preset", "default")
+    env_cfg = make_config(preset_name, **kw)  # validates every env option up front
+    seed = eval_seed(TRAIN_EVAL_SEED_OFFSET + cfg.seed)
+
+    def make_env(n: int) -> CityNavVecEnv:
+        return CityNavVecEnv(n, config=env_cfg)
+
+    def make_eval_env(n: int) -> CityNavVecEnv:
+        missions = make_missions(env_cfg.world, cfg.eval_missions, seed, env_cfg)
+        return CityNavVecEnv(n, config=env_cfg, missions=missions)
+
+    return make_env, make_eval_env, OBS_DIM
+
+
+class RunLogger:
+    """CSV + TensorBoard + tqdm for one run (appends when resuming)."""
+
+    def __init__(self, out: Path, total: int, initial: int, progress: bool) -> None:
+        """Open the log files in ``out``."""
+        from torch.utils.tensorboard import SummaryWriter
+        from tqdm import tqdm
+
+        self.out = out
+        new_ep = not (out / "episodes.csv").exists()
+        new_ev = not (out / "eval.csv").exists()
+        self._ep_fh = open(out / "episodes.csv", "a", newline="")  # noqa: SIM115
+        self._ev_fh = open(out / "eval.csv", "a", newline="")  # noqa: SIM115
+        self.ep = csv.writer(self._ep_fh)
+        self.ev = csv.writer(self._ev_fh)
+        if new_ep:
+            self.ep.writerow(
+                ["episode", "env_steps", "updates", "outcome", "return", "length",
+                 "success_rate_100", "wall_s"]
+            )  # fmt: skip
+        if new_ev:
+            self.ev.writerow(
+                ["episode", "env_steps", "updates", "mean_discounted_return", "mean_return",
+                 "success", "crash", "stray", "wall_s"]
+            )  # fmt: skip
+        self.tb = SummaryWriter(str(out / "tb"))
+        self.bar = tqdm(total=total, initial=initial, unit="ep", disable=not progress)
+        self.t0 = time.perf_counter()
+        self._last_post = 0.0
+
+    def episode(self, tr: Trainer, outcome: str, ret: float, length: int) -> None:
+        """One finished training episode."""
+        wall = time.perf_counter() - self.t0
+        sr = tr.success_rate
+        self.ep.writerow(
+            [tr.episodes, tr.env_steps, tr.learner.num_updates, outcome, f"{ret:.4f}", length,
+             f"{sr:.4f}", f"{wall:.2f}"]
+        )  # fmt: skip
+        self.tb.add_scalar("train/return", ret, tr.episodes)
+        self.tb.add_scalar("train/success_rate_100", sr, tr.episodes)
+        self.bar.update(1)
+
+    def step(self, tr: Trainer, losses: dict[str, float] | None) -> None:
+        """After every vec-env step: refresh the bar now and then."""
+        now = time.perf_counter()
+        if now - self._last_post < 1.0:
+            return
+        self._last_post = now
+        ret = sum(tr.recent_returns) / max(1, len(tr.recent_returns))
+        self.bar.set_postfix(
+            succ=f"{tr.success_rate:.2f}",
+            ret=f"{ret:.1f}",
+            steps_s=f"{tr.speed['env_steps_s']:.0f}",
+            upd_s=f"{tr.speed['updates_s']:.1f}",
+        )
+        if losses:
+            for k, v in losses.items():
+                self.tb.add_scalar(f"loss/{k}", v, tr.learner.num_updates)
+        self.tb.add_scalar("speed/env_steps_s", tr.speed["env_steps_s"], tr.env_steps)
+        self.tb.add_scalar("speed/updates_s", tr.speed["updates_s"], tr.env_steps)
+
+    def evaluation(self, tr: Trainer, s: dict[str, Any]) -> None:
+        """One Fig. 7 evaluation."""
+        wall = time.perf_counter() - self.t0
+        self.ev.writerow(
+            [tr.episodes, tr.env_steps, tr.learner.num_updates,
+             f"{s['mean_discounted_return']:.4f}", f"{s['mean_return']:.4f}",
+             f"{s['success']['rate']:.4f}", f"{s['crash']['rate']:.4f}",
+             f"{s['stray']['rate']:.4f}", f"{wall:.2f}"]
+        )  # fmt: skip
+        self._ev_fh.flush()
+        self.tb.add_scalar("eval/mean_discounted_return", s["mean_discounted_return"], tr.episodes)
+        self.tb.add_scalar("eval/success", s["success"]["rate"], tr.episodes)
+        self.tb.add_scalar("eval/crash", s["crash"]["rate"], tr.episodes)
+        self.bar.write(
+            f"eval @ {tr.episodes} ep: success {s['success']['rate']:.3f} crash "
+            f"{s['crash']['rate']:.3f} stray {s['stray']['rate']:.3f} "
+            f"disc. return {s['mean_discounted_return']:.2f}"
+        )
+
+    def flush(self) -> None:
+        """Flush files (at checkpoints)."""
+        self._ep_fh.flush()
+        self._ev_fh.flush()
+        self.tb.flush()
+
+    def close(self) -> None:
+        """Close everything."""
+        self.bar.close()
+        self._ep_fh.close()
+        self._ev_fh.close()
+        self.tb.close()
+
+
+def run(args: argparse.Namespace) -> int:
+    """Entry point of ``uav-companion train``."""
+    import torch
+
+    from policy.checkpoint import check_compatible, export_policy, load_checkpoint, save_checkpoint
+
+    cfg, env_kwargs, threads, raw = resolve(args)
+    torch.set_num_threads(threads)
+    make_env, make_eval_env, obs_dim = env_factories(env_kwargs, cfg)
+    algo = dataclasses.replace(cfg.algo, net=dataclasses.replace(cfg.algo.net, obs_dim=obs_dim))
+    cfg = dataclasses.replace(cfg, algo=algo)
+    out = Path(args.out)
+    ckpt = out / "checkpoint.pt"
+    if ckpt.exists() and not args.resume:
+        raise UsageError(f"{ckpt} exists: pass --resume to continue it or choose another --out")
+    if args.resume and not ckpt.exists():
+        raise UsageError(f"--resume: no checkpoint at {ckpt}")
+    out.mkdir(parents=True, exist_ok=True)
+    trainer = Trainer(cfg, make_env, obs_dim, make_eval_env)
+    if args.resume:
+        state = load_checkpoint(ckpt)
+        check_compatible(
+            {"train": state["config"], "env": state.get("env", {})},
+            {"train": cfg.to_dict(), "env": env_kwargs},
+            ckpt,
+        )
+        trainer.load_state_dict(state)
+    elif args.init_from:
+        init = load_checkpoint(args.init_from)["learner"]
+        trainer.learner.actor.load_state_dict(init["actor"])
+        trainer.learner.critic.load_state_dict(init["critic"])
+        trainer.learner.actor_target.load_state_dict(init["actor_target"])
+        trainer.learner.critic_target.load_state_dict(init["critic_target"])
+    # the run's settings as a config file: ``--config runs/NAME/config.yaml`` repeats it
+    (out / "config.yaml").write_text(yaml.safe_dump(raw, sort_keys=False))
+    logger = RunLogger(out, cfg.episodes, trainer.episodes, not args.no_progress)
+    meta = {"algo": cfg.algo.algo, "env": env_kwargs, "seed": cfg.seed}
+
+    def checkpoint(tr: Trainer) -> None:
+        logger.flush()
+        save_checkpoint(ckpt, {**tr.state_dict(), "env": env_kwargs, "threads": threads})
+        export_policy(
+            out / "policy.npz",
+            tr.learner.actor.state_dict(),
+            tr.cfg.algo.net,
+            {**meta, "episodes": tr.episodes, "env_steps": tr.env_steps},
+        )
+
+    try:
+        trainer.run(logger=logger, checkpoint=checkpoint)
+    finally:
+        logger.close()
+    print(
+        f"trained {trainer.episodes} episodes, {trainer.env_steps} env steps, "
+        f"{trainer.learner.num_updates} updates in {time.perf_counter() - logger.t0:.0f} s; "
+        f"success (last {cfg.success_window}) {trainer.success_rate:.3f} -> {out}"
+    )
+    return 0

@@ -1,0 +1,140 @@
+"""Training configs in YAML, validated with pydantic at the file edge.
+
+A config file (``configs/*.yaml``) names a preset algorithm and overrides any field::
+
+    algo: fast-rdpg          # fast-rdpg | rdpg | ddpg: the preset everything starts from
+    episodes: 1000
+    num_envs: 16
+    seed: 0
+    net: {fc1: 128, fc2: 128, rnn: 128}
+    learner: {window_steps: 8, batch_size: 64, tau: 0.005}
+    env: {preset: default, world: mixed, fdm: kinematic}   # plus any EnvConfig field
+
+Precedence: preset < file < command-line flags < ``--set section.field=value``.
+Every error names the file (or ``--set``) and the field.
+"""
+
+from __future__ import annotations
+
+from dataclasses import fields, replace
+from pathlib import Path
+from typing import Any, Literal
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+from fdm.errors import UsageError
+from policy.algos import AlgoConfig, preset
+from policy.trainer import TrainConfig
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+class NetSection(_Strict):
+    """Network sizes (``policy.numpy_actor.NetConfig``)."""
+
+    fc1: int | None = Field(None, ge=1)
+    fc2: int | None = Field(None, ge=1)
+    rnn: int | None = Field(None, ge=1)
+
+
+class LearnerSection(_Strict):
+    """Learner fields (``policy.algos.AlgoConfig``)."""
+
+    replay: Literal["window", "episode"] | None = None
+    update_when: Literal["step", "episode"] | None = None
+    window_steps: int | None = Field(None, ge=1)
+    burn_in_steps: int | None = Field(None, ge=0)
+    loss_positions: Literal["all", "last"] | None = None
+    batch_size: int | None = Field(None, ge=1)
+    updates_per_step: int | None = Field(None, ge=1)
+    episode_max_steps: int | None = Field(None, ge=1)
+    gamma: float | None = Field(None, gt=0, le=1)
+    tau: float | None = Field(None, gt=0, le=1)
+    lr_actor: float | None = Field(None, gt=0)
+    lr_critic: float | None = Field(None, gt=0)
+    critic_weight_decay: float | None = Field(None, ge=0)
+    grad_clip_norm: float | None = Field(None, ge=0)
+    noise: float | None = Field(None, ge=0, le=2)
+    learning_starts: int | None = Field(None, ge=0)
+    replay_size: int | None = Field(None, ge=2)
+
+
+class RunFile(_Strict):
+    """The whole file."""
+
+    algo: Literal["fast-rdpg", "rdpg", "ddpg"] = "fast-rdpg"
+    episodes: int | None = Field(None, ge=1)
+    num_envs: int | None = Field(None, ge=1)
+    seed: int | None = Field(None, ge=0, lt=2**31)
+    eval_every_episodes: int | None = Field(None, ge=0)
+    eval_missions: int | None = Field(None, ge=1)
+    eval_num_envs: int | None = Field(None, ge=1)
+    checkpoint_every_episodes: int | None = Field(None, ge=0)
+    threads: int = Field(1, ge=1)
+    net: NetSection = NetSection()
+    learner: LearnerSection = LearnerSection()
+    env: dict[str, Any] = {}
+
+
+def _format_error(source: str, exc: ValidationError) -> str:
+    err = exc.errors()[0]
+    loc = ".".join(str(x) for x in err["loc"])
+    return f"{source}: {loc}: {err['msg']}"
+
+
+def parse_run(data: dict[str, Any], source: str) -> RunFile:
+    """Validate a config mapping; UsageError names ``source`` and the field."""
+    try:
+        return RunFile.model_validate(data)
+    except ValidationError as exc:
+        raise UsageError(_format_error(source, exc)) from None
+
+
+def load_yaml(path: str | Path) -> dict[str, Any]:
+    """Read a YAML mapping (UsageError when missing, unreadable or not a mapping)."""
+    p = Path(path)
+    try:
+        data = yaml.safe_load(p.read_text())
+    except OSError as exc:
+        raise UsageError(f"cannot read config {p}: {exc.strerror}") from None
+    except yaml.YAMLError as exc:
+        raise UsageError(f"config {p} is not valid YAML: {str(exc).splitlines()[0]}") from None
+    if data is None:
+        return {}
+    if not isinstance(data, dict):
+        raise UsageError(f"config {p} must be a mapping of fields")
+    return data
+
+
+def apply_set(data: dict[str, Any], assignment: str) -> None:
+    """Apply one ``--set section.field=value`` (value parsed as YAML) in place."""
+    if "=" not in assignment:
+        raise UsageError(f"--set {assignment!r}: expected field=value, e.g. learner.tau=0.005")
+    key, raw = assignment.split("=", 1)
+    try:
+        value = yaml.safe_load(raw)
+    except yaml.YAMLError:
+        value = raw
+    parts = key.strip().split(".")
+    node = data
+    for part in parts[:-1]:
+        node = node.setdefault(part, {})
+        if not isinstance(node, dict):
+            raise UsageError(f"--set {assignment!r}: {part} is not a section")
+    node[parts[-1]] = value
+
+
+def build_train_config(run: RunFile) -> TrainConfig:
+    """Preset algorithm plus the file's overrides -> a frozen :class:`TrainConfig`."""
+    from policy.algos import PRESETS
+
+    base = PRESETS[run.algo]
+    net = replace(base.net, **{k: v for k, v in run.net.model_dump().items() if v is not None})
+    over = {k: v for k, v in run.learner.model_dump().items() if v is not None}
+    algo: AlgoConfig = replace(preset(run.algo), net=net, **over)
+    train_fields = {f.name for f in fields(TrainConfig)} - {"algo"}
+    top = {k: v for k, v in run.model_dump().items() if k in train_fields and v is not None}
+    return TrainConfig(algo=algo, **top)

@@ -1,0 +1,97 @@
+"""The train / eval command lines (toy world for train; a few real missions for eval)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+import torch
+
+from mission.cli import main
+from policy import load_policy
+from policy.checkpoint import export_policy
+from policy.networks import Actor
+from policy.numpy_actor import NetConfig
+
+torch.set_num_threads(1)
+
+SMALL = ["--set", "net.fc1=16", "--set", "net.fc2=16", "--set", "net.rnn=16"]
+
+
+def test_train_toy_then_resume_and_bad_input(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    out = tmp_path / "run"
+    args = ["train", "--world", "toy", "--episodes", "40", "--num-envs", "4", "--out", str(out)]
+    args += SMALL + ["--set", "learner.learning_starts=50", "--set", "eval_every_episodes=20"]
+    assert main(args + ["--no-progress"]) == 0
+    for name in ("checkpoint.pt", "policy.npz", "episodes.csv", "eval.csv", "config.yaml"):
+        assert (out / name).is_file(), name
+    rows = (out / "episodes.csv").read_text().splitlines()
+    assert len(rows) >= 41
+    assert len((out / "eval.csv").read_text().splitlines()) >= 3
+    # an existing run is not overwritten by accident
+    assert main(args + ["--no-progress"]) == 2
+    assert "--resume" in capsys.readouterr().err
+    # resume keeps the run's settings and continues the counters
+    assert main(["train", "--out", str(out), "--resume", "--episodes", "60", "--no-progress"]) == 0
+    rows2 = (out / "episodes.csv").read_text().splitlines()
+    assert int(rows2[-1].split(",")[0]) >= 60
+    assert int(rows2[-1].split(",")[0]) > int(rows[-1].split(",")[0])
+    # a changed learner setting does not silently resume
+    assert main(["train", "--out", str(out), "--resume", "--set", "learner.tau=0.5"]) == 2
+    assert "does not match" in capsys.readouterr().err
+    runner = load_policy(out / "policy.npz")
+    runner.reset()
+    assert -1.0 <= runner.act([0.5, 0.0]) <= 1.0
+
+
+@pytest.mark.parametrize(
+    ("extra", "message"),
+    [
+        (["--set", "learner.tau=2"], "learner.tau"),
+        (["--set", "learner.bogus=1"], "learner.bogus"),
+        (["--seed", "-1"], "seed"),
+        (["--config", "/nonexistent.yaml"], "cannot read config"),
+    ],
+)
+def test_train_rejects_bad_values_with_one_line(
+    tmp_path: Path, capsys: pytest.CaptureFixture, extra: list[str], message: str
+) -> None:
+    code = main(["train", "--world", "toy", "--out", str(tmp_path / "r"), *extra])
+    assert code == 2
+    err = capsys.readouterr().err.strip()
+    assert message in err and len(err.splitlines()) == 1
+
+
+def test_eval_writes_table_ii_and_figures(tmp_path: Path) -> None:
+    cfg = NetConfig(fc1=16, fc2=16, rnn=16)
+    export_policy(tmp_path / "p.npz", Actor(cfg).state_dict(), cfg)
+    out = tmp_path / "ev"
+    code = main(
+        ["eval", "--policy", str(tmp_path / "p.npz"), "--world", "I,IV", "--episodes", "4",
+         "--num-envs", "4", "--out", str(out), "--trajectories", "2"]
+    )  # fmt: skip
+    assert code == 0
+    table = json.loads((out / "table2.json").read_text())["table"]
+    assert set(table) == {"I", "IV", "average"}
+    for s in table.values():
+        total = s["success"]["count"] + s["crash"]["count"] + s["stray"]["count"]
+        assert total == s["episodes"]
+        lo, hi = s["success"]["ci95"]
+        assert 0.0 <= lo <= s["success"]["rate"] <= hi <= 1.0
+    assert table["average"]["episodes"] == 8
+    assert "| average |" in (out / "table2.md").read_text()
+    assert (out / "trajectories.png").stat().st_size > 1000
+
+
+def test_eval_same_seed_same_table(tmp_path: Path) -> None:
+    cfg = NetConfig(fc1=16, fc2=16, rnn=16)
+    torch.manual_seed(3)
+    export_policy(tmp_path / "p.npz", Actor(cfg).state_dict(), cfg)
+    tables = []
+    for k in range(2):
+        out = tmp_path / f"ev{k}"
+        args = ["eval", "--policy", str(tmp_path / "p.npz"), "--world", "II", "--episodes", "3"]
+        assert main(args + ["--num-envs", "2", "--out", str(out), "--trajectories", "0"]) == 0
+        tables.append(json.loads((out / "table2.json").read_text())["table"])
+    assert tables[0] == tables[1]
