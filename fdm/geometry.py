@@ -393,6 +393,9 @@ def _nearest_agent(i, out, world_idx, pn, pe, radius, grid):  # type: ignore[no-
     c_m = cell[w]
     rn = pn[i] - gx0[w]
     re = pe[i] - gy0[w]
+    if not (abs(rn) < 1e15 and abs(re) < 1e15):
+        out[i] = np.nan if rn != rn or re != re else radius
+        return
     cx = int(np.floor(rn / c_m))
     cy = int(np.floor(re / c_m))
     best = radius
@@ -437,8 +440,8 @@ def _inside_agent(i, out, world_idx, pn, pe, grid):  # type: ignore[no-untyped-d
     rn = pn[i] - gx0[w]
     re = pe[i] - gy0[w]
     out[i] = False
-    if rn < 0.0 or re < 0.0 or rn >= nx[w] * c_m or re >= ny[w] * c_m:
-        return
+    if not (rn >= 0.0 and re >= 0.0 and rn < nx[w] * c_m and re < ny[w] * c_m):
+        return  # off the grid (or NaN): no footprint there
     cx = int(np.floor(rn / c_m))
     cy = int(np.floor(re / c_m))
     count = 0

@@ -414,3 +414,45 @@ def test_3d_multi_world_pack() -> None:
     z = np.zeros(3)
     r = cast_rays_3d(pack, np.array([0, 1, 0]), z, z, np.full(3, 40.0), z, [0.0], [0.0], 100.0)
     np.testing.assert_allclose(r[:, 0, 0], [20.0, 40.0, 20.0])
+
+
+def test_inside_obstacle_matches_shapely_and_odd_inputs() -> None:
+    import shapely
+
+    rng = np.random.default_rng(8)
+    blds = []
+    for k in range(60):
+        n0, e0 = rng.uniform(0, 400, 2)
+        rings = [np.array(box(n0, e0, n0 + 30, e0 + 30), float)]
+        if k % 3 == 0:
+            rings.append(np.array(box(n0 + 10, e0 + 10, n0 + 20, e0 + 20), float))
+        elif k % 3 == 1:
+            c = np.array([n0, e0])
+            th = rng.uniform(0, np.pi)
+            rot = np.array([[np.cos(th), -np.sin(th)], [np.sin(th), np.cos(th)]])
+            rings = [np.array([[-15, -8], [15, -8], [15, 8], [-15, 8]]) @ rot.T + c]
+        blds.append(Building(tuple(rings), 50.0))
+    # keep footprints disjoint so that even-odd and shapely's union agree
+    polys, keep = [], []
+    for b in blds:
+        poly = shapely.Polygon(b.exterior, b.holes)
+        if all(not poly.intersects(q) for q in polys):
+            polys.append(poly)
+            keep.append(b)
+    w = World(tuple(keep), (0.0, 0.0, 450.0, 450.0))
+    pack = ObstacleIndex.build(w.obstacle_segments(10.0), w.bounds_m)
+    pts = rng.uniform(-20, 470, (5000, 2))
+    pts[:500] = np.round(pts[:500], -1)  # on grid lines and footprint corners' lines
+    got = inside_obstacle(pack, 0, pts[:, 0], pts[:, 1])
+    union = shapely.union_all(polys)
+    ref = shapely.contains_xy(union, pts[:, 0], pts[:, 1])
+    on_edge = shapely.distance(union.boundary, shapely.points(pts)) < 1e-9
+    assert np.array_equal(got[~on_edge], ref[~on_edge])
+    assert ref.sum() > 300 and len(keep) > 20
+    # off-map, far away and NaN positions neither crash nor hang
+    odd = np.array([np.nan, 1e18, -1e18, 5e3])
+    assert not inside_obstacle(pack, 0, odd, odd).any()
+    d = nearest_wall(pack, 0, odd, odd, 50.0)
+    assert np.isnan(d[0]) and d[1] == 50.0 and d[2] == 50.0 and d[3] == 50.0
+    r = cast_rays(pack, 0, odd, odd, np.zeros(4), np.zeros(1), 100.0)
+    assert np.all(r[1:] == 100.0)
