@@ -495,27 +495,48 @@ class Flight:
         return self.result
 
     async def _after_fault(self, exc: FlightAbort) -> None:
-        """After an abort: if the link was lost, wait for it to report the failsafe."""
+        """After an abort on link loss: wait for the link, then report what the failsafe did."""
         c = self.s.cache
-        if "link lost" in str(exc):
-            self._event("link lost: waiting for the vehicle to come back to report its failsafe")
+        if "link lost" not in str(exc):
+            return
+        self._event("link lost: waiting for the vehicle to come back to report its failsafe")
+        t0 = time.perf_counter()
+        try:
+            await wait_until(
+                self.s,
+                lambda c: c.connected and c.pos_rx_s > time.perf_counter() - 1.0,
+                self.opt.relink_wait_s,
+                "see the vehicle again",
+                watch_crash=False,
+                watch_link=False,
+            )
+        except FlightAbort:
+            self.result.message += (
+                f"; the link did not come back within {self.opt.relink_wait_s:.0f} s "
+                "(the vehicle's failsafe is in charge)"
+            )
+            return
+        await asyncio.sleep(0.3)
+        mode = c.flight_mode
+        text = f"; link back after {time.perf_counter() - t0:.1f} s: vehicle in {mode}"
+        if c.in_air and mode in ("RETURN_TO_LAUNCH", "LAND"):
+            self._event(f"link back: the vehicle's failsafe is flying {mode}; watching it land")
             try:
-                await wait_until(
-                    self.s,
-                    lambda c: c.connected and c.pos_rx_s > time.perf_counter() - 1.0,
-                    self.opt.relink_wait_s,
-                    "see the vehicle again",
-                    watch_crash=False,
-                    watch_link=False,
-                )
-                await asyncio.sleep(0.5)
-                self.result.message += (
-                    f"; link back, the vehicle's failsafe put it in {c.flight_mode}"
-                )
-            except FlightAbort:
-                self.result.message += (
-                    "; the link did not come back (the vehicle's failsafe is in charge)"
-                )
+                here = self.s.snapshot(self.route, self.opt.speedup)
+                d_home = math.dist((here.north_m, here.east_m), self.route.departure_m)
+                budget = d_home / 2.0 + 2.0 * max(here.altitude_m, 1.0) / 0.5 + 60.0
+                await wait_until(self.s, lambda c: not c.in_air, self._flight_s(budget), "land")
+            except FlightAbort as exc2:
+                text += f" ({exc2})"
+        if not c.in_air:
+            here = self.s.snapshot(self.route, self.opt.speedup)
+            d_home = math.dist((here.north_m, here.east_m), self.route.departure_m)
+            self.result.landed = True
+            text += f", landed {d_home:.0f} m from the departure"
+            if mode not in ("RETURN_TO_LAUNCH", "LAND"):
+                text += f" (failsafe {self.make_core(self.route).mission.on_fault.link_loss} done)"
+        self.result.message += text
+        self._event(text.removeprefix("; "))
 
     async def _fly(self) -> None:
         s, c, opt = self.s, self.s.cache, self.opt

@@ -11,6 +11,7 @@ from __future__ import annotations
 import asyncio
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -53,7 +54,8 @@ def _fly(tmp_path: Path, *extra: str, mission: dict | None = None, timeout: floa
     mpath.write_text(yaml.safe_dump(mission or SHORT))
     out = tmp_path / "out"
     cmd = [sys.executable, "-m", "mission.cli", "fly", "--mission", str(mpath), "--out", str(out),
-           "--speedup", SPEEDUP, "--fdm", "kinematic", "--timeout", str(timeout - 10), *extra]  # fmt: skip
+           "--speedup", SPEEDUP, "--fdm", "kinematic", "--timeout", str(timeout - 10),
+           *extra]  # fmt: skip
     r = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, cwd=ROOT)
     summary = (
         json.loads((out / "summary.json").read_text()) if (out / "summary.json").exists() else {}
@@ -95,13 +97,17 @@ def test_short_flight_end_to_end(tmp_path):
     assert "leg 1/1" in r.stdout and "to go" in r.stdout  # live progress
 
 
+@pytest.mark.slow
 def test_link_loss_mid_flight_vehicle_failsafe_reported(tmp_path):
-    r, out, s = _fly(tmp_path, "--inject-blackout", "navigating:7")
+    r, out, s = _fly(tmp_path, "--inject-blackout", "navigating:4")
     assert r.returncode == 1, r.stdout[-2000:]
     assert s["outcome"] == "aborted"
-    assert "link lost" in s["message"]
-    # the vehicle's offboard-loss failsafe (COM_OBL_RC_ACT = RTL from the mission) acted
-    assert "RETURN_TO_LAUNCH" in s["message"] or "LAND" in s["message"], s["message"]
+    assert "link lost" in s["message"] and "link back" in s["message"], s["message"]
+    # the vehicle's offboard-loss failsafe (COM_OBL_RC_ACT = RTL, set from the mission) flew
+    # it home and landed it: the companion watched and reported it
+    assert s["landed"] is True
+    m = re.search(r"landed (\d+) m from the departure", s["message"])
+    assert m and int(m.group(1)) < 10, s["message"]
 
 
 def _start_sim(tmp_path: Path, port: int, gcs: int, home: str) -> subprocess.Popen:
@@ -141,6 +147,7 @@ def _stop(p: subprocess.Popen) -> None:
             p.wait(5)
 
 
+@pytest.mark.slow
 def test_companion_restart_mid_flight_resumes(tmp_path):
     from mission.link import free_udp_port
 
@@ -148,7 +155,8 @@ def test_companion_restart_mid_flight_resumes(tmp_path):
     sim = _start_sim(tmp_path, port, gcs, _home_of(SHORT))
     try:
         mpath = tmp_path / "m.yaml"
-        mpath.write_text(yaml.safe_dump(SHORT))
+        # offboard loss -> Hold: the vehicle hovers where the killed companion left it
+        mpath.write_text(yaml.safe_dump({**SHORT, "on_fault": {"link_loss": "hold"}}))
         base = [sys.executable, "-m", "mission.cli", "fly", "--mission", str(mpath),
                 "--connect", f"udpin://0.0.0.0:{port}", "--speedup", SPEEDUP]  # fmt: skip
         first = subprocess.Popen(base + ["--out", str(tmp_path / "first")], stdout=subprocess.PIPE,
@@ -159,7 +167,8 @@ def test_companion_restart_mid_flight_resumes(tmp_path):
         while time.monotonic() < end:
             line = first.stdout.readline()
             seen.append(line)
-            if "to go" in line:  # navigating: kill the companion hard
+            m = re.search(r"to go\s+(\d+) m", line)
+            if m and int(m.group(1)) < 190:  # a third of the way: kill the companion hard
                 break
         first.kill()
         first.wait(5)
@@ -169,11 +178,14 @@ def test_companion_restart_mid_flight_resumes(tmp_path):
                            text=True, timeout=90, cwd=ROOT)  # fmt: skip
         s = json.loads((tmp_path / "second" / "summary.json").read_text())
         assert s["resumed"] is True, r.stdout[-2000:]
+        assert "resuming the mission" in r.stdout
         assert r.returncode == 0 and s["outcome"] == "success" and s["landed"], r.stdout[-2000:]
+        assert s["distance_flown_m"] < 200.0  # only the rest of the leg was flown
     finally:
         _stop(sim)
 
 
+@pytest.mark.slow
 def test_from_vehicle_ground_station_upload(tmp_path):
     from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
     from mavsdk.asyncio.plugins.mission_raw import MissionItem, MissionRawAsync
