@@ -171,7 +171,7 @@ class _WorldPool:
                     self.free_points[slot] = self._sample_free_points(slot, w)
         return self.pack
 
-    def _sample_free_points(self, slot: int, world: World, n: int = 4096) -> np.ndarray:
+    def _sample_free_points(self, slot: int, world: World, n: int = 1024) -> np.ndarray:
         """Points in free space at the flight altitude with the mission clearance.
 
         A closed courtyard of an obstacle counts as blocked (it cannot be flown into).
