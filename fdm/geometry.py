@@ -147,14 +147,20 @@ def _segment_cells(sn0, se0, sn1, se1, gx0, gy0, cell, nx, ny, out):  # type: ig
     return k
 
 
-@nb.njit(cache=True, fastmath=False)
-def _build_csr(seg, seg_world, gx0, gy0, cell, nx, ny, cell_base, total_cells):  # type: ignore[no-untyped-def]
-    """CSR (cell_start, cell_items, cell_segments) of the segments touching each cell."""
+@nb.njit(cache=True, fastmath=False, parallel=True)
+def _build_csr(seg, seg_world, world_seg0, gx0, gy0, cell, nx, ny, cell_base, total_cells):  # type: ignore[no-untyped-def]
+    """CSR (cell_start, cell_items, cell_segments) of the segments touching each cell.
+
+    World ``w`` owns segments ``world_seg0[w]:world_seg0[w + 1]`` and cells
+    ``cell_base[w]:cell_base[w] + nx[w] * ny[w]``, so worlds are processed in parallel.
+    """
     m = seg.shape[0]
+    nw = nx.shape[0]
     pad = _CELL_PAD_M
-    # upper bound on the (segment, cell) pairs: the bounding-box cells
-    upper = 0
-    for s in range(m):
+    # upper bound on each segment's cells: its bounding-box cells
+    upper = np.empty(m + 1, dtype=np.int64)
+    upper[0] = 0
+    for s in nb.prange(m):
         w = seg_world[s]
         c = cell[w]
         di = int(np.floor((max(seg[s, 0], seg[s, 2]) + pad - gx0[w]) / c)) - int(
@@ -163,35 +169,39 @@ def _build_csr(seg, seg_world, gx0, gy0, cell, nx, ny, cell_base, total_cells): 
         dj = int(np.floor((max(seg[s, 1], seg[s, 3]) + pad - gy0[w]) / c)) - int(
             np.floor((min(seg[s, 1], seg[s, 3]) - pad - gy0[w]) / c)
         )
-        upper += (di + 1) * (dj + 1)
-    pair_cell = np.empty(upper, dtype=np.int64)
-    pair_seg = np.empty(upper, dtype=np.int32)
-    counts = np.zeros(total_cells + 1, dtype=np.int64)
-    k = 0
-    for s in range(m):
+        upper[s + 1] = (di + 1) * (dj + 1)
+    offset = np.cumsum(upper)
+    pair_cell = np.empty(offset[m], dtype=np.int64)
+    got = np.empty(m, dtype=np.int64)
+    for s in nb.prange(m):
         w = seg_world[s]
-        got = _segment_cells(
+        o = offset[s]
+        k = _segment_cells(
             seg[s, 0], seg[s, 1], seg[s, 2], seg[s, 3], gx0[w], gy0[w], cell[w], nx[w], ny[w],
-            pair_cell[k:],
+            pair_cell[o : offset[s + 1]],
         )  # fmt: skip
-        base = cell_base[w]
-        for q in range(k, k + got):
-            pair_cell[q] += base
-            pair_seg[q] = s
-            counts[pair_cell[q] + 1] += 1
-        k += got
+        got[s] = k
+        for q in range(o, o + k):
+            pair_cell[q] += cell_base[w]
+    counts = np.zeros(total_cells + 1, dtype=np.int64)
+    for w in nb.prange(nw):
+        for s in range(world_seg0[w], world_seg0[w + 1]):
+            for q in range(offset[s], offset[s] + got[s]):
+                counts[pair_cell[q] + 1] += 1
     cell_start = np.cumsum(counts)
-    cursor = cell_start[:-1].copy()
-    items = np.empty(k, dtype=np.int32)
-    cseg = np.empty((k, 4), dtype=np.float64)
-    for q in range(k):
-        c = pair_cell[q]
-        pos = cursor[c]
-        cursor[c] += 1
-        s = pair_seg[q]
-        items[pos] = s
-        for j in range(4):
-            cseg[pos, j] = seg[s, j]
+    items = np.empty(cell_start[total_cells], dtype=np.int32)
+    cseg = np.empty((cell_start[total_cells], 4), dtype=np.float64)
+    for w in nb.prange(nw):
+        b0 = cell_base[w]
+        cursor = cell_start[b0 : b0 + nx[w] * ny[w]].copy()
+        for s in range(world_seg0[w], world_seg0[w + 1]):
+            for q in range(offset[s], offset[s] + got[s]):
+                c = pair_cell[q] - b0
+                pos = cursor[c]
+                cursor[c] += 1
+                items[pos] = s
+                for j in range(4):
+                    cseg[pos, j] = seg[s, j]
     return cell_start, items, cseg
 
 
@@ -607,8 +617,9 @@ class PackedIndex:
         base = np.concatenate([[0], np.cumsum(ncell)[:-1]]).astype(np.int64)
         seg = np.ascontiguousarray(np.vstack(segs)) if segs else np.zeros((0, 4))
         seg_world = np.repeat(np.arange(len(segs), dtype=np.int64), [s.shape[0] for s in segs])
+        world_seg0 = np.concatenate([[0], np.cumsum([s.shape[0] for s in segs])]).astype(np.int64)
         cell_start, items, cseg = _build_csr(
-            seg, seg_world, gx0, gy0, cell, nx, ny, base, int(ncell.sum())
+            seg, seg_world, world_seg0, gx0, gy0, cell, nx, ny, base, int(ncell.sum())
         )
         clear = _cell_clearance(cell_start, cell, nx, ny, base)
         return cls(seg, seg_world, gx0, gy0, cell, nx, ny, base, cell_start, items, cseg, clear)
