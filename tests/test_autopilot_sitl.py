@@ -104,6 +104,7 @@ class RawPeer:
             self.mav.signing.timestamp = int((time.time() - 1420070400) * 1e5)
         self.addr = None
         self.heartbeats: list = []
+        self.bad: list = []
 
     def close(self) -> None:
         self.sock.close()
@@ -119,7 +120,9 @@ class RawPeer:
         except TimeoutError:
             return []
         self.addr = addr
-        msgs = [m for m in (self.mav.parse_buffer(data) or []) if m.get_type() != "BAD_DATA"]
+        parsed = self.mav.parse_buffer(data) or []
+        self.bad += [m.reason for m in parsed if m.get_type() == "BAD_DATA"]
+        msgs = [m for m in parsed if m.get_type() != "BAD_DATA"]
         self.heartbeats += [m for m in msgs if m.get_type() == "HEARTBEAT"]
         return msgs
 
@@ -178,18 +181,19 @@ def test_offboard_loss_on_loopback_within_com_of_loss_t():
     try:
         _fly_offboard(peer, sitl)
         next_sp = [0.0]
+        last_sent = [0.0]
 
         def stream() -> None:
             if time.monotonic() >= next_sp[0]:
                 next_sp[0] = time.monotonic() + 0.05
                 peer.velocity(0.5, 0.0, 0.0, 0.0)
+                last_sent[0] = time.monotonic()
 
         end = time.monotonic() + 1.0
         while time.monotonic() < end:
             stream()
             peer.poll()
         assert sitl.endpoint.mode is FlightMode.OFFBOARD
-        t_stop = time.monotonic()
         hb = peer.wait(
             lambda m: (
                 m.get_type() == "HEARTBEAT"
@@ -197,10 +201,10 @@ def test_offboard_loss_on_loopback_within_com_of_loss_t():
             ),
             3.0,
         )
-        elapsed = time.monotonic() - t_stop
+        elapsed = time.monotonic() - last_sent[0]  # since the last setpoint
         loss_t = sitl.endpoint.params["COM_OF_LOSS_T"]
         assert mode_from_custom(hb.custom_mode) is FlightMode.HOLD  # COM_OBL_RC_ACT 0
-        assert loss_t - 0.06 < elapsed <= loss_t + 0.2
+        assert loss_t - 0.01 < elapsed <= loss_t + 0.2
     finally:
         stop.set()
         th.join(10.0)
@@ -271,7 +275,15 @@ def test_signing_rejects_unsigned_and_wrongly_signed_commands():
             with pytest.raises(AssertionError):
                 p.command(400, 1, timeout_s=0.5)
         assert not sitl.endpoint.armed
-        assert good.command(400, 1) == 0 and sitl.endpoint.armed
+        try:
+            result = good.command(400, 1)
+        except AssertionError:
+            sg = good.mav.signing
+            raise AssertionError(
+                f"no ack: {sitl.links[0].stats} {sitl.endpoint.counters} peer bad={sg.badsig_count}"
+                f" good={sg.goodsig_count} rej={sg.reject_count} {good.bad[-3:]}"
+            ) from None
+        assert result == 0 and sitl.endpoint.armed
         rejected = sum(lk.stats.bad_signature for lk in sitl.links)
         assert rejected >= 2
         assert good.mav.signing.goodsig_count > 0  # the vehicle signs what it sends
