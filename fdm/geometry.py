@@ -624,6 +624,13 @@ class PackedIndex:
         clear = _cell_clearance(cell_start, cell, nx, ny, base)
         return cls(seg, seg_world, gx0, gy0, cell, nx, ny, base, cell_start, items, cseg, clear)
 
+    @classmethod
+    def from_worlds(
+        cls, worlds: Sequence[Any], altitude_m: float, cell_m: float = 20.0
+    ) -> PackedIndex:
+        """Index the walls a horizontal beam at ``altitude_m`` can hit in each ``World``."""
+        return cls.build([(w.obstacle_segments(altitude_m), w.bounds_m) for w in worlds], cell_m)
+
     def _args(self) -> tuple[np.ndarray, ...]:
         return (
             self.cell_segments,

@@ -136,3 +136,27 @@ def test_bad_params() -> None:
         GpsParams(sigma_m=-1.0)
     with pytest.raises(UsageError):
         CompassParams(sigma_rad=float("nan"))
+
+
+def test_range_finders_3d_set() -> None:
+    from fdm.geometry import PackedIndex, PackedIndex3D
+    from fdm.world import Building, World
+
+    # a 50 m tall slab 30 m ahead of an agent at 40 m heading north
+    slab = Building((np.array([[30.0, -200], [40, -200], [40, 200], [30, 200]]),), 50.0)
+    world = World((slab,), (-100.0, -300.0, 100.0, 300.0))
+    finders = RangeFinders()
+    z = np.zeros(1)
+    r3 = finders.measure_3d(PackedIndex3D.build([world]), 0, z, z, np.array([40.0]), z)
+    assert r3.shape == (1, 9, 4)
+    ahead = r3[0, RANGE_AHEAD_INDEX]
+    el = RANGE_FINDER_ELEVATIONS_RAD
+    # down 30/15 deg: the wall (z = 40 - 30 tan(el) > 0); up 15 deg: the wall (z = 48 < 50);
+    # up 30 deg: over the slab (z = 57 > 50), nothing else within 100 m
+    expected = [30 / math.cos(e) for e in el[:3]] + [100.0]
+    np.testing.assert_allclose(ahead, expected, atol=1e-9)
+    # the horizontal set on the same world agrees with the wall distance
+    pack = PackedIndex.from_worlds([world], altitude_m=40.0)
+    assert finders.measure(pack, 0, z, z, z)[0, RANGE_AHEAD_INDEX] == pytest.approx(30.0)
+    # left beam (-90 deg) points west along the slab: nothing
+    assert r3[0, 0].tolist() == [80.0, 100.0, 100.0, 100.0]  # -30 deg sees the ground
