@@ -21,11 +21,28 @@ Exactness
 ---------
 Queries are exact up to floating-point rounding (not rasterised): a beam walks the grid
 cells it crosses (Amanatides-Woo DDA) and intersects every segment listed in each cell,
-stopping once the nearest hit lies within the cells already walked. A beam that grazes a
-corner hits at the corner's distance; a beam along a wall's line hits the nearest
-endpoint (distance 0 if it starts on the wall). Tolerances: segment parameter
-``_S_EPS`` (relative), parallel test ``_PAR_EPS`` (sine of the angle), collinear offset
-``_COL_EPS_M``.
+stopping once the nearest hit lies within the cells already walked. Each cell also
+stores a lower bound on its distance to the nearest wall (a Chebyshev distance transform
+of the occupied cells), and a beam in an empty cell jumps that far at once; this skips
+only space proven free, so it changes speed, not results. A beam that grazes a corner
+hits at the corner's distance; a beam along a wall's line hits the nearest endpoint
+(distance 0 if it starts on the wall). Tolerances: segment parameter ``_S_EPS``
+(relative), behind-origin ``_T_EPS_M``, parallel test ``_PAR_EPS`` (sine of the angle),
+collinear offset ``_COL_EPS_M``.
+
+3-D
+---
+``PackedIndex3D`` indexes every wall with its building's height and every footprint (by
+bounding box); ``cast_rays_3d`` walks the same grid along the beam's horizontal track
+and reports the first wall below its building's height, roof (point-in-footprint test
+where a descending beam reaches the roof height) or the ground.
+
+Threads
+-------
+Queries over at least ``PARALLEL_MIN_AGENTS`` agents run numba ``prange`` over agents
+on ``numba.get_num_threads()`` threads (set it with ``numba.set_num_threads``; on a
+machine shared with other busy processes one thread can be faster); smaller batches run
+on one thread. Results do not depend on the thread count.
 
 ``cast_rays_reference`` is a brute-force numpy implementation kept for the tests.
 """
