@@ -84,6 +84,20 @@ def build_observation(
     return np.clip(obs, 0.0, 1.0)
 
 
+def proximity_radius_m(cfg: EnvConfig, negligible: float = 1e-3) -> float:
+    """How far to search for the nearest wall (the reward's d_min).
+
+    Beyond this radius the obstacle penalty alpha * exp(-beta * d / scale) is below
+    ``negligible`` (36 m with the paper's constants), so walls farther away are not
+    searched and d_min is taken as the radius. Never more than the range-finder range.
+    """
+    rw = cfg.reward
+    if rw.alpha <= negligible or rw.beta <= 0:
+        return float(cfg.collision_distance_m) + 1.0
+    r = rw.obstacle_scale_m / rw.beta * math.log(rw.alpha / negligible)
+    return float(min(cfg.range_max_m, max(r, cfg.collision_distance_m + 1.0)))
+
+
 @dataclass(frozen=True)
 class MissionSpec:
     """One evaluation mission: a city (kind + seed, or a fixed world) and two points."""
@@ -287,6 +301,7 @@ class NavCore:
         self.missions = list(missions) if missions is not None else None
         self.next_mission = 0
         self.offsets_rad = np.asarray(RANGE_FINDER_OFFSETS_RAD, dtype=np.float64)
+        self.proximity_radius_m = proximity_radius_m(cfg)
         options = dict(cfg.fdm_options)
         if cfg.fdm == "kinematic":
             options.setdefault("turn_time_constant_s", cfg.kinematic_turn_time_constant_s)
@@ -455,7 +470,7 @@ class NavCore:
         n1, e1 = truth.north_m, truth.east_m
         self.flown_m += np.hypot(n1 - n0, e1 - e0)
         self.steps += 1
-        clearance = nearest_wall(pack, self.slot, n1, e1, cfg.range_max_m)
+        clearance = nearest_wall(pack, self.slot, n1, e1, self.proximity_radius_m)
         self.min_clearance_m = np.minimum(self.min_clearance_m, clearance)
         crashed = (clearance < cfg.collision_distance_m) | crosses_wall(
             pack, self.slot, n0, e0, n1, e1

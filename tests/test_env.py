@@ -98,7 +98,7 @@ def test_observation_in_unit_box_and_shape():
     obs, _ = env.reset(seed=3)
     assert obs.shape == (OBS_DIM,) and obs.dtype == np.float32
     for _ in range(50):
-        obs, *_ , info = env.step(np.array([0.3], dtype=np.float32))
+        obs, *_, info = env.step(np.array([0.3], dtype=np.float32))
         assert np.all(obs >= 0) and np.all(obs <= 1)
         if "outcome" in info:
             break
@@ -109,8 +109,13 @@ def test_build_observation_hand_case():
     ranges = np.full((1, 9), 50.0)
     # heading north at the origin, goal 300 m east: bearing +90 deg relative
     obs = build_observation(
-        np.array([0.0]), ranges, np.array([0.0]), np.array([0.0]), np.array([0.0]),
-        np.array([300.0]), cfg,
+        np.array([0.0]),
+        ranges,
+        np.array([0.0]),
+        np.array([0.0]),
+        np.array([0.0]),
+        np.array([300.0]),
+        cfg,
     )
     assert obs[0, 0] == pytest.approx(0.5)
     assert np.allclose(obs[0, 1:10], 0.5)
@@ -118,8 +123,13 @@ def test_build_observation_hand_case():
     assert obs[0, 11] == pytest.approx(0.75)
     # heading east, goal behind-left (north-west): relative bearing -135 deg
     obs = build_observation(
-        np.array([math.pi / 2]), ranges, np.array([0.0]), np.array([0.0]), np.array([100.0]),
-        np.array([-100.0]), cfg,
+        np.array([math.pi / 2]),
+        ranges,
+        np.array([0.0]),
+        np.array([0.0]),
+        np.array([100.0]),
+        np.array([-100.0]),
+        cfg,
     )
     assert obs[0, 11] == pytest.approx((-0.75 * math.pi + math.pi) / (2 * math.pi))
 
@@ -180,9 +190,9 @@ def test_crash_into_a_wall_and_penalty_near_it():
 def test_stray_on_step_budget_and_when_leaving_the_map():
     env = _straight_env(corridor_world(), (0.0, 0.0), (0.0, 300.0), -math.pi / 2, max_steps=7)
     env.reset(seed=0)
-    for i in range(7):
+    for _ in range(7):
         *_, term, trunc, info = env.step(np.array([0.0], dtype=np.float32))
-    assert trunc and not term and info["outcome"] == "stray" and i == 6
+    assert trunc and not term and info["outcome"] == "stray" and info["steps"] == 7
     env = _straight_env(corridor_world(), (0.0, 0.0), (0.0, 300.0), -math.pi / 2)
     env.reset(seed=0)
     for _ in range(200):
@@ -195,15 +205,25 @@ def test_stray_on_step_budget_and_when_leaving_the_map():
 
 def test_reward_terms_match_the_equations():
     world = corridor_world()
-    rw = RewardParams(sigma=2.0, alpha=8.0, beta=25.0, r_free=0.1, r_step=-0.6,
-                      transition_scale_m=2.5)
+    rw = RewardParams(
+        sigma=2.0, alpha=8.0, beta=25.0, r_free=0.1, r_step=-0.6, transition_scale_m=2.5
+    )
     env = _straight_env(world, (0.0, 0.0), (0.0, 300.0), math.pi / 2, reward=rw)
     env.reset(seed=0)
-    _, r, *_ , info = env.step(np.array([0.0], dtype=np.float32))
+    _, r, *_, info = env.step(np.array([0.0], dtype=np.float32))
     # moved 5 m toward the goal; nearest wall: the low building is ignored at 90 m, the
-    # tall wall 300 m away is out of the 100 m proximity range
-    expected = 2.0 * 5.0 / 2.5 - 8.0 * math.exp(-25.0 * 100.0 / 100.0) + 0.1 - 0.6
+    # tall wall 300 m away is beyond the proximity radius (36 m: penalty < 1e-3 there)
+    radius = 100.0 / 25.0 * math.log(8.0 / 1e-3)
+    assert env.core.proximity_radius_m == pytest.approx(radius)
+    expected = 2.0 * 5.0 / 2.5 - 8.0 * math.exp(-25.0 * radius / 100.0) + 0.1 - 0.6
     assert r == pytest.approx(expected, abs=1e-6)
+    # next to a wall the penalty is the equation's: start 10 m south of the tall wall
+    env = _straight_env(world, (288.0, 0.0), (288.0, 300.0), math.pi / 2, reward=rw)
+    env.reset(seed=0)
+    _, r, *_ = env.step(np.array([0.0], dtype=np.float32))
+    d_min = 300.0 - 288.0
+    expected = 2.0 * 5.0 / 2.5 - 8.0 * math.exp(-25.0 * d_min / 100.0) + 0.1 - 0.6
+    assert r == pytest.approx(expected, abs=1e-3)
 
 
 def test_unknown_options_are_clear_errors():
@@ -218,8 +238,9 @@ def test_unknown_options_are_clear_errors():
 
 
 def test_vector_env_autoreset_same_step_and_make_vec():
-    env = gymnasium.make_vec(ENV_ID, num_envs=8, vectorization_mode="vector_entry_point",
-                             world="IV", max_steps=15)
+    env = gymnasium.make_vec(
+        ENV_ID, num_envs=8, vectorization_mode="vector_entry_point", world="IV", max_steps=15
+    )
     obs, _ = env.reset(seed=2)
     assert obs.shape == (8, OBS_DIM)
     ended = 0
