@@ -57,10 +57,13 @@ async def wait_until(coro_fn, timeout_s: float, period_s: float = 0.05):
     raise AssertionError("condition not reached before the deadline")
 
 
-def test_mavsdk_offboard_flight_end_to_end():
+@pytest.mark.parametrize(
+    "fdm", ["kinematic", pytest.param("jsbsim", marks=pytest.mark.slow)]
+)
+def test_mavsdk_offboard_flight_end_to_end(fdm):
     port = free_udp_port()
     cfg = SitlConfig(
-        fdm="kinematic",
+        fdm=fdm,
         speedup=SPEEDUP,
         links=(f"udpout:127.0.0.1:{port}",),
         seed=3,
