@@ -465,12 +465,20 @@ class Flight:
                 self._record(self.s.snapshot(self.route, self.opt.speedup), None)
 
     async def _setpoint(self, vn: float, ve: float, vd: float, yaw_rad: float) -> None:
+        """Hand a velocity + yaw setpoint to MAVSDK (it streams it at 20 Hz).
+
+        MAVSDK's ``set_velocity_ned`` only stores and queues the message (it waits for
+        nothing), so it is called directly rather than through the executor: that thread
+        hop was the largest part of the decision latency on a loaded machine.
+        """
+        from mavsdk.asyncio import MavsdkError
         from mavsdk.asyncio.plugins.offboard import VelocityNedYaw
 
         sp = VelocityNedYaw(vn, ve, vd, math.degrees(yaw_rad))
-        await _command(
-            self.s.offboard.set_velocity_ned(sp), self.opt.command_timeout_s, "send a setpoint"
-        )
+        try:
+            self.s.offboard._plugin.set_velocity_ned(sp)
+        except MavsdkError as exc:
+            raise FlightAbort(f"could not send a setpoint: {exc}") from None
 
     # ------------------------------------------------------------------ phases
     async def run(self) -> FlightResult:

@@ -36,9 +36,20 @@ def load_runner(name_or_path: str, max_turn_rad: float) -> PolicyRunner:
 
 
 def policy_env_config(runner: object) -> object | None:
-    """The EnvConfig a loaded policy was trained with, if it carries one."""
-    for attr in ("env_config", "env_cfg", "config", "cfg"):
-        cfg = getattr(runner, attr, None)
-        if cfg is not None and hasattr(cfg, "range_max_m") and hasattr(cfg, "max_turn_rad"):
-            return cfg
+    """The EnvConfig a loaded policy was trained with, if it carries one.
+
+    Exported policies carry the training environment's keyword arguments in
+    ``runner.meta["env"]`` (preset + overrides); the observation normalisation and the
+    maximum turn per step must be the trained ones, so the companion rebuilds that config.
+    """
+    meta = getattr(runner, "meta", None)
+    env = meta.get("env") if isinstance(meta, dict) else None
+    if isinstance(env, dict):
+        from fdm.config import make_config
+
+        kw = {k: v for k, v in env.items() if k != "preset"}
+        try:
+            return make_config(str(env.get("preset", "default")), **kw)
+        except (UsageError, TypeError, ValueError):
+            return None
     return None
