@@ -500,7 +500,9 @@ class Endpoint:
         vel_ignored = (mask & 0x38) == 0x38
         yaw = None if mask & 0x400 else float(msg.yaw)
         rate = None if mask & 0x800 else float(msg.yaw_rate)
-        if pos_ignored == vel_ignored or msg.coordinate_frame not in (
+        if not pos_ignored:  # position (a velocity alongside is only a feed-forward)
+            vel_ignored = True
+        if pos_ignored and vel_ignored or msg.coordinate_frame not in (
             mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_BODY_NED
         ):  # fmt: skip
             self.counters.bad_setpoint += 1

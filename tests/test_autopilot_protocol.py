@@ -441,3 +441,32 @@ def test_snapshot_copy_is_independent():
     s = h.snapshot()
     s2 = replace(s, collided=True)
     assert not s.collided and s2.collided
+
+
+def test_offboard_position_setpoint_is_relative_to_home():
+    h = Harness()
+    take_off(h, 5.0)
+    msg = h.companion.set_position_target_local_ned_encode(
+        0, 1, 1, mavlink.MAV_FRAME_LOCAL_NED, 0x09F8, 15.0, -5.0, -8.0, 0, 0, 0, 0, 0, 0, 0.0, 0
+    )
+    h.send(msg, 1)
+    assert acks(h.command(mavlink.MAV_CMD_DO_SET_MODE, 129, 6, 0, link=1), 176) == [0]
+    h.run(15.0, every=lambda: h.send(msg, 1))
+    s = h.vehicle.state
+    assert (s.north_m, s.east_m, s.altitude_m) == pytest.approx((25.0, 15.0, 8.0), abs=0.5)
+    lp = of_type(h.out, "LOCAL_POSITION_NED")[-1]
+    assert (lp.x, lp.y, lp.z) == pytest.approx((15.0, -5.0, -8.0), abs=0.5)
+
+
+def test_ground_station_heartbeat_loss_runs_nav_dll_act():
+    h = Harness()
+    h.send(h.gcs.param_set_encode(1, 1, b"NAV_DLL_ACT", _int_as_float(3), 6))
+    h.heartbeat_peer(0)
+    take_off(h, 5.0)  # ~10 s without GCS heartbeats, still below COM_DL_LOSS_T = 10 s
+    assert h.ep.mode is FlightMode.HOLD
+    h.heartbeat_peer(0)
+    h.run(9.0)
+    assert h.ep.mode is FlightMode.HOLD
+    r = h.run(1.5)
+    assert h.ep.mode is FlightMode.RTL
+    assert any("link lost" in m.text for m in of_type(r, "STATUSTEXT"))

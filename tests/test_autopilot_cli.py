@@ -1,0 +1,38 @@
+"""``uav-companion sim`` on the command line."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+from pymavlink import mavutil
+
+from mission.cli import main
+
+
+def test_bad_options_exit_2_with_one_line(capsys):
+    for argv in (
+        ["sim", "--home", "91,0", "--fdm", "kinematic", "--no-tlog"],
+        ["sim", "--home", "nonsense", "--no-tlog"],
+        ["sim", "--gcs", "udpout:8.8.8.8:14550", "--fdm", "kinematic", "--no-tlog"],
+        ["sim", "--speedup", "-2", "--no-tlog"],
+        ["sim", "--signing-key", "/nonexistent/key", "--no-tlog"],
+    ):
+        assert main(argv) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and err[0].startswith("uav-companion: error:")
+
+
+def test_sim_prints_ready_and_status_and_writes_a_tlog(tmp_path):
+    tlog = tmp_path / "s.tlog"
+    cmd = [sys.executable, "-m", "mission.cli", "sim", "--fdm", "kinematic", "--speedup", "4",
+           "--duration", "6", "--companion", "udpout:127.0.0.1:9", "--gcs", "none",
+           "--tlog", str(tlog)]  # fmt: skip
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0, done.stderr
+    lines = [ln for ln in done.stdout.splitlines() if ln.startswith(("READY", "t="))]
+    assert lines[0].startswith("READY ports=")
+    assert len(lines) >= 2 and "mode=Hold" in lines[1] and "armed=no" in lines[1]
+    log = mavutil.mavlink_connection(str(tlog))
+    hb = log.recv_match(type="HEARTBEAT")
+    assert hb is not None and hb.autopilot == 12
