@@ -364,13 +364,17 @@ def _cast_one(pn, pe, dn, de, t_max, cseg, cell_start, clear, gx0, gy0, cell, nx
 def _cast_rays_agent(i, out, world_idx, pn, pe, yaw, offsets, max_range, grid):  # type: ignore[no-untyped-def]
     cseg, cell_start, clear, gx0, gy0, cell, nx, ny, base = grid
     w = world_idx[i]
+    cy = np.cos(yaw[i])
+    sy = np.sin(yaw[i])
     for k in range(offsets.shape[0]):
-        psi = yaw[i] + offsets[k]
+        # heading yaw + offset by rotating the beam's offset direction (no trig per beam)
+        co = offsets[k, 0]
+        so = offsets[k, 1]
         t = _cast_one(
             pn[i],
             pe[i],
-            np.cos(psi),
-            np.sin(psi),
+            cy * co - sy * so,
+            sy * co + cy * so,
             max_range,
             cseg,
             cell_start,
@@ -709,7 +713,8 @@ def cast_rays(
     meets nothing within ``max_range_m`` reads ``max_range_m``.
     """
     widx, pn, pe, yaw = _agents(pack, world_idx, north_m, east_m, yaw_rad)
-    off = np.ascontiguousarray(offsets_rad, dtype=np.float64).reshape(-1)
+    off_rad = np.asarray(offsets_rad, dtype=np.float64).reshape(-1)
+    off = np.ascontiguousarray(np.column_stack([np.cos(off_rad), np.sin(off_rad)]))
     out = np.empty((pn.shape[0], off.shape[0]))
     kernel = _cast_rays_par if pn.shape[0] >= PARALLEL_MIN_AGENTS else _cast_rays_ser
     kernel(out, widx, pn, pe, yaw, off, float(max_range_m), pack._args())
