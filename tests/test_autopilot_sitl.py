@@ -292,3 +292,80 @@ def test_signing_rejects_unsigned_and_wrongly_signed_commands():
         th.join(10.0)
         for p in (good, bad_key, unsigned):
             p.close()
+
+
+def test_mission_mode_flies_straight_through_the_city_and_crashes():
+    """The PX4 baseline: Mission mode has no obstacle avoidance."""
+    from autopilot.protocol import Clock
+    from autopilot.sitl import Sitl
+
+    with Sitl(SitlConfig(fdm="kinematic", speedup=0.0, links=(), seed=4)) as sitl:
+        ep = sitl.endpoint
+        while ep.prearm_failure() is not None:
+            sitl.step()
+        snap = sitl._snapshot
+        k = int(np.argmin(snap.ranges_m))
+        assert snap.ranges_m[k] < snap.range_max_m
+        heading = snap.truth.yaw_rad + snap.beam_offsets_rad[k]
+        d = snap.ranges_m[k] + 40.0
+        n = snap.truth.north_m + d * math.cos(heading)
+        e = snap.truth.east_m + d * math.sin(heading)
+        lat, lon, _ = ep.config.origin.to_geodetic(n, e, 0.0)
+        gcs, parser = mavlink.MAVLink(None, 245, 190), mavlink.MAVLink(None, 0, 0)
+
+        def send(msg):
+            m = parser.parse_buffer(msg.pack(gcs))[0]
+            return ep.handle(m, 0, Clock(sitl.status.sim_s, sitl.status.wall_s))
+
+        send(gcs.mission_count_encode(1, 1, 1, 0))
+        r = send(
+            gcs.mission_item_int_encode(
+                1, 1, 0, 6, 16, 1, 1, 0, 0, 0, NAN, int(lat * 1e7), int(lon * 1e7), 3.0, 0
+            )
+        )
+        assert [m.type for _l, m in r if m.get_type() == "MISSION_ACK"] == [0]
+        r = send(gcs.command_long_encode(1, 1, 400, 0, 1, *[NAN] * 6))
+        r += send(gcs.command_long_encode(1, 1, 300, 0, 0, 0, *[NAN] * 5))  # MISSION_START
+        assert [m.result for _l, m in r if m.get_type() == "COMMAND_ACK"] == [0, 0]
+        while not ep.crashed and sitl.status.sim_s < 120.0:
+            sitl.step()
+        assert ep.crashed and not ep.armed
+
+
+def test_tcp_link_serves_a_client():
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    th, stop, sitl = start_sitl_thread(
+        SitlConfig(fdm="kinematic", speedup=5.0, links=(f"tcpin:127.0.0.1:{port}",), seed=1)
+    )
+    client = socket.create_connection(("127.0.0.1", port), timeout=5.0)
+    client.settimeout(0.1)
+    mav = mavlink.MAVLink(None, 245, 190)
+    mav.robust_parsing = True
+    try:
+
+        def wait(pred, timeout_s):
+            end = time.monotonic() + timeout_s
+            while time.monotonic() < end:
+                try:
+                    data = client.recv(65535)
+                except TimeoutError:
+                    continue
+                for m in mav.parse_buffer(data) or []:
+                    if pred(m):
+                        return m
+            raise AssertionError("nothing before the deadline")
+
+        hb = wait(lambda m: m.get_type() == "HEARTBEAT", 10.0)
+        assert hb.autopilot == mavlink.MAV_AUTOPILOT_PX4
+        end = time.monotonic() + 20.0
+        while sitl.endpoint.prearm_failure() is not None and time.monotonic() < end:
+            time.sleep(0.05)
+        client.sendall(mav.command_long_encode(1, 1, 400, 0, 1, *[NAN] * 6).pack(mav))
+        ack = wait(lambda m: m.get_type() == "COMMAND_ACK", 5.0)
+        assert ack.result == 0 and sitl.endpoint.armed
+    finally:
+        client.close()
+        stop.set()
+        th.join(10.0)
