@@ -112,8 +112,10 @@ def bench_latency(args: argparse.Namespace) -> None:
 def make_missions(n: int, seed: int) -> list[dict]:
     """n delivery missions over worlds I-IV: departure/destination 600-1000 m apart."""
     from fdm.cities import sample_mission
+    from fdm.errors import UsageError
     from fdm.geojson import load_world
-    from mission.geo import local_to_geodetic
+    from mission.fly import check_route
+    from mission.geo import Route, local_to_geodetic
 
     kinds = ("I", "II", "III", "IV")
     out = []
@@ -122,10 +124,20 @@ def make_missions(n: int, seed: int) -> list[dict]:
         world_seed = seed + i
         world = load_world(kind, np.random.default_rng(world_seed))
         rng = np.random.default_rng(10_000 + world_seed)
-        dep, dst = sample_mission(
-            world, rng, altitude_m=90.0, min_distance_m=600.0, max_distance_m=1000.0,
-            clearance_m=20.0,
-        )  # fmt: skip
+        for _ in range(200):  # the same checks `fly` applies (ground clearance, courtyards)
+            dep, dst = sample_mission(
+                world, rng, altitude_m=90.0, min_distance_m=600.0, max_distance_m=1000.0,
+                clearance_m=20.0,
+            )  # fmt: skip
+            route = Route((float(dep[0]), float(dep[1])), ((float(dst[0]), float(dst[1])),),
+                          world.origin_lat_deg, world.origin_lon_deg)  # fmt: skip
+            try:
+                check_route(world, route, 90.0, "bench")
+                break
+            except UsageError:
+                continue
+        else:
+            raise RuntimeError(f"no valid mission found in world {kind} seed {world_seed}")
         lat, lon = local_to_geodetic(float(dep[0]), float(dep[1]), world.origin_lat_deg,
                                      world.origin_lon_deg)  # fmt: skip
         dlat, dlon = local_to_geodetic(float(dst[0]), float(dst[1]), world.origin_lat_deg,
@@ -250,6 +262,9 @@ def _table(title: str, results: list[tuple[dict, dict]]) -> None:
 
 
 def bench_missions(args: argparse.Namespace) -> None:
+    from mavsdk import log_subscribe
+
+    log_subscribe(lambda *_a: True)  # MAVSDK's own log would drown the table
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     missions = make_missions(args.n, args.seed)

@@ -255,3 +255,53 @@ def test_delivery_mission_with_shipped_policy(tmp_path):
     s = json.loads((out / "summary.json").read_text())
     assert r.returncode == 0 and s["outcome"] == "success", r.stdout[-3000:]
     assert s["distance_flown_m"] > 800.0
+
+
+@pytest.mark.slow
+def test_ground_station_takes_the_mode_companion_stops(tmp_path):
+    from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
+    from mavsdk.asyncio.plugins.action import ActionAsync
+
+    from mission.link import free_udp_port
+
+    gcs = free_udp_port()
+    mpath = tmp_path / "m.yaml"
+    mpath.write_text(yaml.safe_dump(SHORT))
+    out = tmp_path / "out"
+    cmd = [sys.executable, "-m", "mission.cli", "fly", "--mission", str(mpath), "--gcs-port",
+           str(gcs), "--speedup", SPEEDUP, "--fdm", "kinematic", "--out", str(out),
+           "--timeout", "80"]  # fmt: skip
+    fly = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                           cwd=ROOT)  # fmt: skip
+    lines: list[str] = []
+    try:
+
+        async def take_over() -> None:
+            cfg = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
+            async with Mavsdk(cfg) as gs:
+                await gs.add_any_connection(f"udpin://0.0.0.0:{gcs}")
+                system = await gs.first_autopilot(timeout_s=60)
+                assert system is not None
+                assert fly.stdout is not None
+                loop = asyncio.get_running_loop()
+                end = time.monotonic() + 60
+                while time.monotonic() < end:
+                    line = await loop.run_in_executor(None, fly.stdout.readline)
+                    lines.append(line)
+                    if "to go" in line:
+                        break
+                action = ActionAsync(system)
+                await asyncio.wait_for(action.hold(), 10)  # the ground station takes over
+                action.destroy()
+
+        asyncio.run(take_over())
+        rest, _ = fly.communicate(timeout=60)
+        lines.append(rest)
+    finally:
+        if fly.poll() is None:
+            fly.kill()
+    s = json.loads((out / "summary.json").read_text())
+    assert fly.returncode == 1, "".join(lines)[-2000:]
+    assert s["outcome"] == "aborted"
+    assert "flight mode changed to HOLD" in s["message"], s["message"]
+    assert s["final_mode"] == "HOLD"
