@@ -22,6 +22,7 @@ from typing import Literal, Protocol
 
 import numpy as np
 
+from fdm.config import EnvConfig
 from fdm.vehicle import wrap_pi
 from mission.geo import Route
 from mission.schema import Mission
@@ -128,7 +129,7 @@ class Companion:
     mission: Mission
     route: Route
     policy: PolicyRunner
-    env_cfg: object
+    env_cfg: EnvConfig
     bounds_m: tuple[float, float, float, float] | None = None
     limits: CoreLimits = field(default_factory=CoreLimits)
     time_limit_s: float = 0.0
@@ -143,8 +144,8 @@ class Companion:
 
         self._build_observation = build_observation
         self._heading_command = heading_command
-        self._max_turn_rad = float(self.env_cfg.max_turn_rad)  # type: ignore[attr-defined]
-        self._range_max_m = float(self.env_cfg.range_max_m)  # type: ignore[attr-defined]
+        self._max_turn_rad = float(self.env_cfg.max_turn_rad)
+        self._range_max_m = float(self.env_cfg.range_max_m)
         self._last_ranges = np.full(NUM_BEAMS, self._range_max_m)
 
     @property

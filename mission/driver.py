@@ -19,6 +19,7 @@ Setpoints go out with ``Offboard.set_velocity_ned``; MAVSDK re-sends the last on
 from __future__ import annotations
 
 import asyncio
+import functools
 import json
 import math
 import time
@@ -299,12 +300,16 @@ class VehicleSession:
             (tel.subscribe_status_text, tel.unsubscribe_status_text, on_text),
             (mraw.subscribe_mission_changed, mraw.unsubscribe_mission_changed, on_mission_changed),
         ]
+        self._callbacks: list[Callable[[Any, Any], None]] = []  # kept alive for ctypes
         for sub, unsub, handler in subs:
             cb = stamped(handler)
-            handle = sub(cb)
-            self._unsubs.append(lambda u=unsub, h=handle, keep=cb: u(h))
-        h = raw_sys.subscribe_is_connected(stamped(on_conn))
-        self._unsubs.append(lambda: raw_sys.unsubscribe_is_connected(h))
+            self._callbacks.append(cb)
+            self._unsubs.append(functools.partial(unsub, sub(cb)))
+        cb = stamped(on_conn)
+        self._callbacks.append(cb)
+        self._unsubs.append(
+            functools.partial(raw_sys.unsubscribe_is_connected, raw_sys.subscribe_is_connected(cb))
+        )
 
     def snapshot(self, route: Route, speedup: float) -> Telemetry:
         """The cache as a :class:`Telemetry` in the world frame (ages in vehicle seconds)."""

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from typing import Any
 
+from fdm.config import EnvConfig
 from fdm.errors import UsageError
 from mission.companion import PolicyRunner
 from mission.fallback import ReactivePolicy
@@ -35,7 +36,7 @@ def load_runner(name_or_path: str, max_turn_rad: float) -> PolicyRunner:
     return runner  # type: ignore[no-any-return]
 
 
-def policy_env_config(runner: object) -> object | None:
+def policy_env_config(runner: object) -> EnvConfig | None:
     """The EnvConfig a loaded policy was trained with, if it carries one.
 
     Exported policies carry the training environment's keyword arguments in
