@@ -97,6 +97,7 @@ def main() -> None:
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--ablation", choices=["history"], default=None)
     p.add_argument("--episodes", type=int, default=800)
+    p.add_argument("--only", default=None, help="run only rows whose name contains this")
     args = p.parse_args()
     torch.set_num_threads(args.threads)
     if args.ablation == "history":
@@ -125,10 +126,36 @@ def main() -> None:
             "fast-rdpg",
             dict(fc1=128, fc2=128, rnn=128, batch_size=16, window_steps=8),
         ),
+        (
+            "fast-rdpg 128, L32 K8 B8, late-action critic",
+            "fast-rdpg",
+            dict(
+                fc1=128,
+                fc2=128,
+                rnn=128,
+                batch_size=32,
+                window_steps=8,
+                critic_layout="late-action",
+            ),
+        ),
+        (
+            "fast-rdpg 64, L32 K8 B8, late-action critic",
+            "fast-rdpg",
+            dict(
+                fc1=64, fc2=64, rnn=64, batch_size=32, window_steps=8, critic_layout="late-action"
+            ),
+        ),
+        (
+            "fast-rdpg paper 400/300/300, L64 K16 B0, late-action critic",
+            "fast-rdpg",
+            dict(burn_in_steps=0, critic_layout="late-action"),
+        ),
         ("ddpg 128, L256", "ddpg", dict(fc1=128, fc2=128, rnn=128, batch_size=256)),
         ("rdpg 128, 16 episodes (~150 steps)", "rdpg", dict(fc1=128, fc2=128, rnn=128)),
     ]
     print(f"| configuration | ms / update ({args.threads} thread) |\n|---|---|")
+    if args.only:
+        rows = [r for r in rows if args.only in r[0]]
     for name, algo, over in rows:
         print(f"| {name} | {time_update(algo, reps, **over):.1f} |", flush=True)
 

@@ -54,6 +54,8 @@ class AlgoConfig:
         window_steps: K, steps per window that get a loss.
         burn_in_steps: steps before a mid-episode window that only warm up the LSTM.
         loss_positions: "all" (loss at every window step) or "last" (Table I literally).
+        critic_layout: "fig4" (paper) or "late-action" (action enters after the LSTM,
+            ~2x cheaper updates; see :class:`policy.networks.Critic`).
         batch_size: L, windows (or episodes) per minibatch.
         updates_per_step: updates per vec-env step ("step") or per finished episode.
         episode_max_steps: RDPG: cap on the replayed episode length (None: whole).
@@ -76,6 +78,7 @@ class AlgoConfig:
     window_steps: int = 16
     burn_in_steps: int = 8
     loss_positions: Literal["all", "last"] = "all"
+    critic_layout: Literal["fig4", "late-action"] = "fig4"
     batch_size: int = 64
     updates_per_step: int = 1
     episode_max_steps: int | None = None
@@ -157,7 +160,7 @@ class RecurrentDPG:
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(seed)
             self.actor = Actor(cfg.net)
-            self.critic = Critic(cfg.net)
+            self.critic = Critic(cfg.net, cfg.critic_layout)
         self.actor_target = copy.deepcopy(self.actor).requires_grad_(False)
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.lr_actor)
@@ -177,10 +180,12 @@ class RecurrentDPG:
 
     def update(self, batch: SequenceBatch) -> dict[str, float]:
         """One critic and one actor Adam step and the soft target update; returns losses."""
+        if self.cfg.critic_layout == "late-action" and self.cfg.net.recurrent:
+            return self._update_late_action(batch)
         c = self.cfg
         mask = batch.loss_mask
         with torch.no_grad():
-            _, ta_state = self.actor_target.unroll(batch.obs, batch.prev_act)
+            _, ta_state = self.actor_target.unroll(batch.obs, batch.prev_act, cell_states=True)
             a_next, _ = self.actor_target.step(batch.next_obs, batch.act, ta_state)
             _, tc_state = self.critic_target.unroll(batch.obs, batch.act)
             q_next = self.critic_target.step(batch.next_obs, a_next, tc_state)
@@ -188,10 +193,7 @@ class RecurrentDPG:
 
         q, c_state = self.critic.unroll(batch.obs, batch.act)
         critic_loss = _masked_mean((q - y) ** 2, mask)
-        self.critic_opt.zero_grad(set_to_none=True)
-        critic_loss.backward()
-        self._clip(self.critic)
-        self.critic_opt.step()
+        self._step(self.critic_opt, self.critic, critic_loss)
 
         mu, _ = self.actor.unroll(batch.obs, batch.prev_act)
         before = _shift_state(c_state)
@@ -201,11 +203,53 @@ class RecurrentDPG:
         q_mu = self.critic.step(batch.obs, mu, before)
         self.critic.requires_grad_(True)
         actor_loss = -_masked_mean(q_mu, mask)
-        self.actor_opt.zero_grad(set_to_none=True)
-        actor_loss.backward()
-        self._clip(self.actor)
-        self.actor_opt.step()
+        self._step(self.actor_opt, self.actor, actor_loss)
+        return self._finish(critic_loss, actor_loss, q, mask)
 
+    def _update_late_action(self, batch: SequenceBatch) -> dict[str, float]:
+        """The same update for the late-action critic: no extra LSTM steps.
+
+        The window is extended by its next step, ``[(o_s, a_{s-1}), (o'_j, a_j) ...]``
+        (``o'_j = o_{j+1}`` inside an episode), so one unroll of the targets gives
+        ``mu'(h_{t+1})`` and the critic's summary of ``h_{t+1}`` for every t.
+        """
+        c = self.cfg
+        mask = batch.loss_mask
+        ext_obs = torch.cat([batch.obs[:, :1], batch.next_obs], dim=1)
+        ext_prev = torch.cat([batch.prev_act[:, :1], batch.act], dim=1)
+        with torch.no_grad():
+            a_ext, _ = self.actor_target.unroll(ext_obs, ext_prev)
+            z_ext = self.critic_target.history(ext_obs, ext_prev)
+            q_next = self.critic_target.value(z_ext[:, 1:], a_ext[:, 1:])
+            y = batch.rew + c.gamma * (1.0 - batch.terminated) * q_next
+
+        z = self.critic.history(batch.obs, batch.prev_act)
+        q = self.critic.value(z, batch.act)
+        critic_loss = _masked_mean((q - y) ** 2, mask)
+        self._step(self.critic_opt, self.critic, critic_loss)
+
+        mu, _ = self.actor.unroll(batch.obs, batch.prev_act)
+        self.critic.requires_grad_(False)
+        q_mu = self.critic.value(z.detach(), mu)
+        self.critic.requires_grad_(True)
+        actor_loss = -_masked_mean(q_mu, mask)
+        self._step(self.actor_opt, self.actor, actor_loss)
+        return self._finish(critic_loss, actor_loss, q, mask)
+
+    def _step(self, opt: torch.optim.Optimizer, net: nn.Module, loss: torch.Tensor) -> None:
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        if self.cfg.grad_clip_norm > 0:
+            nn.utils.clip_grad_norm_(net.parameters(), self.cfg.grad_clip_norm)
+        opt.step()
+
+    def _finish(
+        self,
+        critic_loss: torch.Tensor,
+        actor_loss: torch.Tensor,
+        q: torch.Tensor,
+        mask: torch.Tensor,
+    ) -> dict[str, float]:
         self._soft_update(self.actor, self.actor_target)
         self._soft_update(self.critic, self.critic_target)
         self.num_updates += 1
@@ -214,10 +258,6 @@ class RecurrentDPG:
             "actor_loss": float(actor_loss.detach()),
             "q_mean": float(_masked_mean(q.detach(), mask)),
         }
-
-    def _clip(self, net: nn.Module) -> None:
-        if self.cfg.grad_clip_norm > 0:
-            nn.utils.clip_grad_norm_(net.parameters(), self.cfg.grad_clip_norm)
 
     @torch.no_grad()
     def _soft_update(self, net: nn.Module, target: nn.Module) -> None:

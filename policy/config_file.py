@@ -48,6 +48,7 @@ class LearnerSection(_Strict):
     window_steps: int | None = Field(None, ge=1)
     burn_in_steps: int | None = Field(None, ge=0)
     loss_positions: Literal["all", "last"] | None = None
+    critic_layout: Literal["fig4", "late-action"] | None = None
     batch_size: int | None = Field(None, ge=1)
     updates_per_step: int | None = Field(None, ge=1)
     episode_max_steps: int | None = Field(None, ge=1)

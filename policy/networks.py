@@ -47,16 +47,26 @@ class Body(nn.Module):
         """The two FC layers, applied to the last axis of ``x`` (any leading shape)."""
         return torch.relu(self.fc2(torch.relu(self.fc1(x))))
 
-    def unroll(self, feat: torch.Tensor) -> tuple[torch.Tensor, State]:
+    def unroll(self, feat: torch.Tensor, cell_states: bool = False) -> tuple[torch.Tensor, State]:
         """Run over a sequence ``feat`` (B, T, fc2) from a zero state.
 
-        Returns ``(h, (h, c))`` with ``h``, ``c`` of shape (B, T, rnn): the output and cell
-        state *after* each step. Feed-forward: ``(relu(fc3(feat)), None)``.
+        Returns ``(h, state)``: ``h`` (B, T, rnn) is the output after each step. With
+        ``cell_states`` the LSTM is unrolled step by step and ``state = (h, c)`` holds the
+        cell state after every step too (needed by the Fig. 4 critic's extra steps);
+        otherwise the fused ``torch.lstm`` kernel runs (about 2x faster) and ``state`` is
+        None. Feed-forward: ``(relu(fc3(feat)), None)``.
         """
         if not self.recurrent:
             return torch.relu(self.fc3(feat)), None
         cell = self.cell
         batch, steps, _ = feat.shape
+        if not cell_states:
+            zero = feat.new_zeros(1, batch, self.rnn)
+            weights = [cell.weight_ih, cell.weight_hh, cell.bias_ih, cell.bias_hh]
+            out, _, _ = torch.lstm(
+                feat, (zero, zero), weights, True, 1, 0.0, self.training, False, True
+            )
+            return out, None
         gates_x = torch.nn.functional.linear(feat, cell.weight_ih, cell.bias_ih + cell.bias_hh)
         h = feat.new_zeros(batch, self.rnn)
         c = feat.new_zeros(batch, self.rnn)
@@ -116,9 +126,11 @@ class Actor(nn.Module):
         """Output layer: action in [-1, 1]."""
         return torch.tanh(self.out(h))
 
-    def unroll(self, obs: torch.Tensor, prev_act: torch.Tensor) -> tuple[torch.Tensor, State]:
+    def unroll(
+        self, obs: torch.Tensor, prev_act: torch.Tensor, cell_states: bool = False
+    ) -> tuple[torch.Tensor, State]:
         """Actions ``mu(h_t)`` (B, T, act_dim) for every step of a window, and the states."""
-        h, state = self.body.unroll(self.body.features(self.inputs(obs, prev_act)))
+        h, state = self.body.unroll(self.body.features(self.inputs(obs, prev_act)), cell_states)
         return self.head(h), state
 
     def step(
@@ -130,22 +142,53 @@ class Actor(nn.Module):
 
 
 class Critic(nn.Module):
-    """Action value ``Q_omega(h_t, a_t)``; input per step ``[o_t, a_t]``."""
+    """Action value ``Q_omega(h_t, a_t)``, in one of two layouts.
 
-    def __init__(self, cfg: NetConfig) -> None:
-        """Build a critic of the given sizes."""
+    * ``"fig4"`` (paper Fig. 4): per-step input ``[o_t, a_t]`` through FC, FC, LSTM, out;
+      ``Q(h_t, a_t)`` is the output after step t. Other actions at t need one extra LSTM
+      step from the state after t-1 (:meth:`step`).
+    * ``"late-action"``: the LSTM reads ``[o_t, a_{t-1}]`` exactly like the actor (so its
+      output summarises ``h_t``) and the action joins after it:
+      ``Q = out(relu(FC([z_t, a_t])))``. Any action at any step is then one small head
+      evaluation, and every unroll uses the fused kernel: ~2x cheaper updates.
+    """
+
+    def __init__(self, cfg: NetConfig, layout: str = "fig4") -> None:
+        """Build a critic of the given sizes and layout."""
         super().__init__()
+        if layout not in ("fig4", "late-action"):
+            raise ValueError(f"critic layout must be 'fig4' or 'late-action', not {layout!r}")
         self.cfg = cfg
+        self.layout = layout
         self.body = Body(cfg.obs_dim + cfg.act_dim, cfg)
-        self.out = nn.Linear(cfg.rnn, 1)
+        if layout == "late-action":
+            self.mix = nn.Linear(cfg.rnn + cfg.act_dim, cfg.fc2)
+            self.out = nn.Linear(cfg.fc2, 1)
+        else:
+            self.out = nn.Linear(cfg.rnn, 1)
         _small_init(self.out)
 
-    def unroll(self, obs: torch.Tensor, act: torch.Tensor) -> tuple[torch.Tensor, State]:
-        """``Q(h_t, a_t)`` (B, T) for every step of a window, and the states after each step."""
-        h, state = self.body.unroll(self.body.features(torch.cat([obs, act], dim=-1)))
+    # -- "fig4" ---------------------------------------------------------------------------
+
+    def unroll(
+        self, obs: torch.Tensor, act: torch.Tensor, cell_states: bool = True
+    ) -> tuple[torch.Tensor, State]:
+        """Fig. 4: ``Q(h_t, a_t)`` (B, T) for every step, and the states after each step."""
+        h, state = self.body.unroll(self.body.features(torch.cat([obs, act], dim=-1)), cell_states)
         return self.out(h).squeeze(-1), state
 
     def step(self, obs: torch.Tensor, act: torch.Tensor, state: State) -> torch.Tensor:
-        """``Q`` after one more step from ``state`` (batched over any leading shape)."""
+        """Fig. 4: ``Q`` after one more step from ``state`` (any leading shape)."""
         h, _ = self.body.step(self.body.features(torch.cat([obs, act], dim=-1)), state)
         return self.out(h).squeeze(-1)
+
+    # -- "late-action" --------------------------------------------------------------------
+
+    def history(self, obs: torch.Tensor, prev_act: torch.Tensor) -> torch.Tensor:
+        """Late-action: ``z_t`` (B, T, rnn) summarising ``h_t`` from ``[o_t, a_{t-1}]``."""
+        z, _ = self.body.unroll(self.body.features(torch.cat([obs, prev_act], dim=-1)))
+        return z
+
+    def value(self, z: torch.Tensor, act: torch.Tensor) -> torch.Tensor:
+        """Late-action: ``Q(h_t, a)`` (B, T) from the history summary and an action."""
+        return self.out(torch.relu(self.mix(torch.cat([z, act], dim=-1)))).squeeze(-1)
