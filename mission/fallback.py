@@ -47,3 +47,22 @@ class ReactivePolicy:
         else:
             turn = float(_BEAM_OFFSETS_RAD[int(np.argmax(score))])
         return float(np.clip(turn / self.max_turn_rad, -1.0, 1.0))
+
+
+class DirectPolicy:
+    """Turns straight toward the destination and ignores obstacles (tests and baselines).
+
+    The behaviour of a plain waypoint mission; in a city it usually ends in a wall, which
+    is what the crash-handling tests need. Name ``direct`` in a mission.
+    """
+
+    def __init__(self, max_turn_rad: float = math.radians(45.0)) -> None:
+        self.max_turn_rad = float(max_turn_rad)
+
+    def reset(self) -> None:
+        """Nothing to forget."""
+
+    def act(self, obs: np.ndarray) -> float:
+        """Action in [-1, 1]: the bearing to the destination, clipped to one step's turn."""
+        bearing = float(np.asarray(obs).reshape(-1)[11]) * 2.0 * math.pi - math.pi
+        return float(np.clip(bearing / self.max_turn_rad, -1.0, 1.0))

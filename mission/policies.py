@@ -7,10 +7,12 @@ from typing import Any
 from fdm.config import EnvConfig
 from fdm.errors import UsageError
 from mission.companion import PolicyRunner
-from mission.fallback import ReactivePolicy
+from mission.fallback import DirectPolicy, ReactivePolicy
 
 #: Name of the hand-written development policy (never the shipped flight).
 REACTIVE = "reactive"
+#: Straight to the destination, no avoidance (crash tests, baselines).
+DIRECT = "direct"
 
 
 def load_runner(name_or_path: str, max_turn_rad: float) -> PolicyRunner:
@@ -20,6 +22,8 @@ def load_runner(name_or_path: str, max_turn_rad: float) -> PolicyRunner:
     """
     if name_or_path == REACTIVE:
         return ReactivePolicy(max_turn_rad=max_turn_rad)
+    if name_or_path == DIRECT:
+        return DirectPolicy(max_turn_rad=max_turn_rad)
     try:
         from policy import load_policy  # type: ignore[attr-defined]
     except ImportError:
