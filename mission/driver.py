@@ -565,6 +565,18 @@ class Flight:
         self._t0_vehicle = tel.time_s
         alt = self.make_core(self.route).mission.cruise.altitude_m
         resumed = c.armed and c.in_air
+        if resumed and c.flight_mode in ("RETURN_TO_LAUNCH", "LAND"):
+            # someone (a failsafe, a ground station) is bringing it down: do not fight it
+            self._event(f"vehicle already flying in {c.flight_mode}: not taking over; watching it")
+            here = s.snapshot(self.route, opt.speedup)
+            budget = math.dist((here.north_m, here.east_m), self.route.departure_m) / 2.0
+            budget += 2.0 * max(here.altitude_m, 1.0) / 0.5 + 60.0
+            await wait_until(s, lambda c: not c.in_air, self._flight_s(budget), "land")
+            self.result.landed = True
+            raise FlightAbort(
+                f"the vehicle was in {c.flight_mode} when the companion started; it landed "
+                "without the mission being resumed"
+            )
         if resumed:
             self.result.resumed = True
             self._event(

@@ -21,7 +21,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, ValidationError, model_validator
 
 from fdm.errors import UsageError
 
@@ -130,7 +130,12 @@ class Mission(_Strict):
     on_fault: Faults = Faults()
     time_limit_s: float = Field(default=0.0, ge=0.0, le=36000.0)
     control_period_s: float = Field(default=1.0, gt=0.0, le=5.0)
-    source: str = Field(default="", exclude=True)
+    _source: str = PrivateAttr(default="")
+
+    @property
+    def source(self) -> str:
+        """Where the mission came from (a file path, or a description), for messages."""
+        return self._source
 
     def effective_time_limit_s(self, route_length_m: float) -> float:
         """The navigation time limit: the given one, or 3x the straight route + 120 s."""
@@ -210,7 +215,8 @@ def mission_from_dict(data: Any, source: str) -> Mission:
         mission = Mission.model_validate(data)
     except ValidationError as exc:
         raise UsageError(format_validation_error(source, exc)) from None
-    return mission.model_copy(update={"source": source})
+    mission._source = source
+    return mission
 
 
 def load_mission(path: str | Path) -> Mission:
