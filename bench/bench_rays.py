@@ -126,13 +126,32 @@ def main() -> None:
             f"N= 4096: cast_rays_3d 9x4 beams {t3 * 1e3:8.3f} ms = "
             f"{n * 36 / t3 / 1e6:6.2f} M rays/s"
         )
-    numba.set_num_threads(max_threads)
-
     worlds = [make_world(s) for s in range(64)]
-    items = [(w.obstacle_segments(alt), w.bounds_m) for w in worlds]
-    t_build = median_time(lambda: PackedIndex.build(items), max(3, args.repeats // 4))
-    mean_seg = np.mean([i[0].shape[0] for i in items])
-    print(f"PackedIndex.build of 64 worlds (~{mean_seg:.0f} walls each): {t_build * 1e3:.1f} ms")
+    for label, items in (
+        ("at 90 m", [(w.obstacle_segments(alt), w.bounds_m) for w in worlds]),
+        ("all walls", [(w.obstacle_segments(0.0), w.bounds_m) for w in worlds]),
+        (
+            "dense 1500-rect",
+            [
+                (
+                    dense_world(np.random.default_rng(s)).obstacle_segments(0.0),
+                    (0.0, 0.0, 1300.0, 1300.0),
+                )
+                for s in range(64)
+            ],
+        ),  # fmt: skip
+    ):
+        mean_seg = np.mean([i[0].shape[0] for i in items])
+        for threads in args.threads:
+            numba.set_num_threads(threads)
+            t_build = median_time(
+                lambda items=items: PackedIndex.build(items), max(3, args.repeats // 4)
+            )
+            print(
+                f"PackedIndex.build of 64 worlds, {label} (~{mean_seg:.0f} walls each), "
+                f"{threads} thread(s): {t_build * 1e3:.1f} ms"
+            )
+    numba.set_num_threads(max_threads)
 
     n = 4096
     suite = SensorSuite(n)

@@ -124,26 +124,42 @@ def _point_segment_dist(pn, pe, an, ae, bn, be):  # type: ignore[no-untyped-def]
     return np.sqrt(dn * dn + de * de)
 
 
-@nb.njit(cache=True, fastmath=False)
-def _segment_cells(sn0, se0, sn1, se1, gx0, gy0, cell, nx, ny, out):  # type: ignore[no-untyped-def]
-    """Write the (ix*ny + iy) cells the segment touches into ``out``; return the count.
+@nb.njit(cache=True, fastmath=False, inline="always")
+def _seg_cell_range(sn0, se0, sn1, se1, gx0, gy0, cell):  # type: ignore[no-untyped-def]
+    """Unclamped cell index range (i0, i1, j0, j1) of the segment's padded bounding box."""
+    pad = _CELL_PAD_M
+    inv = 1.0 / cell
+    i0 = int(np.floor((min(sn0, sn1) - gx0 - pad) * inv))
+    i1 = int(np.floor((max(sn0, sn1) - gx0 + pad) * inv))
+    j0 = int(np.floor((min(se0, se1) - gy0 - pad) * inv))
+    j1 = int(np.floor((max(se0, se1) - gy0 + pad) * inv))
+    return i0, i1, j0, j1
 
-    ``out`` may be of length 0 to only count. A cell is touched when the segment meets
+
+@nb.njit(cache=True, fastmath=False, inline="always")
+def _segment_cells(sn0, se0, sn1, se1, gx0, gy0, cell, nx, ny, out, o):  # type: ignore[no-untyped-def]
+    """Write the (ix*ny + iy) cells the segment touches into ``out[o:]``; return the count.
+
+    A cell is touched when the segment meets
     the cell box grown by ``_CELL_PAD_M`` (bounding-box overlap plus a separating-axis
     test on the segment's normal).
     """
     pad = _CELL_PAD_M
-    nmin = min(sn0, sn1) - gx0
-    nmax = max(sn0, sn1) - gx0
-    emin = min(se0, se1) - gy0
-    emax = max(se0, se1) - gy0
-    i0 = max(0, int(np.floor((nmin - pad) / cell)))
-    i1 = min(nx - 1, int(np.floor((nmax + pad) / cell)))
-    j0 = max(0, int(np.floor((emin - pad) / cell)))
-    j1 = min(ny - 1, int(np.floor((emax + pad) / cell)))
+    i0, i1, j0, j1 = _seg_cell_range(sn0, se0, sn1, se1, gx0, gy0, cell)
+    i0 = max(0, i0)
+    i1 = min(nx - 1, i1)
+    j0 = max(0, j0)
+    j1 = min(ny - 1, j1)
+    k = 0
+    if i0 == i1 or j0 == j1:
+        # a one-cell-wide strip: the segment runs through every cell of it
+        for i in range(i0, i1 + 1):
+            for j in range(j0, j1 + 1):
+                out[o + k] = i * ny + j
+                k += 1
+        return k
     qn = sn1 - sn0
     qe = se1 - se0
-    k = 0
     for i in range(i0, i1 + 1):
         bn0 = i * cell - pad + gx0 - sn0
         bn1 = (i + 1) * cell + pad + gx0 - sn0
@@ -158,8 +174,7 @@ def _segment_cells(sn0, se0, sn1, se1, gx0, gy0, cell, nx, ny, out):  # type: ig
                 c00 < 0 and c01 < 0 and c10 < 0 and c11 < 0
             ):
                 continue
-            if out.shape[0] > 0:
-                out[k] = i * ny + j
+            out[o + k] = i * ny + j
             k += 1
     return k
 
@@ -173,20 +188,16 @@ def _build_csr(seg, seg_world, world_seg0, gx0, gy0, cell, nx, ny, cell_base, to
     """
     m = seg.shape[0]
     nw = nx.shape[0]
-    pad = _CELL_PAD_M
     # upper bound on each segment's cells: its bounding-box cells
     upper = np.empty(m + 1, dtype=np.int64)
     upper[0] = 0
     for s in nb.prange(m):
         w = seg_world[s]
-        c = cell[w]
-        di = int(np.floor((max(seg[s, 0], seg[s, 2]) + pad - gx0[w]) / c)) - int(
-            np.floor((min(seg[s, 0], seg[s, 2]) - pad - gx0[w]) / c)
+        # the same (unclamped) range _segment_cells clamps, so this is an upper bound
+        i0, i1, j0, j1 = _seg_cell_range(
+            seg[s, 0], seg[s, 1], seg[s, 2], seg[s, 3], gx0[w], gy0[w], cell[w]
         )
-        dj = int(np.floor((max(seg[s, 1], seg[s, 3]) + pad - gy0[w]) / c)) - int(
-            np.floor((min(seg[s, 1], seg[s, 3]) - pad - gy0[w]) / c)
-        )
-        upper[s + 1] = (di + 1) * (dj + 1)
+        upper[s + 1] = (i1 - i0 + 1) * (j1 - j0 + 1)
     offset = np.cumsum(upper)
     pair_cell = np.empty(offset[m], dtype=np.int64)
     got = np.empty(m, dtype=np.int64)
@@ -195,7 +206,7 @@ def _build_csr(seg, seg_world, world_seg0, gx0, gy0, cell, nx, ny, cell_base, to
         o = offset[s]
         k = _segment_cells(
             seg[s, 0], seg[s, 1], seg[s, 2], seg[s, 3], gx0[w], gy0[w], cell[w], nx[w], ny[w],
-            pair_cell[o : offset[s + 1]],
+            pair_cell, o,
         )  # fmt: skip
         got[s] = k
         for q in range(o, o + k):
