@@ -456,3 +456,33 @@ def test_inside_obstacle_matches_shapely_and_odd_inputs() -> None:
     assert np.isnan(d[0]) and d[1] == 50.0 and d[2] == 50.0 and d[3] == 50.0
     r = cast_rays(pack, 0, odd, odd, np.zeros(4), np.zeros(1), 100.0)
     assert np.all(r[1:] == 100.0)
+
+
+def test_grid_lists_every_segment_in_every_cell_it_touches() -> None:
+    import shapely
+
+    rng = np.random.default_rng(13)
+    seg = random_world(rng, 40, 200.0)
+    pack = ObstacleIndex.build(seg, (0.0, 0.0, 200.0, 200.0), cell_m=20.0)
+    ny, c = int(pack.ny[0]), float(pack.cell_m[0])
+    listed: set[tuple[int, int]] = set()
+    for cell_id in range(int(pack.nx[0]) * ny):
+        for q in range(pack.cell_start[cell_id], pack.cell_start[cell_id + 1]):
+            listed.add((int(pack.cell_items[q]), cell_id))
+            np.testing.assert_array_equal(pack.cell_segments[q], seg[pack.cell_items[q]])
+    for s, (n0, e0, n1, e1) in enumerate(seg):
+        line = shapely.LineString([(n0, e0), (n1, e1)])
+        for i in range(int(pack.nx[0])):
+            for j in range(ny):
+                gn, ge = pack.origin_north_m[0] + i * c, pack.origin_east_m[0] + j * c
+                if line.intersects(shapely.box(gn, ge, gn + c, ge + c)):
+                    assert (s, i * ny + j) in listed
+    # and the clearance bound holds: no wall closer to a cell than its clearance
+    free = np.flatnonzero(pack.cell_clearance_m > 0)
+    assert free.size > 0
+    for cell_id in free[:: max(1, free.size // 40)]:
+        i, j = divmod(int(cell_id), ny)
+        gn, ge = pack.origin_north_m[0] + i * c, pack.origin_east_m[0] + j * c
+        cell_box = shapely.box(gn, ge, gn + c, ge + c)
+        d = min(cell_box.distance(shapely.LineString([(a, b), (p, q)])) for a, b, p, q in seg)
+        assert d >= pack.cell_clearance_m[cell_id] - 1e-9
