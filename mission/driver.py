@@ -83,6 +83,7 @@ class FlightResult:
     trajectory: list[dict[str, Any]] = field(default_factory=list)
     latencies_s: list[float] = field(default_factory=list)
     compute_s: list[float] = field(default_factory=list)
+    hop_s: list[float] = field(default_factory=list)
     legs_reached: int = 0
     final_mode: str = ""
     landed: bool = False
@@ -103,6 +104,7 @@ class TelemetryCache:
     heading_rad: float = math.nan
     vehicle_time_s: float = math.nan
     pos_rx_s: float = -math.inf
+    pos_handled_s: float = -math.inf
     ranges_m: np.ndarray = field(default_factory=lambda: np.full(NUM_BEAMS, np.nan))
     range_rx_s: np.ndarray = field(default_factory=lambda: np.full(NUM_BEAMS, -np.inf))
     flight_mode: str = "UNKNOWN"
@@ -223,6 +225,7 @@ class VehicleSession:
                 c.heading_rad = math.radians(hdg / 100.0)
             c.vehicle_time_s = f.get("time_boot_ms", 0) * 1e-3
             c.pos_rx_s = t
+            c.pos_handled_s = time.perf_counter()
             self.position_event.set()
 
         def on_dist(msg: Any, t: float) -> None:
@@ -676,6 +679,7 @@ class Flight:
                 continue
             next_wall = max(next_wall + period_wall, now + 0.5 * period_wall)
             rx = s.cache.pos_rx_s
+            res.hop_s.append(s.cache.pos_handled_s - rx)
             t_c0 = time.perf_counter()
             tel = s.snapshot(self.route, opt.speedup)
             d = core.step(tel)

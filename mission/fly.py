@@ -305,6 +305,7 @@ def write_outputs(
         "final_mode": result.final_mode,
         "decision_latency": summarize_latency(result.latencies_s),
         "decision_compute": summarize_latency(result.compute_s),
+        "telemetry_to_event_loop": summarize_latency(result.hop_s),
         "events": result.events,
     }
     summary.update(extra)
