@@ -388,6 +388,13 @@ class SensorSuite:
         """The latest estimate (live arrays: copy before keeping)."""
         return self._estimate
 
+    @property
+    def converged(self) -> np.ndarray:
+        """Position estimate converged (N,) bool (always true with ideal position sensors)."""
+        if self.ideal_position:
+            return np.ones(self.num_agents, dtype=bool)
+        return self.filter.converged
+
     def reset(self, mask: np.ndarray, truth: Any, rng: np.random.Generator) -> EstimateState:
         """Restart the agents in ``mask`` from a first noisy GPS fix and compass reading."""
         m = np.asarray(mask, dtype=bool)

@@ -82,6 +82,7 @@ def fly(kind: str, duration_s: float, dt_s: float, seed: int, dropout=None, agen
     t = np.arange(0.0, duration_s + 1e-9, dt_s)
     n, e, vn, ve, yaw, rate = track(kind, t)
     out = {k: np.zeros((len(t), agents)) for k in ("est_n", "est_e", "gps_n", "gps_e", "yaw")}
+    out["converged"] = np.zeros((len(t), agents), bool)
     valid = np.zeros((len(t), agents), bool)
 
     def state(k: int) -> FleetState:
@@ -100,6 +101,7 @@ def fly(kind: str, duration_s: float, dt_s: float, seed: int, dropout=None, agen
         out["est_n"][k], out["est_e"][k] = est.north_m, est.east_m
         out["gps_n"][k], out["gps_e"][k] = n[k] + raw[0], e[k] + raw[1]
         out["yaw"][k] = est.yaw_rad
+        out["converged"][k] = suite.converged
         valid[k] = est.gps_valid
     assert gps is suite.gps
     return t, n, e, out, valid
@@ -157,6 +159,9 @@ def test_heading_crosses_north_and_south_without_jump(start_deg: float) -> None:
 def test_gps_dropout_coasts_and_recovers() -> None:
     t, n, e, out, valid = fly("turn", 40.0, 0.2, seed=2, dropout=(15.0, 10.0), agents=32)
     err = np.hypot(out["est_n"] - n[:, None], out["est_e"] - e[:, None]).mean(axis=1)
+    assert out["converged"][(t > 0) & (t < 15)].all()
+    assert not out["converged"][(t > 20) & (t < 25)].any()  # sigma grew past 3 m coasting
+    assert out["converged"][t > 27].all()
     before = (t > 10) & (t < 15)
     during = (t >= 15) & (t < 25)
     assert not valid[during].any() and valid[(t > 25.1)].all()
