@@ -138,10 +138,15 @@ def check_route(world: Any, route: Route, altitude_m: float, source: str) -> Non
         at = np.array([n]), np.array([e])
         if not free_mask(world, altitude_m, *at, clearance_m=MIN_POINT_CLEARANCE_M)[0]:
             clr = clearance_at(world, altitude_m, n, e)
-            where = "inside a building" if clr < 0 else f"{clr:.1f} m from a wall"
+            if clr < 0:
+                where = "inside a building"
+            elif clr >= MIN_POINT_CLEARANCE_M:
+                where = "in a closed courtyard"
+            else:
+                where = f"{clr:.1f} m from a wall"
             raise UsageError(
                 f"{source}: {name}: ({n:.0f}, {e:.0f}) m is {where} at {altitude_m:.0f} m "
-                f"(needs >= {MIN_POINT_CLEARANCE_M:.0f} m of free space, outside courtyards)"
+                f"(needs >= {MIN_POINT_CLEARANCE_M:.0f} m of free space, reachable from outside)"
             )
         if not free_mask(world, 0.0, *at, clearance_m=MIN_GROUND_CLEARANCE_M)[0]:
             raise UsageError(

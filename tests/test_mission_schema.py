@@ -246,3 +246,48 @@ def test_bad_plans(tmp_path, doc, expected):
     with pytest.raises(UsageError) as ei:
         load_mission(p)
     assert expected in str(ei.value) and "\n" not in str(ei.value)
+
+
+# ---------------------------------------------------------------- route checks and CLI
+
+
+def _cli(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "mission.cli", "fly", *args], capture_output=True, text=True,
+        timeout=60,
+    )  # fmt: skip
+
+
+def test_plan_needs_a_world_on_the_command_line(tmp_path):
+    p = tmp_path / "route.plan"
+    write_plan(p, 47.3769, 8.5417, [(47.378, 8.542)], altitude_m=90.0)
+    r = _cli("--mission", str(p))
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    assert "give --world TYPE --seed N or --geojson FILE" in r.stderr
+
+
+@pytest.mark.parametrize(
+    ("departure", "destination", "expected"),
+    [
+        ((-404.9, 149.4), (5000.0, 0.0), "destinations[0]: (4595, 149) m is outside the map"),
+        ((-404.9, 149.4), (936.0, 159.8), None),  # missions/delivery.yaml
+        ((-54.9, -0.8), (100.0, 0.0), "departure: (-55, -1) m is inside or within 1 m"),
+        ((-404.9, 149.4), (1001.9, -28.4), "(597, 121) m is in a closed courtyard at 90 m"),
+    ],
+)
+def test_route_checks_against_the_world(departure, destination, expected):
+    import numpy as np
+
+    from fdm.geojson import load_world
+    from mission.fly import check_route
+    from mission.geo import Route
+
+    world = load_world("IV", np.random.default_rng(7))
+    goal = (departure[0] + destination[0], departure[1] + destination[1])
+    route = Route(departure, (goal,), world.origin_lat_deg, world.origin_lon_deg)
+    if expected is None:
+        check_route(world, route, 90.0, "m.yaml")
+        return
+    with pytest.raises(UsageError) as ei:
+        check_route(world, route, 90.0, "m.yaml")
+    assert expected in str(ei.value), str(ei.value)
