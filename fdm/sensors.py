@@ -350,7 +350,7 @@ class SensorSuite:
                 gyro_bias_sigma_rad_s=yp.bias_sigma_rad_s,
             )
         self.filter = FleetEstimator(n, estimator)
-        self.ideal_position = (
+        self._noiseless_gps = (
             gp.sigma_m == 0.0 and gp.velocity_sigma_m_s == 0.0 and gp.dropout_rate_per_s == 0.0
         )
         self.ideal_heading = (
@@ -382,6 +382,11 @@ class SensorSuite:
                 bias_sigma_rad_s=GyroParams().bias_sigma_rad_s if gyro_sigma > 0 else 0.0,
             ),
         )
+
+    @property
+    def ideal_position(self) -> bool:
+        """True when the position estimate is the truth (noiseless GPS that never drops)."""
+        return self._noiseless_gps and not self.gps._forced
 
     @property
     def estimate(self) -> EstimateState:

@@ -254,3 +254,24 @@ def test_bad_params() -> None:
         EstimatorParams(accel_sigma_m_s2=-1.0)
     with pytest.raises(UsageError):
         FleetEstimator(0)
+
+
+def test_noiseless_gps_with_forced_dropout_coasts() -> None:
+    n = 2
+    suite = SensorSuite(n, GpsParams(sigma_m=0.0, velocity_sigma_m_s=0.0), CompassParams(0.0),
+                        GyroParams(0.0, 0.0))  # fmt: skip
+    suite.gps.force_dropout(2.0, 3.0)
+    assert not suite.ideal_position
+    rng = np.random.default_rng(0)
+    s = FleetState.zeros(n)
+    s.velocity_north_m_s[:] = 5.0
+    suite.reset(np.ones(n, bool), s, rng)
+    for k in range(1, 8):
+        s.north_m[:] = 5.0 * k
+        s.velocity_north_m_s[:] = 5.0 if k < 3 else 0.0  # it stops during the dropout
+        if k >= 3:
+            s.north_m[:] = 10.0
+        est = suite.step(s, 1.0, float(k), rng)
+        if k == 4:
+            assert not est.gps_valid.any() and est.north_m[0] > 15.0  # coasting at 5 m/s
+    assert est.gps_valid.all() and est.north_m[0] == pytest.approx(10.0, abs=1e-3)
