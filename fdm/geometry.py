@@ -414,7 +414,7 @@ def _crosses_agent(i, out, world_idx, n0, e0, n1, e1, grid):  # type: ignore[no-
             e0[i],
             dn / length,
             de / length,
-            length,
+            length + _T_EPS_M,
             cseg,
             cell_start,
             clear,
@@ -425,7 +425,7 @@ def _crosses_agent(i, out, world_idx, n0, e0, n1, e1, grid):  # type: ignore[no-
             ny[w],
             base[w],
         )
-        out[i] = t <= length
+        out[i] = t <= length + _T_EPS_M  # ending exactly on a wall counts
 
 
 @nb.njit(cache=True, fastmath=False, inline="always")

@@ -486,3 +486,30 @@ def test_grid_lists_every_segment_in_every_cell_it_touches() -> None:
         cell_box = shapely.box(gn, ge, gn + c, ge + c)
         d = min(cell_box.distance(shapely.LineString([(a, b), (p, q)])) for a, b, p, q in seg)
         assert d >= pack.cell_clearance_m[cell_id] - 1e-9
+
+
+def test_lattice_world_degenerate_beams_match_brute_force() -> None:
+    """Walls, agents and aim points on a 10 m lattice that coincides with the 20 m grid:
+    beams through vertices, along walls and along cell borders everywhere."""
+    rng = np.random.default_rng(17)
+    parts = []
+    for _ in range(50):
+        n0, e0 = rng.integers(0, 30, 2) * 10.0
+        a, b = rng.integers(1, 4, 2) * 10.0
+        parts.append(ring_edges(box(n0, e0, n0 + a, e0 + b)))
+    seg = np.vstack(parts)
+    pack = ObstacleIndex.build(seg, (0.0, 0.0, 300.0, 300.0), cell_m=20.0)
+    n = 3000
+    p = rng.integers(0, 31, (n, 2)) * 10.0
+    d = rng.integers(-3, 4, (n, 2)) * 10.0
+    d[(d == 0).all(axis=1)] = (10.0, 0.0)
+    yaw = np.arctan2(d[:, 1], d[:, 0])
+    got = cast_rays(pack, 0, p[:, 0], p[:, 1], yaw, np.zeros(1), 150.0)
+    ref = cast_rays_reference(seg, p[:, 0], p[:, 1], yaw, np.zeros(1), 150.0)
+    np.testing.assert_allclose(got, ref, atol=1e-7)
+    assert (got == 0.0).mean() > 0.05 and (got < 150.0).mean() > 0.5
+    moved = p + d
+    cross = crosses_wall(pack, 0, p[:, 0], p[:, 1], moved[:, 0], moved[:, 1])
+    np.testing.assert_array_equal(cross, ref[:, 0] <= np.hypot(d[:, 0], d[:, 1]) + 1e-9)
+    near = nearest_wall(pack, 0, p[:, 0], p[:, 1], 25.0)
+    np.testing.assert_allclose(near, np.minimum(brute_nearest(seg, p[:, 0], p[:, 1]), 25.0))
