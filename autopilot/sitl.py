@@ -270,6 +270,7 @@ class Sitl:
         self._sel: selectors.BaseSelector | None = None
         self._snapshot: VehicleSnapshot | None = None
         self._wall0 = 0.0
+        self.error: BaseException | None = None  # set when a background run died
 
     def open(self) -> Sitl:
         """Load the world, place the vehicle, open the tlog and the links."""
@@ -456,6 +457,8 @@ def start_sitl_thread(
                 sitl.run(stop, on_ready=lambda _s: ready.set())
         except BaseException as exc:  # noqa: BLE001 - reported to the starter
             box["error"] = exc
+            if "sitl" in box:
+                box["sitl"].error = exc
             ready.set()
 
     th = threading.Thread(target=target, name="uav-companion-sitl", daemon=True)

@@ -39,17 +39,17 @@ class GeoOrigin:
     def to_geodetic(
         self, north_m: float, east_m: float, altitude_m: float
     ) -> tuple[float, float, float]:
-        """(lat_deg, lon_deg, amsl_m) of a local point."""
-        lat, lon, h = pymap3d.ned2geodetic(
-            north_m, east_m, -altitude_m, self.lat_deg, self.lon_deg, self.ground_amsl_m
-        )
-        return float(lat), float(lon), float(h)
+        """(lat_deg, lon_deg, amsl_m) of a local point.
+
+        Horizontal conversion on the ellipsoid at height 0 (the same as ``mission.geo``, so
+        both sides agree to well below a millimetre); AMSL = ground + ``altitude_m``.
+        """
+        lat, lon, _h = pymap3d.ned2geodetic(north_m, east_m, 0.0, self.lat_deg, self.lon_deg, 0.0)
+        return float(lat), float(lon), self.ground_amsl_m + float(altitude_m)
 
     def to_local(self, lat_deg: float, lon_deg: float) -> tuple[float, float]:
-        """(north_m, east_m) of a WGS84 point (on the ground plane)."""
-        n, e, _d = pymap3d.geodetic2ned(
-            lat_deg, lon_deg, self.ground_amsl_m, self.lat_deg, self.lon_deg, self.ground_amsl_m
-        )
+        """(north_m, east_m) of a WGS84 point."""
+        n, e, _d = pymap3d.geodetic2ned(lat_deg, lon_deg, 0.0, self.lat_deg, self.lon_deg, 0.0)
         return float(n), float(e)
 
 

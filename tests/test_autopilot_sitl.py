@@ -93,6 +93,7 @@ class RawPeer:
 
     def __init__(self, sysid: int = 245, compid: int = 190, key: bytes | None = None) -> None:
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 << 20)
         self.sock.bind(("127.0.0.1", 0))
         self.sock.settimeout(0.05)
         self.port = self.sock.getsockname()[1]
@@ -126,6 +127,18 @@ class RawPeer:
         self.heartbeats += [m for m in msgs if m.get_type() == "HEARTBEAT"]
         return msgs
 
+    def drain(self) -> None:
+        self.sock.setblocking(False)
+        try:
+            while True:
+                try:
+                    data, self.addr = self.sock.recvfrom(65535)
+                except BlockingIOError:
+                    break
+                self.mav.parse_buffer(data)
+        finally:
+            self.sock.settimeout(0.05)
+
     def wait(self, pred, timeout_s: float = 10.0, during=None):
         end = time.monotonic() + timeout_s
         while time.monotonic() < end:
@@ -138,6 +151,7 @@ class RawPeer:
 
     def command(self, cmd: int, *params: float, timeout_s: float = 3.0, during=None):
         p = list(params) + [NAN] * (7 - len(params))
+        self.drain()  # a full receive buffer would drop the ACK
         self.send(self.mav.command_long_encode(1, 1, cmd, 0, *p))
         return self.wait(
             lambda m: m.get_type() == "COMMAND_ACK" and m.command == cmd, timeout_s, during
@@ -282,6 +296,7 @@ def test_signing_rejects_unsigned_and_wrongly_signed_commands():
             raise AssertionError(
                 f"no ack: {sitl.links[0].stats} {sitl.endpoint.counters} peer bad={sg.badsig_count}"
                 f" good={sg.goodsig_count} rej={sg.reject_count} {good.bad[-3:]}"
+                f" armed={sitl.endpoint.armed} alive={th.is_alive()} error={sitl.error!r}"
             ) from None
         assert result == 0 and sitl.endpoint.armed
         rejected = sum(lk.stats.bad_signature for lk in sitl.links)
