@@ -151,6 +151,9 @@ def main() -> None:
                 f"PackedIndex.build of 64 worlds, {label} (~{mean_seg:.0f} walls each), "
                 f"{threads} thread(s): {t_build * 1e3:.1f} ms"
             )
+        singles = [ObstacleIndex.build(*it) for it in items]
+        t_cat = median_time(lambda singles=singles: PackedIndex.concat(singles), 5)
+        print(f"PackedIndex.concat of the same 64 prebuilt indexes: {t_cat * 1e3:.1f} ms")
     numba.set_num_threads(max_threads)
 
     n = 4096

@@ -657,6 +657,39 @@ class PackedIndex:
         return cls(seg, seg_world, gx0, gy0, cell, nx, ny, base, cell_start, items, cseg, clear)
 
     @classmethod
+    def concat(cls, packs: Sequence[PackedIndex]) -> PackedIndex:
+        """Pack already-built indexes back to back (worlds keep their order).
+
+        Much cheaper than ``build`` on the union (no re-binning), so a caller that swaps
+        worlds in and out can keep one single-world index per world and concatenate.
+        """
+        if len(packs) == 0:
+            raise UsageError("geometry: PackedIndex.concat needs at least one index")
+        seg_off = np.cumsum([0] + [p.segments.shape[0] for p in packs])
+        world_off = np.cumsum([0] + [p.num_worlds for p in packs])
+        cell_off = np.cumsum([0] + [p.cell_start.shape[0] - 1 for p in packs])
+        item_off = np.cumsum([0] + [p.cell_items.shape[0] for p in packs])
+        cell_start = np.concatenate(
+            [p.cell_start[:-1] + item_off[k] for k, p in enumerate(packs)] + [item_off[-1:]]
+        ).astype(np.int64)
+        return cls(
+            np.ascontiguousarray(np.vstack([p.segments for p in packs])),
+            np.concatenate([p.seg_world + world_off[k] for k, p in enumerate(packs)]),
+            np.concatenate([p.origin_north_m for p in packs]),
+            np.concatenate([p.origin_east_m for p in packs]),
+            np.concatenate([p.cell_m for p in packs]),
+            np.concatenate([p.nx for p in packs]),
+            np.concatenate([p.ny for p in packs]),
+            np.concatenate([p.cell_base + cell_off[k] for k, p in enumerate(packs)]),
+            cell_start,
+            np.concatenate(
+                [p.cell_items + np.int32(seg_off[k]) for k, p in enumerate(packs)]
+            ).astype(np.int32),
+            np.ascontiguousarray(np.vstack([p.cell_segments for p in packs])),
+            np.concatenate([p.cell_clearance_m for p in packs]),
+        )
+
+    @classmethod
     def from_worlds(
         cls, worlds: Sequence[Any], altitude_m: float, cell_m: float = 20.0
     ) -> PackedIndex:

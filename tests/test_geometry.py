@@ -513,3 +513,22 @@ def test_lattice_world_degenerate_beams_match_brute_force() -> None:
     np.testing.assert_array_equal(cross, ref[:, 0] <= np.hypot(d[:, 0], d[:, 1]) + 1e-9)
     near = nearest_wall(pack, 0, p[:, 0], p[:, 1], 25.0)
     np.testing.assert_allclose(near, np.minimum(brute_nearest(seg, p[:, 0], p[:, 1]), 25.0))
+
+
+def test_concat_equals_build_of_the_union() -> None:
+    rng = np.random.default_rng(23)
+    worlds = [(random_world(rng, 30, 300.0), (0.0, 0.0, 300.0, 300.0)) for _ in range(3)]
+    worlds.append((np.zeros((0, 4)), (0.0, 0.0, 100.0, 100.0)))
+    whole = PackedIndex.build(worlds)
+    parts = PackedIndex.concat([PackedIndex.build(worlds[:2]), ObstacleIndex.build(*worlds[2]),
+                                ObstacleIndex.build(*worlds[3])])  # fmt: skip
+    for name in whole.__dataclass_fields__:
+        a, b = getattr(whole, name), getattr(parts, name)
+        assert a.dtype == b.dtype and np.array_equal(a, b), name
+    widx = rng.integers(0, 4, 500)
+    pn, pe = rng.uniform(0, 300, 500), rng.uniform(0, 300, 500)
+    offs = np.deg2rad(np.arange(-90.0, 90.1, 22.5))
+    np.testing.assert_array_equal(
+        cast_rays(parts, widx, pn, pe, pn, offs, 100.0),
+        cast_rays(whole, widx, pn, pe, pn, offs, 100.0),
+    )
