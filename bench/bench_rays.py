@@ -1,6 +1,6 @@
 """Throughput of the exact ray casting and proximity queries, and of the fleet estimator.
 
-Usage: python bench/bench_rays.py [--repeats 20] [--threads 1 2]
+Usage: python bench/bench_rays.py [--repeats 20] [--threads 1 2] [--world IV|dense]
 
 World: ``fdm.cities.generate_city("IV", rng)`` (a random dense city of ~1500 rotated
 rectangles over 1.3 km x 1.3 km when ``fdm.cities`` is missing), walls at 90 m. Agents
@@ -63,11 +63,14 @@ def median_time(fn, repeats: int) -> float:  # type: ignore[no-untyped-def]
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=20)
+    ap.add_argument(
+        "--world", choices=["IV", "dense"], default="IV", help="city type IV or 1500 rectangles"
+    )
     max_threads = numba.get_num_threads()
     ap.add_argument("--threads", type=int, nargs="+", default=sorted({1, max_threads}))
     args = ap.parse_args()
     alt = 90.0
-    world = make_world(0)
+    world = make_world(0) if args.world == "IV" else dense_world(np.random.default_rng(0))
     seg = world.obstacle_segments(alt)
     pack = ObstacleIndex.build(seg, world.bounds_m)
     print(

@@ -316,6 +316,10 @@ class EstimateState:
     gps_valid: np.ndarray
     position_sigma_m: np.ndarray
 
+    def copy(self) -> EstimateState:
+        """Deep copy (the suite's estimate is live and overwritten by every step)."""
+        return EstimateState(*(np.array(getattr(self, f)) for f in self.__dataclass_fields__))
+
 
 class SensorSuite:
     """GPS + compass + gyro sampled from ground truth, fused by a ``FleetEstimator``.

@@ -224,8 +224,10 @@ def test_ideal_sensors_give_truth_and_noise_is_seeded() -> None:
     assert est.north_m.tolist() == s.north_m.tolist()
     s.north_m += 5.0
     s.yaw_rad[:] = wrap_pi(s.yaw_rad + 0.3)
+    kept = est.copy()
     est = ideal.step(s, 1.0, 1.0, np.random.default_rng(0))
     assert est.north_m.tolist() == s.north_m.tolist()
+    assert kept.north_m.tolist() == [1.0, 2.0, 3.0, 4.0]  # the copy did not move
     np.testing.assert_array_equal(est.yaw_rad, s.yaw_rad)
 
     def run(seed: int) -> np.ndarray:
