@@ -461,7 +461,10 @@ class Endpoint:
         self._set_mode(FlightMode.HOLD)
         self.vehicle.hold()
         self.mission.current_seq = max(len(self.mission.items) - 1, 0)
-        return [(None, self._statustext(mavlink.MAV_SEVERITY_INFO, "Mission finished, holding"))]
+        return [
+            (None, self._statustext(mavlink.MAV_SEVERITY_INFO, "Mission finished, holding")),
+            (None, self.mission.mission_current(self._mission_state())),
+        ]
 
     def _mission_state(self) -> int:
         if not self.mission.items:

@@ -15,8 +15,9 @@ mavsdk = pytest.importorskip("mavsdk")
 from mavsdk.asyncio import Mavsdk  # noqa: E402
 from mavsdk.asyncio.plugins.action import ActionAsync  # noqa: E402
 from mavsdk.asyncio.plugins.mavlink_direct import MavlinkDirectAsync  # noqa: E402
+from mavsdk.asyncio.plugins.mission_raw import MissionItem, MissionRawAsync  # noqa: E402
 from mavsdk.asyncio.plugins.offboard import OffboardAsync  # noqa: E402
-from mavsdk.asyncio.plugins.telemetry import TelemetryAsync  # noqa: E402
+from mavsdk.asyncio.plugins.telemetry import FlightMode, TelemetryAsync  # noqa: E402
 
 SPEEDUP = 10.0
 
@@ -57,9 +58,7 @@ async def wait_until(coro_fn, timeout_s: float, period_s: float = 0.05):
     raise AssertionError("condition not reached before the deadline")
 
 
-@pytest.mark.parametrize(
-    "fdm", ["kinematic", pytest.param("jsbsim", marks=pytest.mark.slow)]
-)
+@pytest.mark.parametrize("fdm", ["kinematic", pytest.param("jsbsim", marks=pytest.mark.slow)])
 def test_mavsdk_offboard_flight_end_to_end(fdm):
     port = free_udp_port()
     cfg = SitlConfig(
@@ -110,6 +109,9 @@ async def _flight(port: int, sitl) -> None:
         await offboard.set_velocity_ned(VelocityNedYaw(0.0, 0.0, 0.0, 90.0))
         await offboard.start()
         assert await offboard.is_active()
+        assert await first(tel.subscribe_in_air(), lambda a: a, 5.0)
+        mode = await first(tel.subscribe_flight_mode(), lambda f: f == FlightMode.OFFBOARD, 5.0)
+        assert mode == FlightMode.OFFBOARD
         await offboard.set_velocity_ned(VelocityNedYaw(0.0, 2.0, 0.0, 90.0))
         hdg = await first(tel.subscribe_heading(), lambda h: abs(h.heading_deg - 90.0) < 5.0, 20.0)
         assert hdg is not None, "heading did not follow the yaw setpoint"
@@ -139,9 +141,74 @@ async def _flight(port: int, sitl) -> None:
 
         await offboard.stop()
         await action.return_to_launch()
+        mode = await first(
+            tel.subscribe_flight_mode(), lambda f: f == FlightMode.RETURN_TO_LAUNCH, 5.0
+        )
+        assert mode == FlightMode.RETURN_TO_LAUNCH
         landed = await first(tel.subscribe_armed(), lambda a: not a, 80.0)
         assert landed is not None, "did not land and disarm after RTL"
         home = sitl.endpoint
         t = sitl.vehicle.state
         assert math.hypot(t.north_m - home.home_north_m, t.east_m - home.home_east_m) < 3.0
         assert not home.crashed
+
+
+def test_mavsdk_mission_flight_near_home():
+    port = free_udp_port()
+    cfg = SitlConfig(fdm="kinematic", speedup=SPEEDUP, links=(f"udpout:127.0.0.1:{port}",), seed=5)
+    th, stop, sitl = start_sitl_thread(cfg)
+    try:
+        asyncio.run(asyncio.wait_for(_mission(port, sitl), 60.0))
+    finally:
+        stop.set()
+        th.join(10.0)
+
+
+async def _mission(port: int, sitl) -> None:
+    from mavsdk.asyncio import ComponentType, Configuration
+
+    config = Configuration.create_with_component_type(ComponentType.COMPANION_COMPUTER)
+    async with Mavsdk(config) as m:
+        await m.add_any_connection(f"udpin://0.0.0.0:{port}")
+        system = await m.first_autopilot(10.0)
+        assert system is not None
+        tel, action, mission = TelemetryAsync(system), ActionAsync(system), MissionRawAsync(system)
+        assert await first(tel.subscribe_health(), lambda h: h.is_armable, 20.0)
+        ep = sitl.endpoint
+        # a small square next to home: home has 10 m of clearance, the square stays
+        # within 9 m of it even with the GPS error of the home estimate
+        pts = [(4.0, 0.0), (4.0, 4.0), (0.0, 4.0)]
+        home_n, home_e = ep.home_north_m, ep.home_east_m  # arming re-sets home (estimate)
+        items = []
+        for k, (dn, de) in enumerate(pts):
+            lat, lon, _ = ep.config.origin.to_geodetic(home_n + dn, home_e + de, 0)
+            items.append(
+                MissionItem(
+                    k,
+                    6,
+                    16,
+                    int(k == 0),
+                    1,
+                    0.0,
+                    1.0,
+                    0.0,
+                    math.nan,
+                    int(round(lat * 1e7)),
+                    int(round(lon * 1e7)),
+                    5.0,
+                    0,
+                )  # fmt: skip
+            )
+        await mission.upload_mission(items)
+        await action.arm()
+        await mission.start_mission()
+        mode = await first(tel.subscribe_flight_mode(), lambda f: f == FlightMode.MISSION, 5.0)
+        assert mode == FlightMode.MISSION
+        prog = await first(
+            mission.subscribe_mission_progress(), lambda p: p.current == p.total == 3, 40.0
+        )
+        assert prog is not None
+        assert await wait_until(mission.is_mission_finished, 5.0)
+        s = sitl.vehicle.state
+        assert math.hypot(s.north_m - home_n, s.east_m - home_e - 4.0) < 1.5
+        assert not ep.crashed
