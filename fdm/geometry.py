@@ -907,8 +907,10 @@ def _inside_building(pn, pe, seg, s0, s1):  # type: ignore[no-untyped-def]
 @nb.njit(cache=True, fastmath=False, inline="always")
 def _cast_one_3d(pn, pe, alt, psi, el, max_range, w, grid3):  # type: ignore[no-untyped-def]
     """Slant range along one 3-D beam of an agent in world ``w`` (inf if none in range)."""
-    (cseg, cseg_h, cell_start, clear, b_start, b_items, b_seg0, b_h, seg,
-     gx0_, gy0_, cell_, nx_, ny_, base_, h_max_) = grid3  # fmt: skip
+    (cseg, cseg_h, cell_start, clear_all, b_start, b_items, b_seg0, b_h, seg,
+     gx0_, gy0_, cell_, nx_, ny_, base_, h_max_, clear_walls) = grid3  # fmt: skip
+    # only a descending beam can meet a roof, so only it must stop at footprint cells
+    clear = clear_all if el < 0.0 else clear_walls
     gx0 = gx0_[w]
     gy0 = gy0_[w]
     cell = cell_[w]
@@ -1158,6 +1160,7 @@ class PackedIndex3D:
             p.ny,
             p.cell_base,
             self.world_max_height_m,
+            p.cell_clearance_m,
         )
 
 
