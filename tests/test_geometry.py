@@ -532,3 +532,25 @@ def test_concat_equals_build_of_the_union() -> None:
         cast_rays(parts, widx, pn, pe, pn, offs, 100.0),
         cast_rays(whole, widx, pn, pe, pn, offs, 100.0),
     )
+
+
+@pytest.mark.parametrize("shift", [(0.0, 0.0), (1234.5, -987.25), (2.0e5, 3.0e5)])
+def test_translation_invariance(shift: tuple[float, float]) -> None:
+    """Moving the world and the agents together (far from the origin too) changes nothing
+    beyond rounding: the index's tolerances are absolute and small."""
+    rng = np.random.default_rng(31)
+    seg = random_world(rng, 60, 300.0)
+    n = 800
+    pn, pe = rng.uniform(0, 300, n), rng.uniform(0, 300, n)
+    yaw = rng.uniform(-np.pi, np.pi, n)
+    offs = np.deg2rad(np.arange(-90.0, 90.1, 22.5))
+    base = cast_rays(
+        ObstacleIndex.build(seg, (0.0, 0.0, 300.0, 300.0)), 0, pn, pe, yaw, offs, 100.0
+    )
+    dn, de = shift
+    moved = seg + np.array([dn, de, dn, de])
+    pack = ObstacleIndex.build(moved, (dn, de, dn + 300.0, de + 300.0))
+    got = cast_rays(pack, 0, pn + dn, pe + de, yaw, offs, 100.0)
+    np.testing.assert_allclose(got, base, atol=1e-6)
+    near0 = nearest_wall(ObstacleIndex.build(seg, (0.0, 0.0, 300.0, 300.0)), 0, pn, pe, 30.0)
+    np.testing.assert_allclose(nearest_wall(pack, 0, pn + dn, pe + de, 30.0), near0, atol=1e-6)
