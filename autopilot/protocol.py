@@ -14,7 +14,8 @@ link. Messages are built with a pymavlink codec used only as a factory; the tran
 them with its own per-link codec (sequence numbers, signing).
 
 The vehicle (an ``fdm.multirotor.Multirotor``) is injected and commanded in the world
-frame. MAVLink's local frame (LOCAL_POSITION_NED, offboard setpoints) has its origin at
+frame; its controller (and Mission/RTL guidance here) closes the loops on the true state,
+while everything reported (positions, heading, home) comes from the estimate. MAVLink's local frame (LOCAL_POSITION_NED, offboard setpoints) has its origin at
 home, as PX4's EKF origin is where the vehicle booted.
 """
 
@@ -776,7 +777,8 @@ class Endpoint:
         name = _param_name(msg.param_id)
         if msg.param_index >= 0:
             if msg.param_index >= len(self.params):
-                return []
+                text = f"no parameter with index {msg.param_index}"
+                return [(link, self._statustext(mavlink.MAV_SEVERITY_WARNING, text))]
             name = self.params.specs[msg.param_index].name
         if name not in self.params:
             return [

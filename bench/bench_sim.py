@@ -9,6 +9,12 @@
     python bench/bench_sim.py            # both, ~1 minute
     python bench/bench_sim.py --headless --sim-s 60
     python bench/bench_sim.py --cpu --window-s 10
+
+Measured on the 2-vCPU dev machine (shared with other jobs), 2026-12-13:
+  headless jsbsim 55x, kinematic 52x real time (``--headless --sim-s 30``);
+  endpoint CPU at speedup 1, JSBSim, offboard: 5.8 % of one core, receiving
+  DISTANCE_SENSOR 180/s (9 x 20 Hz), GLOBAL_POSITION_INT / ATTITUDE / LOCAL_POSITION_NED
+  50/s each, OBSTACLE_DISTANCE 10/s, HEARTBEAT 1/s (``--cpu --window-s 10``).
 """
 
 from __future__ import annotations
