@@ -15,8 +15,9 @@ them with its own per-link codec (sequence numbers, signing).
 
 The vehicle (an ``fdm.multirotor.Multirotor``) is injected and commanded in the world
 frame; its controller (and Mission/RTL guidance here) closes the loops on the true state,
-while everything reported (positions, heading, home) comes from the estimate. MAVLink's local frame (LOCAL_POSITION_NED, offboard setpoints) has its origin at
-home, as PX4's EKF origin is where the vehicle booted.
+while everything reported (positions, heading, home) comes from the estimate. MAVLink's
+local frame (LOCAL_POSITION_NED, offboard setpoints) has its origin at home, as PX4's EKF
+origin is where the vehicle booted.
 """
 
 from __future__ import annotations
