@@ -270,7 +270,7 @@ def bench_missions(args: argparse.Namespace) -> None:
     missions = make_missions(args.n, args.seed)
     comp: list[tuple[dict, dict]] = []
     lat_p99 = []
-    for m in missions:
+    for m in missions if not args.baseline_only else []:
         s = fly_companion(m, out, args)
         comp.append((m, s))
         p99 = (s.get("decision_latency") or {}).get("p99_ms")
@@ -279,11 +279,14 @@ def bench_missions(args: argparse.Namespace) -> None:
         print(f"{m['name']}: {s['outcome']:8s} {s.get('distance_flown_m', float('nan')):7.0f} m "
               f"flown ({m['_distance_m']:.0f} m straight), wall {s['wall_s']:.0f} s, "
               f"p99 {p99} ms  {s.get('message', '')[:80]}", flush=True)  # fmt: skip
-    _table(f"companion (policy {args.policy or 'fast-rdpg-city'}, speedup {args.speedup})", comp)
+    if comp:
+        _table(
+            f"companion (policy {args.policy or 'fast-rdpg-city'}, speedup {args.speedup})", comp
+        )
     if lat_p99:
         print(f"end-to-end decision latency p99 per flight: max {max(lat_p99):.2f} ms, "
               f"median {float(np.median(lat_p99)):.2f} ms")  # fmt: skip
-    if args.baseline:
+    if args.baseline or args.baseline_only:
         base: list[tuple[dict, dict]] = []
         for m in missions:
             try:
@@ -293,8 +296,11 @@ def bench_missions(args: argparse.Namespace) -> None:
             base.append((m, r))
             print(f"baseline {m['name']}: {r['outcome']} {r['message'][:80]}", flush=True)
         _table("baseline: the endpoint's Mission mode (straight line)", base)
-    (out / "results.json").write_text(json.dumps([{"mission": m, "result": r} for m, r in comp],
-                                                 indent=1, default=str))  # fmt: skip
+        rows = [{"mission": m, "result": r} for m, r in base]
+        (out / "baseline.json").write_text(json.dumps(rows, indent=1, default=str))
+    if comp:
+        rows = [{"mission": m, "result": r} for m, r in comp]
+        (out / "results.json").write_text(json.dumps(rows, indent=1, default=str))
 
 
 def main() -> None:
@@ -309,7 +315,8 @@ def main() -> None:
     b.add_argument("--speedup", type=float, default=20.0)
     b.add_argument("--fdm", default="jsbsim")
     b.add_argument("--policy", default=None)
-    b.add_argument("--baseline", action="store_true")
+    b.add_argument("--baseline", action="store_true", help="also fly the Mission-mode baseline")
+    b.add_argument("--baseline-only", action="store_true", help="only the baseline")
     b.add_argument("--out", default="runs/bench-companion")
     args = ap.parse_args()
     {"latency": bench_latency, "missions": bench_missions}[args.cmd](args)

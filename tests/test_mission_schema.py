@@ -291,3 +291,15 @@ def test_route_checks_against_the_world(departure, destination, expected):
     with pytest.raises(UsageError) as ei:
         check_route(world, route, 90.0, "m.yaml")
     assert expected in str(ei.value), str(ei.value)
+
+
+@pytest.mark.parametrize(("data", "expected"), BAD)
+def test_every_bad_mission_through_the_cli_exits_2_with_one_line(tmp_path, capsys, data, expected):
+    from mission.cli import main
+
+    p = write(tmp_path, data)
+    assert main(["fly", "--mission", str(p)]) == 2
+    err = capsys.readouterr().err
+    assert "Traceback" not in err
+    assert err.count("\n") == 1 and err.startswith("uav-companion: error: ")
+    assert expected in err
