@@ -120,6 +120,7 @@ class _WorldPool:
         self.worlds: list[World] = []
         self.refcount: list[int] = []
         self.free_points: list[np.ndarray] = []
+        self.single: list[Any] = []
         self.pack: Any = None
         self.bounds_m = np.zeros((0, 4))
         self._dirty = True
@@ -151,12 +152,14 @@ class _WorldPool:
             slot = free[0]
             self.keys[slot], self.worlds[slot], self.refcount[slot] = key, world, 0
             self.free_points[slot] = np.zeros((0, 2))
+            self.single[slot] = None
         else:
             slot = len(self.keys)
             self.keys.append(key)
             self.worlds.append(world)
             self.refcount.append(0)
             self.free_points.append(np.zeros((0, 2)))
+            self.single.append(None)
         self._dirty = True
         return slot
 
@@ -169,15 +172,19 @@ class _WorldPool:
         return generate_city(kind, np.random.default_rng(seed), scale=self.cfg.world_scale)
 
     def index(self) -> Any:
-        """The packed ray-casting index over all slots (rebuilt when slots changed)."""
+        """The packed ray-casting index over all slots (rebuilt when slots changed).
+
+        Each city keeps its own single-world index, built once when it enters the pool;
+        a change of slots only concatenates them.
+        """
         if self._dirty:
             from fdm.geometry import PackedIndex
 
             alt = self.cfg.altitude_m
-            items = []
-            for w in self.worlds:
-                items.append((w.obstacle_segments(alt), w.bounds_m))
-            self.pack = PackedIndex.build(items)
+            for slot, w in enumerate(self.worlds):
+                if self.single[slot] is None:
+                    self.single[slot] = PackedIndex.build([(w.obstacle_segments(alt), w.bounds_m)])
+            self.pack = PackedIndex.concat(self.single)
             self.bounds_m = np.array([w.bounds_m for w in self.worlds], dtype=np.float64)
             self._dirty = False
             for slot, w in enumerate(self.worlds):
