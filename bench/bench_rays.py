@@ -4,7 +4,8 @@ Usage: python bench/bench_rays.py [--repeats 20] [--threads 1 2] [--world IV|den
 
 World: ``fdm.cities.generate_city("IV", rng)`` (a random dense city of ~1500 rotated
 rectangles over 1.3 km x 1.3 km when ``fdm.cities`` is missing), walls at 90 m. Agents
-sit at random free points with random headings; 9 beams, 100 m. Prints medians.
+sit at random free points with random headings; 9 beams, 100 m. Prints medians (and
+the fastest repeat of cast_rays: on a shared machine the median mostly measures the load).
 """
 
 from __future__ import annotations
@@ -50,6 +51,10 @@ def make_world(seed: int) -> World:
     return generate_city("IV", np.random.default_rng(seed))
 
 
+#: The fastest of the last ``median_time`` call's repeats (a shared machine is noisy).
+best_time = [0.0]
+
+
 def median_time(fn, repeats: int) -> float:  # type: ignore[no-untyped-def]
     fn()
     times = []
@@ -57,6 +62,7 @@ def median_time(fn, repeats: int) -> float:  # type: ignore[no-untyped-def]
         t0 = time.perf_counter()
         fn()
         times.append(time.perf_counter() - t0)
+    best_time[0] = float(np.min(times))
     return float(np.median(times))
 
 
@@ -98,6 +104,7 @@ def main() -> None:
                 ),
                 args.repeats,
             )
+            t_min = best_time[0]
             rays = n * len(offs)
             t_near = median_time(
                 lambda p=p, widx=widx: nearest_wall(pack, widx, p[:, 0], p[:, 1], 100.0),
@@ -111,7 +118,8 @@ def main() -> None:
                 args.repeats,
             )
             print(
-                f"N={n:5d}: cast_rays 9x100 m {t * 1e3:8.3f} ms = {rays / t / 1e6:6.2f} M rays/s;"
+                f"N={n:5d}: cast_rays 9x100 m {t * 1e3:8.3f} ms (min {t_min * 1e3:.3f}) = "
+                f"{rays / t / 1e6:6.2f} M rays/s;"
                 f" nearest_wall(100 m) {t_near * 1e3:7.3f} ms; crosses_wall(5 m) "
                 f"{t_cross * 1e3:7.3f} ms"
             )
