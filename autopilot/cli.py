@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
+import threading
 from pathlib import Path
 
 from autopilot.sitl import FDM_CHOICES, SitlConfig, run_sitl
@@ -78,5 +80,17 @@ def run(args: argparse.Namespace) -> int:
         signing_key=_key(args.signing_key) if args.signing_key else None,
         duration_s=args.duration,
     )
-    run_sitl(config, out=sys.stdout)
+    stop = threading.Event()
+
+    def on_signal(signum: int, _frame: object) -> None:
+        stop.set()
+
+    # SIGINT and SIGTERM end the run cleanly (links closed, tlog flushed), also when the
+    # parent started us with SIGINT ignored (background jobs of a non-interactive shell).
+    previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        run_sitl(config, stop_event=stop, out=sys.stdout)
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
     return 0

@@ -36,3 +36,29 @@ def test_sim_prints_ready_and_status_and_writes_a_tlog(tmp_path):
     log = mavutil.mavlink_connection(str(tlog))
     hb = log.recv_match(type="HEARTBEAT")
     assert hb is not None and hb.autopilot == 12
+
+
+def test_sigint_and_sigterm_stop_the_sim_cleanly(tmp_path):
+    import signal
+    import time
+
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        tlog = tmp_path / f"{sig}.tlog"
+        cmd = [sys.executable, "-m", "mission.cli", "sim", "--fdm", "kinematic",
+               "--companion", "udpout:127.0.0.1:9", "--gcs", "none", "--tlog", str(tlog)]  # fmt: skip
+        p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+        try:
+            end = time.monotonic() + 60
+            while time.monotonic() < end:
+                line = p.stdout.readline()
+                if line.startswith("READY") or not line:
+                    break
+            assert line.startswith("READY")
+            p.send_signal(sig)
+            assert p.wait(10) == 0
+        finally:
+            if p.poll() is None:
+                p.kill()
+                p.wait(5)
+        log = mavutil.mavlink_connection(str(tlog))
+        assert log.recv_match(type="HEARTBEAT") is not None
