@@ -44,8 +44,8 @@ def test_sigint_and_sigterm_stop_the_sim_cleanly(tmp_path):
 
     for sig in (signal.SIGINT, signal.SIGTERM):
         tlog = tmp_path / f"{sig}.tlog"
-        cmd = [sys.executable, "-m", "mission.cli", "sim", "--fdm", "kinematic",
-               "--companion", "udpout:127.0.0.1:9", "--gcs", "none", "--tlog", str(tlog)]  # fmt: skip
+        cmd = [sys.executable, "-m", "mission.cli", "sim", "--fdm", "kinematic", "--gcs", "none",
+               "--companion", "udpout:127.0.0.1:9", "--tlog", str(tlog)]  # fmt: skip
         p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
         try:
             end = time.monotonic() + 60
