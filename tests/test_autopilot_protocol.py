@@ -22,10 +22,10 @@ NAN = math.nan
 class Harness:
     """An endpoint flying a kinematic vehicle on synthetic sim and wall clocks (speedup 1)."""
 
-    def __init__(self, converged: bool = True) -> None:
+    def __init__(self, converged: bool = True, bounds=BOUNDS) -> None:
         self.vehicle = KinematicMultirotor(dt_s=0.02)
         self.vehicle.reset(10.0, 20.0, 0.0)
-        self.ep = Endpoint(self.vehicle, EndpointConfig(ORIGIN, BOUNDS, 10.0, 20.0))
+        self.ep = Endpoint(self.vehicle, EndpointConfig(ORIGIN, bounds, 10.0, 20.0))
         self.t = 0.0
         self.converged = converged
         self.collide = False
@@ -470,3 +470,19 @@ def test_ground_station_heartbeat_loss_runs_nav_dll_act():
     r = h.run(1.5)
     assert h.ep.mode is FlightMode.RTL
     assert any("link lost" in m.text for m in of_type(r, "STATUSTEXT"))
+
+
+def test_leaving_the_world_is_a_geofence_breach():
+    h = Harness(bounds=(-40.0, -40.0, 40.0, 40.0))
+    h.send(h.gcs.param_set_encode(1, 1, b"GF_ACTION", _int_as_float(3), 6))  # RTL
+    take_off(h, 5.0)
+    h.setpoint_velocity(0, 0, 0, 0.0)
+    h.command(mavlink.MAV_CMD_DO_SET_MODE, 129, 6, 0, link=1)
+    r = []
+    for _ in range(300):
+        r += h.run(0.1, every=lambda: h.setpoint_velocity(5.0, 0.0, 0.0, 0.0))
+        if h.ep.mode is not FlightMode.OFFBOARD:
+            break
+    assert h.ep.mode is FlightMode.RTL
+    assert 40.0 <= h.vehicle.state.north_m < 42.0
+    assert any("geofence" in m.text.lower() for m in of_type(r, "STATUSTEXT"))
