@@ -427,6 +427,7 @@ class Flight:
         self.opt = options
         self.result = FlightResult("aborted", "")
         self.core: Companion | None = None
+        self.mission = make_core(route).mission
         self._phase = "connect"
         self._last_decision: Decision | None = None
         self._last_progress = -math.inf
@@ -550,7 +551,7 @@ class Flight:
             self.result.landed = True
             text += f", landed {d_home:.0f} m from the departure"
             if mode not in ("RETURN_TO_LAUNCH", "LAND"):
-                text += f" (failsafe {self.make_core(self.route).mission.on_fault.link_loss} done)"
+                text += f" (failsafe {self.mission.on_fault.link_loss} done)"
         self.result.message += text
         self._event(text.removeprefix("; "))
 
@@ -566,7 +567,7 @@ class Flight:
         )
         tel = s.snapshot(self.route, opt.speedup)
         self._t0_vehicle = tel.time_s
-        alt = self.make_core(self.route).mission.cruise.altitude_m
+        alt = self.mission.cruise.altitude_m
         resumed = c.armed and c.in_air
         if resumed and c.flight_mode in ("RETURN_TO_LAUNCH", "LAND"):
             # someone (a failsafe, a ground station) is bringing it down: do not fight it
@@ -599,7 +600,7 @@ class Flight:
 
     async def _takeoff(self, alt: float) -> None:
         s, opt = self.s, self.opt
-        mission = self.make_core(self.route).mission
+        mission = self.mission
         loss = OFFBOARD_LOSS_ACTION[mission.on_fault.link_loss]
         try:
             await _command(s.param.set_param_int("COM_OBL_RC_ACT", loss), opt.command_timeout_s,
