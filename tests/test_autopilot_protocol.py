@@ -486,3 +486,18 @@ def test_leaving_the_world_is_a_geofence_breach():
     assert h.ep.mode is FlightMode.RTL
     assert 40.0 <= h.vehicle.state.north_m < 42.0
     assert any("geofence" in m.text.lower() for m in of_type(r, "STATUSTEXT"))
+
+
+def test_do_reposition_command_int_flies_to_the_point():
+    h = Harness()
+    take_off(h, 5.0)
+    lat, lon, amsl = ORIGIN.to_geodetic(40.0, 10.0, 9.0)
+    msg = h.gcs.command_int_encode(
+        1, 1, mavlink.MAV_FRAME_GLOBAL, mavlink.MAV_CMD_DO_REPOSITION, 0, 0,
+        -1, 0, 0, NAN, int(round(lat * 1e7)), int(round(lon * 1e7)), amsl,
+    )  # fmt: skip
+    assert acks(h.send(msg), mavlink.MAV_CMD_DO_REPOSITION) == [0]
+    h.run(20.0)
+    s = h.vehicle.state
+    assert (s.north_m, s.east_m, s.altitude_m) == pytest.approx((40.0, 10.0, 9.0), abs=0.5)
+    assert h.ep.mode is FlightMode.HOLD
