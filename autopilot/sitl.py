@@ -166,9 +166,13 @@ class WorldSensors:
         near = float(nearest_wall(idx, 0, n, e, self.range_max_m)[0])
         return r[0], (near if near < self.range_max_m else math.inf)
 
-    def snapshot(self, truth: Any, dt_s: float) -> VehicleSnapshot:
-        """Advance the sensors and estimator by ``dt_s`` and describe the vehicle now."""
-        t = truth.time_s
+    def snapshot(self, truth: Any, dt_s: float, now_s: float | None = None) -> VehicleSnapshot:
+        """Advance the sensors and estimator by ``dt_s`` and describe the vehicle now.
+
+        ``now_s`` is the simulation time (default ``truth.time_s``; the SITL passes its own
+        clock, which keeps running when the vehicle is reset after a crash).
+        """
+        t = truth.time_s if now_s is None else now_s
         est = self.estimator
         gyro = float(self.gyro.measure(np.array([truth.yaw_rate_rad_s]), self.rng)[0])
         est.predict(dt_s, gyro)
@@ -270,6 +274,7 @@ class Sitl:
         self._sel: selectors.BaseSelector | None = None
         self._snapshot: VehicleSnapshot | None = None
         self._wall0 = 0.0
+        self._steps_since_open = 0
         self.error: BaseException | None = None  # set when a background run died
 
     def open(self) -> Sitl:
@@ -301,7 +306,7 @@ class Sitl:
             link = Link(spec, i, cfg.signing_key, self._tlog).open()
             self.links.append(link)
         self.status.ports = [lk.local_port for lk in self.links]
-        self._snapshot = self.sensors.snapshot(truth, 0.0)
+        self._snapshot = self.sensors.snapshot(truth, 0.0, 0.0)
         self._wall0 = time.monotonic()
         return self
 
@@ -381,12 +386,18 @@ class Sitl:
         sim_s = self.status.sim_s
         self._service_links(link_timeout_s, Clock(sim_s, self._wall()))
         truth = self.vehicle.step(self.config.control_period_s)
-        sim_s = truth.time_s
-        self._snapshot = sensors.snapshot(truth, self.config.control_period_s)
+        self._steps_since_open += 1  # own clock: a vehicle reset (crash) restarts truth.time_s
+        sim_s = self._steps_since_open * self.config.control_period_s
+        self._snapshot = sensors.snapshot(truth, self.config.control_period_s, sim_s)
         wall = self._wall()
         self._send(ep.tick(self._snapshot, Clock(sim_s, wall)))
         self.status.sim_s, self.status.wall_s = sim_s, wall
         self.status.steps += 1
+        return self._snapshot
+
+    @property
+    def snapshot(self) -> VehicleSnapshot | None:
+        """The latest vehicle snapshot (truth, estimate, ranges)."""
         return self._snapshot
 
     def _wall(self) -> float:

@@ -89,7 +89,7 @@ def headless(fdm: str, sim_s: float) -> float:
             sitl.step()
         wall = time.perf_counter() - t0
         assert ep.mode.name == "OFFBOARD" and ep.armed and not ep.crashed, (ep.mode, ep.crashed)
-        assert sitl._snapshot.nearest_obstacle_m < 100.0  # walls around: rays do work
+        assert sitl.snapshot.nearest_obstacle_m < 100.0  # walls around: rays do work
         return (sitl.status.sim_s - t0_sim) / wall
 
 

@@ -239,7 +239,7 @@ def test_flying_into_a_building_crashes(tmp_path):
     )
     try:
         _fly_offboard(peer, sitl, 4.0)
-        snap = sitl._snapshot
+        snap = sitl.snapshot
         k = int(np.argmin(snap.ranges_m))
         assert snap.ranges_m[k] < snap.range_max_m, "no building within range of home"
         heading = snap.truth.yaw_rad + snap.beam_offsets_rad[k]
@@ -259,6 +259,14 @@ def test_flying_into_a_building_crashes(tmp_path):
         assert hb.system_status == mavlink.MAV_STATE_EMERGENCY
         assert not hb.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED
         assert sitl.endpoint.crashed
+        # the simulation clock keeps running after the vehicle was reset, the estimator and
+        # GPS keep working: after a reboot command the vehicle arms again
+        t_crash = sitl.status.sim_s
+        assert peer.command(400, 1) == mavlink.MAV_RESULT_TEMPORARILY_REJECTED
+        assert peer.command(246, 1) == 0
+        _ready(peer, sitl)
+        assert peer.command(400, 1) == 0
+        assert sitl.status.sim_s > t_crash
     finally:
         stop.set()
         th.join(10.0)
@@ -318,7 +326,7 @@ def test_mission_mode_flies_straight_through_the_city_and_crashes():
         ep = sitl.endpoint
         while ep.prearm_failure() is not None:
             sitl.step()
-        snap = sitl._snapshot
+        snap = sitl.snapshot
         k = int(np.argmin(snap.ranges_m))
         assert snap.ranges_m[k] < snap.range_max_m
         heading = snap.truth.yaw_rad + snap.beam_offsets_rad[k]
