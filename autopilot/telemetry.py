@@ -132,9 +132,13 @@ def beam_quaternion(offset_rad: float) -> tuple[float, float, float, float]:
 
 
 def range_cm(range_m: float, range_max_m: float) -> int:
-    """Reading in cm; ``max + 1`` cm when nothing is in range (MAVLink's 'no obstacle')."""
+    """Reading in cm; ``max + 1`` cm when nothing is in range (MAVLink's 'no obstacle').
+
+    A beam that meets nothing reads exactly ``range_max_m`` (``fdm.geometry.cast_rays``) or
+    NaN; both become ``max + 1``.
+    """
     max_cm = int(round(range_max_m * 100.0))
-    if not math.isfinite(range_m) or range_m > range_max_m or range_m < 0:
+    if not math.isfinite(range_m) or range_m >= range_max_m or range_m < 0:
         return max_cm + 1
     return min(int(round(range_m * 100.0)), max_cm)
 

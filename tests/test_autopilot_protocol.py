@@ -501,3 +501,14 @@ def test_do_reposition_command_int_flies_to_the_point():
     s = h.vehicle.state
     assert (s.north_m, s.east_m, s.altitude_m) == pytest.approx((40.0, 10.0, 9.0), abs=0.5)
     assert h.ep.mode is FlightMode.HOLD
+
+
+def test_range_encoding_and_beam_quaternions():
+    from autopilot.telemetry import beam_quaternion, range_cm
+
+    assert range_cm(12.345, 100.0) == 1234 or range_cm(12.345, 100.0) == 1235
+    assert range_cm(100.0, 100.0) == 10001  # nothing hit within range
+    assert range_cm(NAN, 100.0) == 10001
+    assert range_cm(0.0, 100.0) == 0
+    w, x, y, z = beam_quaternion(math.radians(90.0))
+    assert (x, y) == (0.0, 0.0) and w == pytest.approx(z) == pytest.approx(math.sqrt(0.5))
