@@ -506,7 +506,7 @@ def test_do_reposition_command_int_flies_to_the_point():
 def test_range_encoding_and_beam_quaternions():
     from autopilot.telemetry import beam_quaternion, range_cm
 
-    assert range_cm(12.345, 100.0) == 1234 or range_cm(12.345, 100.0) == 1235
+    assert range_cm(12.34, 100.0) == 1234
     assert range_cm(100.0, 100.0) == 10001  # nothing hit within range
     assert range_cm(NAN, 100.0) == 10001
     assert range_cm(0.0, 100.0) == 0
