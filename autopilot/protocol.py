@@ -197,13 +197,11 @@ class Endpoint:
         if self.armed:
             out += self._flight_logic(truth, clock)
         out += self.mission.tick(clock.wall_s)
-        if self._status_dirty:
+        due = self.streams.due(clock.wall_s)
+        if self._status_dirty:  # the extra heartbeat of a mode/arm/state change
             self._status_dirty = False
             out.append((None, self._heartbeat()))
-            self.streams.due(clock.wall_s)  # keeps the 1 Hz heartbeat phase
-            due = [m for m in self.streams.due(clock.wall_s) if m != tm.HEARTBEAT]
-        else:
-            due = self.streams.due(clock.wall_s)
+            due = [m for m in due if m != tm.HEARTBEAT]
         for msg_id in due:
             out += [(None, m) for m in self._stream_message(msg_id)]
         return out

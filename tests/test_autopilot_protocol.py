@@ -512,3 +512,17 @@ def test_range_encoding_and_beam_quaternions():
     assert range_cm(0.0, 100.0) == 0
     w, x, y, z = beam_quaternion(math.radians(90.0))
     assert (x, y) == (0.0, 0.0) and w == pytest.approx(z) == pytest.approx(math.sqrt(0.5))
+
+
+def test_state_change_heartbeat_does_not_eat_the_other_streams():
+    h = Harness()
+    h.run(1.0)
+    counts: dict[str, int] = {}
+
+    def dirty() -> None:  # as if every tick changed mode/arm state
+        h.ep._status_dirty = True
+
+    for _lk, m in h.run(1.0, every=dirty):
+        counts[m.get_type()] = counts.get(m.get_type(), 0) + 1
+    assert 48 <= counts["GLOBAL_POSITION_INT"] <= 51
+    assert counts["HEARTBEAT"] == 50
