@@ -11,8 +11,8 @@
     python bench/bench_sim.py --cpu --window-s 10
 
 Measured on the 2-vCPU dev machine (shared with other jobs), 2026-12-13:
-  headless jsbsim 55x, kinematic 52x real time (``--headless --sim-s 30``);
-  endpoint CPU at speedup 1, JSBSim, offboard: 5.8 % of one core, receiving
+  headless jsbsim 52-56x, kinematic 52-81x real time (``--headless --sim-s 30``, 3 passes);
+  endpoint CPU at speedup 1, JSBSim, offboard: 5.8 % and 7.8 % of one core (2 passes), receiving
   DISTANCE_SENSOR 180/s (9 x 20 Hz), GLOBAL_POSITION_INT / ATTITUDE / LOCAL_POSITION_NED
   50/s each, OBSTACLE_DISTANCE 10/s, HEARTBEAT 1/s (``--cpu --window-s 10``).
 """
