@@ -70,13 +70,15 @@ def main() -> None:
     args = ap.parse_args()
     if args.threads:
         numba.set_num_threads(args.threads)
+    cores = numba.config.NUMBA_NUM_THREADS
     print(
-        f"machine: {platform.machine()} {platform.processor() or ''} cores={numba.config.NUMBA_NUM_THREADS}"
-        f" numba_threads={numba.get_num_threads()} world={args.world} fdm={args.fdm}"
+        f"machine: {platform.machine()} cores={cores} numba_threads={numba.get_num_threads()}"
+        f" world={args.world} fdm={args.fdm}"
     )
     for n in (int(x) for x in args.agents.split(",") if x):
         rate, ended = bench_vec(n, args.world, args.seconds, args.fdm)
-        print(f"vector env  agents={n:5d}  {rate / 1e3:8.1f} k agent-steps/s  ({ended} episodes ended)")
+        rate_k = rate / 1e3
+        print(f"vector env  agents={n:5d}  {rate_k:8.1f} k agent-steps/s  ({ended} episodes ended)")
     rate, eps = bench_single(args.world, args.seconds, args.fdm)
     print(f"single env  (gymnasium.make)  {rate / 1e3:8.1f} k steps/s  ({eps} episodes)")
 
