@@ -1,7 +1,7 @@
 # RDPG baseline (eq. 7): whole sampled episodes, one update per finished episode, at the
-# episode budget of configs/fast-rdpg-city.yaml; 128-wide LSTM nets, 8 episodes per
-# minibatch, late-action critic (fused LSTM kernel: whole 100-400-step episodes are too
-# slow step by step on 2 cores), same learning rates, tau, noise and env.
+# episode budget of configs/fast-rdpg-city.yaml; 128-wide LSTM nets and the Fig. 4 critic
+# as Fast-RDPG, 8 episodes per minibatch, same learning rates, tau, noise and env.
+# (With critic_layout: late-action this run's actor saturated at +1 within 165 updates.)
 algo: rdpg
 episodes: 1000
 num_envs: 16
@@ -14,7 +14,6 @@ net: {fc1: 128, fc2: 128, rnn: 128}
 learner:
   batch_size: 8
   updates_per_step: 1
-  critic_layout: late-action
   tau: 0.005
   lr_actor: 3.0e-4
   lr_critic: 1.0e-3
