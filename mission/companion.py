@@ -136,6 +136,7 @@ class Companion:
     leg: int = 0
     start_time_s: float = math.nan
     finished: bool = False
+    nose_first: bool = True
 
     def __post_init__(self) -> None:
         if self.time_limit_s <= 0:
@@ -165,6 +166,26 @@ class Companion:
     ) -> Decision:
         self.finished = True
         return Decision(verdict, self.leg, outcome=outcome, safe_action=safe, message=msg, **kw)
+
+    def cruise_velocity(self, yaw_now_rad: float, yaw_cmd_rad: float) -> tuple[float, float]:
+        """Horizontal velocity (north, east) m/s of the cruise setpoint.
+
+        ``nose_first`` (the default, as the policy was trained: the env's vehicles fly
+        nose-first and turn toward the commanded heading, see
+        ``fdm.multirotor.set_cruise``) moves along the *current* heading; the driver calls
+        this again on every position message so the velocity follows the nose as it turns.
+        Otherwise the vehicle moves along the commanded heading at once (sideways while
+        its nose and range finders still turn).
+        """
+        speed = self.mission.cruise.speed_m_s
+        yaw = yaw_now_rad if self.nose_first else yaw_cmd_rad
+        return speed * math.cos(yaw), speed * math.sin(yaw)
+
+    def altitude_rate(self, altitude_m: float) -> float:
+        """Down velocity (m/s) that holds the cruise altitude."""
+        lim = self.limits
+        v_down = lim.altitude_gain_1_s * (altitude_m - self.mission.cruise.altitude_m)
+        return float(np.clip(v_down, -lim.max_climb_m_s, lim.max_climb_m_s))
 
     def step(self, tel: Telemetry) -> Decision:
         """One decision from one telemetry snapshot (see :class:`Decision`)."""
@@ -198,9 +219,7 @@ class Companion:
         ok = np.isfinite(ranges)
         self._last_ranges = np.where(ok, np.clip(ranges, 0.0, self._range_max_m), self._last_ranges)
         nearest = float(self._last_ranges.min())
-        lim = self.limits
-        v_down = lim.altitude_gain_1_s * (tel.altitude_m - self.mission.cruise.altitude_m)
-        v_down = float(np.clip(v_down, -lim.max_climb_m_s, lim.max_climb_m_s))
+        v_down = self.altitude_rate(tel.altitude_m)
         if age_s > self.limits.stale_s:
             return Decision(
                 "hold",
@@ -272,18 +291,15 @@ class Companion:
                 distance_to_goal_m=dist,
                 nearest_obstacle_m=nearest,
             )
-        yaw_cmd = float(
-            np.asarray(self._heading_command(tel.yaw_rad, action, self._max_turn_rad)).reshape(-1)[
-                0
-            ]
-        )
-        speed = self.mission.cruise.speed_m_s
+        yaw_cmd_arr = self._heading_command(tel.yaw_rad, action, self._max_turn_rad)
+        yaw_cmd = float(np.asarray(yaw_cmd_arr).reshape(-1)[0])
+        vn, ve = self.cruise_velocity(tel.yaw_rad, yaw_cmd)
         return Decision(
             verdict,
             self.leg,
             yaw_cmd_rad=yaw_cmd,
-            velocity_north_m_s=speed * math.cos(yaw_cmd),
-            velocity_east_m_s=speed * math.sin(yaw_cmd),
+            velocity_north_m_s=vn,
+            velocity_east_m_s=ve,
             velocity_down_m_s=v_down,
             distance_to_goal_m=dist,
             nearest_obstacle_m=nearest,

@@ -669,6 +669,7 @@ class Flight:
         self._hook("navigating")
         next_wall = time.perf_counter()
         n_goals = len(self.route.goals_m)
+        last: Decision | None = None
         while True:
             try:
                 await asyncio.wait_for(s.position_event.wait(), timeout=max(period_wall, 0.25))
@@ -677,6 +678,13 @@ class Flight:
             s.position_event.clear()
             now = time.perf_counter()
             if now < next_wall:
+                # between decisions: keep the velocity on the nose as it turns (nose-first)
+                c = s.cache
+                if last is not None and last.verdict in ("fly", "leg") and core.nose_first:
+                    if math.isfinite(c.heading_rad) and math.isfinite(c.relative_alt_m):
+                        vn, ve = core.cruise_velocity(c.heading_rad, last.yaw_cmd_rad)
+                        vd = core.altitude_rate(c.relative_alt_m)
+                        await self._setpoint(vn, ve, vd, last.yaw_cmd_rad)
                 continue
             next_wall = max(next_wall + period_wall, now + 0.5 * period_wall)
             rx = s.cache.pos_rx_s
@@ -691,6 +699,7 @@ class Flight:
                 if d.verdict != "hold" and math.isfinite(rx):
                     res.latencies_s.append(time.perf_counter() - rx)
             self._record(tel, d)
+            last = d
             if math.isfinite(d.nearest_obstacle_m):
                 res.min_range_m = min(res.min_range_m, d.nearest_obstacle_m)
             if d.verdict == "leg":
@@ -710,6 +719,29 @@ class Flight:
                 res.nav_time_s = tel.time_s - nav_t0
                 await self._finish(d)
                 return
+
+    async def _approach(self, goal_m: tuple[float, float], tol_m: float = 1.5) -> None:
+        """Before landing: hover onto the destination itself (not just its radius).
+
+        The acceptance radius ends navigation up to 15 m away, where lower buildings may
+        stand under the vehicle; the destination was checked free down to the ground.
+        """
+        s = self.s
+        self._phase = "approach"
+        end = time.perf_counter() + self._flight_s(60.0)
+        yaw = s.cache.heading_rad if math.isfinite(s.cache.heading_rad) else 0.0
+        while True:
+            here = s.snapshot(self.route, self.opt.speedup)
+            if math.dist((here.north_m, here.east_m), goal_m) <= tol_m:
+                break
+            if s.cache.crashed or not s.link_up() or s.cache.flight_mode != "OFFBOARD":
+                raise FlightAbort("could not approach the destination (crash, link or mode)")
+            if time.perf_counter() > end:
+                raise FlightAbort("timed out approaching the destination before landing")
+            vn, ve = approach_velocity(here.north_m, here.east_m, goal_m, 2.0)
+            await self._setpoint(vn, ve, 0.0, yaw)
+            await asyncio.sleep(0.1 / max(self.opt.speedup, 1.0))
+        await self._setpoint(0.0, 0.0, 0.0, yaw)
 
     async def _finish(self, d: Decision) -> None:
         res, s, opt = self.result, self.s, self.opt
@@ -735,6 +767,8 @@ class Flight:
                 await _command(s.action.hold(), opt.command_timeout_s, "hold")
                 return
             if action == "land":
+                if d.verdict == "done":
+                    await self._approach(self.route.goals_m[-1])
                 await _command(s.action.land(), opt.command_timeout_s, "land")
                 budget = alt / 0.5 + 30.0
             else:
@@ -753,6 +787,16 @@ class Flight:
             if res.outcome == "success":
                 res.outcome = exc.outcome if exc.outcome != "aborted" else "aborted"
             res.message += f"; then: {exc}"
+
+
+def approach_velocity(
+    north_m: float, east_m: float, goal_m: tuple[float, float], max_speed_m_s: float
+) -> tuple[float, float]:
+    """Velocity (north, east) m/s toward ``goal_m``: 0.5 1/s times the error, clipped."""
+    dn, de = goal_m[0] - north_m, goal_m[1] - east_m
+    dist = math.hypot(dn, de)
+    speed = min(0.5 * dist, max_speed_m_s)
+    return (speed * dn / dist, speed * de / dist) if dist > 1e-6 else (0.0, 0.0)
 
 
 def summarize_latency(values_s: list[float]) -> dict[str, float]:

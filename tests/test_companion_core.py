@@ -72,8 +72,14 @@ def test_observation_is_the_env_one_and_setpoint_follows_heading_command():
     np.testing.assert_array_equal(pol.obs[0], want)
     yaw_cmd = 0.3 + 0.5 * CFG.max_turn_rad
     assert d.yaw_cmd_rad == pytest.approx(yaw_cmd)
-    assert d.velocity_north_m_s == pytest.approx(5.0 * math.cos(yaw_cmd))
-    assert d.velocity_east_m_s == pytest.approx(5.0 * math.sin(yaw_cmd))
+    # nose-first, as trained: the velocity follows the current heading while it turns
+    assert d.velocity_north_m_s == pytest.approx(5.0 * math.cos(0.3))
+    assert d.velocity_east_m_s == pytest.approx(5.0 * math.sin(0.3))
+    assert c.cruise_velocity(1.0, yaw_cmd) == pytest.approx((5 * math.cos(1.0), 5 * math.sin(1.0)))
+    c.nose_first = False
+    assert c.cruise_velocity(1.0, yaw_cmd) == pytest.approx(
+        (5 * math.cos(yaw_cmd), 5 * math.sin(yaw_cmd))
+    )
     assert d.distance_to_goal_m == pytest.approx(math.hypot(90, 5))
     assert d.nearest_obstacle_m == 10.0
 
@@ -119,6 +125,13 @@ def test_faults(kw, outcome, safe, text):
     d = c.step(tel(**kw))
     assert d.verdict == "fault" and d.outcome == outcome and d.safe_action == safe
     assert text in d.message
+
+
+def test_altitude_hold_rate():
+    c = core()
+    assert c.altitude_rate(95.0) == pytest.approx(1.5)  # 0.5 1/s * 5 m, clipped
+    assert c.altitude_rate(80.0) == pytest.approx(-1.5)  # clipped climb
+    assert c.altitude_rate(90.0) == 0.0
 
 
 def test_stale_telemetry_holds_then_recovers():
