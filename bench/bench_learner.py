@@ -101,7 +101,7 @@ def main() -> None:
     args = p.parse_args()
     torch.set_num_threads(args.threads)
     if args.ablation == "history":
-        history_ablation(args.episodes, (0, 1, 2))
+        history_ablation(args.episodes, (0, 1))
         return
     reps = 5 if args.quick else 20
     rows = [

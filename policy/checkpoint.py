@@ -79,7 +79,9 @@ def load_checkpoint(path: str | Path) -> dict[str, Any]:
 def check_compatible(saved: dict[str, Any], current: dict[str, Any], path: str | Path) -> None:
     """UsageError naming the first field where a checkpoint's config differs from this run's.
 
-    ``episodes`` (the stopping point) may differ: a resumed run may train longer.
+    ``episodes`` (the stopping point) may differ: a resumed run may train longer. Fields
+    the checkpoint lacks (added to the config since) are skipped: their defaults keep the
+    behaviour the checkpoint was trained with.
     """
 
     def flat(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
@@ -94,6 +96,8 @@ def check_compatible(saved: dict[str, Any], current: dict[str, Any], path: str |
     a, b = flat(saved), flat(current)
     for key in sorted(set(a) | set(b)):
         if key.rsplit(".", 1)[-1] in ("episodes",):
+            continue
+        if key not in a:  # a field added after the checkpoint: its default is the old behaviour
             continue
         if a.get(key) != b.get(key):
             raise UsageError(

@@ -262,6 +262,13 @@ def test_corrupt_and_mismatched_checkpoints_give_clear_errors(tmp_path: Path) ->
     b = toy_config("ddpg", 10).to_dict()
     with pytest.raises(UsageError, match="does not match"):
         check_compatible(a, b, "x.pt")
+    # a longer run and a field the old checkpoint predates are compatible
+    older = {
+        **a,
+        "episodes": 5,
+        "algo": {k: v for k, v in a["algo"].items() if k != "critic_layout"},
+    }
+    check_compatible(older, a, "x.pt")
     bad_npz = tmp_path / "bad.npz"
     bad_npz.write_bytes(b"garbage")
     with pytest.raises(UsageError, match="corrupt"):
