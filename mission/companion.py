@@ -148,6 +148,7 @@ class Companion:
         self._max_turn_rad = float(self.env_cfg.max_turn_rad)
         self._range_max_m = float(self.env_cfg.range_max_m)
         self._last_ranges = np.full(NUM_BEAMS, self._range_max_m)
+        self._stale_since_s: float | None = None
 
     @property
     def goal_m(self) -> tuple[float, float]:
@@ -205,6 +206,15 @@ class Companion:
                 f"link lost: no telemetry for {age_s:.1f} s; the vehicle's failsafe "
                 f"({faults.link_loss}) is in charge",
             )
+        if tel.flight_mode != "OFFBOARD" and self._stale_since_s is not None:
+            gap_s = tel.time_s - self._stale_since_s
+            return self._end(
+                "fault",
+                "aborted",
+                "none",
+                f"link lost: telemetry gap of {gap_s:.1f} s; the vehicle's offboard-loss "
+                f"failsafe switched it to {tel.flight_mode}",
+            )
         if tel.flight_mode != "OFFBOARD":
             return self._end(
                 "fault",
@@ -221,6 +231,8 @@ class Companion:
         nearest = float(self._last_ranges.min())
         v_down = self.altitude_rate(tel.altitude_m)
         if age_s > self.limits.stale_s:
+            if self._stale_since_s is None:
+                self._stale_since_s = tel.time_s - age_s
             return Decision(
                 "hold",
                 self.leg,
@@ -229,6 +241,7 @@ class Companion:
                 nearest_obstacle_m=nearest,
                 message=f"telemetry stale ({age_s:.1f} s): holding",
             )
+        self._stale_since_s = None
         goal_n, goal_e = self.goal_m
         dist = math.hypot(goal_n - tel.north_m, goal_e - tel.east_m)
         verdict: Verdict = "fly"
@@ -306,3 +319,34 @@ class Companion:
             action=action,
             message=message,
         )
+
+
+@dataclass
+class DecisionClock:
+    """When to decide, on the vehicle's clock.
+
+    Decisions are due every ``period_s`` of vehicle time, each at the position message
+    closest to its slot (messages arrive at a fixed wall rate, so under a simulator's
+    speed-up they are coarse in vehicle time). ``due(t_s)`` is called once per message.
+    """
+
+    period_s: float
+    next_s: float = math.nan
+    interval_s: float = 0.0
+    last_s: float = math.nan
+
+    def due(self, t_s: float) -> bool:
+        """True if the message stamped ``t_s`` (vehicle seconds) should trigger a decision."""
+        if math.isfinite(self.last_s) and self.last_s < t_s < self.last_s + self.period_s:
+            dt = t_s - self.last_s
+            self.interval_s = dt if self.interval_s == 0.0 else 0.8 * self.interval_s + 0.2 * dt
+        self.last_s = t_s
+        if math.isnan(self.next_s):
+            self.next_s = t_s
+        if t_s + 0.5 * self.interval_s < self.next_s - 1e-9:
+            return False
+        if t_s - self.next_s < self.period_s:
+            self.next_s += self.period_s
+        else:  # far behind (a gap in telemetry): restart the grid here
+            self.next_s = t_s + self.period_s
+        return True

@@ -29,7 +29,14 @@ from typing import Any, TypeVar
 
 import numpy as np
 
-from mission.companion import NUM_BEAMS, Companion, CoreLimits, Decision, Telemetry
+from mission.companion import (
+    NUM_BEAMS,
+    Companion,
+    CoreLimits,
+    Decision,
+    DecisionClock,
+    Telemetry,
+)
 from mission.geo import Route, geodetic_to_local
 
 T = TypeVar("T")
@@ -667,9 +674,11 @@ class Flight:
         nav_t0 = tel.time_s
         self._phase = "navigating"
         self._hook("navigating")
-        next_wall = time.perf_counter()
+        clock = DecisionClock(core.mission.control_period_s)
+        last_wall = time.perf_counter()
         n_goals = len(self.route.goals_m)
         last: Decision | None = None
+        seen_t = math.nan
         while True:
             try:
                 await asyncio.wait_for(s.position_event.wait(), timeout=max(period_wall, 0.25))
@@ -677,7 +686,14 @@ class Flight:
                 pass
             s.position_event.clear()
             now = time.perf_counter()
-            if now < next_wall:
+            t_vehicle = s.cache.vehicle_time_s
+            fresh = t_vehicle != seen_t
+            seen_t = t_vehicle
+            if fresh and math.isfinite(t_vehicle):
+                due = clock.due(t_vehicle)
+            else:  # no new position: decide on the wall clock so staleness is acted on
+                due = now - last_wall >= 2.0 * period_wall
+            if not due:
                 # between decisions: keep the velocity on the nose as it turns (nose-first)
                 c = s.cache
                 if last is not None and last.verdict in ("fly", "leg") and core.nose_first:
@@ -686,7 +702,7 @@ class Flight:
                         vd = core.altitude_rate(c.relative_alt_m)
                         await self._setpoint(vn, ve, vd, last.yaw_cmd_rad)
                 continue
-            next_wall = max(next_wall + period_wall, now + 0.5 * period_wall)
+            last_wall = now
             rx = s.cache.pos_rx_s
             res.hop_s.append(s.cache.pos_handled_s - rx)
             t_c0 = time.perf_counter()

@@ -220,3 +220,32 @@ def test_reactive_policy_seeks_goal_and_avoids_wall():
         CFG,
     )[0]
     assert abs(p.act(obs)) > 0.5
+
+
+def test_decision_clock_on_coarse_messages():
+    from mission.companion import DecisionClock
+
+    clk = DecisionClock(1.0)
+    ts = [round(0.4 * k, 6) for k in range(40)]  # 0.4 s spacing (50 Hz wall at 20x)
+    fired = [t for t in ts if clk.due(t)]
+    gaps = np.diff(fired)
+    assert fired[0] == 0.0
+    assert abs(np.mean(gaps) - 1.0) < 0.05  # one decision per period on average
+    assert gaps.min() >= 0.8 - 1e-9 and gaps.max() <= 1.2 + 1e-9
+    fine = DecisionClock(1.0)
+    fired = [t for t in np.arange(0, 10, 0.02) if fine.due(float(t))]
+    assert np.allclose(np.diff(fired), 1.0, atol=0.021)
+    # a telemetry gap restarts the grid instead of firing a burst
+    gap = DecisionClock(1.0)
+    assert gap.due(0.0) and not gap.due(0.5) and gap.due(1.0)
+    assert gap.due(10.0) and not gap.due(10.4) and gap.due(11.0)
+
+
+def test_mode_change_after_a_telemetry_gap_is_reported_as_link_loss():
+    c = core(limits=CoreLimits(stale_s=1.0, link_lost_s=50.0))
+    c.start(0.0)
+    assert c.step(tel(t=1.0)).verdict == "fly"
+    assert c.step(tel(t=1.0, position_age_s=5.0)).verdict == "hold"
+    d = c.step(tel(t=8.0, flight_mode="RETURN_TO_LAUNCH"))
+    assert d.verdict == "fault" and d.safe_action == "none"
+    assert d.message.startswith("link lost") and "RETURN_TO_LAUNCH" in d.message
