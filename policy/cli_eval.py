@@ -7,7 +7,8 @@ missions for every policy evaluated with the same seed, and all evaluation seeds
 Outputs in ``--out``: ``table2.md`` / ``table2.json`` (success / crash / stray per world
 and averaged, each with a 95 % Wilson interval), ``trajectories.png`` (Fig. 5 style, a
 few missions per world), ``convergence.png`` (Fig. 7, from the run's ``eval.csv`` when
-the policy is a run folder/checkpoint or ``--train-log`` is given), and with
+the policy is a run folder/checkpoint, from ``NAME.eval.csv`` next to a shipped policy, or
+from ``--train-log`` files), and with
 ``--altitudes`` / ``--scale`` the sweeps ``altitude_sweep.{md,json,png}`` and
 ``scale_sweep.{md,json,png}`` (Fig. 8 / 9).
 """
@@ -49,7 +50,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--scale", default=None, help="e.g. 1,2,4 (Fig. 9)")
     p.add_argument("--sweep-world", default="IV", help="world of the sweeps (paper: complex)")
     p.add_argument("--sweep-episodes", type=int, default=None, help="missions per sweep point")
-    p.add_argument("--train-log", default=None, help="eval.csv of a training run for Fig. 7")
+    p.add_argument(
+        "--train-log",
+        default=None,
+        help="comma-separated eval.csv files of training runs for Fig. 7 (default: the "
+        "policy's run folder, or NAME.eval.csv next to a shipped policy)",
+    )
     p.add_argument("--trajectories", type=int, default=4, help="missions drawn per world")
     p.add_argument(
         "--set", action="append", default=[], metavar="FIELD=VALUE", help="env option override"
@@ -233,7 +239,8 @@ def plot_convergence(csv_paths: list[Path], path: Path) -> bool:
             continue
         ep = [int(r["episode"]) for r in rows]
         ret = [float(r["mean_discounted_return"]) for r in rows]
-        ax.plot(ep, ret, marker="o", label=p.parent.name)
+        label = p.name.removesuffix(".eval.csv") if p.name != "eval.csv" else p.parent.name
+        ax.plot(ep, ret, marker="o", label=label)
         drawn = True
     if not drawn:
         plt.close(fig)
@@ -341,13 +348,12 @@ def run(args: argparse.Namespace) -> int:
         plot_trajectories(flights, altitude_m, out / "trajectories.png")
     logs: list[Path] = []
     if args.train_log:
-        logs.append(Path(args.train_log))
+        logs = [Path(x) for x in args.train_log.split(",") if x.strip()]
     else:
-        try:
-            p = resolve_policy_path(args.policy)
-            logs.append(p.parent / "eval.csv")
-        except UsageError:
-            pass
+        p = resolve_policy_path(args.policy)
+        logs = [p.with_suffix(".eval.csv") if p.suffix == ".npz" else p.parent / "eval.csv"]
+        if not logs[0].is_file():
+            logs = [p.parent / "eval.csv"]
     plot_convergence(logs, out / "convergence.png")
     if args.altitudes:
         _sweep(
