@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import asyncio
 import functools
+import gc
 import json
 import math
 import time
@@ -674,6 +675,10 @@ class Flight:
         nav_t0 = tel.time_s
         self._phase = "navigating"
         self._hook("navigating")
+        # Everything allocated so far becomes permanent, so no full collection walks it
+        # in flight. (No gc.collect() here: on a big heap it holds the GIL long enough to
+        # stall the link relay past the vehicle's 0.5 s offboard-loss timeout.)
+        gc.freeze()
         clock = DecisionClock(core.mission.control_period_s)
         last_wall = time.perf_counter()
         n_goals = len(self.route.goals_m)
