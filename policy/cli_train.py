@@ -4,7 +4,8 @@ Writes into ``--out`` (e.g. ``runs/NAME``): ``config.yaml`` (the resolved run),
 ``checkpoint.pt`` (atomic; ``--resume`` continues from it), ``policy.npz`` (the exported
 actor, loadable by ``load_policy``), ``episodes.csv`` (one row per training episode),
 ``eval.csv`` (Fig. 7: mean discounted return over fresh missions every
-``eval_every_episodes``) and ``tb/`` (TensorBoard).
+``eval_every_episodes``), ``snapshots/policy_epN.npz`` (the actor at each of those
+evaluations, for model selection) and ``tb/`` (TensorBoard).
 
 ``--world toy`` trains on the memory toy of :mod:`policy.toy` (for smoke tests).
 """
@@ -256,6 +257,20 @@ def run(args: argparse.Namespace) -> int:
             {**meta, "episodes": tr.episodes, "env_steps": tr.env_steps},
         )
 
+    evaluation = logger.evaluation
+
+    def evaluation_and_snapshot(tr: Trainer, summary: dict[str, Any]) -> None:
+        evaluation(tr, summary)
+        # keep the actor of every Fig. 7 evaluation: model selection on these missions
+        # (seeds 2**31 + 10**6 + seed) never touches the Table II seeds (2**31 + seed)
+        export_policy(
+            out / "snapshots" / f"policy_ep{tr.episodes}.npz",
+            tr.learner.actor.state_dict(),
+            tr.cfg.algo.net,
+            {**meta, "episodes": tr.episodes, "env_steps": tr.env_steps, "fig7": summary},
+        )
+
+    logger.evaluation = evaluation_and_snapshot  # type: ignore[method-assign]
     try:
         trainer.run(logger=logger, checkpoint=checkpoint)
     finally:
