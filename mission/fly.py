@@ -473,6 +473,9 @@ def run(args: argparse.Namespace) -> int:
         return True
 
     log_subscribe(on_log)
+    # The decision loop shares the GIL with the link relay and MAVSDK's callbacks: a 5 ms
+    # default switch interval would let either delay a decision by that much.
+    sys.setswitchinterval(0.0005)
     sim: ChildSim | None = None
     relay: UdpRelay | None = None
     extra: dict[str, Any] = {"speedup": args.speedup}

@@ -12,7 +12,6 @@ wall clock; it runs in one daemon thread.
 
 from __future__ import annotations
 
-import os
 import select
 import socket
 import struct
@@ -21,10 +20,7 @@ import time
 from pathlib import Path
 from urllib.parse import urlparse
 
-os.environ.setdefault("MAVLINK20", "1")
-from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
-
-from fdm.errors import UsageError  # noqa: E402
+from fdm.errors import UsageError
 
 
 def free_udp_port() -> int:
@@ -61,31 +57,52 @@ def parse_udp_url(url: str) -> tuple[str, str, int] | None:
     return None
 
 
+def split_frames(data: bytes) -> list[bytes]:
+    """Split a datagram into MAVLink 1/2 frames by their headers (no CRC check).
+
+    A v2 frame is 0xFD, payload length, incompat flags (bit 0: signed, +13 bytes), ...:
+    12 + length (+ 13) bytes; a v1 frame is 0xFE, length, ...: 8 + length bytes. Bytes
+    that start no frame are skipped, a truncated frame at the end is dropped. This is a
+    few operations per message, unlike a full decode, so the relay thread holds the GIL
+    only briefly (the decision loop shares it).
+    """
+    out: list[bytes] = []
+    i, n = 0, len(data)
+    while i < n:
+        b = data[i]
+        if b == 0xFD and i + 3 <= n:
+            size = 12 + data[i + 1] + (13 if data[i + 2] & 1 else 0)
+        elif b == 0xFE and i + 2 <= n:
+            size = 8 + data[i + 1]
+        else:
+            i += 1
+            continue
+        if i + size > n:
+            break
+        out.append(data[i : i + size])
+        i += size
+    return out
+
+
 class TlogWriter:
-    """Appends MAVLink messages to a .tlog, parsing each direction's byte stream."""
+    """Appends MAVLink frames to a .tlog, each with its arrival time."""
 
     def __init__(self, path: Path) -> None:
         self.path = Path(path)
         self._fh = self.path.open("wb")
-        self._parsers = {d: mavlink2.MAVLink(None, srcSystem=0, srcComponent=0) for d in (0, 1)}
-        for p in self._parsers.values():
-            p.robust_parsing = True
         self.messages = 0
         self._lock = threading.Lock()
 
     def feed(self, direction: int, data: bytes, unix_time_s: float) -> None:
-        """Parse ``data`` received in ``direction`` (0 vehicle->companion, 1 back) and log it."""
-        try:
-            msgs = self._parsers[direction].parse_buffer(data) or []
-        except Exception:  # noqa: BLE001 - a bad frame must never stop the relay
-            return
+        """Log the frames of ``data`` (``direction``: 0 vehicle->companion, 1 back)."""
+        frames = split_frames(data)
         stamp = struct.pack(">Q", int(unix_time_s * 1e6))
         with self._lock:
-            for m in msgs:
-                if m.get_type() == "BAD_DATA":
-                    continue
-                self._fh.write(stamp + bytes(m.get_msgbuf()))
-                self.messages += 1
+            if self._fh.closed:
+                return
+            for f in frames:
+                self._fh.write(stamp + f)
+            self.messages += len(frames)
 
     def close(self) -> None:
         """Flush and close the file."""

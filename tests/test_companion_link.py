@@ -86,3 +86,20 @@ def test_relay_forwards_both_ways_logs_and_blacks_out(tmp_path):
 def _relay_port(relay: UdpRelay) -> int:
     assert relay._msock is not None
     return int(relay._msock.getsockname()[1])
+
+
+def test_split_frames_v1_v2_signed_and_garbage():
+    from mission.link import split_frames
+
+    v2 = _hb(1, 1)
+    mav1 = mavlink2.MAVLink(None, srcSystem=3, srcComponent=4)
+    mav1.WIRE_PROTOCOL_VERSION = "1.0"
+    v1 = bytes(
+        mavlink2.MAVLink_heartbeat_message(2, 12, 0, 0, 0, 3).pack(mav1, force_mavlink1=True)
+    )
+    signed = bytearray(v2)
+    signed[2] |= 1  # pretend signed: 13 more bytes follow
+    signed += bytes(13)
+    data = b"\x00\x11" + v2 + v1 + bytes(signed) + v2[:5]
+    frames = split_frames(data)
+    assert frames == [v2, v1, bytes(signed)]
