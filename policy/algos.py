@@ -261,8 +261,8 @@ class RecurrentDPG:
 
     @torch.no_grad()
     def _soft_update(self, net: nn.Module, target: nn.Module) -> None:
-        src = [p for p in net.parameters()]
-        dst = [p for p in target.parameters()]
+        src: list[torch.Tensor] = list(net.parameters())
+        dst: list[torch.Tensor] = list(target.parameters())
         torch._foreach_lerp_(dst, src, self.cfg.tau)
 
     # -- acting ---------------------------------------------------------------------------

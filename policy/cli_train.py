@@ -270,7 +270,7 @@ def run(args: argparse.Namespace) -> int:
             {**meta, "episodes": tr.episodes, "env_steps": tr.env_steps, "fig7": summary},
         )
 
-    logger.evaluation = evaluation_and_snapshot  # type: ignore[method-assign]
+    logger.evaluation = evaluation_and_snapshot  # type: ignore[method-assign,assignment]
     try:
         trainer.run(logger=logger, checkpoint=checkpoint)
     finally:

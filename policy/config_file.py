@@ -35,9 +35,9 @@ class _Strict(BaseModel):
 class NetSection(_Strict):
     """Network sizes (``policy.numpy_actor.NetConfig``)."""
 
-    fc1: int | None = Field(None, ge=1)
-    fc2: int | None = Field(None, ge=1)
-    rnn: int | None = Field(None, ge=1)
+    fc1: int | None = Field(default=None, ge=1)
+    fc2: int | None = Field(default=None, ge=1)
+    rnn: int | None = Field(default=None, ge=1)
 
 
 class LearnerSection(_Strict):
@@ -45,35 +45,35 @@ class LearnerSection(_Strict):
 
     replay: Literal["window", "episode"] | None = None
     update_when: Literal["step", "episode"] | None = None
-    window_steps: int | None = Field(None, ge=1)
-    burn_in_steps: int | None = Field(None, ge=0)
+    window_steps: int | None = Field(default=None, ge=1)
+    burn_in_steps: int | None = Field(default=None, ge=0)
     loss_positions: Literal["all", "last"] | None = None
     critic_layout: Literal["fig4", "late-action"] | None = None
-    batch_size: int | None = Field(None, ge=1)
-    updates_per_step: int | None = Field(None, ge=1)
-    episode_max_steps: int | None = Field(None, ge=1)
-    gamma: float | None = Field(None, gt=0, le=1)
-    tau: float | None = Field(None, gt=0, le=1)
-    lr_actor: float | None = Field(None, gt=0)
-    lr_critic: float | None = Field(None, gt=0)
-    critic_weight_decay: float | None = Field(None, ge=0)
-    grad_clip_norm: float | None = Field(None, ge=0)
-    noise: float | None = Field(None, ge=0, le=2)
-    learning_starts: int | None = Field(None, ge=0)
-    replay_size: int | None = Field(None, ge=2)
+    batch_size: int | None = Field(default=None, ge=1)
+    updates_per_step: int | None = Field(default=None, ge=1)
+    episode_max_steps: int | None = Field(default=None, ge=1)
+    gamma: float | None = Field(default=None, gt=0, le=1)
+    tau: float | None = Field(default=None, gt=0, le=1)
+    lr_actor: float | None = Field(default=None, gt=0)
+    lr_critic: float | None = Field(default=None, gt=0)
+    critic_weight_decay: float | None = Field(default=None, ge=0)
+    grad_clip_norm: float | None = Field(default=None, ge=0)
+    noise: float | None = Field(default=None, ge=0, le=2)
+    learning_starts: int | None = Field(default=None, ge=0)
+    replay_size: int | None = Field(default=None, ge=2)
 
 
 class RunFile(_Strict):
     """The whole file."""
 
     algo: Literal["fast-rdpg", "rdpg", "ddpg"] = "fast-rdpg"
-    episodes: int | None = Field(None, ge=1)
-    num_envs: int | None = Field(None, ge=1)
-    seed: int | None = Field(None, ge=0, lt=2**31)
-    eval_every_episodes: int | None = Field(None, ge=0)
-    eval_missions: int | None = Field(None, ge=1)
-    eval_num_envs: int | None = Field(None, ge=1)
-    checkpoint_every_episodes: int | None = Field(None, ge=0)
+    episodes: int | None = Field(default=None, ge=1)
+    num_envs: int | None = Field(default=None, ge=1)
+    seed: int | None = Field(default=None, ge=0, lt=2**31)
+    eval_every_episodes: int | None = Field(default=None, ge=0)
+    eval_missions: int | None = Field(default=None, ge=1)
+    eval_num_envs: int | None = Field(default=None, ge=1)
+    checkpoint_every_episodes: int | None = Field(default=None, ge=0)
     threads: int = Field(1, ge=1)
     net: NetSection = NetSection()
     learner: LearnerSection = LearnerSection()

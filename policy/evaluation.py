@@ -34,7 +34,9 @@ class VecEnv(Protocol):
 
     num_envs: int
 
-    def reset(self, seed: int | None = None) -> tuple[np.ndarray, dict[str, Any]]: ...  # noqa: D102
+    def reset(  # noqa: D102
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]: ...
 
     def step(  # noqa: D102
         self, actions: np.ndarray
