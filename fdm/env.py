@@ -648,12 +648,11 @@ class CityNavEnv(gym.Env[np.ndarray, np.ndarray]):
             destination=goal,
             trajectories=[self.trajectory],
         )
-        fig.canvas.draw()
-        img = np.asarray(fig.canvas.buffer_rgba())[..., :3].copy()
-        import matplotlib.pyplot as plt
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
 
-        plt.close(fig)
-        return img
+        canvas = FigureCanvasAgg(fig)
+        canvas.draw()
+        return np.asarray(canvas.buffer_rgba())[..., :3].copy()
 
     def close(self) -> None:
         """Release the flight backend."""

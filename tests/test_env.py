@@ -328,3 +328,14 @@ def test_kinematic_model_eq8_and_aligned_lag():
     lag.reset(one, np.zeros(1), np.zeros(1), np.array([math.radians(170)]))
     s = lag.step(np.array([math.radians(-170)]), 1.0)
     assert abs(s.yaw_rad[0]) > math.radians(170)
+
+
+def test_render_rgb_array_shows_the_flight():
+    env = CityNavEnv(world="IV", render_mode="rgb_array")
+    env.reset(seed=2)
+    for _ in range(3):
+        env.step(np.array([0.0], dtype=np.float32))
+    img = env.render()
+    assert img is not None and img.ndim == 3 and img.shape[2] == 3
+    assert img.shape[0] > 200 and img.shape[1] > 200
+    assert len(np.unique(img.reshape(-1, 3), axis=0)) > 10  # not a blank canvas
