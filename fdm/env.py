@@ -18,8 +18,8 @@ Action: rho in [-1, 1]; the heading setpoint is yaw_est + rho * max_turn
 
 Worlds: a single env generates a fresh city for every episode (seeded from the env's
 RNG). The batched env flies its agents in a pool of ``world_pool_size`` cities and
-replaces one city with a freshly generated one every ``world_refresh_resets``
-episode starts, retiring old cities once no agent flies in them; this keeps the
+replaces one city with a freshly generated one every max(``world_refresh_resets``,
+N/2) episode starts, retiring old cities once no agent flies in them; this keeps the
 stream of cities fresh at a cost the batched step can afford. A GeoJSON world is fixed.
 """
 
@@ -303,7 +303,7 @@ class NavCore:
         self.pool = _WorldPool(cfg, fixed)
         self.pool_size = 1 if fixed is not None else int(pool_size or cfg.world_pool_size)
         # a big batch starts many episodes per step: scale the refresh interval with it
-        self.refresh_resets = int(refresh_resets or max(cfg.world_refresh_resets, self.n // 8))
+        self.refresh_resets = int(refresh_resets or max(cfg.world_refresh_resets, self.n // 2))
         self.capacity = self.pool_size + self.n + 1
         self.missions = list(missions) if missions is not None else None
         self.next_mission = 0

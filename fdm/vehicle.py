@@ -181,22 +181,46 @@ class KinematicFleet:
         """Nothing to release."""
 
 
+def _lagged_turn_body(north, east, yaw, rate_out, cmd, v, rmax, h, substeps, tau, i):  # type: ignore[no-untyped-def]
+    """One agent: Euler-integrate heading lag + rate limit and the motion, in place."""
+    psi = yaw[i]
+    err = (cmd[i] - psi + np.pi) % (2.0 * np.pi) - np.pi
+    rate = 0.0
+    for _ in range(substeps):
+        rate = min(max(err / tau, -rmax), rmax)
+        psi += rate * h
+        err -= rate * h
+        north[i] += v * h * np.cos(psi)
+        east[i] += v * h * np.sin(psi)
+    yaw[i] = (psi + np.pi) % (2.0 * np.pi) - np.pi
+    rate_out[i] = rate
+
+
+_body = numba.njit(cache=True, inline="always")(_lagged_turn_body)
+
+
 @numba.njit(cache=True)
-def _lagged_turn(north, east, yaw, rate_out, cmd, v, h, substeps, tau, rate_max):  # type: ignore[no-untyped-def]
-    """Euler-integrate heading lag + rate limit and the motion, in place, per agent."""
-    tau = max(tau, h)
+def _lagged_turn_serial(north, east, yaw, rate_out, cmd, v, rmax, h, substeps, tau):  # type: ignore[no-untyped-def]
     for i in range(north.shape[0]):
-        psi = yaw[i]
-        err = (cmd[i] - psi + np.pi) % (2.0 * np.pi) - np.pi
-        rate = 0.0
-        for _ in range(substeps):
-            rate = min(max(err / tau, -rate_max), rate_max)
-            psi += rate * h
-            err -= rate * h
-            north[i] += v * h * np.cos(psi)
-            east[i] += v * h * np.sin(psi)
-        yaw[i] = (psi + np.pi) % (2.0 * np.pi) - np.pi
-        rate_out[i] = rate
+        _body(north, east, yaw, rate_out, cmd, v, rmax, h, substeps, tau, i)
+
+
+@numba.njit(cache=True, parallel=True)
+def _lagged_turn_parallel(north, east, yaw, rate_out, cmd, v, rmax, h, substeps, tau):  # type: ignore[no-untyped-def]
+    for i in numba.prange(north.shape[0]):
+        _body(north, east, yaw, rate_out, cmd, v, rmax, h, substeps, tau, i)
+
+
+#: batches at least this big use numba's threads (smaller ones lose to the thread start-up)
+_PARALLEL_MIN_AGENTS = 512
+
+
+def _lagged_turn(north, east, yaw, rate_out, cmd, speed, h, substeps, tau, rate_max):  # type: ignore[no-untyped-def]
+    """Heading lag + rate limit and the motion over one control period, in place."""
+    kernel = (
+        _lagged_turn_parallel if north.shape[0] >= _PARALLEL_MIN_AGENTS else _lagged_turn_serial
+    )
+    kernel(north, east, yaw, rate_out, cmd, speed, rate_max, h, substeps, max(tau, h))
 
 
 BackendFactory = Callable[..., FlightBackend]
