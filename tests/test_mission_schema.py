@@ -270,7 +270,7 @@ def test_plan_needs_a_world_on_the_command_line(tmp_path):
     ("departure", "destination", "expected"),
     [
         ((-404.9, 149.4), (5000.0, 0.0), "destinations[0]: (4595, 149) m is outside the map"),
-        ((-404.9, 149.4), (936.0, 159.8), None),  # missions/delivery.yaml
+        ((-404.9, 149.4), (936.0, 159.8), None),  # a free 950 m route in this city
         ((-54.9, -0.8), (100.0, 0.0), "departure: (-55, -1) m is inside or within 1 m"),
         ((-404.9, 149.4), (1001.9, -28.4), "(597, 121) m is in a closed courtyard at 90 m"),
     ],
