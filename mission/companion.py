@@ -149,6 +149,9 @@ class Companion:
         self._range_max_m = float(self.env_cfg.range_max_m)
         self._last_ranges = np.full(NUM_BEAMS, self._range_max_m)
         self._stale_since_s: float | None = None
+        self._last_step_s = math.nan
+        #: (start, end) vehicle time of the last telemetry gap the core recovered from
+        self._last_gap_s: tuple[float, float] | None = None
 
     @property
     def goal_m(self) -> tuple[float, float]:
@@ -198,6 +201,12 @@ class Companion:
         if tel.crashed:
             return self._end("fault", "crash", "none", "the vehicle reported a crash")
         age_s = max(tel.position_age_s, tel.ranges_age_s)
+        # a gap between two decisions means no telemetry reached us in between (the link
+        # was out even if no decision saw it stale): remember when it started
+        prev_s, self._last_step_s = self._last_step_s, tel.time_s
+        gap_limit_s = self.limits.stale_s + float(self.env_cfg.control_period_s)
+        if self._stale_since_s is None and tel.time_s - prev_s > gap_limit_s:
+            self._stale_since_s = prev_s
         if not tel.connected or age_s > self.limits.link_lost_s:
             return self._end(
                 "fault",
@@ -206,8 +215,17 @@ class Companion:
                 f"link lost: no telemetry for {age_s:.1f} s; the vehicle's failsafe "
                 f"({faults.link_loss}) is in charge",
             )
-        if tel.flight_mode != "OFFBOARD" and self._stale_since_s is not None:
-            gap_s = tel.time_s - self._stale_since_s
+        # a mode change during a gap, or just after one (the first fresh position can
+        # arrive before the heartbeat that shows the failsafe's mode), is the link's doing
+        recent_gap = self._last_gap_s is not None and tel.time_s - self._last_gap_s[
+            1
+        ] <= self.limits.stale_s + 2.0 * float(self.env_cfg.control_period_s)
+        if tel.flight_mode != "OFFBOARD" and (self._stale_since_s is not None or recent_gap):
+            if self._stale_since_s is not None:
+                gap_s = tel.time_s - self._stale_since_s
+            else:
+                assert self._last_gap_s is not None
+                gap_s = self._last_gap_s[1] - self._last_gap_s[0]
             return self._end(
                 "fault",
                 "aborted",
@@ -241,6 +259,8 @@ class Companion:
                 nearest_obstacle_m=nearest,
                 message=f"telemetry stale ({age_s:.1f} s): holding",
             )
+        if self._stale_since_s is not None:
+            self._last_gap_s = (self._stale_since_s, tel.time_s)
         self._stale_since_s = None
         goal_n, goal_e = self.goal_m
         dist = math.hypot(goal_n - tel.north_m, goal_e - tel.east_m)

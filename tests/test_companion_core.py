@@ -249,3 +249,41 @@ def test_mode_change_after_a_telemetry_gap_is_reported_as_link_loss():
     d = c.step(tel(t=8.0, flight_mode="RETURN_TO_LAUNCH"))
     assert d.verdict == "fault" and d.safe_action == "none"
     assert d.message.startswith("link lost") and "RETURN_TO_LAUNCH" in d.message
+
+
+def test_gap_between_decisions_is_link_loss_even_if_no_decision_saw_it_stale():
+    # the link was out between two decisions (no telemetry, so no stale step ran): the
+    # first snapshot after it already shows the vehicle's failsafe mode
+    c = core(limits=CoreLimits(stale_s=2.0, link_lost_s=50.0))
+    c.start(0.0)
+    assert c.step(tel(t=1.0)).verdict == "fly"
+    assert c.step(tel(t=2.0)).verdict == "fly"
+    d = c.step(tel(t=30.0, flight_mode="RETURN_TO_LAUNCH"))
+    assert d.verdict == "fault" and d.message.startswith("link lost"), d.message
+    # without a gap the same mode change is a mode taken away, not link loss
+    c = core(limits=CoreLimits(stale_s=2.0, link_lost_s=50.0))
+    c.start(0.0)
+    assert c.step(tel(t=1.0)).verdict == "fly"
+    d = c.step(tel(t=2.0, flight_mode="RETURN_TO_LAUNCH"))
+    assert d.verdict == "fault" and d.message.startswith("flight mode changed"), d.message
+
+
+def test_mode_change_just_after_a_gap_is_still_link_loss():
+    # the first fresh position after the gap still shows OFFBOARD (the heartbeat with the
+    # failsafe's mode comes a moment later)
+    c = core(limits=CoreLimits(stale_s=2.0, link_lost_s=50.0))
+    c.start(0.0)
+    assert c.step(tel(t=1.0)).verdict == "fly"
+    assert c.step(tel(t=1.0, position_age_s=5.0)).verdict == "hold"
+    assert c.step(tel(t=9.0)).verdict == "fly"
+    d = c.step(tel(t=10.0, flight_mode="RETURN_TO_LAUNCH"))
+    assert d.verdict == "fault" and d.message.startswith("link lost"), d.message
+    # long after the gap a mode change is a mode taken away again
+    c = core(limits=CoreLimits(stale_s=2.0, link_lost_s=50.0))
+    c.start(0.0)
+    c.step(tel(t=1.0))
+    c.step(tel(t=1.0, position_age_s=5.0))
+    for t in (9.0, 10.0, 11.0, 12.0, 13.0, 14.0):
+        assert c.step(tel(t=t)).verdict == "fly"
+    d = c.step(tel(t=15.0, flight_mode="RETURN_TO_LAUNCH"))
+    assert d.message.startswith("flight mode changed"), d.message
