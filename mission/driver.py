@@ -118,6 +118,8 @@ class TelemetryCache:
     flight_mode: str = "UNKNOWN"
     armed: bool = False
     in_air: bool = False
+    armed_known: bool = False  # an armed / in-air value has arrived (defaults are not facts)
+    in_air_known: bool = False
     landed_state: str = "UNKNOWN"
     connected: bool = True
     disconnected_since_s: float = math.inf
@@ -263,9 +265,11 @@ class VehicleSession:
 
         def on_armed(armed: Any, _t: float) -> None:
             c.armed = bool(armed)
+            c.armed_known = True
 
         def on_in_air(v: Any, _t: float) -> None:
             c.in_air = bool(v)
+            c.in_air_known = True
 
         def on_landed(v: Any, _t: float) -> None:
             c.landed_state = getattr(v, "name", str(v))
@@ -572,6 +576,14 @@ class Flight:
             lambda c: c.global_ok and c.home_ok and math.isfinite(c.lat_deg),
             opt.health_timeout_s,
             "get a global position and home (health)",
+        )
+        # health can arrive before the armed / in-air state: deciding "on the ground" from the
+        # defaults would abort a companion restarted mid-flight
+        await wait_until(
+            s,
+            lambda c: c.armed_known and c.in_air_known and c.flight_mode != "UNKNOWN",
+            opt.health_timeout_s,
+            "learn the vehicle's armed, in-air and mode state",
         )
         tel = s.snapshot(self.route, opt.speedup)
         self._t0_vehicle = tel.time_s
