@@ -197,7 +197,7 @@ class Endpoint:
         if self.armed:
             out += self._flight_logic(truth, clock)
         out += self.mission.tick(clock.wall_s)
-        due = self.streams.due(clock.wall_s)
+        due = self.streams.due(clock.wall_s, clock.sim_s)
         if self._status_dirty:  # the extra heartbeat of a mode/arm/state change
             self._status_dirty = False
             out.append((None, self._heartbeat()))

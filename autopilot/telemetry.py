@@ -1,9 +1,15 @@
 """Telemetry streams: which messages the vehicle broadcasts, how often, and their encoders.
 
-:class:`StreamScheduler` keeps one interval per message id on the wall (link) clock, as
-PX4's mavlink module does, changeable by ``SET_MESSAGE_INTERVAL``. The encoders here turn
-range-finder readings into ``DISTANCE_SENSOR`` / ``OBSTACLE_DISTANCE`` messages; the rest of
-the telemetry is built in :mod:`autopilot.protocol`, which knows mode and home.
+:class:`StreamScheduler` keeps one interval per message id, changeable by
+``SET_MESSAGE_INTERVAL``. A stream is sent at the faster of its interval in simulated time
+(PX4 in lockstep SITL runs its mavlink module on the simulation clock, so a sped-up
+simulation streams proportionally more per wall second and a companion sees the same
+telemetry per simulated second) and its interval in wall time (so in slow motion nothing
+drops below its wall rate); the heartbeat (``WALL_CLOCK_STREAMS``) keeps to the wall clock
+alone. No stream is sent more often than once per ``WALL_FLOOR_S`` of wall time (a
+bandwidth cap at high speed-ups). The encoders here turn range-finder readings into
+``DISTANCE_SENSOR`` / ``OBSTACLE_DISTANCE`` messages; the rest of the telemetry is built
+in :mod:`autopilot.protocol`, which knows mode and home.
 """
 
 from __future__ import annotations
@@ -52,19 +58,30 @@ DEFAULT_RATES_HZ: dict[int, float] = {
 #: Fastest stream the vehicle agrees to (interval floor), seconds.
 MIN_INTERVAL_S = 0.005
 
+#: Streams that keep to the wall clock only: the heartbeat protects the link (peers time it
+#: out in wall seconds; MAVSDK's mission-changed event was seen to stop firing when it ran
+#: at the simulation's rate).
+WALL_CLOCK_STREAMS = frozenset({HEARTBEAT})
+
+#: Fastest any stream is sent on the wall clock, whatever the speed-up, seconds.
+WALL_FLOOR_S = 0.005
+
 
 class StreamScheduler:
-    """Per-message intervals and next due times on the wall clock (seconds).
+    """Per-message intervals and next due times (seconds; see the module doc for the clocks).
 
-    ``interval_s[msg_id]`` is ``math.inf`` for a stream that is off. ``due(wall_s)`` returns
-    the ids to send now and schedules the next send one interval later (without bursts
-    after a stall: a stream late by more than one interval restarts from ``wall_s``).
+    ``interval_s[msg_id]`` is ``math.inf`` for a stream that is off. ``due(wall_s, sim_s)``
+    returns the ids to send now and schedules the next send one interval later on each
+    clock (without bursts after a stall: a stream late by more than one interval restarts
+    from now). Without ``sim_s`` only the wall clock counts.
     """
 
     def __init__(self, rates_hz: dict[int, float] | None = None) -> None:
         self._defaults = dict(DEFAULT_RATES_HZ if rates_hz is None else rates_hz)
         self.interval_s: dict[int, float] = {}
         self._next_s: dict[int, float] = {}
+        self._next_sim_s: dict[int, float] = {}
+        self._last_wall_s: dict[int, float] = {}
         for msg_id, hz in self._defaults.items():
             self.interval_s[msg_id] = 1.0 / hz if hz > 0 else math.inf
 
@@ -92,8 +109,12 @@ class StreamScheduler:
             self.interval_s[msg_id] = max(interval_us * 1e-6, MIN_INTERVAL_S)
         else:
             return False
-        self._next_s.pop(msg_id, None)
+        self._restart(msg_id)
         return True
+
+    def _restart(self, msg_id: int) -> None:
+        self._next_s.pop(msg_id, None)
+        self._next_sim_s.pop(msg_id, None)
 
     def set_rate_hz(self, msg_ids: Iterable[int], rate_hz: float) -> None:
         """Set several streams to one rate (0 = off); used by the ``SIM_*_RATE`` params."""
@@ -101,7 +122,7 @@ class StreamScheduler:
             self.interval_s[msg_id] = (
                 max(1.0 / rate_hz, MIN_INTERVAL_S) if rate_hz > 0 else math.inf
             )
-            self._next_s.pop(msg_id, None)
+            self._restart(msg_id)
 
     def interval_us(self, msg_id: int) -> int:
         """MESSAGE_INTERVAL semantics: -1 when off, else microseconds; 0 for unknown ids."""
@@ -110,20 +131,32 @@ class StreamScheduler:
         iv = self.interval_s[msg_id]
         return -1 if math.isinf(iv) else int(round(iv * 1e6))
 
-    def due(self, wall_s: float) -> list[int]:
-        """Streams to send at ``wall_s``."""
+    def due(self, wall_s: float, sim_s: float | None = None) -> list[int]:
+        """Streams to send at wall time ``wall_s`` (and simulated time ``sim_s``)."""
         out = []
         for msg_id, iv in self.interval_s.items():
             if math.isinf(iv):
                 continue
             nxt = self._next_s.get(msg_id)
-            if nxt is None or wall_s >= nxt:
-                out.append(msg_id)
-                if nxt is None or wall_s - nxt > iv:
-                    self._next_s[msg_id] = wall_s + iv
-                else:
-                    self._next_s[msg_id] = nxt + iv
+            fire = nxt is None or wall_s >= nxt
+            nxt_sim = self._next_sim_s.get(msg_id)
+            if sim_s is not None and msg_id not in WALL_CLOCK_STREAMS:
+                fire = fire or nxt_sim is None or sim_s >= nxt_sim
+            if not fire or wall_s - self._last_wall_s.get(msg_id, -math.inf) < WALL_FLOOR_S:
+                continue
+            out.append(msg_id)
+            self._last_wall_s[msg_id] = wall_s
+            self._next_s[msg_id] = _advance(nxt, wall_s, iv)
+            if sim_s is not None:
+                self._next_sim_s[msg_id] = _advance(nxt_sim, sim_s, iv)
         return out
+
+
+def _advance(nxt: float | None, now_s: float, iv: float) -> float:
+    """The next due time after sending at ``now_s``: one interval on, or from now if late."""
+    if nxt is None or now_s - nxt > iv:
+        return now_s + iv
+    return max(nxt + iv, now_s)
 
 
 def beam_quaternion(offset_rad: float) -> tuple[float, float, float, float]:

@@ -40,7 +40,14 @@ class RewardParams:
         - alpha * exp(-beta * d_min / obstacle_scale_m)           (eq. 10, d_min normalised)
         + r_free  if the straight-ahead beam sees no obstacle     (free-space reward)
         + r_step                                                  (step penalty)
-        + r_success on arrival, + r_crash on collision (not in the paper: 0 there).
+        + r_success on arrival, + r_crash on collision (not in the paper: 0 there)
+        + r_leave on leaving the city's area (a stray that ends the mission for good).
+
+    Leaving the area is a *terminal* failure (gymnasium ``terminated``), so a learner does
+    not bootstrap past it; running out of steps is ``truncated``. Both count as stray.
+    A trapped agent's return is about ``(r_step - alpha * ...) / (1 - gamma)``, about -60 to
+    -100 at gamma = 0.99: ``r_crash`` and ``r_leave`` must be below that, or ending the
+    mission in a wall (or off the map) pays better than circling in a courtyard.
     ``obstacle_scale_m`` defaults to the range-finder range (the observation's
     normalisation), so beta = 25 acts on normalised distance as in the paper.
     """
@@ -52,6 +59,7 @@ class RewardParams:
     r_step: float = -0.6
     r_success: float = 0.0
     r_crash: float = 0.0
+    r_leave: float = 0.0
     transition_scale_m: float = 1.0
     obstacle_scale_m: float = 100.0
 

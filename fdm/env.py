@@ -322,6 +322,7 @@ class NavCore:
         self.slot = np.full(n, -1, dtype=np.int64)
         self.goal = np.zeros((n, 2))
         self.steps = np.zeros(n, dtype=np.int64)
+        self.left_area = np.zeros(n, dtype=bool)
         self.dist_prev = np.zeros(n)
         self.flown_m = np.zeros(n)
         self.ep_return = np.zeros(n)
@@ -461,7 +462,8 @@ class NavCore:
         """Fly one control period. Returns (reward (N,), outcome code (N,), clearance (N,)).
 
         Outcome codes: 0 running, 1 success, 2 crash, 3 stray. The caller resets ended
-        agents; until then their state is that of the last step.
+        agents; until then their state is that of the last step. ``left_area`` marks the
+        strays that left the city (terminal); the other strays ran out of steps (truncated).
         """
         from fdm.geometry import crosses_wall, nearest_wall
 
@@ -493,6 +495,8 @@ class NavCore:
         reward += np.where(self.ranges_m[:, _AHEAD] >= cfg.range_max_m, rw.r_free, 0.0)
         reward += rw.r_step
         reward += np.where(arrived, rw.r_success, 0.0) + np.where(crashed, rw.r_crash, 0.0)
+        self.left_area = left & ~arrived & ~crashed
+        reward += np.where(self.left_area, rw.r_leave, 0.0)
         self.dist_prev = dist
         self.ep_return += reward
         outcome = np.zeros(self.n, dtype=np.int64)
@@ -596,8 +600,8 @@ class CityNavEnv(gym.Env[np.ndarray, np.ndarray]):
         s = self.core.backend.state
         self._trajectory.append((float(s.north_m[0]), float(s.east_m[0])))
         code = int(outcome[0])
-        terminated = code in (_SUCCESS, _CRASH)
-        truncated = code == _STRAY
+        terminated = code in (_SUCCESS, _CRASH) or bool(self.core.left_area[0])
+        truncated = code == _STRAY and not terminated
         self._done = terminated or truncated
         info = self._info(code if self._done else None)
         return self.core.obs[0].copy(), float(reward[0]), terminated, truncated, info
@@ -662,10 +666,10 @@ class CityNavEnv(gym.Env[np.ndarray, np.ndarray]):
 class CityNavVecEnv(gym.vector.VectorEnv):
     """N UAVs in cities, natively batched, with per-agent auto-reset (SAME_STEP).
 
-    When agent i's episode ends, ``terminated[i]`` (success, crash) or ``truncated[i]``
-    (stray) is set and the returned ``obs[i]`` is already the first observation of its
-    next episode; ``info`` then holds, for every agent (empty/0 for those that did not
-    end): ``final_obs`` (N, 12), ``outcome`` (N,) str, ``episode_return``,
+    When agent i's episode ends, ``terminated[i]`` (success, crash, left the area) or
+    ``truncated[i]`` (out of steps) is set and the returned ``obs[i]`` is already the first
+    observation of its next episode; ``info`` then holds, for every agent (empty/0 for
+    those that did not end): ``final_obs`` (N, 12), ``outcome`` (N,) str, ``episode_return``,
     ``episode_length``, ``distance_flown_m``, ``min_clearance_m``, ``mission_id``, and
     ``_final_obs`` etc. masks as gymnasium's vector envs do.
     """
@@ -711,8 +715,8 @@ class CityNavVecEnv(gym.vector.VectorEnv):
         """Fly one control period for every agent; ended agents start over."""
         c = self.core
         reward, outcome, _ = c.step(np.asarray(actions, dtype=np.float64).reshape(self.num_envs))
-        terminated = (outcome == _SUCCESS) | (outcome == _CRASH)
-        truncated = outcome == _STRAY
+        terminated = (outcome == _SUCCESS) | (outcome == _CRASH) | c.left_area
+        truncated = (outcome == _STRAY) & ~terminated
         done = terminated | truncated
         info: dict[str, Any] = {}
         if done.any():

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 from pathlib import Path
 from typing import Any
 
@@ -255,6 +256,25 @@ def plot_convergence(csv_paths: list[Path], path: Path) -> bool:
     return True
 
 
+def _scaled_missions(env_kw: dict[str, Any], scale: float) -> dict[str, Any]:
+    """Mission lengths and step budget for a map ``scale`` times the area (Fig. 9).
+
+    The paper extends the city; its missions grow with it (its flight distances rise with
+    the area). Both sides of the map grow by sqrt(scale), so do the mission distance band
+    and ``max_steps``.
+    """
+    from fdm.config import make_config
+
+    kw = dict(env_kw)
+    base = make_config(kw.pop("preset", "default"), **kw)
+    side = math.sqrt(scale)
+    return {
+        "mission_min_distance_m": base.mission_min_distance_m * side,
+        "mission_max_distance_m": base.mission_max_distance_m * side,
+        "max_steps": int(math.ceil(base.max_steps * side)),
+    }
+
+
 def _sweep(
     runner: Any,
     args: argparse.Namespace,
@@ -273,6 +293,8 @@ def _sweep(
     results: dict[str, Any] = {}
     for v in values:
         kw = {**env_kw, field: v}
+        if field == "world_scale":
+            kw.update(_scaled_missions(env_kw, v))
         s, _ = evaluate_world(runner, args.sweep_world, episodes, args.seed, args.num_envs, kw)
         results[f"{v:g}"] = s
         print(f"{name} {field}={v:g}: success {s['success']['rate']:.3f}", flush=True)

@@ -526,3 +526,33 @@ def test_state_change_heartbeat_does_not_eat_the_other_streams():
         counts[m.get_type()] = counts.get(m.get_type(), 0) + 1
     assert 48 <= counts["GLOBAL_POSITION_INT"] <= 51
     assert counts["HEARTBEAT"] == 50
+
+
+def test_streams_follow_the_faster_clock_with_a_wall_floor():
+    from autopilot import telemetry as tm
+
+    pos = tm.GLOBAL_POSITION_INT
+    sched = tm.StreamScheduler({pos: 10.0, tm.HEARTBEAT: 1.0})
+
+    def count(msg_id, wall_dt, sim_dt, seconds_wall):
+        n, k = 0, 0
+        while k * wall_dt < seconds_wall:
+            n += msg_id in sched.due(k * wall_dt, k * sim_dt)
+            k += 1
+        return n
+
+    # speed-up 20: the 10 Hz position stream is 10 Hz of simulated time (200 per wall second)
+    assert 190 <= count(pos, 0.001, 0.02, 1.0) <= 201
+    # speed-up 100: capped by the wall floor (at most one per WALL_FLOOR_S)
+    sched = tm.StreamScheduler({pos: 10.0, tm.HEARTBEAT: 1.0})
+    assert count(pos, 0.001, 0.1, 1.0) <= 1.0 / tm.WALL_FLOOR_S + 1
+    # slow motion (speed-up 0.1): the position stream keeps 10 Hz on the wall clock
+    sched = tm.StreamScheduler({pos: 10.0, tm.HEARTBEAT: 1.0})
+    assert 49 <= count(pos, 0.01, 0.001, 5.0) <= 51
+    # the heartbeat keeps 1 Hz on the wall clock at any speed-up
+    for sim_dt in (0.001, 0.05):
+        sched = tm.StreamScheduler({pos: 10.0, tm.HEARTBEAT: 1.0})
+        assert 4 <= count(tm.HEARTBEAT, 0.01, sim_dt, 5.0) <= 6
+    # without a simulated time, only the wall clock counts
+    sched = tm.StreamScheduler({pos: 10.0})
+    assert sum(pos in sched.due(k * 0.001) for k in range(1000)) in (10, 11)

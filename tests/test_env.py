@@ -193,13 +193,15 @@ def test_stray_on_step_budget_and_when_leaving_the_map():
     for _ in range(7):
         *_, term, trunc, info = env.step(np.array([0.0], dtype=np.float32))
     assert trunc and not term and info["outcome"] == "stray" and info["steps"] == 7
-    env = _straight_env(corridor_world(), (0.0, 0.0), (0.0, 300.0), -math.pi / 2)
+    # leaving the area ends the mission for good: terminated (no bootstrap), with r_leave
+    env = _straight_env(corridor_world(), (0.0, 0.0), (0.0, 300.0), -math.pi / 2, r_leave=-77.0)
     env.reset(seed=0)
     for _ in range(200):
-        *_, term, trunc, info = env.step(np.array([0.0], dtype=np.float32))
+        _, rew, term, trunc, info = env.step(np.array([0.0], dtype=np.float32))
         if term or trunc:
             break
-    assert trunc and info["outcome"] == "stray"
+    assert term and not trunc and info["outcome"] == "stray"
+    assert rew < -70.0
     assert env.trajectory[-1][1] < -500.0
 
 
