@@ -557,6 +557,9 @@ def _inside_ser(out, world_idx, pn, pe, grid):  # type: ignore[no-untyped-def]
 #: Queries over fewer agents than this run on one thread (thread start-up costs more).
 PARALLEL_MIN_AGENTS = 512
 
+#: Index builds of fewer worlds than this run on one thread (see ``PackedIndex.build``).
+PARALLEL_MIN_WORLDS = 8
+
 
 # --------------------------------------------------------------------------------------
 # index containers
@@ -650,9 +653,18 @@ class PackedIndex:
         seg = np.ascontiguousarray(np.vstack(segs)) if segs else np.zeros((0, 4))
         seg_world = np.repeat(np.arange(len(segs), dtype=np.int64), [s.shape[0] for s in segs])
         world_seg0 = np.concatenate([[0], np.cumsum([s.shape[0] for s in segs])]).astype(np.int64)
-        cell_start, items, cseg = _build_csr(
-            seg, seg_world, world_seg0, gx0, gy0, cell, nx, ny, base, int(ncell.sum())
-        )
+        # The kernel is parallel over worlds; for a few worlds numba's thread pool costs far
+        # more than it gains (measured: one type-IV city 0.6 ms on one thread, 12-37 ms on
+        # two when the other core is busy), so small builds run on the calling thread.
+        threads = nb.get_num_threads()
+        if len(segs) < PARALLEL_MIN_WORLDS:
+            nb.set_num_threads(1)
+        try:
+            cell_start, items, cseg = _build_csr(
+                seg, seg_world, world_seg0, gx0, gy0, cell, nx, ny, base, int(ncell.sum())
+            )
+        finally:
+            nb.set_num_threads(threads)
         clear = _cell_clearance(cell_start, cell, nx, ny, base)
         return cls(seg, seg_world, gx0, gy0, cell, nx, ny, base, cell_start, items, cseg, clear)
 

@@ -184,8 +184,8 @@ def _average(per_world: dict[str, dict[str, Any]]) -> dict[str, Any]:
         count = sum(s[k]["count"] for s in per_world.values())
         lo, hi = wilson_interval(count, n)
         avg[k] = {"rate": count / n if n else 0.0, "count": count, "ci95": [lo, hi]}
-    dists = [s["mean_success_distance_m"] for s in per_world.values()]
-    avg["mean_success_distance_m"] = float(np.nanmean(dists)) if dists else float("nan")
+    dists = [d for s in per_world.values() if np.isfinite(d := s["mean_success_distance_m"])]
+    avg["mean_success_distance_m"] = float(np.mean(dists)) if dists else float("nan")
     return avg
 
 
