@@ -80,8 +80,11 @@ Behaviour (see the module docs for details)
 * Safety: touching a building → crashed (STATUSTEXT CRITICAL, disarmed, MAV_STATE_EMERGENCY,
   the vehicle drops to the ground; arming refused until a reboot command). Geofence: the
   world bounds plus ``GF_MAX_HOR_DIST``/``GF_MAX_VER_DIST``; action ``GF_ACTION``.
-* Time: flight behaviour runs in simulated time; telemetry rates, offboard loss, heartbeat
-  loss (``NAV_DLL_ACT``) and retransmissions in wall time, so watchdogs work at any speedup.
+* Time: flight behaviour runs in simulated time; offboard loss, heartbeat loss
+  (``NAV_DLL_ACT``), retransmissions and the heartbeat itself in wall time, so watchdogs work
+  at any speedup. Telemetry streams run at the faster of their rate in simulated time (as
+  PX4 in lockstep SITL: a companion gets the same telemetry per simulated second at any
+  speed-up) and in wall time, capped at 200 Hz per stream on the wall clock.
 * Signing (``--signing-key``, 32 raw bytes or 64 hex chars): outgoing frames are signed;
   unsigned (except HEARTBEAT) or wrongly signed frames are dropped and counted
   (``sitl.links[i].stats.bad_signature``).

@@ -49,6 +49,10 @@ TAKEOFF_ALT_MAX_M = 80.0
 #: PX4 COM_OBL_RC_ACT values for the mission's link-loss action.
 OFFBOARD_LOSS_ACTION = {"rtl": 3, "land": 4, "hold": 5}
 
+#: Between decisions, the nose-first velocity setpoint is refreshed at most this often
+#: (vehicle seconds).
+NOSE_FIRST_PERIOD_S = 0.1
+
 
 class FlightAbort(Exception):
     """Ends a flight early with an outcome and a one-line reason."""
@@ -696,6 +700,7 @@ class Flight:
         n_goals = len(self.route.goals_m)
         last: Decision | None = None
         seen_t = math.nan
+        nose_t = -math.inf
         while True:
             try:
                 await asyncio.wait_for(s.position_event.wait(), timeout=max(period_wall, 0.25))
@@ -711,15 +716,20 @@ class Flight:
             else:  # no new position: decide on the wall clock so staleness is acted on
                 due = now - last_wall >= 2.0 * period_wall
             if not due:
-                # between decisions: keep the velocity on the nose as it turns (nose-first)
+                # between decisions: keep the velocity on the nose as it turns (nose-first),
+                # at most every NOSE_FIRST_PERIOD_S of vehicle time (a sped-up vehicle streams
+                # positions at up to 200 Hz of wall time; one setpoint each would load both ends)
                 c = s.cache
+                recent = fresh and t_vehicle - nose_t < NOSE_FIRST_PERIOD_S
                 if last is not None and last.verdict in ("fly", "leg") and core.nose_first:
-                    if math.isfinite(c.heading_rad) and math.isfinite(c.relative_alt_m):
+                    if not recent and math.isfinite(c.heading_rad + c.relative_alt_m):
+                        nose_t = t_vehicle if fresh else nose_t
                         vn, ve = core.cruise_velocity(c.heading_rad, last.yaw_cmd_rad)
                         vd = core.altitude_rate(c.relative_alt_m)
                         await self._setpoint(vn, ve, vd, last.yaw_cmd_rad)
                 continue
             last_wall = now
+            nose_t = t_vehicle if fresh else nose_t
             rx = s.cache.pos_rx_s
             res.hop_s.append(s.cache.pos_handled_s - rx)
             t_c0 = time.perf_counter()
