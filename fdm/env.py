@@ -259,7 +259,7 @@ def _sample_mission_batch(
 
 
 def _parse_world_spec(spec: str | World) -> tuple[str, World | None]:
-    """Parse a world spec: ('I'..'IV'|'mixed', None) or ('geojson', World).
+    """Parse a world spec: ('I'..'IV'|'mixed'|'mix:I,IV,...', None) or ('geojson', World).
 
     A .geojson path is loaded; a :class:`World` object is used as it is.
     """
@@ -270,11 +270,32 @@ def _parse_world_spec(spec: str | World) -> tuple[str, World | None]:
         return s.upper(), None
     if s.lower() == "mixed":
         return "mixed", None
+    if s.lower().startswith("mix:"):
+        kinds = [k.strip().upper() for k in s[4:].split(",") if k.strip()]
+        bad = [k for k in kinds if k not in ("I", "II", "III", "IV")]
+        if not kinds or bad:
+            raise UsageError(
+                f"world {spec!r}: 'mix:' takes a comma list of I, II, III, IV (a type listed "
+                "twice is drawn twice as often), e.g. mix:I,II,III,IV,IV"
+            )
+        return "mix:" + ",".join(kinds), None
     if s.lower().endswith((".geojson", ".json")):
         from fdm.geojson import load_geojson
 
         return "geojson", load_geojson(s)
-    raise UsageError(f"world must be I, II, III, IV, mixed or a .geojson path, got {spec!r}")
+    raise UsageError(
+        f"world must be I, II, III, IV, mixed, mix:LIST or a .geojson path, got {spec!r}"
+    )
+
+
+def _draw_kind(kind: str, rng: np.random.Generator) -> str:
+    """The city type of a new episode: 'mixed' uniform over I-IV, 'mix:...' over its list."""
+    if kind == "mixed":
+        return ("I", "II", "III", "IV")[int(rng.integers(4))]
+    if kind.startswith("mix:"):
+        kinds = kind[4:].split(",")
+        return kinds[int(rng.integers(len(kinds)))]
+    return kind
 
 
 class NavCore:
@@ -339,9 +360,7 @@ class NavCore:
     def _new_key(self) -> tuple[str, int]:
         if self.pool.fixed_world is not None:
             return ("geojson", 0)
-        kind = self.kind
-        if kind == "mixed":
-            kind = ("I", "II", "III", "IV")[int(self.rng.integers(4))]
+        kind = _draw_kind(self.kind, self.rng)
         return (kind, int(self.rng.integers(2**31 - 1)))
 
     def _refresh(self) -> None:
@@ -762,9 +781,7 @@ def make_missions(
     out: list[MissionSpec] = []
     lo, hi = cfg.mission_min_distance_m, cfg.mission_max_distance_m
     while len(out) < n:
-        kind = core_kind
-        if kind == "mixed":
-            kind = ("I", "II", "III", "IV")[int(rng.integers(4))]
+        kind = _draw_kind(core_kind, rng)
         key = ("geojson", 0) if fixed is not None else (kind, int(rng.integers(2**31 - 1)))
         pool = _WorldPool(cfg, fixed)
         slot = pool.add(key, 1)

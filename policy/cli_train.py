@@ -37,7 +37,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         description="Train a navigation policy. Precedence: preset < --config < flags < --set.",
     )
     p.add_argument("--algo", choices=["fast-rdpg", "rdpg", "ddpg"], default=None)
-    p.add_argument("--world", default=None, help="mixed (default), I, II, III, IV, or toy")
+    p.add_argument(
+        "--world", default=None,
+        help="mixed (default), I, II, III, IV, mix:I,II,III,IV,IV (weighted), or toy",
+    )  # fmt: skip
     p.add_argument("--fdm", choices=["kinematic", "jsbsim"], default=None)
     p.add_argument("--preset", default=None, help="env preset: default or paper")
     p.add_argument("--episodes", type=int, default=None)

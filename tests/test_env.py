@@ -341,3 +341,14 @@ def test_render_rgb_array_shows_the_flight():
     assert img is not None and img.ndim == 3 and img.shape[2] == 3
     assert img.shape[0] > 200 and img.shape[1] > 200
     assert len(np.unique(img.reshape(-1, 3), axis=0)) > 10  # not a blank canvas
+
+
+def test_weighted_world_mix():
+    from fdm.env import make_missions
+    from fdm.errors import UsageError
+
+    cfg = make_config("default", world="mix:IV,IV,IV,I")
+    kinds = [m.world_kind for m in make_missions("mix:IV,IV,IV,I", 64, 2**31, cfg)]
+    assert set(kinds) <= {"I", "IV"} and kinds.count("IV") > kinds.count("I")
+    with pytest.raises(UsageError, match="mix:"):
+        make_missions("mix:IV,V", 4, 2**31, cfg)
