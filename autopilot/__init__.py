@@ -84,7 +84,8 @@ Behaviour (see the module docs for details)
   (``NAV_DLL_ACT``), retransmissions and the heartbeat itself in wall time, so watchdogs work
   at any speedup. Telemetry streams run at the faster of their rate in simulated time (as
   PX4 in lockstep SITL: a companion gets the same telemetry per simulated second at any
-  speed-up) and in wall time, capped at 200 Hz per stream on the wall clock.
+  speed-up) and in wall time, capped at 200 Hz per stream on the wall clock; an unpaced run
+  (``--speedup 0``) keeps wall rates.
 * Signing (``--signing-key``, 32 raw bytes or 64 hex chars): outgoing frames are signed;
   unsigned (except HEARTBEAT) or wrongly signed frames are dropped and counted
   (``sitl.links[i].stats.bad_signature``).

@@ -86,13 +86,16 @@ class EndpointConfig:
 
     ``origin`` anchors the world frame to WGS84; ``world_bounds_m`` (north_min, east_min,
     north_max, east_max) is the outer geofence; ``home_north_m``/``home_east_m`` is where
-    the vehicle boots (and the local-frame origin).
+    the vehicle boots (and the local-frame origin). ``streams_on_sim_clock`` (see
+    :mod:`autopilot.telemetry`) is off for an unpaced simulation, whose simulated time has
+    no steady relation to the wall clock: its streams keep their wall rates.
     """
 
     origin: GeoOrigin
     world_bounds_m: tuple[float, float, float, float]
     home_north_m: float = 0.0
     home_east_m: float = 0.0
+    streams_on_sim_clock: bool = True
 
 
 @dataclass
@@ -197,7 +200,9 @@ class Endpoint:
         if self.armed:
             out += self._flight_logic(truth, clock)
         out += self.mission.tick(clock.wall_s)
-        due = self.streams.due(clock.wall_s, clock.sim_s)
+        due = self.streams.due(
+            clock.wall_s, clock.sim_s if self.config.streams_on_sim_clock else None
+        )
         if self._status_dirty:  # the extra heartbeat of a mode/arm/state change
             self._status_dirty = False
             out.append((None, self._heartbeat()))

@@ -297,6 +297,7 @@ class Sitl:
                 tuple(self.world.bounds_m),
                 home[0],
                 home[1],
+                streams_on_sim_clock=cfg.speedup > 0,
             ),
         )
         if cfg.tlog:
