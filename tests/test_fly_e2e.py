@@ -9,6 +9,7 @@ delivery test flies ``missions/delivery.yaml`` with the shipped policy.
 from __future__ import annotations
 
 import asyncio
+import csv
 import json
 import os
 import re
@@ -255,6 +256,13 @@ def test_delivery_mission_with_shipped_policy(tmp_path):
     s = json.loads((out / "summary.json").read_text())
     assert r.returncode == 0 and s["outcome"] == "success", r.stdout[-3000:]
     assert s["distance_flown_m"] > 800.0
+    # decisions keep the policy's 1 s period in vehicle time even at --speedup 20 (with
+    # wall-rate telemetry they alternated 0.8 / 1.2 s, which the policy never saw in training)
+    with (out / "trajectory.csv").open() as f:
+        t = [float(row["time_s"]) for row in csv.DictReader(f) if row["phase"] == "navigating"]
+    gaps = [b - a for a, b in zip(t, t[1:], strict=False)]
+    near = sum(abs(g - 1.0) <= 0.15 for g in gaps) / len(gaps)
+    assert near >= 0.8, f"{near:.0%} of decision intervals within 1.0 +- 0.15 s"
 
 
 @pytest.mark.slow
