@@ -288,13 +288,13 @@ def _cell_clearance(cell_start, cell, nx, ny, cell_base):  # type: ignore[no-unt
 
 
 @nb.njit(cache=True, fastmath=False, inline="always")
-def _cast_one(pn, pe, dn, de, t_max, cseg, cell_start, clear, gx0, gy0, cell, nx, ny, base):  # type: ignore[no-untyped-def]
-    """Distance to the first wall along a unit ray within ``t_max``; inf if none.
+def _clip_to_grid(rn, re, dn, de, t_max, nx, ny, cell):  # type: ignore[no-untyped-def]
+    """Where the ray ``(rn, re) + t (dn, de)``, t in [0, t_max], is over the grid (slab test).
 
-    ``cseg`` holds the segments of every cell back to back (``cell_start`` CSR).
+    Grid-relative origin, unit horizontal direction. Returns ``(t0, t1, inv_n, inv_e)``:
+    the ray is inside for t in [t0, t1] (none if ``t0 > t1``); ``inv_*`` are 1/d (inf for
+    a zero component), which the DDA walk reuses.
     """
-    rn = pn - gx0
-    re = pe - gy0
     t0 = 0.0
     t1 = t_max
     inv_n = np.inf
@@ -306,7 +306,7 @@ def _cast_one(pn, pe, dn, de, t_max, cseg, cell_start, clear, gx0, gy0, cell, nx
         t0 = max(t0, min(ta, tb))
         t1 = min(t1, max(ta, tb))
     elif rn < 0.0 or rn > nx * cell:
-        return np.inf
+        t1 = -1.0
     if de != 0.0:
         inv_e = 1.0 / de
         ta = -re * inv_e
@@ -314,7 +314,19 @@ def _cast_one(pn, pe, dn, de, t_max, cseg, cell_start, clear, gx0, gy0, cell, nx
         t0 = max(t0, min(ta, tb))
         t1 = min(t1, max(ta, tb))
     elif re < 0.0 or re > ny * cell:
-        return np.inf
+        t1 = -1.0
+    return t0, t1, inv_n, inv_e
+
+
+@nb.njit(cache=True, fastmath=False, inline="always")
+def _cast_one(pn, pe, dn, de, t_max, cseg, cell_start, clear, gx0, gy0, cell, nx, ny, base):  # type: ignore[no-untyped-def]
+    """Distance to the first wall along a unit ray within ``t_max``; inf if none.
+
+    ``cseg`` holds the segments of every cell back to back (``cell_start`` CSR).
+    """
+    rn = pn - gx0
+    re = pe - gy0
+    t0, t1, inv_n, inv_e = _clip_to_grid(rn, re, dn, de, t_max, nx, ny, cell)
     if t0 > t1:
         return np.inf
     ix = min(nx - 1, max(0, int(np.floor((rn + t0 * dn) / cell))))
@@ -957,26 +969,7 @@ def _cast_one_3d(pn, pe, alt, psi, el, max_range, w, grid3):  # type: ignore[no-
         s_end = min(s_end, s_ground)
     elif el > 0.0:
         s_end = min(s_end, max(0.0, (h_max - alt) / tan_el))
-    t0 = 0.0
-    t1 = s_end
-    inv_n = np.inf
-    inv_e = np.inf
-    if dn != 0.0:
-        inv_n = 1.0 / dn
-        ta = -rn * inv_n
-        tb = (nx * cell - rn) * inv_n
-        t0 = max(t0, min(ta, tb))
-        t1 = min(t1, max(ta, tb))
-    elif rn < 0.0 or rn > nx * cell:
-        t1 = -1.0
-    if de != 0.0:
-        inv_e = 1.0 / de
-        ta = -re * inv_e
-        tb = (ny * cell - re) * inv_e
-        t0 = max(t0, min(ta, tb))
-        t1 = min(t1, max(ta, tb))
-    elif re < 0.0 or re > ny * cell:
-        t1 = -1.0
+    t0, t1, inv_n, inv_e = _clip_to_grid(rn, re, dn, de, s_end, nx, ny, cell)
     best = np.inf
     if t0 <= t1:
         ix = min(nx - 1, max(0, int(np.floor((rn + t0 * dn) / cell))))
