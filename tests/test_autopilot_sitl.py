@@ -263,6 +263,19 @@ def test_flying_into_a_building_crashes(tmp_path):
         # GPS keep working: after a reboot command the vehicle arms again
         t_crash = sitl.status.sim_s
         assert peer.command(400, 1) == mavlink.MAV_RESULT_TEMPORARILY_REJECTED
+        # the wreck falls to the ground first (a reboot while it still scrapes the wall would
+        # crash it again), and simulated time goes on meanwhile
+        peer.wait(
+            lambda m: (
+                m.get_type() == "EXTENDED_SYS_STATE"
+                and m.landed_state == mavlink.MAV_LANDED_STATE_ON_GROUND
+            ),
+            10.0,
+        )
+        peer.wait(
+            lambda m: m.get_type() == "GLOBAL_POSITION_INT" and m.time_boot_ms > t_crash * 1e3,
+            5.0,
+        )
         assert peer.command(246, 1) == 0
         _ready(peer, sitl)
         assert peer.command(400, 1) == 0
