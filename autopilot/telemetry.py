@@ -137,18 +137,19 @@ class StreamScheduler:
         for msg_id, iv in self.interval_s.items():
             if math.isinf(iv):
                 continue
+            sim = None if msg_id in WALL_CLOCK_STREAMS else sim_s
             nxt = self._next_s.get(msg_id)
-            fire = nxt is None or wall_s >= nxt
             nxt_sim = self._next_sim_s.get(msg_id)
-            if sim_s is not None and msg_id not in WALL_CLOCK_STREAMS:
-                fire = fire or nxt_sim is None or sim_s >= nxt_sim
+            fire = nxt is None or wall_s >= nxt
+            if sim is not None:
+                fire = fire or nxt_sim is None or sim >= nxt_sim
             if not fire or wall_s - self._last_wall_s.get(msg_id, -math.inf) < WALL_FLOOR_S:
                 continue
             out.append(msg_id)
             self._last_wall_s[msg_id] = wall_s
             self._next_s[msg_id] = _advance(nxt, wall_s, iv)
-            if sim_s is not None:
-                self._next_sim_s[msg_id] = _advance(nxt_sim, sim_s, iv)
+            if sim is not None:
+                self._next_sim_s[msg_id] = _advance(nxt_sim, sim, iv)
         return out
 
 
@@ -156,7 +157,7 @@ def _advance(nxt: float | None, now_s: float, iv: float) -> float:
     """The next due time after sending at ``now_s``: one interval on, or from now if late."""
     if nxt is None or now_s - nxt > iv:
         return now_s + iv
-    return max(nxt + iv, now_s)
+    return nxt + iv
 
 
 def beam_quaternion(offset_rad: float) -> tuple[float, float, float, float]:

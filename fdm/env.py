@@ -259,9 +259,10 @@ def _sample_mission_batch(
 
 
 def _parse_world_spec(spec: str | World) -> tuple[str, World | None]:
-    """Parse a world spec: ('I'..'IV'|'mixed'|'mix:I,IV,...', None) or ('geojson', World).
+    """Parse a world spec: ('I'..'IV'|'mix:I,IV,...', None) or ('geojson', World).
 
-    A .geojson path is loaded; a :class:`World` object is used as it is.
+    ``mixed`` is ``mix:I,II,III,IV``. A .geojson path is loaded; a :class:`World` object is
+    used as it is.
     """
     if isinstance(spec, World):
         return "geojson", spec
@@ -269,7 +270,7 @@ def _parse_world_spec(spec: str | World) -> tuple[str, World | None]:
     if s.upper() in ("I", "II", "III", "IV"):
         return s.upper(), None
     if s.lower() == "mixed":
-        return "mixed", None
+        s = "mix:I,II,III,IV"
     if s.lower().startswith("mix:"):
         kinds = [k.strip().upper() for k in s[4:].split(",") if k.strip()]
         bad = [k for k in kinds if k not in ("I", "II", "III", "IV")]
@@ -289,9 +290,7 @@ def _parse_world_spec(spec: str | World) -> tuple[str, World | None]:
 
 
 def _draw_kind(kind: str, rng: np.random.Generator) -> str:
-    """The city type of a new episode: 'mixed' uniform over I-IV, 'mix:...' over its list."""
-    if kind == "mixed":
-        return ("I", "II", "III", "IV")[int(rng.integers(4))]
+    """The city type of a new episode: uniform over a 'mix:...' list, else ``kind`` itself."""
     if kind.startswith("mix:"):
         kinds = kind[4:].split(",")
         return kinds[int(rng.integers(len(kinds)))]
@@ -519,11 +518,20 @@ class NavCore:
         self.dist_prev = dist
         self.ep_return += reward
         outcome = np.zeros(self.n, dtype=np.int64)
-        stray = ~arrived & ~crashed & (left | (self.steps >= cfg.max_steps))
+        stray = self.left_area | (~arrived & ~crashed & (self.steps >= cfg.max_steps))
         outcome[arrived] = _SUCCESS
         outcome[crashed] = _CRASH
         outcome[stray] = _STRAY
         return reward.astype(np.float64), outcome, clearance
+
+    def episode_end(self, outcome: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(terminated, truncated) for the outcome codes of ``step``.
+
+        Success, crash and leaving the area end a mission for good; running out of steps
+        only stops it.
+        """
+        terminated = (outcome == _SUCCESS) | (outcome == _CRASH) | self.left_area
+        return terminated, (outcome == _STRAY) & ~terminated
 
     def close(self) -> None:
         """Release the backend."""
@@ -619,8 +627,8 @@ class CityNavEnv(gym.Env[np.ndarray, np.ndarray]):
         s = self.core.backend.state
         self._trajectory.append((float(s.north_m[0]), float(s.east_m[0])))
         code = int(outcome[0])
-        terminated = code in (_SUCCESS, _CRASH) or bool(self.core.left_area[0])
-        truncated = code == _STRAY and not terminated
+        term, trunc = self.core.episode_end(outcome)
+        terminated, truncated = bool(term[0]), bool(trunc[0])
         self._done = terminated or truncated
         info = self._info(code if self._done else None)
         return self.core.obs[0].copy(), float(reward[0]), terminated, truncated, info
@@ -734,8 +742,7 @@ class CityNavVecEnv(gym.vector.VectorEnv):
         """Fly one control period for every agent; ended agents start over."""
         c = self.core
         reward, outcome, _ = c.step(np.asarray(actions, dtype=np.float64).reshape(self.num_envs))
-        terminated = (outcome == _SUCCESS) | (outcome == _CRASH) | c.left_area
-        truncated = (outcome == _STRAY) & ~terminated
+        terminated, truncated = c.episode_end(outcome)
         done = terminated | truncated
         info: dict[str, Any] = {}
         if done.any():

@@ -566,7 +566,8 @@ def _inside_ser(out, world_idx, pn, pe, grid):  # type: ignore[no-untyped-def]
         _inside_agent(i, out, world_idx, pn, pe, grid)
 
 
-#: Queries over fewer agents than this run on one thread (thread start-up costs more).
+#: Batched kernels over fewer agents than this run on one thread (thread start-up costs
+#: more): the queries here and the kinematic vehicle (``fdm.vehicle``).
 PARALLEL_MIN_AGENTS = 512
 
 #: Index builds of fewer worlds than this run on one thread (see ``PackedIndex.build``).

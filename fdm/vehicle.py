@@ -19,6 +19,8 @@ from typing import Protocol, runtime_checkable
 import numba
 import numpy as np
 
+from fdm.geometry import PARALLEL_MIN_AGENTS
+
 
 def wrap_pi(angle_rad: np.ndarray | float) -> np.ndarray | float:
     """Wrap angles to [-pi, pi)."""
@@ -211,14 +213,10 @@ def _lagged_turn_parallel(north, east, yaw, rate_out, cmd, v, rmax, h, substeps,
         _body(north, east, yaw, rate_out, cmd, v, rmax, h, substeps, tau, i)
 
 
-#: batches at least this big use numba's threads (smaller ones lose to the thread start-up)
-_PARALLEL_MIN_AGENTS = 512
-
-
 def _lagged_turn(north, east, yaw, rate_out, cmd, speed, h, substeps, tau, rate_max):  # type: ignore[no-untyped-def]
     """Heading lag + rate limit and the motion over one control period, in place."""
     kernel = (
-        _lagged_turn_parallel if north.shape[0] >= _PARALLEL_MIN_AGENTS else _lagged_turn_serial
+        _lagged_turn_parallel if north.shape[0] >= PARALLEL_MIN_AGENTS else _lagged_turn_serial
     )
     kernel(north, east, yaw, rate_out, cmd, speed, rate_max, h, substeps, max(tau, h))
 

@@ -217,15 +217,14 @@ class Companion:
             )
         # a mode change during a gap, or just after one (the first fresh position can
         # arrive before the heartbeat that shows the failsafe's mode), is the link's doing
-        recent_gap = self._last_gap_s is not None and tel.time_s - self._last_gap_s[
-            1
-        ] <= self.limits.stale_s + 2.0 * float(self.env_cfg.control_period_s)
-        if tel.flight_mode != "OFFBOARD" and (self._stale_since_s is not None or recent_gap):
-            if self._stale_since_s is not None:
-                gap_s = tel.time_s - self._stale_since_s
-            else:
-                assert self._last_gap_s is not None
-                gap_s = self._last_gap_s[1] - self._last_gap_s[0]
+        window_s = self.limits.stale_s + 2.0 * float(self.env_cfg.control_period_s)
+        gap = self._last_gap_s
+        if self._stale_since_s is not None:
+            gap = (self._stale_since_s, tel.time_s)  # in a gap now
+        elif gap is not None and tel.time_s - gap[1] > window_s:
+            gap = None  # the last gap is too long ago to explain a mode change
+        if tel.flight_mode != "OFFBOARD" and gap is not None:
+            gap_s = gap[1] - gap[0]
             return self._end(
                 "fault",
                 "aborted",

@@ -722,14 +722,18 @@ class Flight:
                 c = s.cache
                 recent = fresh and t_vehicle - nose_t < NOSE_FIRST_PERIOD_S
                 if last is not None and last.verdict in ("fly", "leg") and core.nose_first:
-                    if not recent and math.isfinite(c.heading_rad + c.relative_alt_m):
-                        nose_t = t_vehicle if fresh else nose_t
+                    if not recent and math.isfinite(c.heading_rad) and math.isfinite(
+                        c.relative_alt_m
+                    ):
+                        if fresh:
+                            nose_t = t_vehicle
                         vn, ve = core.cruise_velocity(c.heading_rad, last.yaw_cmd_rad)
                         vd = core.altitude_rate(c.relative_alt_m)
                         await self._setpoint(vn, ve, vd, last.yaw_cmd_rad)
                 continue
             last_wall = now
-            nose_t = t_vehicle if fresh else nose_t
+            if fresh:
+                nose_t = t_vehicle
             rx = s.cache.pos_rx_s
             res.hop_s.append(s.cache.pos_handled_s - rx)
             t_c0 = time.perf_counter()

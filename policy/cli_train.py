@@ -16,6 +16,7 @@ import argparse
 import csv
 import dataclasses
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -121,8 +122,15 @@ def env_factories(env_kwargs: dict[str, Any], cfg: TrainConfig) -> tuple[Any, An
 class RunLogger:
     """CSV + TensorBoard + tqdm for one run (appends when resuming)."""
 
-    def __init__(self, out: Path, total: int, initial: int, progress: bool) -> None:
-        """Open the log files in ``out``."""
+    def __init__(
+        self,
+        out: Path,
+        total: int,
+        initial: int,
+        progress: bool,
+        on_evaluation: Callable[[Trainer, dict[str, Any]], None] | None = None,
+    ) -> None:
+        """Open the log files in ``out``; ``on_evaluation`` runs after each Fig. 7 row."""
         from torch.utils.tensorboard import SummaryWriter
         from tqdm import tqdm
 
@@ -147,6 +155,7 @@ class RunLogger:
         self.bar = tqdm(total=total, initial=initial, unit="ep", disable=not progress)
         self.t0 = time.perf_counter()
         self._last_post = 0.0
+        self._on_evaluation = on_evaluation
 
     def episode(self, tr: Trainer, outcome: str, ret: float, length: int) -> None:
         """One finished training episode."""
@@ -197,6 +206,8 @@ class RunLogger:
             f"{s['crash']['rate']:.3f} stray {s['stray']['rate']:.3f} "
             f"disc. return {s['mean_discounted_return']:.2f}"
         )
+        if self._on_evaluation is not None:
+            self._on_evaluation(tr, s)
 
     def flush(self) -> None:
         """Flush files (at checkpoints)."""
@@ -247,8 +258,19 @@ def run(args: argparse.Namespace) -> int:
         trainer.learner.critic_target.load_state_dict(init["critic_target"])
     # the run's settings as a config file: ``--config runs/NAME/config.yaml`` repeats it
     (out / "config.yaml").write_text(yaml.safe_dump(raw, sort_keys=False))
-    logger = RunLogger(out, cfg.episodes, trainer.episodes, not args.no_progress)
     meta = {"algo": cfg.algo.algo, "env": env_kwargs, "seed": cfg.seed}
+
+    def snapshot(tr: Trainer, summary: dict[str, Any]) -> None:
+        # keep the actor of every Fig. 7 evaluation: model selection on these missions
+        # (seeds 2**31 + 10**6 + seed) never touches the Table II seeds (2**31 + seed)
+        export_policy(
+            out / "snapshots" / f"policy_ep{tr.episodes}.npz",
+            tr.learner.actor.state_dict(),
+            tr.cfg.algo.net,
+            {**meta, "episodes": tr.episodes, "env_steps": tr.env_steps, "fig7": summary},
+        )
+
+    logger = RunLogger(out, cfg.episodes, trainer.episodes, not args.no_progress, snapshot)
 
     def checkpoint(tr: Trainer) -> None:
         logger.flush()
@@ -260,20 +282,6 @@ def run(args: argparse.Namespace) -> int:
             {**meta, "episodes": tr.episodes, "env_steps": tr.env_steps},
         )
 
-    evaluation = logger.evaluation
-
-    def evaluation_and_snapshot(tr: Trainer, summary: dict[str, Any]) -> None:
-        evaluation(tr, summary)
-        # keep the actor of every Fig. 7 evaluation: model selection on these missions
-        # (seeds 2**31 + 10**6 + seed) never touches the Table II seeds (2**31 + seed)
-        export_policy(
-            out / "snapshots" / f"policy_ep{tr.episodes}.npz",
-            tr.learner.actor.state_dict(),
-            tr.cfg.algo.net,
-            {**meta, "episodes": tr.episodes, "env_steps": tr.env_steps, "fig7": summary},
-        )
-
-    logger.evaluation = evaluation_and_snapshot  # type: ignore[method-assign,assignment]
     try:
         trainer.run(logger=logger, checkpoint=checkpoint)
     finally:
