@@ -65,9 +65,21 @@ class AlgoConfig:
         lr_critic: Adam learning rate of the critic.
         critic_weight_decay: L2 weight decay of the critic (Adam ``weight_decay``).
         grad_clip_norm: gradient norm clip (0 = none).
-        noise: half-width of the uniform exploration noise U(-noise, noise).
+        noise: half-width of the uniform exploration noise U(-noise, noise), or the
+            per-step sigma of the Ornstein-Uhlenbeck noise.
+        noise_kind: "uniform" (paper: white U(-noise, noise)) or "ou" (DDPG's temporally
+            correlated x <- x - theta x + noise N(0, 1), restarted at 0 every episode).
+        noise_theta: mean reversion of the OU noise per step (correlation ~1/theta steps).
         learning_starts: stored transitions before the first update.
         replay_size: total replay capacity in transitions.
+        twin_critics: TD3's clipped double Q: two critics, the target is the smaller of
+            their target values (off in the paper; counters the over-estimation that lets
+            a greedy actor drift into traps).
+        target_noise: TD3's target policy smoothing: N(0, target_noise) clipped to
+            +-target_noise_clip is added to mu'(h_{t+1}) in the target (0 = off).
+        target_noise_clip: clip of that noise.
+        actor_delay: update the actor and the target networks every ``actor_delay``
+            critic updates (TD3: 2; paper: 1).
 
     """
 
@@ -89,8 +101,14 @@ class AlgoConfig:
     critic_weight_decay: float = 1e-2
     grad_clip_norm: float = 0.0
     noise: float = 0.25
+    noise_kind: Literal["uniform", "ou"] = "uniform"
+    noise_theta: float = 0.15
     learning_starts: int = 1000
     replay_size: int = 200_000
+    twin_critics: bool = False
+    target_noise: float = 0.0
+    target_noise_clip: float = 0.5
+    actor_delay: int = 1
 
     def to_dict(self) -> dict[str, Any]:
         """Plain nested dict."""
@@ -102,9 +120,24 @@ class AlgoConfig:
         data = dict(data)
         net = NetConfig.from_dict(data.pop("net", {}))
         try:
-            return AlgoConfig(net=net, **data)
+            cfg = AlgoConfig(net=net, **data)
         except TypeError as exc:
             raise UsageError(f"algorithm config is not valid: {exc}") from None
+        cfg.validate()
+        return cfg
+
+    def validate(self) -> None:
+        """Raise :class:`UsageError` on values the learner cannot use."""
+        if self.noise_kind not in ("uniform", "ou"):
+            raise UsageError(f"learner.noise_kind must be uniform or ou, not {self.noise_kind!r}")
+        if not 0 < self.noise_theta <= 1:
+            raise UsageError(f"learner.noise_theta must be in (0, 1], got {self.noise_theta}")
+        if self.actor_delay < 1:
+            raise UsageError(f"learner.actor_delay must be an integer >= 1, got {self.actor_delay}")
+        if self.target_noise < 0 or self.target_noise_clip < 0:
+            raise UsageError("learner.target_noise and target_noise_clip must be >= 0")
+        if (self.twin_critics or self.target_noise > 0) and self.critic_layout != "fig4":
+            raise UsageError("twin_critics and target_noise need critic_layout: fig4")
 
 
 #: The three algorithms as configurations of one learner (paper networks and settings).
@@ -161,13 +194,25 @@ class RecurrentDPG:
             torch.manual_seed(seed)
             self.actor = Actor(cfg.net)
             self.critic = Critic(cfg.net, cfg.critic_layout)
+            # TD3's second critic (drawn after the first, so single-critic runs keep
+            # their initial weights)
+            self.critic2 = Critic(cfg.net, cfg.critic_layout) if cfg.twin_critics else None
         self.actor_target = copy.deepcopy(self.actor).requires_grad_(False)
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
-        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.lr_actor)
-        self.critic_opt = torch.optim.Adam(
-            self.critic.parameters(), lr=cfg.lr_critic, weight_decay=cfg.critic_weight_decay
+        self.critic2_target = (
+            copy.deepcopy(self.critic2).requires_grad_(False) if self.critic2 is not None else None
         )
+        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.lr_actor)
+        critic_params = list(self.critic.parameters())
+        if self.critic2 is not None:
+            critic_params += list(self.critic2.parameters())
+        self.critic_opt = torch.optim.Adam(
+            critic_params, lr=cfg.lr_critic, weight_decay=cfg.critic_weight_decay
+        )
+        # target policy smoothing draws from its own generator (checkpointed)
+        self.noise_gen = torch.Generator().manual_seed(int(seed) + 7919)
         self.num_updates = 0
+        self._last_actor_loss = torch.zeros(())
 
     def sample(self, replay: EpisodeReplay, rng: np.random.Generator) -> SequenceBatch:
         """A minibatch of what this algorithm replays."""
@@ -187,14 +232,27 @@ class RecurrentDPG:
         with torch.no_grad():
             _, ta_state = self.actor_target.unroll(batch.obs, batch.prev_act, cell_states=True)
             a_next, _ = self.actor_target.step(batch.next_obs, batch.act, ta_state)
-            _, tc_state = self.critic_target.unroll(batch.obs, batch.act)
-            q_next = self.critic_target.step(batch.next_obs, a_next, tc_state)
+            if c.target_noise > 0:
+                eps = torch.randn(a_next.shape, generator=self.noise_gen) * c.target_noise
+                eps = eps.clamp(-c.target_noise_clip, c.target_noise_clip)
+                a_next = (a_next + eps).clamp(-1.0, 1.0)
+            q_next = self._target_value(self.critic_target, batch, a_next)
+            if self.critic2_target is not None:
+                q_next = torch.minimum(
+                    q_next, self._target_value(self.critic2_target, batch, a_next)
+                )
             y = batch.rew + c.gamma * (1.0 - batch.terminated) * q_next
 
         q, c_state = self.critic.unroll(batch.obs, batch.act)
         critic_loss = _masked_mean((q - y) ** 2, mask)
-        self._step(self.critic_opt, self.critic, critic_loss)
+        if self.critic2 is not None:
+            q2, _ = self.critic2.unroll(batch.obs, batch.act)
+            critic_loss = critic_loss + _masked_mean((q2 - y) ** 2, mask)
+        self._step(self.critic_opt, critic_loss)
 
+        if self.num_updates % c.actor_delay != 0:  # TD3: the actor waits for the critic
+            self.num_updates += 1  # targets move with the actor, as in TD3
+            return self._losses(critic_loss, self._last_actor_loss, q, mask)
         mu, _ = self.actor.unroll(batch.obs, batch.prev_act)
         before = _shift_state(c_state)
         if before is not None:
@@ -203,8 +261,16 @@ class RecurrentDPG:
         q_mu = self.critic.step(batch.obs, mu, before)
         self.critic.requires_grad_(True)
         actor_loss = -_masked_mean(q_mu, mask)
-        self._step(self.actor_opt, self.actor, actor_loss)
+        self._step(self.actor_opt, actor_loss)
+        if self.critic2 is not None and self.critic2_target is not None:
+            self._soft_update(self.critic2, self.critic2_target)
         return self._finish(critic_loss, actor_loss, q, mask)
+
+    @staticmethod
+    def _target_value(critic: Critic, batch: SequenceBatch, a_next: torch.Tensor) -> torch.Tensor:
+        """``Q'(h_{t+1}, a_next)`` at every window position."""
+        _, state = critic.unroll(batch.obs, batch.act)
+        return critic.step(batch.next_obs, a_next, state)
 
     def _update_late_action(self, batch: SequenceBatch) -> dict[str, float]:
         """The same update for the late-action critic: no extra LSTM steps.
@@ -226,21 +292,22 @@ class RecurrentDPG:
         z = self.critic.history(batch.obs, batch.prev_act)
         q = self.critic.value(z, batch.act)
         critic_loss = _masked_mean((q - y) ** 2, mask)
-        self._step(self.critic_opt, self.critic, critic_loss)
+        self._step(self.critic_opt, critic_loss)
 
         mu, _ = self.actor.unroll(batch.obs, batch.prev_act)
         self.critic.requires_grad_(False)
         q_mu = self.critic.value(z.detach(), mu)
         self.critic.requires_grad_(True)
         actor_loss = -_masked_mean(q_mu, mask)
-        self._step(self.actor_opt, self.actor, actor_loss)
+        self._step(self.actor_opt, actor_loss)
         return self._finish(critic_loss, actor_loss, q, mask)
 
-    def _step(self, opt: torch.optim.Optimizer, net: nn.Module, loss: torch.Tensor) -> None:
+    def _step(self, opt: torch.optim.Optimizer, loss: torch.Tensor) -> None:
         opt.zero_grad(set_to_none=True)
         loss.backward()
         if self.cfg.grad_clip_norm > 0:
-            nn.utils.clip_grad_norm_(net.parameters(), self.cfg.grad_clip_norm)
+            params = [p for g in opt.param_groups for p in g["params"]]
+            nn.utils.clip_grad_norm_(params, self.cfg.grad_clip_norm)
         opt.step()
 
     def _finish(
@@ -253,6 +320,13 @@ class RecurrentDPG:
         self._soft_update(self.actor, self.actor_target)
         self._soft_update(self.critic, self.critic_target)
         self.num_updates += 1
+        self._last_actor_loss = actor_loss.detach()
+        return self._losses(critic_loss, actor_loss, q, mask)
+
+    @staticmethod
+    def _losses(
+        critic_loss: torch.Tensor, actor_loss: torch.Tensor, q: torch.Tensor, mask: torch.Tensor
+    ) -> dict[str, float]:
         return {
             "critic_loss": float(critic_loss.detach()),
             "actor_loss": float(actor_loss.detach()),
@@ -281,6 +355,12 @@ class RecurrentDPG:
 
     def state_dict(self) -> dict[str, Any]:
         """Networks, targets, optimisers and the update counter."""
+        twin = {}
+        if self.critic2 is not None and self.critic2_target is not None:
+            twin = {
+                "critic2": self.critic2.state_dict(),
+                "critic2_target": self.critic2_target.state_dict(),
+            }
         return {
             "actor": self.actor.state_dict(),
             "critic": self.critic.state_dict(),
@@ -289,6 +369,8 @@ class RecurrentDPG:
             "actor_opt": self.actor_opt.state_dict(),
             "critic_opt": self.critic_opt.state_dict(),
             "num_updates": self.num_updates,
+            "noise_gen": self.noise_gen.get_state(),
+            **twin,
         }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
@@ -300,6 +382,11 @@ class RecurrentDPG:
         self.actor_opt.load_state_dict(state["actor_opt"])
         self.critic_opt.load_state_dict(state["critic_opt"])
         self.num_updates = int(state["num_updates"])
+        if "noise_gen" in state:
+            self.noise_gen.set_state(state["noise_gen"])
+        if self.critic2 is not None and self.critic2_target is not None:
+            self.critic2.load_state_dict(state["critic2"])
+            self.critic2_target.load_state_dict(state["critic2_target"])
 
 
 def reset_lanes(state: State, prev_act: np.ndarray, done: np.ndarray) -> State:

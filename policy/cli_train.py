@@ -47,7 +47,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--episodes", type=int, default=None)
     p.add_argument("--seed", type=int, default=None, help="run seed in [0, 2**31)")
     p.add_argument("--num-envs", type=int, default=None)
-    p.add_argument("--threads", type=int, default=None, help="torch threads (default 1)")
+    p.add_argument("--threads", type=int, default=None, help="torch and numba threads (default 1)")
     p.add_argument("--out", required=True, help="run folder, e.g. runs/NAME")
     p.add_argument("--config", default=None, help="YAML config (see configs/)")
     p.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint.pt")
@@ -231,6 +231,12 @@ def run(args: argparse.Namespace) -> int:
 
     cfg, env_kwargs, threads, raw = resolve(args)
     torch.set_num_threads(threads)
+    # The env's numba kernels get the same budget: both use libgomp here, and idle OpenMP
+    # workers spin, so two trainings with 2 numba threads each on 2 cores slowed each other
+    # from ~25 to 0.4 updates/s.
+    import numba
+
+    numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
     make_env, make_eval_env, obs_dim = env_factories(env_kwargs, cfg)
     algo = dataclasses.replace(cfg.algo, net=dataclasses.replace(cfg.algo.net, obs_dim=obs_dim))
     cfg = dataclasses.replace(cfg, algo=algo)

@@ -59,8 +59,14 @@ class LearnerSection(_Strict):
     critic_weight_decay: float | None = Field(default=None, ge=0)
     grad_clip_norm: float | None = Field(default=None, ge=0)
     noise: float | None = Field(default=None, ge=0, le=2)
+    noise_kind: Literal["uniform", "ou"] | None = None
+    noise_theta: float | None = Field(default=None, gt=0, le=1)
     learning_starts: int | None = Field(default=None, ge=0)
     replay_size: int | None = Field(default=None, ge=2)
+    twin_critics: bool | None = None
+    target_noise: float | None = Field(default=None, ge=0)
+    target_noise_clip: float | None = Field(default=None, ge=0)
+    actor_delay: int | None = Field(default=None, ge=1)
 
 
 class RunFile(_Strict):
@@ -136,6 +142,7 @@ def build_train_config(run: RunFile) -> TrainConfig:
     net = replace(base.net, **{k: v for k, v in run.net.model_dump().items() if v is not None})
     over = {k: v for k, v in run.learner.model_dump().items() if v is not None}
     algo: AlgoConfig = replace(preset(run.algo), net=net, **over)
+    algo.validate()
     train_fields = {f.name for f in fields(TrainConfig)} - {"algo"}
     top = {k: v for k, v in run.model_dump().items() if k in train_fields and v is not None}
     return TrainConfig(algo=algo, **top)

@@ -2,7 +2,7 @@
 
 ``Trainer`` is the adapter between a batched env (``fdm.env.CityNavVecEnv`` or the toy
 :class:`policy.toy.CueCorridorVecEnv`) and :class:`policy.algos.RecurrentDPG`. One
-iteration steps all N lanes once with ``mu(h_t) + U(-noise, noise)``, stores the N
+iteration steps all N lanes once with ``mu(h_t) + U(-noise, noise)`` (or OU noise), stores the N
 transitions, then updates as the config says ("step": ``updates_per_step`` updates;
 "episode": ``updates_per_step`` per finished episode).
 
@@ -96,6 +96,16 @@ class TrainLogger(Protocol):
     def step(self, trainer: Trainer, losses: dict[str, float] | None) -> None: ...  # noqa: D102
 
 
+def ou_step(x: np.ndarray, theta: float, sigma: float, rng: np.random.Generator) -> np.ndarray:
+    """One Ornstein-Uhlenbeck step in place, ``x += -theta x + sigma N(0, 1)``; returns x.
+
+    Stationary standard deviation ``sigma / sqrt(theta (2 - theta))``, lag-1 correlation
+    ``1 - theta``.
+    """
+    x += -theta * x + sigma * rng.standard_normal(x.shape)
+    return x
+
+
 class Trainer:
     """Collects experience with the current actor and updates the learner.
 
@@ -173,10 +183,14 @@ class Trainer:
             prev_act = np.zeros((n, a.net.act_dim), np.float32)
             t_in_ep = np.zeros(n, np.int32)
             state: State = None
+            ou = np.zeros((n, a.net.act_dim))  # OU noise per lane (restarts like prev_act)
             t0, steps0, upd0 = self.clock(), self.env_steps, self.learner.num_updates
             while self.episodes < cfg.episodes:
                 mu, state = self.learner.act(obs, prev_act, state)
-                noise = self.rng.uniform(-a.noise, a.noise, size=mu.shape)
+                if a.noise_kind == "ou":
+                    noise = ou_step(ou, a.noise_theta, a.noise, self.rng)
+                else:
+                    noise = self.rng.uniform(-a.noise, a.noise, size=mu.shape)
                 act = np.clip(mu + noise, -1.0, 1.0).astype(np.float32)
                 next_obs, rew, term, trunc, info = env.step(act)
                 done = np.asarray(term) | np.asarray(trunc)
@@ -188,6 +202,7 @@ class Trainer:
                 prev_act = act
                 t_in_ep = np.where(done, 0, t_in_ep + 1).astype(np.int32)
                 state = reset_lanes(state, prev_act, done)
+                ou[done] = 0.0
                 obs = next_obs
                 n_done = int(done.sum())
                 for i in np.nonzero(done)[0]:

@@ -208,6 +208,65 @@ def test_late_action_critic_learns_the_toy() -> None:
     assert toy_success(tr) >= 0.9
 
 
+def test_td3_options_learn_the_toy_and_survive_resume(tmp_path: Path) -> None:
+    cfg = toy_config("fast-rdpg", 600)
+    td3 = replace(cfg.algo, twin_critics=True, target_noise=0.2, actor_delay=2)
+    tr = toy_trainer(replace(cfg, algo=td3))
+    tr.run()
+    assert toy_success(tr) >= 0.9
+    # the actor moved on every second update only
+    assert tr.learner.num_updates > 0
+    state = tr.state_dict()
+    again = toy_trainer(replace(cfg, algo=td3))
+    again.load_state_dict(state)
+    c2_again, c2_tr = again.learner.critic2, tr.learner.critic2
+    assert c2_again is not None and c2_tr is not None
+    for p, q in zip(c2_again.parameters(), c2_tr.parameters(), strict=True):
+        assert torch.equal(p, q)
+    assert torch.equal(again.learner.noise_gen.get_state(), tr.learner.noise_gen.get_state())
+
+
+def test_twin_target_is_the_smaller_critic_and_delay_holds_the_actor() -> None:
+    net = NetConfig(obs_dim=2, fc1=8, fc2=8, rnn=8)
+    cfg = replace(AlgoConfig(net=net), learning_starts=0, twin_critics=True, actor_delay=2)
+    learner = RecurrentDPG(cfg, seed=0)
+    rng = np.random.default_rng(0)
+    replay = EpisodeReplay(2, 40, 2, 1)
+    fill_replay(replay, 30, rng)
+    batch = learner.sample(replay, rng)
+    with torch.no_grad():
+        a = torch.zeros_like(batch.act)
+        q1 = learner._target_value(learner.critic_target, batch, a)
+        assert learner.critic2_target is not None
+        q2 = learner._target_value(learner.critic2_target, batch, a)
+    assert not torch.allclose(q1, q2)  # two independently drawn critics
+    actor0 = [p.clone() for p in learner.actor.parameters()]
+    learner.update(batch)  # update 0: critic and actor
+    actor1 = [p.clone() for p in learner.actor.parameters()]
+    assert any(not torch.equal(x, y) for x, y in zip(actor0, actor1, strict=True))
+    learner.update(batch)  # update 1: critic only
+    assert all(torch.equal(x, y) for x, y in zip(actor1, learner.actor.parameters(), strict=True))
+    with pytest.raises(UsageError, match="actor_delay"):
+        AlgoConfig.from_dict({**cfg.to_dict(), "actor_delay": 0})
+
+
+def test_ou_noise_is_correlated_with_the_stationary_spread() -> None:
+    from policy.trainer import ou_step
+
+    rng = np.random.default_rng(0)
+    x = np.zeros((4, 1))
+    xs = np.array([ou_step(x, 0.15, 0.2, rng).copy() for _ in range(20000)])[1000:, :, 0]
+    assert abs(xs.std() - 0.2 / np.sqrt(0.15 * 1.85)) < 0.02
+    lag1 = np.mean([np.corrcoef(xs[:-1, i], xs[1:, i])[0, 1] for i in range(4)])
+    assert abs(lag1 - 0.85) < 0.03
+    cfg = toy_config("fast-rdpg", 40)
+    tr = toy_trainer(replace(cfg, algo=replace(cfg.algo, noise_kind="ou", noise=0.2)))
+    tr.run()  # the trainer runs with it (learning is checked on the city env)
+    assert tr.episodes >= 40
+    with pytest.raises(UsageError, match="noise_kind"):
+        AlgoConfig.from_dict({**cfg.algo.to_dict(), "noise_kind": "pink"})
+
+
 def test_same_seed_same_run_other_seed_differs() -> None:
     runs = []
     for seed in (3, 3, 4):
