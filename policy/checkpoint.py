@@ -178,20 +178,34 @@ class PolicyRunner:
         self._prev = a
         return float(a[0])
 
-    def batch(self, num: int) -> BatchRunner:
+    def batch(self, num: int, history_steps: int = 0) -> BatchRunner:
         """A runner for ``num`` vehicles at once with the same weights (for evaluation)."""
-        return BatchRunner(self, num)
+        return BatchRunner(self, num, history_steps)
 
 
 class BatchRunner:
-    """``num`` vehicles flown by one policy: ``act(obs (N, obs_dim), reset (N,)) -> (N, 1)``."""
+    """``num`` vehicles flown by one policy: ``act(obs (N, obs_dim), reset (N,)) -> (N, 1)``.
 
-    def __init__(self, runner: PolicyRunner, num: int) -> None:
+    ``history_steps = k > 0`` is a diagnostic of how much memory the policy uses: at every
+    step the LSTM state is recomputed from zero over the last ``k`` observations (with
+    their previous actions), instead of carried over the whole flight. ``k = 1`` leaves
+    only the previous action as memory.
+    """
+
+    def __init__(self, runner: PolicyRunner, num: int, history_steps: int = 0) -> None:
         """Zero state for every vehicle."""
+        if history_steps < 0:
+            raise UsageError(f"history_steps must be >= 0, got {history_steps}")
         self.runner = runner
-        self.h = np.zeros((num, runner.net.rnn))
-        self.c = np.zeros((num, runner.net.rnn))
-        self.prev = np.zeros((num, runner.net.act_dim))
+        net = runner.net
+        self.h = np.zeros((num, net.rnn))
+        self.c = np.zeros((num, net.rnn))
+        self.prev = np.zeros((num, net.act_dim))
+        self.history_steps = int(history_steps)
+        k = max(1, self.history_steps)
+        self._hist_x = np.zeros((num, k, net.obs_dim))
+        self._hist_p = np.zeros((num, k, net.act_dim))
+        self._count = np.zeros(num, dtype=np.int64)
 
     def __call__(self, obs: np.ndarray, reset: np.ndarray) -> np.ndarray:
         """Actions for all vehicles; lanes with ``reset`` start a new history first."""
@@ -200,9 +214,33 @@ class BatchRunner:
         self.c[reset] = 0.0
         self.prev[reset] = 0.0
         x = (np.asarray(obs, np.float64) - r.obs_offset) / r.obs_scale
-        a, self.h, self.c = r._actor.step(x, self.prev, self.h, self.c)
+        if self.history_steps == 0:
+            a, self.h, self.c = r._actor.step(x, self.prev, self.h, self.c)
+        else:
+            a = self._windowed(x, np.asarray(reset, dtype=bool))
         self.prev = a
         return a.astype(np.float32)
+
+    def _windowed(self, x: np.ndarray, reset: np.ndarray) -> np.ndarray:
+        self._count[reset] = 0
+        self._hist_x = np.roll(self._hist_x, -1, axis=1)
+        self._hist_p = np.roll(self._hist_p, -1, axis=1)
+        self._hist_x[:, -1] = x
+        self._hist_p[:, -1] = self.prev
+        self._count += 1
+        k = self._hist_x.shape[1]
+        h = np.zeros_like(self.h)
+        c = np.zeros_like(self.c)
+        a = np.zeros_like(self.prev)
+        for j in range(k):
+            live = (k - j) <= self._count  # entry j holds one of this lane's last steps
+            if not live.any():
+                continue
+            a_j, h_j, c_j = self.runner._actor.step(self._hist_x[:, j], self._hist_p[:, j], h, c)
+            h = np.where(live[:, None], h_j, h)
+            c = np.where(live[:, None], c_j, c)
+            a = np.where(live[:, None], a_j, a)
+        return a
 
 
 def shipped_names() -> list[str]:

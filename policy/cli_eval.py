@@ -49,6 +49,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--num-envs", type=int, default=50)
     p.add_argument("--altitudes", default=None, help="e.g. 50,60,70,80,90 (Fig. 8)")
     p.add_argument("--scale", default=None, help="e.g. 1,2,4 (Fig. 9)")
+    p.add_argument(
+        "--memory",
+        default=None,
+        help="e.g. 1,4,16: memory sweep, the actor's state recomputed from the last N steps",
+    )
     p.add_argument("--sweep-world", default="IV", help="world of the sweeps (paper: complex)")
     p.add_argument("--sweep-episodes", type=int, default=None, help="missions per sweep point")
     p.add_argument(
@@ -94,6 +99,7 @@ def evaluate_world(
     num_envs: int,
     env_kw: dict[str, Any],
     trajectories: int = 0,
+    history_steps: int = 0,
 ) -> tuple[dict[str, Any], list[dict[str, Any]]]:
     """Summary of ``episodes`` held-out missions in ``world`` and up to ``trajectories`` flights."""
     from fdm.config import make_config
@@ -105,7 +111,7 @@ def evaluate_world(
     missions = make_missions(world, episodes, eval_seed(seed), cfg)
     n = max(1, min(num_envs, episodes))
     env = CityNavVecEnv(n, config=cfg, missions=missions)
-    batch = runner.batch(n)
+    batch = runner.batch(n, history_steps)
     flights: dict[int, dict[str, Any]] = {}
     current: list[dict[str, Any] | None] = [None] * n
 
@@ -324,6 +330,54 @@ def _sweep(
     return results
 
 
+def _memory_sweep(
+    runner: Any, args: argparse.Namespace, env_kw: dict[str, Any], steps: list[int], out: Path
+) -> dict[str, Any]:
+    """How much of its history the policy uses (success rate per history length).
+
+    At every decision the LSTM state is recomputed from only the last N steps; the
+    reference is the state carried over the whole flight.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    episodes = args.sweep_episodes or args.episodes
+    results: dict[str, Any] = {}
+    for k in [*steps, 0]:
+        s, _ = evaluate_world(
+            runner, args.sweep_world, episodes, args.seed, args.num_envs, env_kw, 0, k
+        )
+        key = str(k) if k else "carried"
+        results[key] = s
+        label = f"last {k} steps" if k else "whole flight"
+        print(f"memory_sweep {label}: success {s['success']['rate']:.3f}", flush=True)
+    (out / "memory_sweep.json").write_text(json.dumps(results, indent=1))
+    (out / "memory_sweep.md").write_text(
+        table_markdown(
+            {
+                (f"last {k} steps" if k != "carried" else "whole flight"): v
+                for k, v in results.items()
+            },
+            f"memory_sweep (ENV {args.sweep_world})",
+        )
+    )
+    fig, ax = plt.subplots(figsize=(6, 4))
+    rates = [results[str(k)]["success"]["rate"] for k in steps]
+    ax.plot(steps, rates, marker="o", label="state from the last N steps")
+    ax.axhline(results["carried"]["success"]["rate"], color="k", ls="--", label="whole flight")
+    ax.set_xscale("log", base=2)
+    ax.set_xlabel("history steps N")
+    ax.set_ylabel(f"success rate (ENV {args.sweep_world})")
+    ax.grid(alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(out / "memory_sweep.png", dpi=110)
+    plt.close(fig)
+    return results
+
+
 def run(args: argparse.Namespace) -> int:
     """Entry point of ``uav-companion eval``."""
     worlds = [w.strip() for w in args.world.split(",") if w.strip()]
@@ -333,6 +387,16 @@ def run(args: argparse.Namespace) -> int:
     if args.episodes < 1:
         raise UsageError("--episodes must be >= 1")
     eval_seed(args.seed)  # validates
+    memory_steps: list[int] = []
+    if args.memory:
+        try:
+            memory_steps = sorted({int(x) for x in args.memory.split(",") if x.strip()})
+        except ValueError:
+            raise UsageError(
+                f"--memory must list step counts, e.g. 1,4,16; got {args.memory!r}"
+            ) from None
+        if not memory_steps or memory_steps[0] < 1:
+            raise UsageError(f"--memory step counts must be >= 1; got {args.memory!r}")
     runner = load_policy(args.policy)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -391,4 +455,6 @@ def run(args: argparse.Namespace) -> int:
         _sweep(
             runner, args, env_kw, "world_scale", _floats(args.scale, "--scale"), "scale_sweep", out
         )
+    if args.memory:
+        _memory_sweep(runner, args, env_kw, memory_steps, out)
     return 0

@@ -360,6 +360,31 @@ def test_exported_policy_gives_identical_actions(tmp_path: Path) -> None:
         from_npz.act(np.zeros(3))
 
 
+def test_history_limited_runner_matches_the_carried_state_within_its_window() -> None:
+    runner = load_policy("fast-rdpg-city")
+    rng = np.random.default_rng(0)
+    obs = rng.random((12, 3, 12))
+    carried, windowed = runner.batch(3), runner.batch(3, history_steps=5)
+    one = runner.batch(3, history_steps=1)
+    reset = np.zeros(3, dtype=bool)
+    diffs = []
+    for t in range(12):
+        r = reset.copy()
+        if t == 7:
+            r[1] = True  # lane 1 starts a new flight: its window restarts too
+        a, b, c = carried(obs[t], r), windowed(obs[t], r), one(obs[t], r)
+        if t < 5:
+            assert np.allclose(a, b, atol=1e-6)
+        if t == 0:
+            assert np.allclose(a, c, atol=1e-6)
+        if 7 <= t < 12:
+            assert np.allclose(a[1], b[1], atol=1e-6)
+        diffs.append(float(np.abs(a - c).max()))
+    assert max(diffs) > 1e-4  # one step of history is a different policy
+    with pytest.raises(UsageError, match="history_steps"):
+        runner.batch(2, history_steps=-1)
+
+
 def test_acting_with_the_paper_network_takes_under_a_millisecond(tmp_path: Path) -> None:
     cfg = NetConfig()  # 400 / 300 / LSTM 300
     actor = Actor(cfg)

@@ -84,6 +84,23 @@ def test_eval_writes_table_ii_and_figures(tmp_path: Path) -> None:
     assert (out / "trajectories.png").stat().st_size > 1000
 
 
+def test_eval_memory_sweep(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "mem"
+    code = main(
+        ["eval", "--policy", "fast-rdpg-city", "--world", "IV", "--episodes", "4",
+         "--num-envs", "4", "--out", str(out), "--trajectories", "0", "--memory", "1,64"]
+    )  # fmt: skip
+    assert code == 0
+    res = json.loads((out / "memory_sweep.json").read_text())
+    assert set(res) == {"1", "64", "carried"}
+    for s in res.values():
+        assert s["episodes"] == 4
+        assert s["success"]["count"] + s["crash"]["count"] + s["stray"]["count"] == 4
+    assert (out / "memory_sweep.png").stat().st_size > 1000
+    assert main(["eval", "--policy", "fast-rdpg-city", "--out", str(out), "--memory", "0"]) == 2
+    assert "--memory" in capsys.readouterr().err
+
+
 def test_eval_same_seed_same_table(tmp_path: Path) -> None:
     cfg = NetConfig(fc1=16, fc2=16, rnn=16)
     torch.manual_seed(3)
