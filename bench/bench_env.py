@@ -41,7 +41,8 @@ def bench_vec(n: int, world: str, seconds: float, fdm_name: str) -> tuple[float,
     return steps * n / dt, ended
 
 
-def bench_single(world: str, seconds: float, fdm_name: str) -> tuple[float, int]:
+def bench_single(world: str, seconds: float, fdm_name: str) -> dict[str, float]:
+    """Steps/s of one env with its resets, and where the time goes (step vs reset)."""
     env = gymnasium.make("fdm:uav_companion/CityNav-v0", world=world, fdm=fdm_name)
     env.reset(seed=0)
     rng = np.random.default_rng(0)
@@ -49,15 +50,28 @@ def bench_single(world: str, seconds: float, fdm_name: str) -> tuple[float, int]
     for i in range(5):
         env.step(acts[i])
     steps, episodes = 0, 0
-    t0 = time.perf_counter()
-    while time.perf_counter() - t0 < seconds:
+    step_s = reset_s = 0.0
+    clock = time.perf_counter
+    t0 = clock()
+    while clock() - t0 < seconds:
+        t = clock()
         _, _, term, trunc, _ = env.step(acts[steps % 64])
+        t1 = clock()
+        step_s += t1 - t
         steps += 1
         if term or trunc:
             env.reset()
+            reset_s += clock() - t1
             episodes += 1
-    dt = time.perf_counter() - t0
-    return steps / dt, episodes
+    dt = clock() - t0
+    env.close()
+    return {
+        "rate": steps / dt,
+        "episodes": episodes,
+        "step_us": 1e6 * step_s / steps,
+        "reset_ms": 1e3 * reset_s / max(episodes, 1),
+        "steps_per_episode": steps / max(episodes, 1),
+    }
 
 
 def main() -> None:
@@ -79,8 +93,13 @@ def main() -> None:
         rate, ended = bench_vec(n, args.world, args.seconds, args.fdm)
         rate_k = rate / 1e3
         print(f"vector env  agents={n:5d}  {rate_k:8.1f} k agent-steps/s  ({ended} episodes ended)")
-    rate, eps = bench_single(args.world, args.seconds, args.fdm)
-    print(f"single env  (gymnasium.make)  {rate / 1e3:8.1f} k steps/s  ({eps} episodes)")
+    r = bench_single(args.world, args.seconds, args.fdm)
+    print(
+        f"single env  (gymnasium.make)  {r['rate'] / 1e3:8.1f} k steps/s  ({r['episodes']} "
+        f"episodes of {r['steps_per_episode']:.0f} steps; step {r['step_us']:.0f} us = "
+        f"{1e3 / r['step_us']:.1f} k steps/s without resets; reset {r['reset_ms']:.2f} ms, "
+        "a new city each)"
+    )
 
 
 if __name__ == "__main__":
