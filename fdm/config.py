@@ -73,6 +73,12 @@ class EnvConfig:
       * ``crash``: the true position came within ``collision_distance_m`` of a wall of a
         building taller than the flight altitude, or the move crossed a wall;
       * ``stray``: ``max_steps`` control steps without arrival, or the map left.
+
+    ``mission_enclosed_fraction`` is a training curriculum: that share of the randomly
+    drawn missions departs from an *enclosed* free point (at least 12 of 16 horizontal
+    beams around it meet a wall within ``range_max_m``: inside a courtyard, a U-shape or a
+    dead-end alley), where a policy must find its way out. 0 (default) draws departures
+    uniformly over free space; fixed mission lists (evaluation) are not affected.
     """
 
     preset: str = "default"
@@ -91,6 +97,7 @@ class EnvConfig:
     mission_min_distance_m: float = 300.0
     mission_max_distance_m: float = 1000.0
     mission_clearance_m: float = 15.0
+    mission_enclosed_fraction: float = 0.0
     world_scale: float = 1.0
     world_pool_size: int = 16
     world_refresh_resets: int = 16
@@ -193,6 +200,9 @@ def validate_config(cfg: EnvConfig) -> None:
         v = getattr(cfg, name)
         if not isinstance(v, int) or v < 1:
             raise UsageError(f"environment option {name} must be an integer >= 1, got {v!r}")
+    f = cfg.mission_enclosed_fraction
+    if not (isinstance(f, int | float) and 0.0 <= f <= 1.0):
+        raise UsageError(f"mission_enclosed_fraction must be in [0, 1], got {f!r}")
     if cfg.max_turn_rad > math.pi:
         raise UsageError(f"max_turn_rad must be <= pi, got {cfg.max_turn_rad}")
     if not 0 < cfg.mission_min_distance_m <= cfg.mission_max_distance_m:

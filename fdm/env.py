@@ -120,6 +120,7 @@ class _WorldPool:
         self.worlds: list[World] = []
         self.refcount: list[int] = []
         self.free_points: list[np.ndarray] = []
+        self.enclosed: list[np.ndarray | None] = []
         self.single: list[Any] = []
         self.pack: Any = None
         self.bounds_m = np.zeros((0, 4))
@@ -152,6 +153,7 @@ class _WorldPool:
             slot = free[0]
             self.keys[slot], self.worlds[slot], self.refcount[slot] = key, world, 0
             self.free_points[slot] = np.zeros((0, 2))
+            self.enclosed[slot] = None
             self.single[slot] = None
         else:
             slot = len(self.keys)
@@ -159,6 +161,7 @@ class _WorldPool:
             self.worlds.append(world)
             self.refcount.append(0)
             self.free_points.append(np.zeros((0, 2)))
+            self.enclosed.append(None)
             self.single.append(None)
         self._dirty = True
         return slot
@@ -191,6 +194,28 @@ class _WorldPool:
                 if len(self.free_points[slot]) == 0:
                     self.free_points[slot] = self._sample_free_points(slot, w)
         return self.pack
+
+    def enclosed_points(self, slot: int) -> np.ndarray:
+        """The free points of ``slot`` that are enclosed (see ``mission_enclosed_fraction``).
+
+        At least 12 of 16 beams (every 22.5 deg) from the point meet a wall within the
+        range-finder range. Computed once per city; (k, 2), possibly empty.
+        """
+        cached = self.enclosed[slot]
+        if cached is None:
+            from fdm.geometry import cast_rays
+
+            self.index()
+            pts = self.free_points[slot]
+            offsets = np.deg2rad(np.arange(16) * 22.5)
+            rng_m = self.cfg.range_max_m
+            ranges = cast_rays(
+                self.single[slot], np.zeros(len(pts), np.int64), pts[:, 0], pts[:, 1],
+                np.zeros(len(pts)), offsets, rng_m,
+            )  # fmt: skip
+            cached = pts[(ranges < rng_m).sum(axis=1) >= 12]
+            self.enclosed[slot] = cached
+        return cached
 
     def _sample_free_points(self, slot: int, world: World, n: int = 1024) -> np.ndarray:
         """Points in free space at the flight altitude with the mission clearance.
@@ -428,6 +453,8 @@ class NavCore:
                 pts = self.pool.free_points[int(slot)]
                 d, g = _sample_mission_batch(pts, self.rng, lo, hi, agents.size)
                 dep[agents], self.goal[agents] = d, g
+                if self.cfg.mission_enclosed_fraction > 0:
+                    self._enclosed_departures(int(slot), agents, dep)
             yaw0[idx] = self.rng.uniform(-math.pi, math.pi, idx.size)
         self.backend.reset(mask, dep[:, 0], dep[:, 1], yaw0)
         self.sensors.reset(mask, self.backend.state, self.rng)
@@ -440,6 +467,25 @@ class NavCore:
             self.goal[idx, 0] - truth.north_m[idx], self.goal[idx, 1] - truth.east_m[idx]
         )
         self._sense(idx)
+
+    def _enclosed_departures(self, slot: int, agents: np.ndarray, dep: np.ndarray) -> None:
+        """Move a ``mission_enclosed_fraction`` share of ``agents`` to enclosed departures.
+
+        The destination stays; the new departure is an enclosed point in the distance band
+        from it when one exists (else the nearest to the band), so the mission length keeps
+        its distribution.
+        """
+        pick = agents[self.rng.random(agents.size) < self.cfg.mission_enclosed_fraction]
+        enc = self.pool.enclosed_points(slot)
+        if pick.size == 0 or len(enc) == 0:
+            return
+        lo, hi = self.cfg.mission_min_distance_m, self.cfg.mission_max_distance_m
+        for i in pick:
+            cand = enc[self.rng.integers(len(enc), size=min(64, 4 * len(enc)))]
+            dist = np.hypot(cand[:, 0] - self.goal[i, 0], cand[:, 1] - self.goal[i, 1])
+            miss = np.maximum(lo - dist, dist - hi)
+            ok = np.flatnonzero(miss <= 0.0)  # candidates are random: the first in band
+            dep[i] = cand[int(ok[0]) if ok.size else int(np.argmin(miss))]
 
     def _sense(self, idx: np.ndarray | None = None) -> None:
         """Range finders on the true pose, observation from the estimate.

@@ -352,3 +352,25 @@ def test_weighted_world_mix():
     assert set(kinds) <= {"I", "IV"} and kinds.count("IV") > kinds.count("I")
     with pytest.raises(UsageError, match="mix:"):
         make_missions("mix:IV,V", 4, 2**31, cfg)
+
+
+def test_enclosed_departure_curriculum() -> None:
+    from fdm.geometry import cast_rays
+
+    env = CityNavVecEnv(32, world="IV", mission_enclosed_fraction=1.0)
+    env.reset(seed=4)
+    c = env.core
+    s = c.backend.state
+    beams = np.deg2rad(np.arange(16) * 22.5)
+    r = cast_rays(c.pool.index(), c.slot, s.north_m, s.east_m, np.zeros(32), beams, 100.0)
+    assert np.all((r < 100.0).sum(axis=1) >= 12)  # every departure is boxed in
+    dist = np.hypot(c.goal[:, 0] - s.north_m, c.goal[:, 1] - s.east_m)
+    assert np.all((dist >= 300.0 - 1e-9) & (dist <= 1000.0 + 1e-9))
+    plain = CityNavVecEnv(32, world="IV")
+    plain.reset(seed=4)
+    p = plain.core.backend.state
+    rp = cast_rays(plain.core.pool.index(), plain.core.slot, p.north_m, p.east_m,
+                   np.zeros(32), beams, 100.0)  # fmt: skip
+    assert np.mean((rp < 100.0).sum(axis=1) >= 12) < 0.5
+    with pytest.raises(UsageError, match="mission_enclosed_fraction"):
+        CityNavVecEnv(2, world="IV", mission_enclosed_fraction=1.5)
