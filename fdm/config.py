@@ -28,6 +28,8 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
+
 from fdm.errors import UsageError
 from fdm.multirotor import JSBSIM_ALIGNED_KINEMATICS
 
@@ -74,6 +76,11 @@ class EnvConfig:
         building taller than the flight altitude, or the move crossed a wall;
       * ``stray``: ``max_steps`` control steps without arrival, or the map left.
 
+    ``range_finder_beams`` beams spread evenly over ``range_finder_fov_deg`` centred on the
+    nose (the paper's 9 over 180 deg; 360 deg places them around the vehicle, one straight
+    ahead); the observation then has ``3 + range_finder_beams`` entries. Only the paper's
+    nine beams fly through the MAVLink endpoint and the companion.
+
     ``mission_enclosed_fraction`` is a training curriculum: that share of the randomly
     drawn missions departs from an *enclosed* free point (at least 12 of 16 horizontal
     beams around it meet a wall within ``range_max_m``: inside a courtyard, a U-shape or a
@@ -92,6 +99,8 @@ class EnvConfig:
     goal_radius_m: float = 15.0
     collision_distance_m: float = 1.5
     range_max_m: float = 100.0
+    range_finder_beams: int = 9
+    range_finder_fov_deg: float = 180.0
     range_noise_sigma_m: float = 0.0
     distance_norm_m: float = 1500.0
     mission_min_distance_m: float = 300.0
@@ -116,6 +125,23 @@ class EnvConfig:
     def step_length_m(self) -> float:
         """Distance flown in one control step."""
         return self.speed_m_s * self.control_period_s
+
+    @property
+    def range_finder_offsets_rad(self) -> np.ndarray:
+        """Beam directions relative to the nose (negative = left), (beams,) radians."""
+        n, fov = self.range_finder_beams, self.range_finder_fov_deg
+        if fov >= 360.0:
+            deg = (np.arange(n) - n // 2) * 360.0 / n
+        elif n == 1:
+            deg = np.zeros(1)
+        else:
+            deg = np.linspace(-fov / 2.0, fov / 2.0, n)
+        return np.deg2rad(deg)
+
+    @property
+    def observation_size(self) -> int:
+        """Entries of the observation: heading, the beams, distance and bearing."""
+        return 3 + self.range_finder_beams
 
     def to_dict(self) -> dict[str, Any]:
         """Plain dict (for logs and checkpoints)."""
@@ -200,6 +226,12 @@ def validate_config(cfg: EnvConfig) -> None:
         v = getattr(cfg, name)
         if not isinstance(v, int) or v < 1:
             raise UsageError(f"environment option {name} must be an integer >= 1, got {v!r}")
+    b = cfg.range_finder_beams
+    if not isinstance(b, int) or b < 1:
+        raise UsageError(f"range_finder_beams must be an integer >= 1, got {b!r}")
+    fov = cfg.range_finder_fov_deg
+    if not (isinstance(fov, int | float) and 0.0 < fov <= 360.0):
+        raise UsageError(f"range_finder_fov_deg must be in (0, 360], got {fov!r}")
     f = cfg.mission_enclosed_fraction
     if not (isinstance(f, int | float) and 0.0 <= f <= 1.0):
         raise UsageError(f"mission_enclosed_fraction must be in [0, 1], got {f!r}")

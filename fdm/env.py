@@ -41,12 +41,11 @@ from fdm.errors import UsageError
 from fdm.vehicle import FlightBackend, make_backend, wrap_pi
 from fdm.world import World
 
+#: Observation size with the paper's nine beams (``EnvConfig.observation_size`` in general).
 OBS_DIM = 12
 OUTCOMES = ("success", "crash", "stray")
 _RUNNING, _SUCCESS, _CRASH, _STRAY = 0, 1, 2, 3
 _OUTCOME_NAMES = np.array(["", "success", "crash", "stray"], dtype=object)
-#: beam index looking straight ahead (the free-space reward's beam)
-_AHEAD = 4
 
 
 def heading_command(
@@ -68,19 +67,22 @@ def build_observation(
 ) -> np.ndarray:
     """The paper's observation o = [theta, d0..d8, d9, varpi], normalised to [0, 1].
 
-    Shapes: ``yaw_est_rad``, positions and goals (N,); ``ranges_m`` (N, 9). Returns
-    (N, 12) float32. Positions are the estimate; ranges are what the range finders read.
+    Shapes: ``yaw_est_rad``, positions and goals (N,); ``ranges_m`` (N, K), K = 9 for the
+    paper's beams. Returns (N, 3 + K) float32. Positions are the estimate; ranges are
+    what the range finders read.
     """
     yaw = np.asarray(yaw_est_rad, dtype=np.float64)
     dn = np.asarray(goal_north_m, dtype=np.float64) - north_m
     de = np.asarray(goal_east_m, dtype=np.float64) - east_m
     dist = np.hypot(dn, de)
     bearing = wrap_pi(np.arctan2(de, dn) - yaw)
-    obs = np.empty((yaw.shape[0], OBS_DIM), dtype=np.float32)
+    ranges = np.asarray(ranges_m)
+    k = ranges.shape[-1]
+    obs = np.empty((yaw.shape[0], 3 + k), dtype=np.float32)
     obs[:, 0] = (wrap_pi(yaw) + math.pi) / (2.0 * math.pi)
-    obs[:, 1:10] = np.clip(np.asarray(ranges_m) / cfg.range_max_m, 0.0, 1.0)
-    obs[:, 10] = np.clip(dist / cfg.distance_norm_m, 0.0, 1.0)
-    obs[:, 11] = (bearing + math.pi) / (2.0 * math.pi)
+    obs[:, 1 : 1 + k] = np.clip(ranges / cfg.range_max_m, 0.0, 1.0)
+    obs[:, 1 + k] = np.clip(dist / cfg.distance_norm_m, 0.0, 1.0)
+    obs[:, 2 + k] = (bearing + math.pi) / (2.0 * math.pi)
     return np.clip(obs, 0.0, 1.0)
 
 
@@ -340,7 +342,7 @@ class NavCore:
         missions: Sequence[MissionSpec] | None = None,
         world: World | None = None,
     ) -> None:
-        from fdm.sensors import RANGE_FINDER_OFFSETS_RAD, SensorSuite
+        from fdm.sensors import SensorSuite
 
         self.cfg = cfg
         self.n = int(num_agents)
@@ -352,7 +354,8 @@ class NavCore:
         self.capacity = self.pool_size + self.n + 1
         self.missions = list(missions) if missions is not None else None
         self.next_mission = 0
-        self.offsets_rad = np.asarray(RANGE_FINDER_OFFSETS_RAD, dtype=np.float64)
+        self.offsets_rad = cfg.range_finder_offsets_rad
+        self.ahead = int(np.argmin(np.abs(self.offsets_rad)))  # the free-space reward's beam
         self.proximity_radius_m = proximity_radius_m(cfg)
         options = dict(cfg.fdm_options)
         if cfg.fdm == "kinematic":
@@ -374,7 +377,7 @@ class NavCore:
         self.min_clearance_m = np.full(n, np.inf)
         self.mission_id = np.full(n, -1, dtype=np.int64)
         self.ranges_m = np.zeros((n, len(self.offsets_rad)))
-        self.obs = np.zeros((n, OBS_DIM), dtype=np.float32)
+        self.obs = np.zeros((n, cfg.observation_size), dtype=np.float32)
         self.time_s = 0.0
         self._active: list[tuple[str, int]] = []
         self._resets_since_refresh = 0
@@ -556,7 +559,7 @@ class NavCore:
         self._sense()
         reward = rw.sigma * (self.dist_prev - dist) / rw.transition_scale_m
         reward -= rw.alpha * np.exp(-rw.beta * clearance / rw.obstacle_scale_m)
-        reward += np.where(self.ranges_m[:, _AHEAD] >= cfg.range_max_m, rw.r_free, 0.0)
+        reward += np.where(self.ranges_m[:, self.ahead] >= cfg.range_max_m, rw.r_free, 0.0)
         reward += rw.r_step
         reward += np.where(arrived, rw.r_success, 0.0) + np.where(crashed, rw.r_crash, 0.0)
         self.left_area = left & ~arrived & ~crashed
@@ -615,7 +618,7 @@ def _make_cfg_spec(
 
 
 def _spaces(cfg: EnvConfig) -> tuple[spaces.Box, spaces.Box]:
-    obs_space = spaces.Box(0.0, 1.0, shape=(OBS_DIM,), dtype=np.float32)
+    obs_space = spaces.Box(0.0, 1.0, shape=(cfg.observation_size,), dtype=np.float32)
     act_space = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
     return obs_space, act_space
 
@@ -742,7 +745,7 @@ class CityNavVecEnv(gym.vector.VectorEnv):
     When agent i's episode ends, ``terminated[i]`` (success, crash, left the area) or
     ``truncated[i]`` (out of steps) is set and the returned ``obs[i]`` is already the first
     observation of its next episode; ``info`` then holds, for every agent (empty/0 for
-    those that did not end): ``final_obs`` (N, 12), ``outcome`` (N,) str, ``episode_return``,
+    those that did not end): ``final_obs`` (N, obs size), ``outcome`` (N,) str, ``episode_return``,
     ``episode_length``, ``distance_flown_m``, ``min_clearance_m``, ``mission_id``, and
     ``_final_obs`` etc. masks as gymnasium's vector envs do.
     """

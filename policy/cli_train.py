@@ -103,7 +103,7 @@ def env_factories(env_kwargs: dict[str, Any], cfg: TrainConfig) -> tuple[Any, An
 
         return (lambda n: CueCorridorVecEnv(n)), (lambda n: CueCorridorVecEnv(n)), OBS_DIM
     from fdm.config import make_config
-    from fdm.env import OBS_DIM, CityNavVecEnv, make_missions
+    from fdm.env import CityNavVecEnv, make_missions
 
     preset_name = kw.pop("preset", "default")
     env_cfg = make_config(preset_name, **kw)  # validates every env option up front
@@ -116,7 +116,7 @@ def env_factories(env_kwargs: dict[str, Any], cfg: TrainConfig) -> tuple[Any, An
         missions = make_missions(env_cfg.world, cfg.eval_missions, seed, env_cfg)
         return CityNavVecEnv(n, config=env_cfg, missions=missions)
 
-    return make_env, make_eval_env, OBS_DIM
+    return make_env, make_eval_env, env_cfg.observation_size
 
 
 class RunLogger:

@@ -374,3 +374,22 @@ def test_enclosed_departure_curriculum() -> None:
     assert np.mean((rp < 100.0).sum(axis=1) >= 12) < 0.5
     with pytest.raises(UsageError, match="mission_enclosed_fraction"):
         CityNavVecEnv(2, world="IV", mission_enclosed_fraction=1.5)
+
+
+def test_configurable_range_finder_fan() -> None:
+    from fdm.sensors import RANGE_FINDER_OFFSETS_RAD
+
+    assert np.array_equal(make_config().range_finder_offsets_rad, RANGE_FINDER_OFFSETS_RAD)
+    cfg = make_config(world="II", range_finder_beams=16, range_finder_fov_deg=360.0)
+    deg = np.rad2deg(cfg.range_finder_offsets_rad)
+    assert deg[0] == -180.0 and deg[8] == 0.0 and np.allclose(np.diff(deg), 22.5)
+    env = CityNavVecEnv(3, config=cfg)
+    obs, _ = env.reset(seed=1)
+    assert obs.shape == (3, 19) and env.observation_space.shape == (3, 19)
+    # the beams in the observation are what the fan reads, the rear ones included
+    assert np.allclose(obs[:, 1:17], np.clip(env.core.ranges_m / 100.0, 0, 1), atol=1e-6)
+    assert env.core.ahead == 8
+    with pytest.raises(UsageError, match="range_finder_fov_deg"):
+        make_config(range_finder_fov_deg=400.0)
+    with pytest.raises(UsageError, match="range_finder_beams"):
+        make_config(range_finder_beams=0)
