@@ -37,6 +37,14 @@ def load_runner(name_or_path: str, max_turn_rad: float) -> PolicyRunner:
         raise
     except (OSError, ValueError, KeyError, RuntimeError) as exc:
         raise UsageError(f"policy {name_or_path!r}: cannot load ({exc})") from None
+    from fdm.env import OBS_DIM
+
+    size = getattr(runner, "obs_dim", OBS_DIM)
+    if size != OBS_DIM:
+        raise UsageError(
+            f"policy {name_or_path!r} reads {size} observation values; the companion flies the "
+            f"paper's nine range finders ({OBS_DIM} values)"
+        )
     return runner  # type: ignore[no-any-return]
 
 

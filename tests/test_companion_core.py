@@ -287,3 +287,17 @@ def test_mode_change_just_after_a_gap_is_still_link_loss():
         assert c.step(tel(t=t)).verdict == "fly"
     d = c.step(tel(t=15.0, flight_mode="RETURN_TO_LAUNCH"))
     assert d.message.startswith("flight mode changed"), d.message
+
+
+def test_a_policy_for_another_sensor_fan_is_refused(tmp_path):
+    from fdm.errors import UsageError
+    from mission.policies import load_runner
+    from policy.checkpoint import export_policy
+    from policy.networks import Actor
+    from policy.numpy_actor import NetConfig
+
+    cfg = NetConfig(obs_dim=19, fc1=8, fc2=8, rnn=8)
+    export_policy(tmp_path / "p19.npz", Actor(cfg).state_dict(), cfg)
+    with pytest.raises(UsageError, match="19 observation values"):
+        load_runner(str(tmp_path / "p19.npz"), 0.7)
+    assert load_runner("fast-rdpg-city", 0.7).obs_dim == 12
