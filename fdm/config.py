@@ -81,6 +81,11 @@ class EnvConfig:
     ahead); the observation then has ``3 + range_finder_beams`` entries. Only the paper's
     nine beams fly through the MAVLink endpoint and the companion.
 
+    ``obs_revisit_radius_m > 0`` appends one entry, a memory of the flight's own path: the
+    number of earlier steps (all but the last 10) whose *estimated* position lies within
+    that radius of the current estimate, / 30, clipped to 1. It rises when the vehicle
+    circles back over its track (an experiment; off in the paper's observation).
+
     ``mission_enclosed_fraction`` is a training curriculum: that share of the randomly
     drawn missions departs from an *enclosed* free point (at least 12 of 16 horizontal
     beams around it meet a wall within ``range_max_m``: inside a courtyard, a U-shape or a
@@ -101,6 +106,7 @@ class EnvConfig:
     range_max_m: float = 100.0
     range_finder_beams: int = 9
     range_finder_fov_deg: float = 180.0
+    obs_revisit_radius_m: float = 0.0
     range_noise_sigma_m: float = 0.0
     distance_norm_m: float = 1500.0
     mission_min_distance_m: float = 300.0
@@ -140,8 +146,8 @@ class EnvConfig:
 
     @property
     def observation_size(self) -> int:
-        """Entries of the observation: heading, the beams, distance and bearing."""
-        return 3 + self.range_finder_beams
+        """Entries of the observation: heading, the beams, distance, bearing (, revisits)."""
+        return 3 + self.range_finder_beams + (1 if self.obs_revisit_radius_m > 0 else 0)
 
     def to_dict(self) -> dict[str, Any]:
         """Plain dict (for logs and checkpoints)."""
@@ -232,6 +238,9 @@ def validate_config(cfg: EnvConfig) -> None:
     fov = cfg.range_finder_fov_deg
     if not (isinstance(fov, int | float) and 0.0 < fov <= 360.0):
         raise UsageError(f"range_finder_fov_deg must be in (0, 360], got {fov!r}")
+    rv = cfg.obs_revisit_radius_m
+    if not (isinstance(rv, int | float) and math.isfinite(rv) and rv >= 0):
+        raise UsageError(f"obs_revisit_radius_m must be a number >= 0, got {rv!r}")
     f = cfg.mission_enclosed_fraction
     if not (isinstance(f, int | float) and 0.0 <= f <= 1.0):
         raise UsageError(f"mission_enclosed_fraction must be in [0, 1], got {f!r}")

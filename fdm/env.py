@@ -378,6 +378,8 @@ class NavCore:
         self.mission_id = np.full(n, -1, dtype=np.int64)
         self.ranges_m = np.zeros((n, len(self.offsets_rad)))
         self.obs = np.zeros((n, cfg.observation_size), dtype=np.float32)
+        # estimated positions flown (for the optional revisit memory of the observation)
+        self.track = np.zeros((n, cfg.max_steps + 1, 2)) if cfg.obs_revisit_radius_m > 0 else None
         self.time_s = 0.0
         self._active: list[tuple[str, int]] = []
         self._resets_since_refresh = 0
@@ -514,7 +516,7 @@ class NavCore:
             ranges = np.clip(noisy, 0.0, self.cfg.range_max_m)
         self.ranges_m[sel] = ranges
         est = self.sensors.estimate
-        self.obs[sel] = build_observation(
+        base = build_observation(
             est.yaw_rad[sel],
             ranges,
             est.north_m[sel],
@@ -523,6 +525,25 @@ class NavCore:
             self.goal[sel, 1],
             self.cfg,
         )
+        if self.track is None:
+            self.obs[sel] = base
+        else:
+            self.obs[sel, : base.shape[1]] = base
+            self.obs[sel, -1] = self._revisits(np.arange(self.n) if idx is None else idx)
+
+    def _revisits(self, idx: np.ndarray) -> np.ndarray:
+        """Revisit entry of the observation for agents ``idx`` (records their position)."""
+        assert self.track is not None
+        est = self.sensors.estimate
+        t = np.minimum(self.steps[idx], self.track.shape[1] - 1)
+        pn, pe = est.north_m[idx], est.east_m[idx]
+        self.track[idx, t, 0] = pn
+        self.track[idx, t, 1] = pe
+        tr = self.track[idx]
+        d2 = (tr[..., 0] - pn[:, None]) ** 2 + (tr[..., 1] - pe[:, None]) ** 2
+        earlier = np.arange(tr.shape[1])[None, :] < (t - 10)[:, None]
+        k = np.sum(earlier & (d2 < self.cfg.obs_revisit_radius_m**2), axis=1)
+        return np.minimum(1.0, k / 30.0).astype(np.float32)
 
     # ------------------------------------------------------------------ step
     def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

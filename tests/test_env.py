@@ -393,3 +393,22 @@ def test_configurable_range_finder_fan() -> None:
         make_config(range_finder_fov_deg=400.0)
     with pytest.raises(UsageError, match="range_finder_beams"):
         make_config(range_finder_beams=0)
+
+
+def test_revisit_memory_rises_on_a_circle_and_not_on_a_straight_line() -> None:
+    ideal = {"gps_sigma_m": 0.0, "gps_velocity_sigma_m_s": 0.0, "compass_sigma_rad": 0.0}
+    cfg = make_config(world="I", obs_revisit_radius_m=25.0, gyro_sigma_rad_s=0.0, **ideal)
+    assert cfg.observation_size == 13
+    env = CityNavVecEnv(2, config=cfg)
+    obs, _ = env.reset(seed=0)
+    assert obs.shape == (2, 13) and np.all(obs[:, -1] == 0.0)
+    seen = []
+    for _ in range(25):
+        obs, _, term, trunc, _ = env.step(np.array([[1.0], [0.0]], np.float32))
+        assert not (term | trunc).any()
+        seen.append(obs[:, -1].copy())
+    seen = np.array(seen)
+    assert seen[-1, 0] > 0.3  # the circling lane keeps flying over its own track
+    assert np.all(seen[:, 1] == 0.0)  # the straight lane never does
+    with pytest.raises(UsageError, match="obs_revisit_radius_m"):
+        make_config(obs_revisit_radius_m=-1.0)
