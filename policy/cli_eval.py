@@ -28,6 +28,11 @@ from policy.checkpoint import load_policy, resolve_policy_path
 from policy.evaluation import eval_seed, run_missions, summarize
 
 WORLDS = ("I", "II", "III", "IV")
+#: A stray that ran out of steps is "orbiting" when its last ORBIT_STEPS true positions lie
+#: within ORBIT_RADIUS_M of their mean (circling in a courtyard), else "other".
+ORBIT_STEPS = 100
+ORBIT_RADIUS_M = 60.0
+STRAY_KINDS = ("left_map", "orbiting", "other")
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -114,6 +119,27 @@ def evaluate_world(
     batch = runner.batch(n, history_steps)
     flights: dict[int, dict[str, Any]] = {}
     current: list[dict[str, Any] | None] = [None] * n
+    # the last ORBIT_STEPS true positions of every lane, to tell orbits from other strays
+    ring = np.zeros((n, ORBIT_STEPS, 2))
+    count = np.zeros(n, dtype=np.int64)
+    strays: dict[int, str] = {}
+
+    def remember(i: int) -> None:
+        s = env.core.backend.state
+        ring[i, count[i] % ORBIT_STEPS] = (s.north_m[i], s.east_m[i])
+        count[i] += 1
+
+    def classify(i: int, info: dict[str, Any]) -> None:
+        mid = int(info["mission_id"][i])
+        if str(info["outcome"][i]) != "stray" or not 0 <= mid < episodes or mid in strays:
+            return
+        if int(info["episode_length"][i]) < cfg.max_steps:
+            strays[mid] = "left_map"
+            return
+        pts = ring[i, : min(int(count[i]), ORBIT_STEPS)]
+        spread = float(np.max(np.hypot(*(pts - pts.mean(axis=0)).T)))
+        orbit = count[i] >= ORBIT_STEPS and spread < ORBIT_RADIUS_M
+        strays[mid] = "orbiting" if orbit else "other"
 
     def start(i: int) -> None:
         c = env.core
@@ -134,6 +160,10 @@ def evaluate_world(
     def on_step(done: np.ndarray, info: dict[str, Any]) -> None:
         s = env.core.backend.state
         for i in range(n):
+            if done[i]:
+                classify(i, info)
+                count[i] = 0
+            remember(i)
             fl = current[i]
             if fl is not None:
                 if done[i]:
@@ -149,6 +179,7 @@ def evaluate_world(
             started[0] = True
             for i in range(n):
                 start(i)
+                remember(i)
         return batch(obs, reset)
 
     try:
@@ -157,6 +188,8 @@ def evaluate_world(
         env.close()
     summary = summarize(records)
     summary["world"] = world
+    kinds = list(strays.values())
+    summary["strays"] = {k: kinds.count(k) for k in STRAY_KINDS}
     return summary, [flights[k] for k in sorted(flights)]
 
 
@@ -178,6 +211,21 @@ def table_markdown(per_world: dict[str, dict[str, Any]], title: str) -> str:
             f"| {w} | {s['episodes']} | {cell(s, 'success')} | {cell(s, 'crash')} | "
             f"{cell(s, 'stray')} | {s['mean_success_distance_m']:.0f} |"
         )
+    if all("strays" in s for s in per_world.values()):
+        lines += [
+            "",
+            f"Strays: left the map; out of steps while orbiting (the last {ORBIT_STEPS} "
+            f"positions within {ORBIT_RADIUS_M:g} m of their mean); out of steps otherwise.",
+            "",
+            "| world | strays | left the map | orbiting | other |",
+            "|---|---|---|---|---|",
+        ]
+        for w, s in per_world.items():
+            k = s["strays"]
+            lines.append(
+                f"| {w} | {s['stray']['count']} | {k['left_map']} | {k['orbiting']} | "
+                f"{k['other']} |"
+            )
     return "\n".join(lines) + "\n"
 
 
@@ -190,6 +238,8 @@ def _average(per_world: dict[str, dict[str, Any]]) -> dict[str, Any]:
         count = sum(s[k]["count"] for s in per_world.values())
         lo, hi = wilson_interval(count, n)
         avg[k] = {"rate": count / n if n else 0.0, "count": count, "ci95": [lo, hi]}
+    if all("strays" in s for s in per_world.values()):
+        avg["strays"] = {k: sum(s["strays"][k] for s in per_world.values()) for k in STRAY_KINDS}
     dists = [d for s in per_world.values() if np.isfinite(d := s["mean_success_distance_m"])]
     avg["mean_success_distance_m"] = float(np.mean(dists)) if dists else float("nan")
     return avg

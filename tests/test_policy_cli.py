@@ -80,7 +80,10 @@ def test_eval_writes_table_ii_and_figures(tmp_path: Path) -> None:
         lo, hi = s["success"]["ci95"]
         assert 0.0 <= lo <= s["success"]["rate"] <= hi <= 1.0
     assert table["average"]["episodes"] == 8
+    for s in table.values():  # every stray is one of the three kinds
+        assert sum(s["strays"].values()) == s["stray"]["count"]
     assert "| average |" in (out / "table2.md").read_text()
+    assert "| world | strays | left the map | orbiting | other |" in (out / "table2.md").read_text()
     assert (out / "trajectories.png").stat().st_size > 1000
 
 
@@ -112,3 +115,23 @@ def test_eval_same_seed_same_table(tmp_path: Path) -> None:
         assert main(args + ["--num-envs", "2", "--out", str(out), "--trajectories", "0"]) == 0
         tables.append(json.loads((out / "table2.json").read_text())["table"])
     assert tables[0] == tables[1]
+
+
+def test_strays_of_a_circling_policy_are_orbits(tmp_path: Path) -> None:
+    # an actor that always turns fully one way circles where it starts: with the step
+    # budget cut to 120 its strays are orbits (or it crashes/leaves the map first)
+    cfg = NetConfig(fc1=4, fc2=4, rnn=4)
+    sd = Actor(cfg).state_dict()
+    sd = {k: torch.zeros_like(v) for k, v in sd.items()}
+    out_bias = [k for k in sd if k.endswith("bias") and sd[k].numel() == 1]
+    sd[out_bias[-1]] = torch.full_like(sd[out_bias[-1]], 5.0)  # tanh(5) ~ 1: full turn
+    export_policy(tmp_path / "circle.npz", sd, cfg)
+    out = tmp_path / "ev"
+    code = main(
+        ["eval", "--policy", str(tmp_path / "circle.npz"), "--world", "I", "--episodes", "6",
+         "--num-envs", "6", "--out", str(out), "--trajectories", "0", "--set", "max_steps=120"]
+    )  # fmt: skip
+    assert code == 0
+    s = json.loads((out / "table2.json").read_text())["table"]["I"]
+    assert s["strays"]["orbiting"] >= 1
+    assert sum(s["strays"].values()) == s["stray"]["count"]
