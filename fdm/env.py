@@ -46,6 +46,10 @@ OBS_DIM = 12
 OUTCOMES = ("success", "crash", "stray")
 _RUNNING, _SUCCESS, _CRASH, _STRAY = 0, 1, 2, 3
 _OUTCOME_NAMES = np.array(["", "success", "crash", "stray"], dtype=object)
+#: A free point is enclosed (``mission_enclosed_fraction``) when at least
+#: ENCLOSURE_MIN_BLOCKED of ENCLOSURE_BEAMS beams around it meet a wall within range.
+ENCLOSURE_BEAMS = 16
+ENCLOSURE_MIN_BLOCKED = 12
 
 
 def heading_command(
@@ -209,13 +213,13 @@ class _WorldPool:
 
             self.index()
             pts = self.free_points[slot]
-            offsets = np.deg2rad(np.arange(16) * 22.5)
+            offsets = np.deg2rad(np.arange(ENCLOSURE_BEAMS) * 360.0 / ENCLOSURE_BEAMS)
             rng_m = self.cfg.range_max_m
             ranges = cast_rays(
                 self.single[slot], np.zeros(len(pts), np.int64), pts[:, 0], pts[:, 1],
                 np.zeros(len(pts)), offsets, rng_m,
             )  # fmt: skip
-            cached = pts[(ranges < rng_m).sum(axis=1) >= 12]
+            cached = pts[(ranges < rng_m).sum(axis=1) >= ENCLOSURE_MIN_BLOCKED]
             self.enclosed[slot] = cached
         return cached
 
@@ -525,10 +529,8 @@ class NavCore:
             self.goal[sel, 1],
             self.cfg,
         )
-        if self.track is None:
-            self.obs[sel] = base
-        else:
-            self.obs[sel, : base.shape[1]] = base
+        self.obs[sel, : base.shape[1]] = base
+        if self.track is not None:
             self.obs[sel, -1] = self._revisits(np.arange(self.n) if idx is None else idx)
 
     def _revisits(self, idx: np.ndarray) -> np.ndarray:

@@ -262,8 +262,6 @@ class RecurrentDPG:
         self.critic.requires_grad_(True)
         actor_loss = -_masked_mean(q_mu, mask)
         self._step(self.actor_opt, actor_loss)
-        if self.critic2 is not None and self.critic2_target is not None:
-            self._soft_update(self.critic2, self.critic2_target)
         return self._finish(critic_loss, actor_loss, q, mask)
 
     @staticmethod
@@ -319,6 +317,8 @@ class RecurrentDPG:
     ) -> dict[str, float]:
         self._soft_update(self.actor, self.actor_target)
         self._soft_update(self.critic, self.critic_target)
+        if self.critic2 is not None and self.critic2_target is not None:
+            self._soft_update(self.critic2, self.critic2_target)
         self.num_updates += 1
         self._last_actor_loss = actor_loss.detach()
         return self._losses(critic_loss, actor_loss, q, mask)

@@ -124,10 +124,14 @@ def evaluate_world(
     count = np.zeros(n, dtype=np.int64)
     strays: dict[int, str] = {}
 
-    def remember(i: int) -> None:
+    lanes = np.arange(n)
+
+    def remember() -> None:
         s = env.core.backend.state
-        ring[i, count[i] % ORBIT_STEPS] = (s.north_m[i], s.east_m[i])
-        count[i] += 1
+        slot = count % ORBIT_STEPS
+        ring[lanes, slot, 0] = s.north_m
+        ring[lanes, slot, 1] = s.east_m
+        count[:] += 1
 
     def classify(i: int, info: dict[str, Any]) -> None:
         mid = int(info["mission_id"][i])
@@ -159,11 +163,11 @@ def evaluate_world(
 
     def on_step(done: np.ndarray, info: dict[str, Any]) -> None:
         s = env.core.backend.state
+        for i in np.flatnonzero(done):
+            classify(int(i), info)
+        count[done] = 0
+        remember()
         for i in range(n):
-            if done[i]:
-                classify(i, info)
-                count[i] = 0
-            remember(i)
             fl = current[i]
             if fl is not None:
                 if done[i]:
@@ -179,7 +183,7 @@ def evaluate_world(
             started[0] = True
             for i in range(n):
                 start(i)
-                remember(i)
+            remember()
         return batch(obs, reset)
 
     try:
