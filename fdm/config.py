@@ -33,6 +33,8 @@ import numpy as np
 from fdm.errors import UsageError
 from fdm.multirotor import JSBSIM_ALIGNED_KINEMATICS
 
+PROGRESS_METRICS = ("euclidean", "geodesic")
+
 
 @dataclass(frozen=True)
 class RewardParams:
@@ -52,6 +54,12 @@ class RewardParams:
     mission in a wall (or off the map) pays better than circling in a courtyard.
     ``obstacle_scale_m`` defaults to the range-finder range (the observation's
     normalisation), so beta = 25 acts on normalised distance as in the paper.
+
+    ``progress_metric`` is the distance d of eq. 9: ``"euclidean"`` (the paper's straight
+    line) or ``"geodesic"``, the shortest flyable path around the buildings taller than the
+    flight altitude (``fdm.geodesic``; a training signal only: the observation keeps the
+    straight-line distance and bearing). With it, flying out of a courtyard towards its
+    gap is progress, and circling inside one is not.
     """
 
     sigma: float = 2.0
@@ -64,6 +72,7 @@ class RewardParams:
     r_leave: float = 0.0
     transition_scale_m: float = 1.0
     obstacle_scale_m: float = 100.0
+    progress_metric: str = "euclidean"
 
 
 @dataclass(frozen=True)
@@ -244,6 +253,11 @@ def validate_config(cfg: EnvConfig) -> None:
     f = cfg.mission_enclosed_fraction
     if not (isinstance(f, int | float) and 0.0 <= f <= 1.0):
         raise UsageError(f"mission_enclosed_fraction must be in [0, 1], got {f!r}")
+    if cfg.reward.progress_metric not in PROGRESS_METRICS:
+        raise UsageError(
+            f"progress_metric must be one of {list(PROGRESS_METRICS)}, "
+            f"got {cfg.reward.progress_metric!r}"
+        )
     if cfg.max_turn_rad > math.pi:
         raise UsageError(f"max_turn_rad must be <= pi, got {cfg.max_turn_rad}")
     if not 0 < cfg.mission_min_distance_m <= cfg.mission_max_distance_m:

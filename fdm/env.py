@@ -128,6 +128,7 @@ class _WorldPool:
         self.free_points: list[np.ndarray] = []
         self.enclosed: list[np.ndarray | None] = []
         self.single: list[Any] = []
+        self.grids: list[Any] = []
         self.pack: Any = None
         self.bounds_m = np.zeros((0, 4))
         self._dirty = True
@@ -161,6 +162,7 @@ class _WorldPool:
             self.free_points[slot] = np.zeros((0, 2))
             self.enclosed[slot] = None
             self.single[slot] = None
+            self.grids[slot] = None
         else:
             slot = len(self.keys)
             self.keys.append(key)
@@ -169,6 +171,7 @@ class _WorldPool:
             self.free_points.append(np.zeros((0, 2)))
             self.enclosed.append(None)
             self.single.append(None)
+            self.grids.append(None)
         self._dirty = True
         return slot
 
@@ -200,6 +203,15 @@ class _WorldPool:
                 if len(self.free_points[slot]) == 0:
                     self.free_points[slot] = self._sample_free_points(slot, w)
         return self.pack
+
+    def grid(self, slot: int) -> Any:
+        """The occupancy grid of ``slot`` for geodesic distances (built once per city)."""
+        if self.grids[slot] is None:
+            from fdm.geodesic import OccupancyGrid
+
+            self.index()
+            self.grids[slot] = OccupancyGrid.build(self.single[slot], self.worlds[slot].bounds_m)
+        return self.grids[slot]
 
     def enclosed_points(self, slot: int) -> np.ndarray:
         """The free points of ``slot`` that are enclosed (see ``mission_enclosed_fraction``).
@@ -384,6 +396,10 @@ class NavCore:
         self.obs = np.zeros((n, cfg.observation_size), dtype=np.float32)
         # estimated positions flown (for the optional revisit memory of the observation)
         self.track = np.zeros((n, cfg.max_steps + 1, 2)) if cfg.obs_revisit_radius_m > 0 else None
+        # per-agent geodesic distance field to its goal (the geodesic progress reward)
+        self.geodesic = cfg.reward.progress_metric == "geodesic"
+        self.fields: list[np.ndarray | None] = [None] * n
+        self.prog_prev = np.zeros(n)
         self.time_s = 0.0
         self._active: list[tuple[str, int]] = []
         self._resets_since_refresh = 0
@@ -475,6 +491,11 @@ class NavCore:
         self.dist_prev[idx] = np.hypot(
             self.goal[idx, 0] - truth.north_m[idx], self.goal[idx, 1] - truth.east_m[idx]
         )
+        if self.geodesic:
+            for i in idx:
+                grid = self.pool.grid(int(self.slot[i]))
+                self.fields[i] = grid.distance_field(self.goal[i, 0], self.goal[i, 1])
+            self.prog_prev[idx] = self._progress_distance(idx)
         self._sense(idx)
 
     def _enclosed_departures(self, slot: int, agents: np.ndarray, dep: np.ndarray) -> None:
@@ -533,6 +554,17 @@ class NavCore:
         if self.track is not None:
             self.obs[sel, -1] = self._revisits(np.arange(self.n) if idx is None else idx)
 
+    def _progress_distance(self, idx: np.ndarray) -> np.ndarray:
+        """Geodesic distance to the goal of agents ``idx`` at their true position (m)."""
+        truth = self.backend.state
+        out = np.empty(idx.size)
+        for k, i in enumerate(idx):
+            grid = self.pool.grid(int(self.slot[i]))
+            field = self.fields[i]
+            assert field is not None
+            out[k] = grid.lookup(field, truth.north_m[i : i + 1], truth.east_m[i : i + 1])[0]
+        return out
+
     def _revisits(self, idx: np.ndarray) -> np.ndarray:
         """Revisit entry of the observation for agents ``idx`` (records their position)."""
         assert self.track is not None
@@ -580,7 +612,13 @@ class NavCore:
         b = self.pool.bounds_m[self.slot]
         left = (n1 < b[:, 0]) | (e1 < b[:, 1]) | (n1 > b[:, 2]) | (e1 > b[:, 3])
         self._sense()
-        reward = rw.sigma * (self.dist_prev - dist) / rw.transition_scale_m
+        progress = self.dist_prev - dist
+        if self.geodesic:
+            geo = self._progress_distance(np.arange(self.n))
+            ok = np.isfinite(geo) & np.isfinite(self.prog_prev)
+            progress[ok] = self.prog_prev[ok] - geo[ok]  # straight line where unreachable
+            self.prog_prev = geo
+        reward = rw.sigma * progress / rw.transition_scale_m
         reward -= rw.alpha * np.exp(-rw.beta * clearance / rw.obstacle_scale_m)
         reward += np.where(self.ranges_m[:, self.ahead] >= cfg.range_max_m, rw.r_free, 0.0)
         reward += rw.r_step

@@ -6,9 +6,10 @@ missions for every policy evaluated with the same seed, and all evaluation seeds
 
 Outputs in ``--out``: ``table2.md`` / ``table2.json`` (success / crash / stray per world
 and averaged, each with a 95 % Wilson interval), ``trajectories.png`` (Fig. 5 style, a
-few missions per world), ``convergence.png`` (Fig. 7, from the run's ``eval.csv`` when
-the policy is a run folder/checkpoint, from ``NAME.eval.csv`` next to a shipped policy, or
-from ``--train-log`` files), and with
+few missions per world), ``failures.png`` (the last minute of the first ``--failures``
+failed flights per world, zoomed: crash, orbit, left the map), ``convergence.png`` (Fig. 7,
+from the run's ``eval.csv`` when the policy is a run folder/checkpoint, from
+``NAME.eval.csv`` next to a shipped policy, or from ``--train-log`` files), and with
 ``--altitudes`` / ``--scale`` the sweeps ``altitude_sweep.{md,json,png}`` and
 ``scale_sweep.{md,json,png}`` (Fig. 8 / 9).
 """
@@ -69,6 +70,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--trajectories", type=int, default=4, help="missions drawn per world")
     p.add_argument(
+        "--failures", type=int, default=4, help="failed flights drawn per world (failures.png)"
+    )
+    p.add_argument(
         "--set", action="append", default=[], metavar="FIELD=VALUE", help="env option override"
     )
     p.set_defaults(func=run)
@@ -105,8 +109,15 @@ def evaluate_world(
     env_kw: dict[str, Any],
     trajectories: int = 0,
     history_steps: int = 0,
+    failures: int = 0,
 ) -> tuple[dict[str, Any], list[dict[str, Any]]]:
-    """Summary of ``episodes`` held-out missions in ``world`` and up to ``trajectories`` flights."""
+    """Summary of ``episodes`` held-out missions in ``world``, and flights.
+
+    The flights are those of missions ``0 .. trajectories - 1`` plus the first ``failures``
+    failed missions (by mission id), each a dict with ``mission_id``, ``world``, ``goal``,
+    ``path`` (true positions), ``outcome``, ``first`` (one of the first ``trajectories``)
+    and, for the failures, ``failure`` and (strays) ``stray``, the stray's kind.
+    """
     from fdm.config import make_config
     from fdm.env import CityNavVecEnv, make_missions
 
@@ -148,7 +159,7 @@ def evaluate_world(
     def start(i: int) -> None:
         c = env.core
         mid = int(c.mission_id[i])
-        if trajectories and 0 <= mid < trajectories:
+        if 0 <= mid < max(trajectories, episodes if failures else 0):
             s = c.backend.state
             current[i] = {
                 "mission_id": mid,
@@ -194,7 +205,15 @@ def evaluate_world(
     summary["world"] = world
     kinds = list(strays.values())
     summary["strays"] = {k: kinds.count(k) for k in STRAY_KINDS}
-    return summary, [flights[k] for k in sorted(flights)]
+    failed = [k for k in sorted(flights) if flights[k]["outcome"] != "success"][:failures]
+    for k in failed:
+        flights[k]["failure"] = True
+        if k in strays:
+            flights[k]["stray"] = strays[k]
+    for k in flights:
+        flights[k]["first"] = k < trajectories
+    keep = sorted(set(range(trajectories)) | set(failed))
+    return summary, [flights[k] for k in keep if k in flights]
 
 
 def table_markdown(per_world: dict[str, dict[str, Any]], title: str) -> str:
@@ -260,12 +279,13 @@ def plot_trajectories(
 
     from fdm.render import plot_world
 
-    worlds = [w for w in flights if flights[w]]
+    firsts = {w: [f for f in fl if f.get("first", True)] for w, fl in flights.items()}
+    worlds = [w for w in firsts if firsts[w]]
     if not worlds:
         return
     fig, axes = plt.subplots(1, len(worlds), figsize=(6 * len(worlds), 6), squeeze=False)
     for ax, w in zip(axes[0], worlds, strict=True):
-        fl = [f for f in flights[w] if f["world"] is flights[w][0]["world"]]
+        fl = [f for f in firsts[w] if f["world"] is firsts[w][0]["world"]]
         plot_world(
             fl[0]["world"],
             altitude_m,
@@ -279,6 +299,56 @@ def plot_trajectories(
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+FAILURE_TAIL_STEPS = 60  # the last minute of a failed flight at the 1 s control period
+
+
+def plot_failures(
+    flights: dict[str, list[dict[str, Any]]], altitude_m: float, path: Path
+) -> bool:
+    """The failed flights, one panel each, zoomed on their last ``FAILURE_TAIL_STEPS`` steps.
+
+    One row per world, the end of each flight marked by its outcome. False if no flight
+    failed (no file written).
+    """
+    from fdm.render import new_figure, plot_world, save_png
+
+    rows = [(w, [f for f in fl if f.get("failure")]) for w, fl in flights.items()]
+    rows = [(w, fl) for w, fl in rows if fl]
+    if not rows:
+        return False
+    ncols = max(len(fl) for _, fl in rows)
+    fig, axes = new_figure(len(rows), ncols, panel_in=3.6)
+    for r, (w, fl) in enumerate(rows):
+        for c in range(ncols):
+            ax = axes[r, c]
+            if c >= len(fl):
+                ax.axis("off")
+                continue
+            f = fl[c]
+            p = np.array(f["path"])
+            tail = p[-FAILURE_TAIL_STEPS:]
+            what = f.get("stray", f["outcome"]).replace("_", " ")
+            plot_world(
+                f["world"],
+                altitude_m,
+                ax=ax,
+                departure=p[0],
+                destination=f["goal"],
+                trajectories=[p],
+                title=f"ENV {w}, mission {f['mission_id']}: {what}",
+                outcome=[f["outcome"]],
+                legend=False,
+                scale_bar=False,
+            )
+            span = max(float(np.ptp(tail[:, 0])), float(np.ptp(tail[:, 1])), 60.0) / 2 + 60.0
+            mid = (tail.max(axis=0) + tail.min(axis=0)) / 2
+            ax.set_xlim(mid[1] - span, mid[1] + span)
+            ax.set_ylim(mid[0] - span, mid[0] + span)
+            ax.title.set_fontsize(8)
+    save_png(fig, path)
+    return True
 
 
 def plot_convergence(csv_paths: list[Path], path: Path) -> bool:
@@ -459,7 +529,14 @@ def run(args: argparse.Namespace) -> int:
     flights: dict[str, list[dict[str, Any]]] = {}
     for w in worlds:
         s, fl = evaluate_world(
-            runner, w, args.episodes, args.seed, args.num_envs, env_kw, args.trajectories
+            runner,
+            w,
+            args.episodes,
+            args.seed,
+            args.num_envs,
+            env_kw,
+            args.trajectories,
+            failures=args.failures,
         )
         per_world[w] = s
         flights[w] = fl
@@ -486,6 +563,8 @@ def run(args: argparse.Namespace) -> int:
     ).altitude_m
     if args.trajectories:
         plot_trajectories(flights, altitude_m, out / "trajectories.png")
+    if args.failures:
+        plot_failures(flights, altitude_m, out / "failures.png")
     logs: list[Path] = []
     if args.train_log:
         logs = [Path(x) for x in args.train_log.split(",") if x.strip()]

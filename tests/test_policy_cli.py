@@ -85,6 +85,9 @@ def test_eval_writes_table_ii_and_figures(tmp_path: Path) -> None:
     assert "| average |" in (out / "table2.md").read_text()
     assert "| world | strays | left the map | orbiting | other |" in (out / "table2.md").read_text()
     assert (out / "trajectories.png").stat().st_size > 1000
+    # the failed flights (an untrained actor has some) get their own zoomed panels
+    failed = table["average"]["crash"]["count"] + table["average"]["stray"]["count"]
+    assert (out / "failures.png").is_file() == (failed > 0)
 
 
 def test_eval_memory_sweep(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
