@@ -304,9 +304,7 @@ def plot_trajectories(
 FAILURE_TAIL_STEPS = 60  # the last minute of a failed flight at the 1 s control period
 
 
-def plot_failures(
-    flights: dict[str, list[dict[str, Any]]], altitude_m: float, path: Path
-) -> bool:
+def plot_failures(flights: dict[str, list[dict[str, Any]]], altitude_m: float, path: Path) -> bool:
     """The failed flights, one panel each, zoomed on their last ``FAILURE_TAIL_STEPS`` steps.
 
     One row per world, the end of each flight marked by its outcome. False if no flight
