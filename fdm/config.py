@@ -95,6 +95,13 @@ class EnvConfig:
     that radius of the current estimate, / 30, clipped to 1. It rises when the vehicle
     circles back over its track (an experiment; off in the paper's observation).
 
+    ``privileged_obs`` makes the env also report, in ``info["privileged"]`` (N, 3) at
+    every step and reset (``info["final_privileged"]`` for the ended agents), what the
+    vehicle cannot know: the geodesic distance to the goal / ``distance_norm_m`` (capped at
+    2) and the sine and cosine of the direction the shortest path leads (towards the
+    lowest cell of the geodesic field within 15 m) relative to the true heading. It is
+    for a privileged ("asymmetric") critic in training; the observation is unchanged.
+
     ``mission_enclosed_fraction`` is a training curriculum: that share of the randomly
     drawn missions departs from an *enclosed* free point (at least 12 of 16 horizontal
     beams around it meet a wall within ``range_max_m``: inside a courtyard, a U-shape or a
@@ -122,6 +129,7 @@ class EnvConfig:
     mission_max_distance_m: float = 1000.0
     mission_clearance_m: float = 15.0
     mission_enclosed_fraction: float = 0.0
+    privileged_obs: bool = False
     world_scale: float = 1.0
     world_pool_size: int = 16
     world_refresh_resets: int = 16

@@ -52,6 +52,11 @@ ENCLOSURE_BEAMS = 16
 ENCLOSURE_MIN_BLOCKED = 12
 
 
+#: Entries of ``NavCore.priv`` (geodesic distance, sin and cos of the path's direction).
+PRIVILEGED_DIM = 3
+PRIVILEGED_RADIUS_M = 15.0
+
+
 def heading_command(
     yaw_est_rad: np.ndarray | float, action: np.ndarray | float, max_turn_rad: float
 ) -> np.ndarray:
@@ -400,6 +405,7 @@ class NavCore:
         self.geodesic = cfg.reward.progress_metric == "geodesic"
         self.fields: list[np.ndarray | None] = [None] * n
         self.prog_prev = np.zeros(n)
+        self.priv = np.zeros((n, PRIVILEGED_DIM), dtype=np.float32)
         self.time_s = 0.0
         self._active: list[tuple[str, int]] = []
         self._resets_since_refresh = 0
@@ -491,7 +497,7 @@ class NavCore:
         self.dist_prev[idx] = np.hypot(
             self.goal[idx, 0] - truth.north_m[idx], self.goal[idx, 1] - truth.east_m[idx]
         )
-        if self.geodesic:
+        if self.geodesic or self.cfg.privileged_obs:
             for i in idx:
                 grid = self.pool.grid(int(self.slot[i]))
                 self.fields[i] = grid.distance_field(self.goal[i, 0], self.goal[i, 1])
@@ -551,8 +557,32 @@ class NavCore:
             self.cfg,
         )
         self.obs[sel, : base.shape[1]] = base
+        if self.cfg.privileged_obs:
+            self._privileged(np.arange(self.n) if idx is None else idx)
         if self.track is not None:
             self.obs[sel, -1] = self._revisits(np.arange(self.n) if idx is None else idx)
+
+    def _privileged(self, idx: np.ndarray) -> None:
+        """``self.priv`` of agents ``idx`` from the true pose (see ``privileged_obs``)."""
+        from fdm.geodesic import descent_offsets
+
+        truth = self.backend.state
+        geo = self._progress_distance(idx)
+        self.priv[idx, 0] = np.minimum(
+            np.nan_to_num(geo, posinf=1e9) / self.cfg.distance_norm_m, 2.0
+        )
+        for i in idx:
+            field = self.fields[i]
+            assert field is not None
+            grid = self.pool.grid(int(self.slot[i]))
+            pn, pe = truth.north_m[i : i + 1], truth.east_m[i : i + 1]
+            d = descent_offsets(grid, field, pn, pe, PRIVILEGED_RADIUS_M)[0]
+            if d[0] == 0.0 and d[1] == 0.0:
+                self.priv[i, 1:] = 0.0
+                continue
+            rel = math.atan2(d[1], d[0]) - float(truth.yaw_rad[i])
+            self.priv[i, 1] = math.sin(rel)
+            self.priv[i, 2] = math.cos(rel)
 
     def _progress_distance(self, idx: np.ndarray) -> np.ndarray:
         """Geodesic distance to the goal of agents ``idx`` at their true position (m)."""
@@ -844,7 +874,8 @@ class CityNavVecEnv(gym.vector.VectorEnv):
             self.core.seed(int(self._np_random.integers(2**63 - 1)))
             self.core.next_mission = 0
         self.core.reset_agents(np.ones(self.num_envs, dtype=bool))
-        return self.core.obs.copy(), {}
+        info = {"privileged": self.core.priv.copy()} if self.cfg.privileged_obs else {}
+        return self.core.obs.copy(), info
 
     def step(
         self, actions: np.ndarray
@@ -868,7 +899,11 @@ class CityNavVecEnv(gym.vector.VectorEnv):
                 "mission_id": np.where(done, c.mission_id, -1),
                 "world_slot": c.slot.copy(),
             }
+            if self.cfg.privileged_obs:
+                info["final_privileged"] = c.priv.copy()
             c.reset_agents(done)
+        if self.cfg.privileged_obs:
+            info["privileged"] = c.priv.copy()
         return c.obs.copy(), reward.astype(np.float32), terminated, truncated, info
 
     def close_extras(self, **kwargs: Any) -> None:

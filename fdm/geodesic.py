@@ -87,6 +87,39 @@ class OccupancyGrid:
         return _lookup(field, i, j, self.cell_m)
 
 
+def descent_offsets(
+    grid: OccupancyGrid,
+    field: np.ndarray,
+    north_m: np.ndarray,
+    east_m: np.ndarray,
+    radius_m: float,
+) -> np.ndarray:
+    """Where the shortest path leads from each point, (k, 2) north/east metres.
+
+    The offset to the lowest-valued finite cell within ``radius_m`` (zeros where none is).
+    """
+    i, j = grid.cell_of(north_m, east_m)
+    r = max(1, int(round(radius_m / grid.cell_m)))
+    return _descent(field, i, j, r) * grid.cell_m
+
+
+@nb.njit(cache=True)
+def _descent(field, ci, cj, r):  # type: ignore[no-untyped-def]
+    nx, ny = field.shape
+    out = np.zeros((ci.shape[0], 2))
+    for k in range(ci.shape[0]):
+        best = np.inf
+        for a in range(max(0, ci[k] - r), min(nx, ci[k] + r + 1)):
+            for b in range(max(0, cj[k] - r), min(ny, cj[k] + r + 1)):
+                di = a - ci[k]
+                dj = b - cj[k]
+                if di * di + dj * dj <= r * r and field[a, b] < best:
+                    best = field[a, b]
+                    out[k, 0] = di
+                    out[k, 1] = dj
+    return out
+
+
 @nb.njit(cache=True)
 def _dijkstra(blocked, gi, gj, cell):  # type: ignore[no-untyped-def]
     nx, ny = blocked.shape

@@ -80,6 +80,10 @@ class AlgoConfig:
         target_noise_clip: clip of that noise.
         actor_delay: update the actor and the target networks every ``actor_delay``
             critic updates (TD3: 2; paper: 1).
+        privileged_dim: entries of privileged state the critic reads after the
+            observation (an asymmetric critic; the city env's ``privileged_obs``: geodesic
+            distance and the shortest path's direction). The actor never sees them, so
+            the trained policy flies on the observation alone. 0 (paper): off.
 
     """
 
@@ -109,6 +113,7 @@ class AlgoConfig:
     target_noise: float = 0.0
     target_noise_clip: float = 0.5
     actor_delay: int = 1
+    privileged_dim: int = 0
 
     def to_dict(self) -> dict[str, Any]:
         """Plain nested dict."""
@@ -136,6 +141,10 @@ class AlgoConfig:
             raise UsageError(f"learner.actor_delay must be an integer >= 1, got {self.actor_delay}")
         if self.target_noise < 0 or self.target_noise_clip < 0:
             raise UsageError("learner.target_noise and target_noise_clip must be >= 0")
+        if not isinstance(self.privileged_dim, int) or self.privileged_dim < 0:
+            raise UsageError(
+                f"learner.privileged_dim must be an integer >= 0, got {self.privileged_dim!r}"
+            )
         if (self.twin_critics or self.target_noise > 0) and self.critic_layout != "fig4":
             raise UsageError("twin_critics and target_noise need critic_layout: fig4")
 
@@ -193,10 +202,11 @@ class RecurrentDPG:
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(seed)
             self.actor = Actor(cfg.net)
-            self.critic = Critic(cfg.net, cfg.critic_layout)
+            extra = cfg.privileged_dim
+            self.critic = Critic(cfg.net, cfg.critic_layout, extra)
             # TD3's second critic (drawn after the first, so single-critic runs keep
             # their initial weights)
-            self.critic2 = Critic(cfg.net, cfg.critic_layout) if cfg.twin_critics else None
+            self.critic2 = Critic(cfg.net, cfg.critic_layout, extra) if cfg.twin_critics else None
         self.actor_target = copy.deepcopy(self.actor).requires_grad_(False)
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
         self.critic2_target = (

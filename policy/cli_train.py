@@ -101,11 +101,23 @@ def env_factories(env_kwargs: dict[str, Any], cfg: TrainConfig) -> tuple[Any, An
     if kw.get("world") == "toy":
         from policy.toy import OBS_DIM, CueCorridorVecEnv
 
+        if cfg.algo.privileged_dim:
+            raise UsageError("learner.privileged_dim needs a city world (the toy has none)")
+
         return (lambda n: CueCorridorVecEnv(n)), (lambda n: CueCorridorVecEnv(n)), OBS_DIM
     from fdm.config import make_config
     from fdm.env import CityNavVecEnv, make_missions
 
     preset_name = kw.pop("preset", "default")
+    if cfg.algo.privileged_dim:
+        from fdm.env import PRIVILEGED_DIM
+
+        if cfg.algo.privileged_dim != PRIVILEGED_DIM:
+            raise UsageError(
+                f"learner.privileged_dim must be 0 or {PRIVILEGED_DIM} (the city env's "
+                f"privileged entries), got {cfg.algo.privileged_dim}"
+            )
+        kw["privileged_obs"] = True
     env_cfg = make_config(preset_name, **kw)  # validates every env option up front
     seed = eval_seed(TRAIN_EVAL_SEED_OFFSET + cfg.seed)
 

@@ -67,6 +67,7 @@ class LearnerSection(_Strict):
     target_noise: float | None = Field(default=None, ge=0)
     target_noise_clip: float | None = Field(default=None, ge=0)
     actor_delay: int | None = Field(default=None, ge=1)
+    privileged_dim: int | None = Field(default=None, ge=0)
 
 
 class RunFile(_Strict):

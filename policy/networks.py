@@ -119,7 +119,12 @@ class Actor(nn.Module):
         _small_init(self.out)
 
     def inputs(self, obs: torch.Tensor, prev_act: torch.Tensor) -> torch.Tensor:
-        """The per-step input vector from an observation and the previous action."""
+        """The per-step input vector from an observation and the previous action.
+
+        Entries of ``obs`` beyond ``obs_dim`` (a privileged critic's extra inputs, stored
+        with the observation in the replay) are not the actor's and are dropped.
+        """
+        obs = obs[..., : self.cfg.obs_dim]
         return torch.cat([obs, prev_act], dim=-1) if self.cfg.recurrent else obs
 
     def head(self, h: torch.Tensor) -> torch.Tensor:
@@ -153,14 +158,18 @@ class Critic(nn.Module):
       evaluation, and every unroll uses the fused kernel: ~2x cheaper updates.
     """
 
-    def __init__(self, cfg: NetConfig, layout: str = "fig4") -> None:
-        """Build a critic of the given sizes and layout."""
+    def __init__(self, cfg: NetConfig, layout: str = "fig4", extra_obs: int = 0) -> None:
+        """Build a critic of the given sizes and layout.
+
+        ``extra_obs`` privileged entries follow the observation in its input (an
+        asymmetric critic that knows what the actor cannot; 0 in the paper).
+        """
         super().__init__()
         if layout not in ("fig4", "late-action"):
             raise ValueError(f"critic layout must be 'fig4' or 'late-action', not {layout!r}")
         self.cfg = cfg
         self.layout = layout
-        self.body = Body(cfg.obs_dim + cfg.act_dim, cfg)
+        self.body = Body(cfg.obs_dim + extra_obs + cfg.act_dim, cfg)
         if layout == "late-action":
             self.mix = nn.Linear(cfg.rnn + cfg.act_dim, cfg.fc2)
             self.out = nn.Linear(cfg.fc2, 1)

@@ -135,8 +135,12 @@ class Trainer:
         if a.net.obs_dim != obs_dim:
             raise UsageError(f"network obs_dim {a.net.obs_dim} != env observation size {obs_dim}")
         self.learner = RecurrentDPG(a, seed=cfg.seed)
+        # a privileged critic's entries are stored after the observation
         self.replay = EpisodeReplay(
-            cfg.num_envs, max(2, a.replay_size // cfg.num_envs), obs_dim, a.net.act_dim
+            cfg.num_envs,
+            max(2, a.replay_size // cfg.num_envs),
+            obs_dim + a.privileged_dim,
+            a.net.act_dim,
         )
         self.rng = np.random.default_rng(cfg.seed)
         self.env_steps = 0
@@ -148,6 +152,19 @@ class Trainer:
         self.last_eval_episode = 0
         self.last_ckpt_episode = 0
         self.speed = {"env_steps_s": 0.0, "updates_s": 0.0}
+
+    def _privileged(self, info: dict[str, Any], key: str, obs: np.ndarray) -> np.ndarray | None:
+        """The privileged critic's entries ``info[key]`` (N, privileged_dim), or None if off."""
+        k = self.cfg.algo.privileged_dim
+        if k == 0:
+            return None
+        value = info.get(key)
+        if value is None or np.shape(value) != (obs.shape[0], k):
+            raise UsageError(
+                f"learner.privileged_dim={k} needs an env that reports info[{key!r}] with "
+                f"{k} entries per agent (the city env with privileged_obs)"
+            )
+        return np.asarray(value, dtype=np.float32)
 
     # -- evaluation -----------------------------------------------------------------------
 
@@ -177,8 +194,9 @@ class Trainer:
         env = self.make_env(cfg.num_envs)
         eval_env = None
         try:
-            obs, _ = env.reset(seed=(cfg.seed + 7919 * self.restarts) % TRAIN_SEED_LIMIT)
+            obs, info = env.reset(seed=(cfg.seed + 7919 * self.restarts) % TRAIN_SEED_LIMIT)
             self.restarts += 1
+            priv = self._privileged(info, "privileged", obs)
             n = cfg.num_envs
             prev_act = np.zeros((n, a.net.act_dim), np.float32)
             t_in_ep = np.zeros(n, np.int32)
@@ -197,7 +215,18 @@ class Trainer:
                 stored_next = next_obs
                 if done.any():
                     stored_next = np.where(done[:, None], info["final_obs"], next_obs)
-                self.replay.add(obs, act, prev_act, rew, stored_next, term, done, t_in_ep)
+                next_priv = self._privileged(info, "privileged", next_obs)
+                if priv is not None and next_priv is not None:
+                    stored = np.concatenate([obs, priv], axis=1)
+                    stored_priv = next_priv
+                    if done.any():
+                        final = self._privileged(info, "final_privileged", next_obs)
+                        stored_priv = np.where(done[:, None], final, next_priv)
+                    stored_next = np.concatenate([stored_next, stored_priv], axis=1)
+                else:
+                    stored = obs
+                self.replay.add(stored, act, prev_act, rew, stored_next, term, done, t_in_ep)
+                priv = next_priv
                 self.env_steps += n
                 prev_act = act
                 t_in_ep = np.where(done, 0, t_in_ep + 1).astype(np.int32)

@@ -131,3 +131,19 @@ def test_geodesic_progress_rewards_leaving_a_courtyard_by_its_gap():
 def test_unknown_progress_metric_is_a_usage_error():
     with pytest.raises(UsageError, match="progress_metric"):
         make_config(progress_metric="manhattan")
+
+
+def test_privileged_entries_point_along_the_shortest_path():
+    from fdm.env import CityNavVecEnv
+
+    m = MissionSpec(0, "geojson", 0, (0.0, 0.0), (150.0, 0.0), math.pi)  # facing the gap
+    env = CityNavVecEnv(1, world=courtyard_world(), missions=[m], privileged_obs=True)
+    obs, info = env.reset(seed=0)
+    geo, sin_rel, cos_rel = info["privileged"][0]
+    assert obs.shape == (1, 12)  # the actor's observation is unchanged
+    assert geo * env.cfg.distance_norm_m > 150.0 + 2 * 60.0  # around the courtyard
+    assert cos_rel > 0.9 and abs(sin_rel) < 0.45  # the way out is straight ahead (south)
+    _, _, _, _, info = env.step(np.zeros((1, 1), np.float32))
+    assert info["privileged"][0, 0] < geo  # flying towards the gap shortens the path
+    plain = CityNavVecEnv(1, world=courtyard_world(), missions=[m])
+    assert "privileged" not in plain.reset(seed=0)[1]

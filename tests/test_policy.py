@@ -408,3 +408,62 @@ def test_wilson_interval_known_values() -> None:
     assert lo == pytest.approx(0.4038, abs=1e-3) and hi == pytest.approx(0.5962, abs=1e-3)
     lo, hi = wilson_interval(300, 300)
     assert hi == 1.0 and lo == pytest.approx(0.9874, abs=1e-3)
+
+
+# -- privileged (asymmetric) critic ---------------------------------------------------------
+
+
+class PrivilegedToy(CueCorridorVecEnv):
+    """The cue corridor reporting the goal side (hidden after step 0) as privileged state."""
+
+    def _side01(self) -> np.ndarray:
+        return ((self.side + 1.0) / 2.0).astype(np.float32)[:, None]
+
+    def reset(self, **kw):  # type: ignore[no-untyped-def]
+        obs, info = super().reset(**kw)
+        return obs, {**info, "privileged": self._side01()}
+
+    def step(self, actions):  # type: ignore[no-untyped-def]
+        before = self._side01()
+        obs, rew, term, trunc, info = super().step(actions)
+        return (
+            obs,
+            rew,
+            term,
+            trunc,
+            {**info, "privileged": self._side01(), "final_privileged": before},
+        )
+
+
+def test_privileged_critic_stores_its_entries_aligned_and_learns_the_toy() -> None:
+    cfg = toy_config("fast-rdpg", episodes=500)
+    cfg = replace(cfg, algo=replace(cfg.algo, privileged_dim=1))
+    tr = Trainer(cfg, lambda n: PrivilegedToy(n), obs_dim=2)
+    tr.run()
+    rp = tr.replay
+    obs, nxt = rp.obs[:, : rp.size], rp.next_obs[:, : rp.size]
+    assert obs.shape[-1] == 3
+    # the privileged entry is the episode's goal side: the cue at each episode's first step,
+    # and the same in the stored next observation (the final one at an episode's end)
+    first = rp.t_in_ep[:, : rp.size] == 0
+    np.testing.assert_array_equal(obs[first][:, 2], obs[first][:, 0])
+    np.testing.assert_array_equal(nxt[..., 2], obs[..., 2])
+    assert toy_success(tr) >= 0.9  # the actor still learns to remember the cue itself
+
+
+def test_privileged_critic_needs_an_env_that_reports_it() -> None:
+    cfg = toy_config("fast-rdpg", episodes=5)
+    cfg = replace(cfg, algo=replace(cfg.algo, privileged_dim=1))
+    with pytest.raises(UsageError, match="privileged"):
+        toy_trainer(cfg).run()
+
+
+def test_actor_ignores_entries_beyond_its_observation() -> None:
+    cfg = NetConfig(obs_dim=2, fc1=8, fc2=8, rnn=8)
+    actor = Actor(cfg)
+    obs = torch.rand(3, 5, 2)
+    prev = torch.zeros(3, 5, 1)
+    wide = torch.cat([obs, torch.rand(3, 5, 4)], dim=-1)
+    a, _ = actor.unroll(obs, prev)
+    b, _ = actor.unroll(wide, prev)
+    torch.testing.assert_close(a, b)

@@ -49,6 +49,7 @@ def test_train_toy_then_resume_and_bad_input(tmp_path: Path, capsys: pytest.Capt
     ("extra", "message"),
     [
         (["--set", "learner.tau=2"], "learner.tau"),
+        (["--set", "learner.privileged_dim=1"], "privileged_dim"),
         (["--set", "learner.bogus=1"], "learner.bogus"),
         (["--seed", "-1"], "seed"),
         (["--config", "/nonexistent.yaml"], "cannot read config"),
