@@ -6,9 +6,7 @@ shortest path around the buildings (``RewardParams.progress_metric = "geodesic"`
 distance-to-goal reward of embodied-navigation benchmarks such as Habitat's PointNav).
 
 The city is rasterised once into an occupancy grid (``OccupancyGrid.build``): a cell is
-blocked when its centre lies inside a footprint, within ``block_m`` of a wall, or within
-``border_m`` of the map's edge (leaving the map ends a mission, and no range finder sees
-the edge: a shortest path must not run along it; missions start and end >= 30 m inside). The
+blocked when its centre lies inside a footprint or within ``block_m`` of a wall. The
 distance field to a goal is an 8-connected Dijkstra over the free cells (diagonal moves
 only where both orthogonal neighbours are free, so a path never squeezes between two
 blocked cells that touch at a corner). Regions the goal cannot be reached from read
@@ -26,7 +24,6 @@ import numpy as np
 
 GEODESIC_CELL_M = 5.0  # grid resolution (one control step at the default 5 m/s)
 GEODESIC_BLOCK_M = 2.5  # cells whose centre is this close to a wall are blocked
-GEODESIC_BORDER_M = 25.0  # and cells this close to the map's edge (which no sensor sees)
 
 
 @dataclass(frozen=True, eq=False)
@@ -49,7 +46,6 @@ class OccupancyGrid:
         *,
         cell_m: float = GEODESIC_CELL_M,
         block_m: float = GEODESIC_BLOCK_M,
-        border_m: float = GEODESIC_BORDER_M,
     ) -> OccupancyGrid:
         """Rasterise the single-world ray index ``pack`` (a ``PackedIndex`` of one world)."""
         from fdm.geometry import PackedIndex, inside_obstacle, nearest_wall
@@ -66,8 +62,7 @@ class OccupancyGrid:
         zero = np.zeros(pn.size, np.int64)
         near = nearest_wall(pack, zero, pn, pe, block_m + 1.0) < block_m
         inside = inside_obstacle(pack, zero, pn, pe)
-        edge = np.minimum.reduce([pn - n0, n1 - pn, pe - e0, e1 - pe]) < border_m
-        blocked = (near | inside | edge).reshape(nx, ny)
+        blocked = (near | inside).reshape(nx, ny)
         return cls(blocked=blocked, north0_m=n0, east0_m=e0, cell_m=float(cell_m))
 
     def cell_of(self, north_m: np.ndarray, east_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -77,10 +77,8 @@ def test_occupancy_grid_blocks_walls_and_closed_courtyards():
     assert not g.blocked[i[2], j[2]]
     f = g.distance_field(150.0, 150.0)
     assert np.isinf(g.lookup(f, np.array([0.0]), np.array([0.0]))[0])  # ... but unreachable
-    # a low building is no obstacle; the map's edge is (25 m = 5 cells of it)
-    high = grid_of(closed, altitude_m=130.0).blocked
-    assert not high[5:-5, 5:-5].any()
-    assert high[:5].all() and high[-5:].all() and high[:, :5].all() and high[:, -5:].all()
+    # a low building is no obstacle at 90 m
+    assert not grid_of(closed, altitude_m=130.0).blocked.any()
 
 
 def test_geodesic_distance_out_of_a_courtyard_goes_through_its_gap():
