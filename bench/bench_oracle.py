@@ -2,6 +2,7 @@
 
     python bench/bench_oracle.py [--world I,II,III,IV] [--episodes 300] [--seed 0]
                                  [--block-m 6] [--lookahead-m 15] [--knowledge map|sensed]
+                                 [--carrot-policy NAME [--carrot-m 80]] [--fdm kinematic|jsbsim]
 
 The oracle knows the whole city (the policy knows only its range finders): it follows the
 geodesic distance field to the destination (``fdm.geodesic``, on a grid whose cells within
@@ -14,6 +15,12 @@ eval``. Its success rate bounds what a reactive policy can be asked for with thi
 in these cities; its failures show missions that even a map cannot fly this way.
 ``--knowledge sensed`` replaces the map by one built in flight from the nine range finders
 (a naive optimistic planner: what is not seen is free; slow, ~2 s per mission).
+
+``--carrot-policy NAME`` flies a learned policy instead (e.g. the shipped ``fast-rdpg-city``),
+unchanged except for its goal input: the distance and bearing in its observation point at a
+carrot ``--carrot-m`` ahead along the map's shortest path instead of at the destination (a
+map-aided mode: the route comes from the city's footprints, every heading setpoint still from
+the policy). ``--fdm jsbsim`` flies either on the JSBSim vehicle.
 """
 
 from __future__ import annotations
@@ -144,16 +151,105 @@ class GeodesicOracle:
         return out
 
 
+class CarrotGoal:
+    """The learned policy flies; a known map only moves its goal along the shortest path.
+
+    Every step the observation's distance and bearing (entries 10 and 11) are replaced by
+    those to a *carrot*: the point ``carrot_m`` ahead of the estimated position along the
+    descent of the geodesic field (the destination itself once it is that close). The
+    policy's range finders, heading and memory are untouched.
+    """
+
+    def __init__(self, core, block_m: float, carrot_m: float) -> None:  # noqa: ANN001
+        self.oracle = GeodesicOracle(core, block_m, 15.0)
+        self.carrot_m = carrot_m
+
+    def start(self, agents: np.ndarray) -> None:
+        """New missions: their fields."""
+        self.oracle.start(agents)
+
+    def observe(self, obs: np.ndarray) -> np.ndarray:
+        """``obs`` with the goal entries pointing at each agent's carrot."""
+        from fdm.env import build_observation
+        from fdm.geodesic import descent_offsets
+
+        c = self.oracle.core
+        est = c.sensors.estimate
+        goal = c.goal.copy()
+        for i in range(c.n):
+            entry = self.oracle.fields[i]
+            if entry is None:
+                continue
+            g, field = entry
+            pn, pe = float(est.north_m[i]), float(est.east_m[i])
+            if math.hypot(goal[i, 0] - pn, goal[i, 1] - pe) <= self.carrot_m:
+                continue
+            walked = 0.0
+            while walked < self.carrot_m:
+                d = descent_offsets(g, field, np.array([pn]), np.array([pe]), 15.0)[0]
+                step = math.hypot(d[0], d[1])
+                if step == 0.0:
+                    break
+                pn, pe, walked = pn + d[0], pe + d[1], walked + step
+            goal[i] = (pn, pe)
+        new = build_observation(
+            est.yaw_rad, c.ranges_m, est.north_m, est.east_m, goal[:, 0], goal[:, 1], c.cfg
+        )
+        out = obs.copy()
+        out[:, 10:12] = new[:, 10:12]
+        return out
+
+
+def fly_carrot(
+    world: str, episodes: int, seed: int, block_m: float, carrot_m: float, policy: str, fdm: str
+) -> dict:
+    from fdm.config import make_config
+    from fdm.env import CityNavVecEnv, make_missions
+    from policy import load_policy
+    from policy.evaluation import eval_seed
+
+    cfg = make_config("default", world=world, fdm=fdm)
+    missions = make_missions(world, episodes, eval_seed(seed), cfg)
+    n = min(50 if fdm == "kinematic" else 25, episodes)
+    env = CityNavVecEnv(n, config=cfg, missions=missions)
+    obs, _ = env.reset(seed=eval_seed(seed))
+    carrot = CarrotGoal(env.core, block_m, carrot_m)
+    carrot.start(np.arange(n))
+    batch = load_policy(policy).batch(n, 0)
+    first = np.ones(n, bool)
+    outcomes: dict[int, str] = {}
+    while len(outcomes) < episodes:
+        mids = env.core.mission_id.copy()
+        act = batch(carrot.observe(obs), first)
+        obs, _, term, trunc, info = env.step(act)
+        done = np.asarray(term) | np.asarray(trunc)
+        for i in np.flatnonzero(done):
+            if 0 <= mids[i] < episodes and int(mids[i]) not in outcomes:
+                outcomes[int(mids[i])] = str(info["outcome"][i])
+        if done.any():
+            carrot.start(np.flatnonzero(done))
+        first = done
+    env.close()
+    vals = list(outcomes.values())
+    return {k: vals.count(k) / len(vals) for k in ("success", "crash", "stray")}
+
+
 def fly(
-    world: str, episodes: int, seed: int, block_m: float, lookahead_m: float, knowledge: str
+    world: str,
+    episodes: int,
+    seed: int,
+    block_m: float,
+    lookahead_m: float,
+    knowledge: str,
+    fdm: str,
 ) -> dict:
     from fdm.config import make_config
     from fdm.env import CityNavVecEnv, make_missions
     from policy.evaluation import eval_seed
 
-    cfg = make_config("default", world=world)
+    cfg = make_config("default", world=world, fdm=fdm)
     missions = make_missions(world, episodes, eval_seed(seed), cfg)
-    n = min(50, episodes)
+    n = min(50 if fdm == "kinematic" else 25, episodes)
     env = CityNavVecEnv(n, config=cfg, missions=missions)
     env.reset(seed=eval_seed(seed))
     oracle = GeodesicOracle(env.core, block_m, lookahead_m, knowledge)
@@ -181,16 +277,43 @@ def main() -> None:
     ap.add_argument("--block-m", type=float, default=6.0)
     ap.add_argument("--lookahead-m", type=float, default=15.0)
     ap.add_argument("--knowledge", choices=("map", "sensed"), default="map")
-    args = ap.parse_args()
-    print(
-        f"geodesic oracle ({args.knowledge}), block {args.block_m:g} m, "
-        f"look-ahead {args.lookahead_m:g} m, {args.episodes} missions per world, seed {args.seed}"
+    ap.add_argument(
+        "--carrot-policy",
+        default=None,
+        help="fly this policy instead, its goal input moved along the map's shortest path",
     )
+    ap.add_argument("--carrot-m", type=float, default=80.0)
+    ap.add_argument("--fdm", choices=("kinematic", "jsbsim"), default="kinematic")
+    args = ap.parse_args()
+    if args.carrot_policy:
+        what = f"policy {args.carrot_policy} with a carrot {args.carrot_m:g} m along the map's path"
+    else:
+        what = f"geodesic oracle ({args.knowledge}), look-ahead {args.lookahead_m:g} m"
+    print(f"{what}, block {args.block_m:g} m, {args.episodes} missions per world, seed {args.seed}")
     print("| world | success | crash | stray | wall-clock (s) |\n|---|---|---|---|---|")
     rows = []
     for w in args.world.split(","):
         t0 = time.perf_counter()
-        r = fly(w.strip(), args.episodes, args.seed, args.block_m, args.lookahead_m, args.knowledge)
+        if args.carrot_policy:
+            r = fly_carrot(
+                w.strip(),
+                args.episodes,
+                args.seed,
+                args.block_m,
+                args.carrot_m,
+                args.carrot_policy,
+                args.fdm,
+            )
+        else:
+            r = fly(
+                w.strip(),
+                args.episodes,
+                args.seed,
+                args.block_m,
+                args.lookahead_m,
+                args.knowledge,
+                args.fdm,
+            )
         rows.append(r)
         print(
             f"| {w} | {100 * r['success']:.2f} % | {100 * r['crash']:.2f} % | "
