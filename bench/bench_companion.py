@@ -2,6 +2,7 @@
 
     python bench/bench_companion.py latency [--steps 3000] [--policy NAME]
     python bench/bench_companion.py missions [--n 20] [--speedup 20] [--fdm jsbsim]
+                                             [--guidance direct|map]
                                              [--baseline] [--out runs/bench-companion]
 
 ``latency`` times the decision core alone (telemetry snapshot -> observation -> policy ->
@@ -161,6 +162,8 @@ def fly_companion(m: dict, out: Path, args: argparse.Namespace) -> dict:
     spec = {k: v for k, v in m.items() if not k.startswith("_")}
     if args.policy:
         spec["policy"] = args.policy
+    if args.guidance != "direct":
+        spec["guidance"] = args.guidance
     path = out / f"{m['name']}.yaml"
     path.write_text(yaml.safe_dump(spec))
     run_dir = out / m["name"]
@@ -281,7 +284,9 @@ def bench_missions(args: argparse.Namespace) -> None:
               f"p99 {p99} ms  {s.get('message', '')[:80]}", flush=True)  # fmt: skip
     if comp:
         _table(
-            f"companion (policy {args.policy or 'fast-rdpg-city'}, speedup {args.speedup})", comp
+            f"companion (policy {args.policy or 'fast-rdpg-city'}, guidance {args.guidance}, "
+            f"speedup {args.speedup})",
+            comp,
         )
     if lat_p99:
         print(f"end-to-end decision latency p99 per flight: max {max(lat_p99):.2f} ms, "
@@ -315,6 +320,9 @@ def main() -> None:
     b.add_argument("--speedup", type=float, default=20.0)
     b.add_argument("--fdm", default="jsbsim")
     b.add_argument("--policy", default=None)
+    b.add_argument(
+        "--guidance", choices=("direct", "map"), default="direct", help="the missions' guidance"
+    )
     b.add_argument("--baseline", action="store_true", help="also fly the Mission-mode baseline")
     b.add_argument("--baseline-only", action="store_true", help="only the baseline")
     b.add_argument("--out", default="runs/bench-companion")

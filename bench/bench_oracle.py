@@ -171,27 +171,18 @@ class CarrotGoal:
     def observe(self, obs: np.ndarray) -> np.ndarray:
         """``obs`` with the goal entries pointing at each agent's carrot."""
         from fdm.env import build_observation
-        from fdm.geodesic import descent_offsets
+        from fdm.geodesic import carrot_point
 
         c = self.oracle.core
         est = c.sensors.estimate
         goal = c.goal.copy()
         for i in range(c.n):
             entry = self.oracle.fields[i]
-            if entry is None:
-                continue
-            g, field = entry
-            pn, pe = float(est.north_m[i]), float(est.east_m[i])
-            if math.hypot(goal[i, 0] - pn, goal[i, 1] - pe) <= self.carrot_m:
-                continue
-            walked = 0.0
-            while walked < self.carrot_m:
-                d = descent_offsets(g, field, np.array([pn]), np.array([pe]), 15.0)[0]
-                step = math.hypot(d[0], d[1])
-                if step == 0.0:
-                    break
-                pn, pe, walked = pn + d[0], pe + d[1], walked + step
-            goal[i] = (pn, pe)
+            if entry is not None:
+                g, field = entry
+                goal[i] = carrot_point(
+                    g, field, est.north_m[i], est.east_m[i], tuple(c.goal[i]), self.carrot_m
+                )
         new = build_observation(
             est.yaw_rad, c.ranges_m, est.north_m, est.east_m, goal[:, 0], goal[:, 1], c.cfg
         )

@@ -205,3 +205,74 @@ def _lookup(field, ci, cj, cell):  # type: ignore[no-untyped-def]
             v = best
         out[k] = v
     return out
+
+
+#: How far ahead along the shortest path the map-aided guidance aims (m). Chosen on the
+#: validation missions (``bench/bench_oracle.py --carrot-policy ... --seed 1``: 75 / 100 /
+#: 125 m gave 96.0 / 95.3 / 92.0 % in world IV).
+CARROT_M = 80.0
+#: Wall margin of the guidance's grid: cells within this of a wall are blocked (m).
+GUIDE_BLOCK_M = 6.0
+
+
+def carrot_point(
+    grid: OccupancyGrid,
+    field: np.ndarray,
+    north_m: float,
+    east_m: float,
+    goal_ne_m: tuple[float, float],
+    carrot_m: float = CARROT_M,
+) -> tuple[float, float]:
+    """The point about ``carrot_m`` ahead of (north_m, east_m) along the field's descent.
+
+    Walked in steps to the lowest cell within 15 m, so it may overshoot by one step. The
+    goal itself once it is within ``carrot_m`` (or where the field gives no way).
+    """
+    gn, ge = float(goal_ne_m[0]), float(goal_ne_m[1])
+    pn, pe = float(north_m), float(east_m)
+    if math.hypot(gn - pn, ge - pe) <= carrot_m:
+        return gn, ge
+    walked = 0.0
+    while walked < carrot_m:
+        d = descent_offsets(grid, field, np.array([pn]), np.array([pe]), 15.0)[0]
+        step = math.hypot(d[0], d[1])
+        if step == 0.0:
+            break
+        pn, pe, walked = pn + d[0], pe + d[1], walked + step
+    if walked == 0.0:
+        return gn, ge
+    return pn, pe
+
+
+class RouteGuide:
+    """Map-aided guidance: where a policy should aim, leg by leg, on a known city.
+
+    ``aim(leg, north_m, east_m)`` is the carrot (:func:`carrot_point`) on the shortest path
+    to destination ``leg`` of ``goals_ne_m``. The grid and every leg's field (Dijkstra, a
+    few ms each) are computed here, so that ``aim`` costs only the walk along the path.
+    """
+
+    def __init__(
+        self,
+        world: object,
+        altitude_m: float,
+        goals_ne_m: list[tuple[float, float]] | tuple[tuple[float, float], ...],
+        carrot_m: float = CARROT_M,
+        block_m: float = GUIDE_BLOCK_M,
+    ) -> None:
+        from fdm.geometry import PackedIndex
+
+        segs = world.obstacle_segments(altitude_m)  # type: ignore[attr-defined]
+        bounds = world.bounds_m  # type: ignore[attr-defined]
+        pack = PackedIndex.build([(segs, bounds)])
+        self.grid = OccupancyGrid.build(pack, bounds, block_m=block_m)
+        self.goals = [(float(n), float(e)) for n, e in goals_ne_m]
+        self.carrot_m = float(carrot_m)
+        self._fields = [self.grid.distance_field(n, e) for n, e in self.goals]
+
+    def aim(self, leg: int, north_m: float, east_m: float) -> tuple[float, float]:
+        """The point the policy should head for on leg ``leg`` from its estimated position."""
+        leg = min(max(int(leg), 0), len(self.goals) - 1)
+        return carrot_point(
+            self.grid, self._fields[leg], north_m, east_m, self.goals[leg], self.carrot_m
+        )

@@ -17,6 +17,7 @@ from north in [-pi, pi), velocities NED m/s, times in seconds of vehicle (simula
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Literal, Protocol
 
@@ -121,6 +122,9 @@ class Companion:
     ``route`` is in the world frame; ``env_cfg`` the :class:`fdm.env.EnvConfig` the policy
     was trained with (range normalisation, maximum turn, distance normalisation);
     ``bounds_m`` the flyable map (north_min, east_min, north_max, east_max) or None.
+    ``guide`` (map-aided guidance, ``Mission.guidance == "map"``) maps (leg, north_m,
+    east_m) to the point the observation's distance and bearing refer to; None: the
+    destination itself (the paper's observation).
     The vertical setpoint holds the cruise altitude: ``v_down = clip(gain * (alt - cruise))``.
     Call :meth:`start` when navigation begins (vehicle at cruise altitude, offboard), then
     :meth:`step` once per control period.
@@ -131,6 +135,7 @@ class Companion:
     policy: PolicyRunner
     env_cfg: EnvConfig
     bounds_m: tuple[float, float, float, float] | None = None
+    guide: Callable[[int, float, float], tuple[float, float]] | None = None
     limits: CoreLimits = field(default_factory=CoreLimits)
     time_limit_s: float = 0.0
     leg: int = 0
@@ -302,13 +307,16 @@ class Companion:
                     nearest_obstacle_m=nearest,
                 )
         try:
+            aim_n, aim_e = goal_n, goal_e
+            if self.guide is not None:
+                aim_n, aim_e = self.guide(self.leg, tel.north_m, tel.east_m)
             obs = self._build_observation(
                 np.array([tel.yaw_rad]),
                 self._last_ranges[None, :],
                 np.array([tel.north_m]),
                 np.array([tel.east_m]),
-                np.array([goal_n]),
-                np.array([goal_e]),
+                np.array([aim_n]),
+                np.array([aim_e]),
                 self.env_cfg,
             )[0]
             action = float(np.clip(float(self.policy.act(obs)), -1.0, 1.0))

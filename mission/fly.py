@@ -436,7 +436,14 @@ async def fly_async(
         limits = default_limits(opt.speedup)
 
         def make_core(r: Route) -> Companion:
-            return Companion(mission, r, runner, cfg, bounds_m=world.bounds_m, limits=limits)
+            guide = None
+            if mission.guidance == "map":  # aim along the shortest path on the known city
+                from fdm.geodesic import RouteGuide
+
+                guide = RouteGuide(world, mission.cruise.altitude_m, list(r.goals_m)).aim
+            return Companion(
+                mission, r, runner, cfg, bounds_m=world.bounds_m, guide=guide, limits=limits
+            )
 
         return await Flight(session, make_core, route, opt).run()
 

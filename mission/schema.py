@@ -116,7 +116,10 @@ class Mission(_Strict):
     within ``acceptance_radius_m``. ``time_limit_s`` bounds the navigation (simulated /
     vehicle time, excluding take-off and landing); 0 means "derive it from the route
     length" (see :meth:`effective_time_limit_s`). ``control_period_s`` is the policy's
-    decision period.
+    decision period. ``guidance`` is what the policy's goal input points at: ``direct``
+    (the paper's: the destination itself) or ``map`` (a point 80 m ahead on the shortest
+    path around the buildings of the mission's world, which the companion then needs; the
+    policy still makes every heading decision, and arrival is judged at the destination).
     """
 
     name: str = Field(min_length=1, max_length=80, pattern=r"^[A-Za-z0-9_.\-]+$")
@@ -130,6 +133,7 @@ class Mission(_Strict):
     on_fault: Faults = Faults()
     time_limit_s: float = Field(default=0.0, ge=0.0, le=36000.0)
     control_period_s: float = Field(default=1.0, gt=0.0, le=5.0)
+    guidance: Literal["direct", "map"] = "direct"
     _source: str = PrivateAttr(default="")
 
     @property

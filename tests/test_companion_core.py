@@ -301,3 +301,27 @@ def test_a_policy_for_another_sensor_fan_is_refused(tmp_path):
     with pytest.raises(UsageError, match="19 observation values"):
         load_runner(str(tmp_path / "p19.npz"), 0.7)
     assert load_runner("fast-rdpg-city", 0.7).obs_dim == 12
+
+
+def test_map_guidance_moves_only_the_goal_input():
+    calls = []
+
+    def guide(leg, n, e):
+        calls.append((leg, n, e))
+        return (10.0, 60.0)  # a carrot east of the vehicle
+
+    pol = Recorder()
+    c = core(pol, guide=guide)
+    c.start(0.0)
+    d = c.step(tel(n=10.0, e=0.0, yaw=0.0))
+    assert d.verdict == "fly" and calls == [(0, 10.0, 0.0)]
+    want = build_observation(
+        np.array([0.0]), FREE[None], np.array([10.0]), np.array([0.0]),
+        np.array([10.0]), np.array([60.0]), CFG,
+    )[0]  # fmt: skip
+    np.testing.assert_array_equal(pol.obs[0], want)  # bearing +90 deg, 60 m: the carrot
+    assert d.distance_to_goal_m == pytest.approx(90.0)  # progress is still to the destination
+    # arrival is judged at the destination, not at the carrot
+    assert c.step(tel(t=1.0, n=10.0, e=60.0)).verdict == "fly"
+    d = c.step(tel(t=2.0, n=100.0, e=0.0))
+    assert d.verdict == "leg" and calls[-1][0] == 1

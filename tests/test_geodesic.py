@@ -147,3 +147,15 @@ def test_privileged_entries_point_along_the_shortest_path():
     assert info["privileged"][0, 0] < geo  # flying towards the gap shortens the path
     plain = CityNavVecEnv(1, world=courtyard_world(), missions=[m])
     assert "privileged" not in plain.reset(seed=0)[1]
+
+
+def test_route_guide_aims_along_the_path_out_of_a_courtyard():
+    from fdm.geodesic import RouteGuide
+
+    g = RouteGuide(courtyard_world(), 90.0, [(150.0, 0.0), (0.0, 200.0)], carrot_m=40.0)
+    n, e = g.aim(0, 0.0, 0.0)  # inside; the destination lies beyond the closed north wall
+    assert n < -20.0 and abs(e) < 15.0  # the carrot is south, towards the gap
+    assert math.hypot(n, e) <= 40.0 + 15.0  # walked in steps of up to 15 m
+    assert g.aim(0, 140.0, 10.0) == (150.0, 0.0)  # near the destination: the destination
+    n2, e2 = g.aim(1, 150.0, 0.0)  # the second leg has its own field
+    assert math.hypot(n2 - 150.0, e2) == pytest.approx(40.0, abs=10.0)

@@ -31,6 +31,7 @@ def test_good_mission_and_defaults(tmp_path):
     assert m.world is not None and m.world.type == "IV" and m.world.seed == 3
     assert m.on_arrival == "land" and m.on_fault.link_loss == "rtl"
     assert m.acceptance_radius_m == 15.0
+    assert m.guidance == "direct"  # the paper's goal input unless the mission asks for the map
     assert m.destinations[0].north_m == 600.0
     # derived time limit: 3x route / speed + 120
     assert m.effective_time_limit_s(1000.0) == pytest.approx(3 * 1000 / 5 + 120)
@@ -67,6 +68,7 @@ BAD = [
     (_variant(**{"world.seed": _DEL}), "world: type IV needs an integer 'seed'"),
     (_variant(**{"world.geojson": "x.geojson"}), "world: give either"),
     (_variant(on_arrival="crash"), "on_arrival: must be one of"),
+    (_variant(guidance="gps"), "guidance: must be one of"),
     (_variant(**{"on_fault.link_loss": "pray"}), "on_fault.link_loss: must be one of"),
     (_variant(colour="red"), "colour: unknown field (allowed here: name, world"),
     (
