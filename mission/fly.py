@@ -123,6 +123,19 @@ def load_world_for(spec: WorldSpec) -> Any:
     return load_world(spec.type, np.random.default_rng(spec.seed))
 
 
+def make_guide(mission: Mission, world: Any, route: Route) -> Any:
+    """The companion's goal-input guide for ``mission.guidance`` (None for ``direct``).
+
+    ``map``: :meth:`fdm.geodesic.RouteGuide.aim` on ``world`` at the cruise altitude, one
+    shortest-path field per destination of ``route``.
+    """
+    if mission.guidance != "map":
+        return None
+    from fdm.geodesic import RouteGuide
+
+    return RouteGuide(world, mission.cruise.altitude_m, list(route.goals_m)).aim
+
+
 def check_route(world: Any, route: Route, altitude_m: float, source: str) -> None:
     """Departure and destinations must lie in the map and in free space at the altitude."""
     from fdm.cities import clearance_at, free_mask
@@ -436,13 +449,14 @@ async def fly_async(
         limits = default_limits(opt.speedup)
 
         def make_core(r: Route) -> Companion:
-            guide = None
-            if mission.guidance == "map":  # aim along the shortest path on the known city
-                from fdm.geodesic import RouteGuide
-
-                guide = RouteGuide(world, mission.cruise.altitude_m, list(r.goals_m)).aim
             return Companion(
-                mission, r, runner, cfg, bounds_m=world.bounds_m, guide=guide, limits=limits
+                mission,
+                r,
+                runner,
+                cfg,
+                bounds_m=world.bounds_m,
+                guide=make_guide(mission, world, r),
+                limits=limits,
             )
 
         return await Flight(session, make_core, route, opt).run()

@@ -325,3 +325,17 @@ def test_map_guidance_moves_only_the_goal_input():
     assert c.step(tel(t=1.0, n=10.0, e=60.0)).verdict == "fly"
     d = c.step(tel(t=2.0, n=100.0, e=0.0))
     assert d.verdict == "leg" and calls[-1][0] == 1
+
+
+def test_fly_builds_the_map_guide_only_when_asked():
+    from mission.fly import load_world_for, make_guide
+
+    m = mission(guidance="map")
+    world = load_world_for(m.world)
+    route = resolve_route(m, world.origin_lat_deg, world.origin_lon_deg)
+    aim = make_guide(m, world, route)
+    assert aim is not None
+    n, e = aim(0, 0.0, 0.0)
+    assert math.hypot(n - 100.0, e) < math.hypot(100.0, 0.0)  # ahead on the way to leg 0
+    assert aim(1, 100.0, 90.0) == (100.0, 100.0)  # leg 1 within the carrot: itself
+    assert make_guide(mission(), world, route) is None
