@@ -102,6 +102,11 @@ class EnvConfig:
     lowest cell of the geodesic field within 15 m) relative to the true heading. It is
     for a privileged ("asymmetric") critic in training; the observation is unchanged.
 
+    ``obs_goal`` is what the observation's distance and bearing refer to: ``destination``
+    (the paper) or ``carrot``, a point ~80 m ahead of the estimated position on the shortest
+    path around the buildings (``fdm.geodesic.carrot_point``, 6 m wall margin): the
+    companion's map-aided guidance (``guidance: map``), for training and evaluating it.
+
     ``mission_enclosed_fraction`` is a training curriculum: that share of the randomly
     drawn missions departs from an *enclosed* free point (at least 12 of 16 horizontal
     beams around it meet a wall within ``range_max_m``: inside a courtyard, a U-shape or a
@@ -130,6 +135,7 @@ class EnvConfig:
     mission_clearance_m: float = 15.0
     mission_enclosed_fraction: float = 0.0
     privileged_obs: bool = False
+    obs_goal: str = "destination"
     world_scale: float = 1.0
     world_pool_size: int = 16
     world_refresh_resets: int = 16
@@ -261,6 +267,8 @@ def validate_config(cfg: EnvConfig) -> None:
     f = cfg.mission_enclosed_fraction
     if not (isinstance(f, int | float) and 0.0 <= f <= 1.0):
         raise UsageError(f"mission_enclosed_fraction must be in [0, 1], got {f!r}")
+    if cfg.obs_goal not in ("destination", "carrot"):
+        raise UsageError(f"obs_goal must be destination or carrot, got {cfg.obs_goal!r}")
     if cfg.reward.progress_metric not in PROGRESS_METRICS:
         raise UsageError(
             f"progress_metric must be one of {list(PROGRESS_METRICS)}, "

@@ -209,14 +209,22 @@ class _WorldPool:
                     self.free_points[slot] = self._sample_free_points(slot, w)
         return self.pack
 
-    def grid(self, slot: int) -> Any:
-        """The occupancy grid of ``slot`` for geodesic distances (built once per city)."""
-        if self.grids[slot] is None:
-            from fdm.geodesic import OccupancyGrid
+    def grid(self, slot: int, block_m: float | None = None) -> Any:
+        """The occupancy grid of ``slot`` for geodesic distances (built once per city).
 
+        ``block_m`` other than the default wall margin gets its own grid (cached too).
+        """
+        from fdm.geodesic import GEODESIC_BLOCK_M, OccupancyGrid
+
+        block = GEODESIC_BLOCK_M if block_m is None else float(block_m)
+        if self.grids[slot] is None:
+            self.grids[slot] = {}
+        cache = self.grids[slot]
+        if block not in cache:
             self.index()
-            self.grids[slot] = OccupancyGrid.build(self.single[slot], self.worlds[slot].bounds_m)
-        return self.grids[slot]
+            w = self.worlds[slot]
+            cache[block] = OccupancyGrid.build(self.single[slot], w.bounds_m, block_m=block)
+        return cache[block]
 
     def enclosed_points(self, slot: int) -> np.ndarray:
         """The free points of ``slot`` that are enclosed (see ``mission_enclosed_fraction``).
@@ -406,6 +414,8 @@ class NavCore:
         self.fields: list[np.ndarray | None] = [None] * n
         self.prog_prev = np.zeros(n)
         self.priv = np.zeros((n, PRIVILEGED_DIM), dtype=np.float32)
+        # per-agent field on the guidance grid, when the observation aims at a carrot
+        self.carrot_fields: list[np.ndarray | None] = [None] * n
         self.time_s = 0.0
         self._active: list[tuple[str, int]] = []
         self._resets_since_refresh = 0
@@ -502,6 +512,12 @@ class NavCore:
                 grid = self.pool.grid(int(self.slot[i]))
                 self.fields[i] = grid.distance_field(self.goal[i, 0], self.goal[i, 1])
             self.prog_prev[idx] = self._progress_distance(idx)
+        if self.cfg.obs_goal == "carrot":
+            from fdm.geodesic import GUIDE_BLOCK_M
+
+            for i in idx:
+                grid = self.pool.grid(int(self.slot[i]), GUIDE_BLOCK_M)
+                self.carrot_fields[i] = grid.distance_field(self.goal[i, 0], self.goal[i, 1])
         self._sense(idx)
 
     def _enclosed_departures(self, slot: int, agents: np.ndarray, dep: np.ndarray) -> None:
@@ -547,13 +563,14 @@ class NavCore:
             ranges = np.clip(noisy, 0.0, self.cfg.range_max_m)
         self.ranges_m[sel] = ranges
         est = self.sensors.estimate
+        aim = self.goal[sel] if self.cfg.obs_goal == "destination" else self._carrots(idx)
         base = build_observation(
             est.yaw_rad[sel],
             ranges,
             est.north_m[sel],
             est.east_m[sel],
-            self.goal[sel, 0],
-            self.goal[sel, 1],
+            aim[:, 0],
+            aim[:, 1],
             self.cfg,
         )
         self.obs[sel, : base.shape[1]] = base
@@ -561,6 +578,20 @@ class NavCore:
             self._privileged(np.arange(self.n) if idx is None else idx)
         if self.track is not None:
             self.obs[sel, -1] = self._revisits(np.arange(self.n) if idx is None else idx)
+
+    def _carrots(self, idx: np.ndarray | None) -> np.ndarray:
+        """Carrot points (k, 2) of agents ``idx`` (all if None) from their estimates."""
+        from fdm.geodesic import GUIDE_BLOCK_M, carrot_point
+
+        agents = np.arange(self.n) if idx is None else idx
+        est = self.sensors.estimate
+        out = np.empty((agents.size, 2))
+        for k, i in enumerate(agents):
+            field = self.carrot_fields[i]
+            assert field is not None
+            grid = self.pool.grid(int(self.slot[i]), GUIDE_BLOCK_M)
+            out[k] = carrot_point(grid, field, est.north_m[i], est.east_m[i], tuple(self.goal[i]))
+        return out
 
     def _privileged(self, idx: np.ndarray) -> None:
         """``self.priv`` of agents ``idx`` from the true pose (see ``privileged_obs``)."""

@@ -159,3 +159,18 @@ def test_route_guide_aims_along_the_path_out_of_a_courtyard():
     assert g.aim(0, 140.0, 10.0) == (150.0, 0.0)  # near the destination: the destination
     n2, e2 = g.aim(1, 150.0, 0.0)  # the second leg has its own field
     assert math.hypot(n2 - 150.0, e2) == pytest.approx(40.0, abs=10.0)
+
+
+def test_carrot_observation_points_along_the_path():
+    from fdm.env import CityNavVecEnv
+
+    m = MissionSpec(0, "geojson", 0, (0.0, 0.0), (150.0, 0.0), math.pi)  # facing the gap
+    bearing = {}
+    for goal in ("destination", "carrot"):
+        env = CityNavVecEnv(1, world=courtyard_world(), missions=[m], obs_goal=goal)
+        obs, _ = env.reset(seed=0)
+        bearing[goal] = float(obs[0, 11])  # (relative bearing + pi) / 2 pi
+    assert min(bearing["destination"], 1 - bearing["destination"]) < 0.05  # behind
+    assert abs(bearing["carrot"] - 0.5) < 0.1  # ahead, towards the gap
+    with pytest.raises(UsageError, match="obs_goal"):
+        make_config(obs_goal="moon")
