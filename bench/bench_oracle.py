@@ -2,7 +2,7 @@
 
     python bench/bench_oracle.py [--world I,II,III,IV] [--episodes 300] [--seed 0]
                                  [--block-m 6] [--lookahead-m 15] [--knowledge map|sensed]
-                                 [--carrot-policy NAME [--carrot-m 80]] [--fdm kinematic|jsbsim]
+                                 [--carrot-policy NAME] [--fdm kinematic|jsbsim]
 
 The oracle knows the whole city (the policy knows only its range finders): it follows the
 geodesic distance field to the destination (``fdm.geodesic``, on a grid whose cells within
@@ -18,9 +18,10 @@ in these cities; its failures show missions that even a map cannot fly this way.
 
 ``--carrot-policy NAME`` flies a learned policy instead (e.g. the shipped ``fast-rdpg-city``),
 unchanged except for its goal input: the distance and bearing in its observation point at a
-carrot ``--carrot-m`` ahead along the map's shortest path instead of at the destination (a
-map-aided mode: the route comes from the city's footprints, every heading setpoint still from
-the policy). ``--fdm jsbsim`` flies either on the JSBSim vehicle.
+carrot ~80 m ahead along the map's shortest path instead of at the destination (the env's
+``obs_goal: carrot``, the companion's ``guidance: map``; the route comes from the city's
+footprints, every heading setpoint still from the policy). ``--fdm jsbsim`` flies either
+on the JSBSim vehicle.
 """
 
 from __future__ import annotations
@@ -50,29 +51,16 @@ class GeodesicOracle:
         self.block_m = block_m
         self.lookahead_m = lookahead_m
         self.knowledge = knowledge
-        self.grids: dict[int, object] = {}
         self.fields: list[tuple[object, np.ndarray] | None] = [None] * core.n
         self.sensed: list[np.ndarray | None] = [None] * core.n
         self.replans = 0
-
-    def _grid(self, slot: int):  # noqa: ANN202
-        from fdm.geodesic import OccupancyGrid
-
-        key = id(self.core.pool.worlds[slot])
-        if key not in self.grids:
-            self.core.pool.index()
-            w = self.core.pool.worlds[slot]
-            self.grids[key] = OccupancyGrid.build(
-                self.core.pool.single[slot], w.bounds_m, block_m=self.block_m
-            )
-        return self.grids[key]
 
     def start(self, agents: np.ndarray) -> None:
         """New missions for ``agents``: their distance fields."""
         from fdm.geodesic import OccupancyGrid
 
         for i in agents:
-            g = self._grid(int(self.core.slot[i]))
+            g = self.core.pool.grid(int(self.core.slot[i]), self.block_m)
             goal = self.core.goal[i]
             if self.knowledge == "sensed":
                 blank = OccupancyGrid(np.zeros_like(g.blocked), g.north0_m, g.east0_m, g.cell_m)
@@ -116,8 +104,8 @@ class GeodesicOracle:
                 self.fields[i] = (g, g.distance_field(goal[0], goal[1]))
                 self.replans += 1
 
-    def act(self) -> np.ndarray:
-        """Actions rho (N, 1) for the current states."""
+    def act(self, obs: np.ndarray, first: np.ndarray) -> np.ndarray:  # noqa: ARG002
+        """Actions rho (N, 1) for the current states (the observation is not needed)."""
         c = self.core
         if self.knowledge == "sensed":
             self._sense()
@@ -151,110 +139,47 @@ class GeodesicOracle:
         return out
 
 
-class CarrotGoal:
-    """The learned policy flies; a known map only moves its goal along the shortest path.
+class CarrotPolicy:
+    """A learned policy on an env whose observation aims at the carrot (``obs_goal``)."""
 
-    Every step the observation's distance and bearing (entries 10 and 11) are replaced by
-    those to a *carrot*: the point ``carrot_m`` ahead of the estimated position along the
-    descent of the geodesic field (the destination itself once it is that close). The
-    policy's range finders, heading and memory are untouched.
-    """
+    def __init__(self, name: str, n: int) -> None:
+        from policy import load_policy
 
-    def __init__(self, core, block_m: float, carrot_m: float) -> None:  # noqa: ANN001
-        self.oracle = GeodesicOracle(core, block_m, 15.0)
-        self.carrot_m = carrot_m
+        self.batch = load_policy(name).batch(n, 0)
 
     def start(self, agents: np.ndarray) -> None:
-        """New missions: their fields."""
-        self.oracle.start(agents)
+        """Nothing to prepare: the env computes the carrot."""
 
-    def observe(self, obs: np.ndarray) -> np.ndarray:
-        """``obs`` with the goal entries pointing at each agent's carrot."""
-        from fdm.env import build_observation
-        from fdm.geodesic import carrot_point
-
-        c = self.oracle.core
-        est = c.sensors.estimate
-        goal = c.goal.copy()
-        for i in range(c.n):
-            entry = self.oracle.fields[i]
-            if entry is not None:
-                g, field = entry
-                goal[i] = carrot_point(
-                    g, field, est.north_m[i], est.east_m[i], tuple(c.goal[i]), self.carrot_m
-                )
-        new = build_observation(
-            est.yaw_rad, c.ranges_m, est.north_m, est.east_m, goal[:, 0], goal[:, 1], c.cfg
-        )
-        out = obs.copy()
-        out[:, 10:12] = new[:, 10:12]
-        return out
+    def act(self, obs: np.ndarray, first: np.ndarray) -> np.ndarray:
+        """The policy's actions, its recurrent state reset where a mission starts."""
+        return self.batch(obs, first)
 
 
-def fly_carrot(
-    world: str, episodes: int, seed: int, block_m: float, carrot_m: float, policy: str, fdm: str
-) -> dict:
+def fly(world: str, episodes: int, seed: int, fdm: str, make_controller, **env_kw) -> dict:  # noqa: ANN001
+    """Success / crash / stray rates of ``make_controller(core)`` on the eval missions."""
     from fdm.config import make_config
     from fdm.env import CityNavVecEnv, make_missions
-    from policy import load_policy
     from policy.evaluation import eval_seed
 
-    cfg = make_config("default", world=world, fdm=fdm)
+    cfg = make_config("default", world=world, fdm=fdm, **env_kw)
     missions = make_missions(world, episodes, eval_seed(seed), cfg)
     n = min(50 if fdm == "kinematic" else 25, episodes)
     env = CityNavVecEnv(n, config=cfg, missions=missions)
     obs, _ = env.reset(seed=eval_seed(seed))
-    carrot = CarrotGoal(env.core, block_m, carrot_m)
-    carrot.start(np.arange(n))
-    batch = load_policy(policy).batch(n, 0)
+    ctl = make_controller(env.core)
+    ctl.start(np.arange(n))
     first = np.ones(n, bool)
     outcomes: dict[int, str] = {}
     while len(outcomes) < episodes:
         mids = env.core.mission_id.copy()
-        act = batch(carrot.observe(obs), first)
-        obs, _, term, trunc, info = env.step(act)
+        obs, _, term, trunc, info = env.step(ctl.act(obs, first))
         done = np.asarray(term) | np.asarray(trunc)
         for i in np.flatnonzero(done):
             if 0 <= mids[i] < episodes and int(mids[i]) not in outcomes:
                 outcomes[int(mids[i])] = str(info["outcome"][i])
         if done.any():
-            carrot.start(np.flatnonzero(done))
+            ctl.start(np.flatnonzero(done))
         first = done
-    env.close()
-    vals = list(outcomes.values())
-    return {k: vals.count(k) / len(vals) for k in ("success", "crash", "stray")}
-
-
-def fly(
-    world: str,
-    episodes: int,
-    seed: int,
-    block_m: float,
-    lookahead_m: float,
-    knowledge: str,
-    fdm: str,
-) -> dict:
-    from fdm.config import make_config
-    from fdm.env import CityNavVecEnv, make_missions
-    from policy.evaluation import eval_seed
-
-    cfg = make_config("default", world=world, fdm=fdm)
-    missions = make_missions(world, episodes, eval_seed(seed), cfg)
-    n = min(50 if fdm == "kinematic" else 25, episodes)
-    env = CityNavVecEnv(n, config=cfg, missions=missions)
-    env.reset(seed=eval_seed(seed))
-    oracle = GeodesicOracle(env.core, block_m, lookahead_m, knowledge)
-    oracle.start(np.arange(n))
-    outcomes: dict[int, str] = {}
-    while len(outcomes) < episodes:
-        mids = env.core.mission_id.copy()
-        _, _, term, trunc, info = env.step(oracle.act())
-        done = np.asarray(term) | np.asarray(trunc)
-        for i in np.flatnonzero(done):
-            if 0 <= mids[i] < episodes and int(mids[i]) not in outcomes:
-                outcomes[int(mids[i])] = str(info["outcome"][i])
-        if done.any():
-            oracle.start(np.flatnonzero(done))
     env.close()
     vals = list(outcomes.values())
     return {k: vals.count(k) / len(vals) for k in ("success", "crash", "stray")}
@@ -273,11 +198,10 @@ def main() -> None:
         default=None,
         help="fly this policy instead, its goal input moved along the map's shortest path",
     )
-    ap.add_argument("--carrot-m", type=float, default=80.0)
     ap.add_argument("--fdm", choices=("kinematic", "jsbsim"), default="kinematic")
     args = ap.parse_args()
     if args.carrot_policy:
-        what = f"policy {args.carrot_policy} with a carrot {args.carrot_m:g} m along the map's path"
+        what = f"policy {args.carrot_policy} with a carrot ~80 m along the map's path (obs_goal)"
     else:
         what = f"geodesic oracle ({args.knowledge}), look-ahead {args.lookahead_m:g} m"
     print(f"{what}, block {args.block_m:g} m, {args.episodes} missions per world, seed {args.seed}")
@@ -286,25 +210,16 @@ def main() -> None:
     for w in args.world.split(","):
         t0 = time.perf_counter()
         if args.carrot_policy:
-            r = fly_carrot(
-                w.strip(),
-                args.episodes,
-                args.seed,
-                args.block_m,
-                args.carrot_m,
-                args.carrot_policy,
-                args.fdm,
-            )
+            r = fly(
+                w.strip(), args.episodes, args.seed, args.fdm,
+                lambda core: CarrotPolicy(args.carrot_policy, core.n),
+                obs_goal="carrot",
+            )  # fmt: skip
         else:
             r = fly(
-                w.strip(),
-                args.episodes,
-                args.seed,
-                args.block_m,
-                args.lookahead_m,
-                args.knowledge,
-                args.fdm,
-            )
+                w.strip(), args.episodes, args.seed, args.fdm,
+                lambda core: GeodesicOracle(core, args.block_m, args.lookahead_m, args.knowledge),
+            )  # fmt: skip
         rows.append(r)
         print(
             f"| {w} | {100 * r['success']:.2f} % | {100 * r['crash']:.2f} % | "

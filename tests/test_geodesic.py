@@ -13,10 +13,7 @@ from fdm.errors import UsageError
 from fdm.geodesic import OccupancyGrid, _dijkstra
 from fdm.geometry import PackedIndex
 from fdm.world import Building, World
-
-
-def box(n0: float, e0: float, n1: float, e1: float, h: float = 150.0) -> Building:
-    return Building((np.array([[n0, e0], [n1, e0], [n1, e1], [n0, e1]], dtype=float),), h)
+from tests.test_env import box, ideal  # the env tests' building and noise-free sensors
 
 
 def courtyard_world() -> World:
@@ -97,18 +94,8 @@ def test_geodesic_distance_out_of_a_courtyard_goes_through_its_gap():
 
 def _courtyard_env(metric: str) -> CityNavEnv:
     m = MissionSpec(0, "geojson", 0, (0.0, 0.0), (150.0, 0.0), math.pi)  # facing the gap
-    return CityNavEnv(
-        world=courtyard_world(),
-        missions=[m],
-        progress_metric=metric,
-        gps_sigma_m=0.0,
-        gps_velocity_sigma_m_s=0.0,
-        compass_sigma_rad=0.0,
-        gyro_sigma_rad_s=0.0,
-        r_free=0.0,
-        r_step=0.0,
-        alpha=0.0,
-    )
+    kw = ideal(progress_metric=metric, r_free=0.0, r_step=0.0, alpha=0.0)
+    return CityNavEnv(world=courtyard_world(), missions=[m], **kw)
 
 
 def test_geodesic_progress_rewards_leaving_a_courtyard_by_its_gap():
