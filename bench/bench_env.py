@@ -3,8 +3,10 @@
     python bench/bench_env.py [--agents 256,4096] [--seconds 5] [--world IV] [--threads 2]
 
 Measures the native batched env (``CityNavVecEnv``) at each batch size and the single
-gymnasium env (through ``gymnasium.make``, with its wrappers), on random actions, with
-auto-resets (new missions, and new cities entering the pool) included in the timing.
+gymnasium env (through ``gymnasium.make``, with its wrappers) twice: generating a city
+for every episode (its default) and drawing cities from a pool as the batched env does
+(``pool_cities=True``); on random actions, with auto-resets (new missions, and new
+cities entering the pool) included in the timing.
 Prints one line per configuration. Targets on the 2-core dev machine: >= 500 k
 agent-steps/s at 4096 agents, >= 20 k steps/s for one env.
 """
@@ -41,9 +43,11 @@ def bench_vec(n: int, world: str, seconds: float, fdm_name: str) -> tuple[float,
     return steps * n / dt, ended
 
 
-def bench_single(world: str, seconds: float, fdm_name: str) -> dict[str, float]:
+def bench_single(world: str, seconds: float, fdm_name: str, pool: bool) -> dict[str, float]:
     """Steps/s of one env with its resets, and where the time goes (step vs reset)."""
-    env = gymnasium.make("fdm:uav_companion/CityNav-v0", world=world, fdm=fdm_name)
+    env = gymnasium.make(
+        "fdm:uav_companion/CityNav-v0", world=world, fdm=fdm_name, pool_cities=pool
+    )
     env.reset(seed=0)
     rng = np.random.default_rng(0)
     acts = rng.uniform(-1, 1, (64, 1)).astype(np.float32)
@@ -93,13 +97,15 @@ def main() -> None:
         rate, ended = bench_vec(n, args.world, args.seconds, args.fdm)
         rate_k = rate / 1e3
         print(f"vector env  agents={n:5d}  {rate_k:8.1f} k agent-steps/s  ({ended} episodes ended)")
-    r = bench_single(args.world, args.seconds, args.fdm)
-    print(
-        f"single env  (gymnasium.make)  {r['rate'] / 1e3:8.1f} k steps/s  ({r['episodes']} "
-        f"episodes of {r['steps_per_episode']:.0f} steps; step {r['step_us']:.0f} us = "
-        f"{1e3 / r['step_us']:.1f} k steps/s without resets; reset {r['reset_ms']:.2f} ms, "
-        "a new city each)"
-    )
+    for pool, what in ((False, "a new city each"), (True, "cities from a pool")):
+        r = bench_single(args.world, args.seconds, args.fdm, pool)
+        print(
+            f"single env  (gymnasium.make{', pool_cities' if pool else ''})"
+            f"  {r['rate'] / 1e3:8.1f} k steps/s  ({r['episodes']} episodes of "
+            f"{r['steps_per_episode']:.0f} steps; step {r['step_us']:.0f} us = "
+            f"{1e3 / r['step_us']:.1f} k steps/s without resets; reset "
+            f"{r['reset_ms']:.2f} ms, {what})"
+        )
 
 
 if __name__ == "__main__":

@@ -417,6 +417,12 @@ class NavCore:
         # per-agent field on the guidance grid, when the observation aims at a carrot
         self.carrot_fields: list[np.ndarray | None] = [None] * n
         self.time_s = 0.0
+        # the fused step (fdm.navstep): parameters packed on first use, scratch arrays
+        self.fused = True
+        self._fused_par: tuple[np.ndarray, np.ndarray] | None = None
+        self._fused_offsets = np.zeros((0, 2))
+        self._cmd, self._n0, self._e0 = np.zeros(n), np.zeros(n), np.zeros(n)
+        self._crossed = np.zeros(n, dtype=bool)
         self._active: list[tuple[str, int]] = []
         self._resets_since_refresh = 0
         self._started = False
@@ -647,7 +653,70 @@ class NavCore:
         Outcome codes: 0 running, 1 success, 2 crash, 3 stray. The caller resets ended
         agents; until then their state is that of the last step. ``left_area`` marks the
         strays that left the city (terminal); the other strays ran out of steps (truncated).
+        The kinematic vehicle takes the fused step (``fdm.navstep``, the same arithmetic
+        in one numba call) unless ``fused`` is set to False or an option needs the
+        reference path (:meth:`fused_ok`).
         """
+        if self.fused and self.fused_ok():
+            return self._step_fused(actions)
+        return self._step_reference(actions)
+
+    def fused_ok(self) -> bool:
+        """Whether the fused step covers this configuration (see ``fdm.navstep``)."""
+        from fdm.vehicle import KinematicFleet
+
+        cfg = self.cfg
+        return (
+            isinstance(self.backend, KinematicFleet)
+            and not self.sensors.gps._forced
+            and not self.geodesic
+            and not cfg.privileged_obs
+            and cfg.obs_goal == "destination"
+            and self.track is None
+            and cfg.observation_size == 3 + len(self.offsets_rad)
+        )
+
+    def _step_fused(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        from fdm import navstep
+
+        cfg, n = self.cfg, self.n
+        if self._fused_par is None:
+            self._fused_par = navstep.pack_params(
+                cfg, self.backend, self.sensors, self.ahead, self.proximity_radius_m
+            )
+            off = self.offsets_rad
+            self._fused_offsets = np.ascontiguousarray(np.column_stack([np.cos(off), np.sin(off)]))
+        par, ipar = self._fused_par
+        a = np.ascontiguousarray(np.asarray(actions, dtype=np.float64).reshape(n))
+        self.time_s += cfg.control_period_s
+        noise = navstep.draw_noise(
+            self.rng, n, len(self.offsets_rad), self.sensors, cfg.range_noise_sigma_m
+        )
+        pack = self.pool.index()
+        s, su, f = self.backend.state, self.sensors, self.sensors.filter
+        e, g = su.estimate, su.gps
+        if self.left_area.dtype != np.bool_ or self.left_area.shape != (n,):
+            self.left_area = np.zeros(n, dtype=bool)
+        reward, outcome, clearance = np.empty(n), np.empty(n, dtype=np.int64), np.empty(n)
+        navstep.fused_step(
+            self.time_s, par, ipar, a,
+            (s.north_m, s.east_m, s.altitude_m, s.velocity_north_m_s, s.velocity_east_m_s,
+             s.yaw_rad, s.yaw_rate_rad_s),
+            (su._prev_yaw, su.gyro.bias_rad_s, g.next_fix_s, g.last_s, g.dropout_until_s),
+            (f.pos, f.vel, f.p_pp, f.p_pv, f.p_vv, f.yaw, f.bias, f.h_yy, f.h_yb, f.h_bb),
+            (e.north_m, e.east_m, e.velocity_north_m_s, e.velocity_east_m_s, e.yaw_rad,
+             e.gps_valid, e.position_sigma_m),
+            (self.goal, self.slot, self.pool.bounds_m, self.steps, self.dist_prev, self.flown_m,
+             self.min_clearance_m, self.ep_return, self.ranges_m, self.obs, self._cmd,
+             self._n0, self._e0),
+            noise,
+            (reward, outcome, clearance, self.left_area, self._crossed),
+            self._fused_offsets,
+            pack._args(),
+        )  # fmt: skip
+        return reward, outcome, clearance
+
+    def _step_reference(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         from fdm.geometry import crosses_wall, nearest_wall
 
         cfg, rw = self.cfg, self.cfg.reward
@@ -750,7 +819,10 @@ class CityNavEnv(gym.Env[np.ndarray, np.ndarray]):
 
     ``gymnasium.make("fdm:uav_companion/CityNav-v0", world="IV", fdm="kinematic")``.
     Options: ``preset`` ("default" or "paper"), ``config`` (an :class:`EnvConfig`), or
-    any :class:`EnvConfig` / reward field as a keyword. A fresh city every episode.
+    any :class:`EnvConfig` / reward field as a keyword. A fresh city every episode; with
+    ``pool_cities=True`` episodes draw their city from a pool as the batched env's do
+    (``world_pool_size`` cities, one replaced by a new one every ``world_refresh_resets``
+    episode starts), which saves the ~4 ms of generating a city at most resets.
     ``info`` at every step: ``distance_to_goal_m``, ``clearance_m``, ``steps``; at the
     end also ``outcome``, ``distance_flown_m``, ``min_clearance_m``.
     """
@@ -765,12 +837,16 @@ class CityNavEnv(gym.Env[np.ndarray, np.ndarray]):
         config: EnvConfig | None = None,
         render_mode: str | None = None,
         missions: Sequence[MissionSpec] | None = None,
+        pool_cities: bool = False,
         **kwargs: Any,
     ) -> None:
         self.cfg, world_obj = _make_cfg(preset, config, world, fdm, kwargs)
-        self.core = NavCore(
-            self.cfg, 1, pool_size=1, refresh_resets=1, missions=missions, world=world_obj
+        pool = (
+            dict(pool_size=self.cfg.world_pool_size, refresh_resets=self.cfg.world_refresh_resets)
+            if pool_cities
+            else dict(pool_size=1, refresh_resets=1)
         )
+        self.core = NavCore(self.cfg, 1, missions=missions, world=world_obj, **pool)
         self.observation_space, self.action_space = _spaces(self.cfg)
         self.render_mode = render_mode
         self._trajectory: list[tuple[float, float]] = []

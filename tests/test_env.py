@@ -412,3 +412,74 @@ def test_revisit_memory_rises_on_a_circle_and_not_on_a_straight_line() -> None:
     assert np.all(seen[:, 1] == 0.0)  # the straight lane never does
     with pytest.raises(UsageError, match="obs_revisit_radius_m"):
         make_config(obs_revisit_radius_m=-1.0)
+
+
+def _rollout(env: CityNavVecEnv, steps: int, seed: int) -> list[tuple[np.ndarray, ...]]:
+    """Every step's observation, reward, end flags, outcomes, true and estimated pose."""
+    env.reset(seed=seed)
+    act = np.random.default_rng(seed).uniform(-1, 1, (steps, env.num_envs, 1))
+    core, out = env.core, []
+    for t in range(steps):
+        obs, rew, term, trunc, info = env.step(act[t].astype(np.float32))
+        s, e = core.backend.state, core.sensors.estimate
+        outcome = info.get("outcome", np.array([], dtype=object))
+        out.append((obs, rew, term, trunc, outcome, s.north_m.copy(), s.east_m.copy(),
+                    s.yaw_rad.copy(), e.north_m.copy(), e.yaw_rad.copy()))  # fmt: skip
+    return out
+
+
+@pytest.mark.parametrize(
+    "options",
+    [
+        {},  # the default preset: lagged turn, noisy GPS/compass/gyro, Kalman filter
+        {"preset": "paper"},  # eq. 8 without lag, ideal sensors
+        {"gps_dropout_rate_per_s": 0.05, "range_noise_sigma_m": 0.5, "r_crash": -50.0},
+    ],
+)
+def test_fused_step_flies_exactly_the_reference_step(options):
+    """The one-call kinematic step (fdm.navstep) and the composed numpy step agree bit for bit."""
+    runs = []
+    for fused in (True, False):
+        env = CityNavVecEnv(6, world="mixed", max_steps=60, **options)
+        assert env.core.fused_ok()
+        env.core.fused = fused
+        runs.append(_rollout(env, 150, seed=4))
+        env.close()
+    ended = 0
+    for t, (a, b) in enumerate(zip(*runs, strict=True)):
+        for x, y in zip(a, b, strict=True):
+            assert np.array_equal(x, y), f"step {t} differs"
+        ended += int((a[2] | a[3]).sum())
+    assert ended >= 6  # resets in between were compared too
+
+
+def test_fused_step_not_used_where_it_does_not_apply():
+    assert CityNavVecEnv(2, world="I").core.fused_ok()
+    assert not CityNavVecEnv(2, world="I", progress_metric="geodesic").core.fused_ok()
+    assert not CityNavVecEnv(2, world="I", obs_revisit_radius_m=25.0).core.fused_ok()
+    env = CityNavVecEnv(2, world="I")
+    env.core.sensors.gps.force_dropout(5.0, 10.0)
+    assert not env.core.fused_ok()
+
+
+def test_single_env_city_per_episode_or_from_a_pool():
+    fresh = CityNavEnv(world="II")
+    fresh.reset(seed=0)
+    seen = [fresh.world]
+    for _ in range(3):
+        fresh.reset()
+        seen.append(fresh.world)
+    assert len({id(w) for w in seen}) == 4  # a new city every episode
+    pooled = CityNavEnv(world="II", pool_cities=True, world_pool_size=2, world_refresh_resets=4)
+    pooled.reset(seed=0)
+    worlds = [pooled.world]
+    for _ in range(11):
+        pooled.reset()
+        worlds.append(pooled.world)
+    distinct = len({id(w) for w in worlds})
+    assert 2 < distinct < 12  # cities are reused, and new ones keep entering the pool
+    again = CityNavEnv(world="II", pool_cities=True, world_pool_size=2, world_refresh_resets=4)
+    obs, _ = again.reset(seed=0)
+    first, _ = CityNavEnv(world="II", pool_cities=True, world_pool_size=2,
+                          world_refresh_resets=4).reset(seed=0)  # fmt: skip
+    assert np.array_equal(obs, first)

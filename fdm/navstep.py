@@ -1,0 +1,374 @@
+"""The navigation control step for the kinematic vehicle as one numba call.
+
+``NavCore.step`` composes the flight backend, the sensor suite (GPS, gyro, compass and
+the ``FleetEstimator``), the ray queries, the observation and the reward, each a
+vectorised numpy object: that reference path serves every backend and every option. On
+one agent it costs ~200 us, almost all of it the overhead of ~150 numpy calls on
+1-element arrays. For the kinematic vehicle this module runs the same arithmetic per
+agent in one kernel (``prange`` over agents for big batches).
+
+It is the same step, not a second model: the random numbers are still drawn by the
+caller from its ``numpy.random.Generator``, in the reference path's order and shapes
+(:func:`draw_noise`), and every expression repeats the reference's operations in the
+reference's order, so both paths fly the same trajectories, step for step
+(``tests/test_env.py`` checks states, observations and outcomes for equality). Only the
+transcendental functions numpy evaluates with its own SIMD code (``exp`` in the reward,
+``arctan2`` in the bearing, ``expm1`` in the GPS dropout draw) can differ in the last
+bit of a float64, which the float32 observation practically never sees.
+
+What the fused step does not cover falls back to the reference path: other backends
+(JSBSim), forced GPS dropouts, the geodesic progress reward, privileged entries, the
+carrot goal and the revisit memory (``NavCore.fused_ok``).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numba as nb
+import numpy as np
+
+from fdm.geometry import PARALLEL_MIN_AGENTS, _cast_rays_agent, _crosses_agent, _nearest_agent
+from fdm.vehicle import _body as _lagged_turn_agent
+
+_PI = math.pi
+_TWO_PI = 2.0 * math.pi
+
+# float parameters, by index into ``par``
+(
+    P_DT,
+    P_SPEED,
+    P_SUBSTEP_S,
+    P_TAU,
+    P_RATE_MAX,
+    P_MAX_TURN,
+    P_GPS_SIGMA,
+    P_GPS_VEL_SIGMA,
+    P_GPS_PERIOD,
+    P_DROPOUT_RATE,
+    P_COMPASS_SIGMA,
+    P_GYRO_SIGMA,
+    P_QA,
+    P_QB,
+    P_QC,
+    P_Q_YAW,
+    P_Q_BIAS,
+    P_VAR_GPS,
+    P_VAR_GPS_VEL,
+    P_VAR_COMPASS,
+    P_RANGE_MAX,
+    P_RANGE_SIGMA,
+    P_PROXIMITY,
+    P_COLLISION,
+    P_GOAL_RADIUS,
+    P_DIST_NORM,
+    P_SIGMA,
+    P_TRANSITION,
+    P_ALPHA,
+    P_BETA,
+    P_OBSTACLE,
+    P_R_FREE,
+    P_R_STEP,
+    P_R_SUCCESS,
+    P_R_CRASH,
+    P_R_LEAVE,
+    N_PAR,
+) = range(37)
+
+# integer parameters, by index into ``ipar``
+I_LAGGED, I_SUBSTEPS, I_AHEAD, I_MAX_STEPS, I_IDEAL_POS, I_IDEAL_HEAD, I_FILTER, N_IPAR = range(8)
+
+
+def pack_params(cfg: Any, backend: Any, sensors: Any, ahead: int, proximity_m: float) -> tuple:
+    """(par, ipar) arrays for :func:`fused_step` from the objects the reference path uses."""
+    from fdm.estimator import _cv_q
+
+    dt = float(cfg.control_period_s)
+    kp = backend.params
+    gp, cp, yp = sensors.gps.params, sensors.compass.params, sensors.gyro.params
+    ep = sensors.filter.params
+    rw = cfg.reward
+    h = dt / kp.substeps
+    qa, qb, qc = _cv_q(ep.accel_sigma_m_s2**2, dt)
+    par = np.zeros(N_PAR)
+    par[P_DT] = dt
+    par[P_SPEED] = backend.speed_m_s
+    par[P_SUBSTEP_S] = h
+    par[P_TAU] = max(kp.turn_time_constant_s, h)
+    par[P_RATE_MAX] = kp.max_yaw_rate_rad_s
+    par[P_MAX_TURN] = cfg.max_turn_rad
+    par[P_GPS_SIGMA] = gp.sigma_m
+    par[P_GPS_VEL_SIGMA] = gp.velocity_sigma_m_s
+    par[P_GPS_PERIOD] = 1.0 / gp.rate_hz
+    par[P_DROPOUT_RATE] = gp.dropout_rate_per_s
+    par[P_COMPASS_SIGMA] = cp.sigma_rad
+    par[P_GYRO_SIGMA] = yp.sigma_rad_s
+    par[P_QA], par[P_QB], par[P_QC] = qa, qb, qc
+    par[P_Q_YAW] = ep.var(ep.gyro_sigma_rad_s) * dt**2
+    par[P_Q_BIAS] = ep.gyro_bias_walk_rad_s2**2 * dt
+    par[P_VAR_GPS] = ep.var(ep.gps_sigma_m)
+    par[P_VAR_GPS_VEL] = ep.var(ep.gps_velocity_sigma_m_s)
+    par[P_VAR_COMPASS] = ep.var(ep.compass_sigma_rad)
+    par[P_RANGE_MAX] = cfg.range_max_m
+    par[P_RANGE_SIGMA] = cfg.range_noise_sigma_m
+    par[P_PROXIMITY] = proximity_m
+    par[P_COLLISION] = cfg.collision_distance_m
+    par[P_GOAL_RADIUS] = cfg.goal_radius_m
+    par[P_DIST_NORM] = cfg.distance_norm_m
+    par[P_SIGMA] = rw.sigma
+    par[P_TRANSITION] = rw.transition_scale_m
+    par[P_ALPHA] = rw.alpha
+    par[P_BETA] = rw.beta
+    par[P_OBSTACLE] = rw.obstacle_scale_m
+    par[P_R_FREE] = rw.r_free
+    par[P_R_STEP] = rw.r_step
+    par[P_R_SUCCESS] = rw.r_success
+    par[P_R_CRASH] = rw.r_crash
+    par[P_R_LEAVE] = rw.r_leave
+    ipar = np.zeros(N_IPAR, dtype=np.int64)
+    ipar[I_LAGGED] = kp.turn_time_constant_s > 0.0 or np.isfinite(kp.max_yaw_rate_rad_s)
+    ipar[I_SUBSTEPS] = kp.substeps
+    ipar[I_AHEAD] = ahead
+    ipar[I_MAX_STEPS] = cfg.max_steps
+    ipar[I_IDEAL_POS] = sensors._noiseless_gps
+    ipar[I_IDEAL_HEAD] = sensors.ideal_heading
+    ipar[I_FILTER] = not (sensors._noiseless_gps and sensors.ideal_heading)
+    return par, ipar
+
+
+def draw_noise(
+    rng: np.random.Generator, n: int, num_beams: int, sensors: Any, range_sigma_m: float
+) -> tuple[np.ndarray, ...]:
+    """Random numbers of one step, drawn in the reference path's order and shapes.
+
+    ``GpsModel.measure`` (4 normals per agent; a uniform and an exponential per agent
+    with dropouts), ``GyroModel.measure``, ``CompassModel.measure``, then the range
+    noise of ``NavCore._sense``.
+    """
+    gp = sensors.gps.params
+    gps = rng.standard_normal((4, n))
+    if gp.dropout_rate_per_s > 0.0:
+        u = rng.random(n)
+        dur = rng.exponential(gp.dropout_mean_s, n) if gp.dropout_mean_s > 0 else np.zeros(n)
+    else:
+        u = dur = np.zeros(n)
+    gyro = rng.standard_normal(n)
+    compass = rng.standard_normal(n)
+    if range_sigma_m > 0:
+        ranges = rng.normal(0.0, range_sigma_m, (n, num_beams))
+    else:
+        ranges = np.zeros((n, num_beams))
+    return gps, u, dur, gyro, compass, ranges
+
+
+@nb.njit(cache=True, fastmath=False, inline="always")
+def _wrap(x):  # type: ignore[no-untyped-def]
+    return (x + _PI) % _TWO_PI - _PI
+
+
+@nb.njit(cache=True, fastmath=False, inline="always")
+def _clip(x, lo, hi):  # type: ignore[no-untyped-def]
+    return min(max(x, lo), hi)
+
+
+def _agent_body(i, now, par, ipar, act, truth, sens, filt, est, nav, noise, out, offsets, grid):  # type: ignore[no-untyped-def]
+    north, east, alt, vn, ve, yaw, rate = truth
+    prev_yaw, gyro_bias, next_fix, last_s, dropout_until = sens
+    pos, vel, p_pp, p_pv, p_vv, f_yaw, f_bias, h_yy, h_yb, h_bb = filt
+    e_n, e_e, e_vn, e_ve, e_yaw, e_valid, e_sigma = est
+    goal, slot, bounds, steps, dist_prev, flown, min_clear, ep_return = nav[:8]
+    ranges, obs, cmd, n0, e0 = nav[8:]
+    z_gps, z_u, z_dur, z_gyro, z_compass, z_range = noise
+    reward, outcome, clearance, left_area, crossed = out
+    dt = par[P_DT]
+    v = par[P_SPEED]
+
+    # heading command (env.heading_command) from the estimate before the step
+    a = act[i]
+    if a != a:
+        a = 0.0
+    a = _clip(a, -1.0, 1.0)
+    cmd[i] = _wrap(e_yaw[i] + a * par[P_MAX_TURN])
+
+    # the kinematic vehicle (vehicle.KinematicFleet.step)
+    n0[i] = north[i]
+    e0[i] = east[i]
+    if ipar[I_LAGGED]:
+        _lagged_turn_agent(
+            north, east, yaw, rate, cmd, v, par[P_RATE_MAX], par[P_SUBSTEP_S],
+            ipar[I_SUBSTEPS], par[P_TAU], i,
+        )  # fmt: skip
+    else:
+        err = _wrap(cmd[i] - yaw[i])
+        yaw[i] = _wrap(yaw[i] + err)
+        rate[i] = err / dt
+        north[i] += v * dt * np.cos(yaw[i])
+        east[i] += v * dt * np.sin(yaw[i])
+    vn[i] = v * np.cos(yaw[i])
+    ve[i] = v * np.sin(yaw[i])
+
+    # GPS (sensors.GpsModel.measure)
+    if par[P_DROPOUT_RATE] > 0.0:
+        elapsed = 0.0 if last_s[i] != last_s[i] else max(now - last_s[i], 0.0)
+        if z_u[i] < -np.expm1(-par[P_DROPOUT_RATE] * elapsed) and now >= dropout_until[i]:
+            dropout_until[i] = now + z_dur[i]
+    last_s[i] = now
+    period = par[P_GPS_PERIOD]
+    due = now >= next_fix[i] - 1e-9
+    nxt = next_fix[i] + period
+    if not nxt > now + 1e-9:
+        nxt = now + period
+    if due:
+        next_fix[i] = nxt
+    valid = due and not (now < dropout_until[i])
+    fix_n = north[i] + par[P_GPS_SIGMA] * z_gps[0, i]
+    fix_e = east[i] + par[P_GPS_SIGMA] * z_gps[1, i]
+    fix_vn = vn[i] + par[P_GPS_VEL_SIGMA] * z_gps[2, i]
+    fix_ve = ve[i] + par[P_GPS_VEL_SIGMA] * z_gps[3, i]
+    # gyro and compass (sensors.SensorSuite.step)
+    rate_true = _wrap(yaw[i] - prev_yaw[i]) / dt
+    prev_yaw[i] = yaw[i]
+    gyro = rate_true + gyro_bias[i] + par[P_GYRO_SIGMA] * z_gyro[i]
+    heading = _wrap(yaw[i] + par[P_COMPASS_SIGMA] * z_compass[i])
+
+    if ipar[I_FILTER]:
+        # estimator.FleetEstimator.predict
+        for ax in range(2):
+            pos[ax, i] += vel[ax, i] * dt
+            pv = p_pv[ax, i]
+            p_pp[ax, i] += dt * (2.0 * pv + dt * p_vv[ax, i]) + par[P_QA]
+            p_pv[ax, i] = pv + dt * p_vv[ax, i] + par[P_QB]
+            p_vv[ax, i] = p_vv[ax, i] + par[P_QC]
+        f_yaw[i] = _wrap(f_yaw[i] + dt * (gyro - f_bias[i]))
+        yb = h_yb[i]
+        h_yy[i] = h_yy[i] - dt * (2.0 * yb - dt * h_bb[i]) + par[P_Q_YAW]
+        h_yb[i] = yb - dt * h_bb[i]
+        h_bb[i] = h_bb[i] + par[P_Q_BIAS]
+        # FleetEstimator.update_gps with velocity
+        if valid:
+            for ax in range(2):
+                za = fix_n if ax == 0 else fix_e
+                zv = fix_vn if ax == 0 else fix_ve
+                pa = p_pp[ax, i]
+                pb = p_pv[ax, i]
+                pc = p_vv[ax, i]
+                y0 = za - pos[ax, i]
+                y1 = zv - vel[ax, i]
+                s00 = pa + par[P_VAR_GPS]
+                s11 = pc + par[P_VAR_GPS_VEL]
+                det = s00 * s11 - pb * pb
+                k00 = (pa * s11 - pb * pb) / det
+                k01 = (pb * s00 - pa * pb) / det
+                k10 = (pb * s11 - pc * pb) / det
+                k11 = (pc * s00 - pb * pb) / det
+                pos[ax, i] = pos[ax, i] + k00 * y0 + k01 * y1
+                vel[ax, i] = vel[ax, i] + k10 * y0 + k11 * y1
+                p_pp[ax, i] = pa - (k00 * pa + k01 * pb)
+                p_pv[ax, i] = pb - (k00 * pb + k01 * pc)
+                p_vv[ax, i] = pc - (k10 * pb + k11 * pc)
+        # FleetEstimator.update_compass
+        y = _wrap(heading - f_yaw[i])
+        s = h_yy[i] + par[P_VAR_COMPASS]
+        k0 = h_yy[i] / s
+        k1 = h_yb[i] / s
+        f_yaw[i] = _wrap(f_yaw[i] + k0 * y)
+        f_bias[i] = f_bias[i] + k1 * y
+        yy = h_yy[i] - k0 * h_yy[i]
+        ybn = h_yb[i] - k0 * h_yb[i]
+        bb = h_bb[i] - k1 * h_yb[i]
+        h_yy[i] = yy
+        h_yb[i] = ybn
+        h_bb[i] = bb
+    # SensorSuite._publish
+    if ipar[I_IDEAL_POS]:
+        e_n[i] = north[i]
+        e_e[i] = east[i]
+        e_vn[i] = vn[i]
+        e_ve[i] = ve[i]
+        e_sigma[i] = 0.0
+    else:
+        e_n[i] = pos[0, i]
+        e_e[i] = pos[1, i]
+        e_vn[i] = vel[0, i]
+        e_ve[i] = vel[1, i]
+        e_sigma[i] = np.sqrt(max(p_pp[0, i], p_pp[1, i]))
+    e_yaw[i] = _wrap(yaw[i]) if ipar[I_IDEAL_HEAD] else f_yaw[i]
+    e_valid[i] = valid
+
+    # outcome checks (NavCore.step)
+    n1 = north[i]
+    e1 = east[i]
+    flown[i] += np.hypot(n1 - n0[i], e1 - e0[i])
+    steps[i] += 1
+    _nearest_agent(i, clearance, slot, north, east, par[P_PROXIMITY], grid)
+    min_clear[i] = min(min_clear[i], clearance[i])
+    _crosses_agent(i, crossed, slot, n0, e0, north, east, grid)
+    crashed = clearance[i] < par[P_COLLISION] or crossed[i]
+    crashed = crashed or alt[i] < 1.0
+    dist = np.hypot(goal[i, 0] - n1, goal[i, 1] - e1)
+    arrived = dist <= par[P_GOAL_RADIUS] and not crashed
+    b = slot[i]
+    left = n1 < bounds[b, 0] or e1 < bounds[b, 1] or n1 > bounds[b, 2] or e1 > bounds[b, 3]
+
+    # range finders on the true pose, observation from the estimate (NavCore._sense)
+    rmax = par[P_RANGE_MAX]
+    _cast_rays_agent(i, ranges, slot, north, east, yaw, offsets, rmax, grid)
+    k_beams = offsets.shape[0]
+    if par[P_RANGE_SIGMA] > 0:
+        for k in range(k_beams):
+            ranges[i, k] = _clip(ranges[i, k] + z_range[i, k], 0.0, rmax)
+    dn = goal[i, 0] - e_n[i]
+    de = goal[i, 1] - e_e[i]
+    d_goal = np.hypot(dn, de)
+    bearing = _wrap(np.arctan2(de, dn) - e_yaw[i])
+    obs[i, 0] = _clip(np.float32((_wrap(e_yaw[i]) + _PI) / _TWO_PI), 0.0, 1.0)
+    for k in range(k_beams):
+        obs[i, 1 + k] = _clip(np.float32(_clip(ranges[i, k] / rmax, 0.0, 1.0)), 0.0, 1.0)
+    obs[i, 1 + k_beams] = _clip(np.float32(_clip(d_goal / par[P_DIST_NORM], 0.0, 1.0)), 0.0, 1.0)
+    obs[i, 2 + k_beams] = _clip(np.float32((bearing + _PI) / _TWO_PI), 0.0, 1.0)
+
+    # reward eq. 9-11 and the terminal terms
+    progress = dist_prev[i] - dist
+    r = par[P_SIGMA] * progress / par[P_TRANSITION]
+    r -= par[P_ALPHA] * np.exp(-par[P_BETA] * clearance[i] / par[P_OBSTACLE])
+    r += par[P_R_FREE] if ranges[i, ipar[I_AHEAD]] >= rmax else 0.0
+    r += par[P_R_STEP]
+    r += (par[P_R_SUCCESS] if arrived else 0.0) + (par[P_R_CRASH] if crashed else 0.0)
+    gone = left and not arrived and not crashed
+    left_area[i] = gone
+    r += par[P_R_LEAVE] if gone else 0.0
+    dist_prev[i] = dist
+    ep_return[i] += r
+    reward[i] = r
+    code = 0
+    if arrived:
+        code = 1
+    if crashed:
+        code = 2
+    if gone or (not arrived and not crashed and steps[i] >= ipar[I_MAX_STEPS]):
+        code = 3
+    outcome[i] = code
+
+
+_agent = nb.njit(cache=True, fastmath=False)(_agent_body)
+
+
+@nb.njit(cache=True, fastmath=False)
+def _step_serial(now, par, ipar, act, truth, sens, filt, est, nav, noise, out, offsets, grid):  # type: ignore[no-untyped-def]
+    for i in range(act.shape[0]):
+        _agent(i, now, par, ipar, act, truth, sens, filt, est, nav, noise, out, offsets, grid)
+
+
+@nb.njit(cache=True, fastmath=False, parallel=True)
+def _step_parallel(now, par, ipar, act, truth, sens, filt, est, nav, noise, out, offsets, grid):  # type: ignore[no-untyped-def]
+    for i in nb.prange(act.shape[0]):
+        _agent(i, now, par, ipar, act, truth, sens, filt, est, nav, noise, out, offsets, grid)
+
+
+def fused_step(now_s: float, par: np.ndarray, ipar: np.ndarray, actions: np.ndarray,
+               truth: tuple, sens: tuple, filt: tuple, est: tuple, nav: tuple,
+               noise: tuple, out: tuple, offsets: np.ndarray, grid: tuple) -> None:  # fmt: skip
+    """One control period for every agent, in place (argument tuples: see ``NavCore``)."""
+    kernel = _step_parallel if actions.shape[0] >= PARALLEL_MIN_AGENTS else _step_serial
+    kernel(now_s, par, ipar, actions, truth, sens, filt, est, nav, noise, out, offsets, grid)
