@@ -417,7 +417,8 @@ def test_revisit_memory_rises_on_a_circle_and_not_on_a_straight_line() -> None:
 def _rollout(env: CityNavVecEnv, steps: int, seed: int) -> list[tuple[np.ndarray, ...]]:
     """Every step's observation, reward, end flags, outcomes, true and estimated pose."""
     env.reset(seed=seed)
-    act = np.random.default_rng(seed).uniform(-1, 1, (steps, env.num_envs, 1))
+    act = np.random.default_rng(seed).uniform(-1.5, 1.5, (steps, env.num_envs, 1))
+    act[::7, 0], act[::11, 1] = np.nan, np.inf  # bad actions: steer straight / clipped
     core, out = env.core, []
     for t in range(steps):
         obs, rew, term, trunc, info = env.step(act[t].astype(np.float32))
