@@ -213,6 +213,15 @@ def _lookup(field, ci, cj, cell):  # type: ignore[no-untyped-def]
 CARROT_M = 80.0
 #: Wall margin of the guidance's grid: cells within this of a wall are blocked (m).
 GUIDE_BLOCK_M = 6.0
+#: How far along the path the guidance looks for the farthest point in sight (m); 0: it
+#: does not (the default). Aiming at the farthest point in sight within 300 m, the goal
+#: whenever it is in sight, measured the same as the plain carrot on the validation
+#: missions (``--seed 1``: 96.75 vs 96.67 % average; world I 98.67 vs 97.67 %, world IV
+#: 93.67 vs 94.67 %), so the simpler carrot stays.
+VISIBLE_M = 0.0
+#: Blocked cells this close to the vehicle do not block its sight (it may fly inside the
+#: wall margin; walls beyond still block, with their margin on the far side).
+SIGHT_SKIP_M = 7.5
 
 
 def carrot_point(
@@ -222,26 +231,92 @@ def carrot_point(
     east_m: float,
     goal_ne_m: tuple[float, float],
     carrot_m: float = CARROT_M,
+    visible_m: float = VISIBLE_M,
 ) -> tuple[float, float]:
-    """The point about ``carrot_m`` ahead of (north_m, east_m) along the field's descent.
+    """Where to aim from (north_m, east_m) on the field's shortest path to the goal.
 
-    Walked in steps to the lowest cell within 15 m, so it may overshoot by one step. The
-    goal itself once it is within ``carrot_m`` (or where the field gives no way).
+    The goal itself when it is within ``carrot_m`` or in sight. Otherwise the path is
+    walked down the field (steps to the lowest cell within 15 m) up to ``visible_m``, and
+    the aim is the farthest point of it in sight, if that lies at least ``carrot_m`` along
+    the path; else the point ``carrot_m`` along the path (the goal where the field gives
+    no way). "In sight": the straight segment to it crosses no blocked cell of ``grid``
+    beyond the first ``SIGHT_SKIP_M`` (the vehicle itself may be within the wall margin).
+    ``visible_m = 0`` turns sight off: always the point ``carrot_m`` along the path.
     """
-    gn, ge = float(goal_ne_m[0]), float(goal_ne_m[1])
-    pn, pe = float(north_m), float(east_m)
+    gn, ge = _carrot(
+        grid.blocked, field, grid.north0_m, grid.east0_m, grid.cell_m, float(north_m),
+        float(east_m), float(goal_ne_m[0]), float(goal_ne_m[1]), float(carrot_m),
+        float(visible_m), SIGHT_SKIP_M,
+    )  # fmt: skip
+    return float(gn), float(ge)
+
+
+@nb.njit(cache=True)
+def _segment_clear(blocked, north0, east0, cell, an, ae, bn, be, skip_m):  # type: ignore[no-untyped-def]
+    """No blocked cell (nor the map's edge) on the segment beyond ``skip_m`` from a."""
+    nx, ny = blocked.shape
+    dn = bn - an
+    de = be - ae
+    length = math.hypot(dn, de)
+    if length <= skip_m:
+        return True
+    step = 0.5 * cell
+    k = int(length / step) + 1
+    for s in range(k + 1):
+        t = min(s * step, length)
+        if t < skip_m:
+            continue
+        i = int(math.floor((an + dn * t / length - north0) / cell))
+        j = int(math.floor((ae + de * t / length - east0) / cell))
+        if i < 0 or j < 0 or i >= nx or j >= ny or blocked[i, j]:
+            return False
+    return True
+
+
+@nb.njit(cache=True)
+def _carrot(blocked, field, north0, east0, cell, pn, pe, gn, ge, carrot_m, visible_m, skip_m):  # type: ignore[no-untyped-def]
     if math.hypot(gn - pn, ge - pe) <= carrot_m:
         return gn, ge
+    if visible_m > 0.0 and _segment_clear(blocked, north0, east0, cell, pn, pe, gn, ge, skip_m):
+        return gn, ge
+    nx, ny = field.shape
+    r = 3  # descent steps to the lowest cell within 15 m (3 cells of 5 m)
+    qn, qe = pn, pe
     walked = 0.0
-    while walked < carrot_m:
-        d = descent_offsets(grid, field, np.array([pn]), np.array([pe]), 15.0)[0]
-        step = math.hypot(d[0], d[1])
-        if step == 0.0:
+    cn, ce, have_carrot = pn, pe, False
+    vn, ve, seen = pn, pe, 0.0
+    while walked < max(carrot_m, visible_m):
+        ci = min(max(int(math.floor((qn - north0) / cell)), 0), nx - 1)
+        cj = min(max(int(math.floor((qe - east0) / cell)), 0), ny - 1)
+        best = np.inf
+        di = 0
+        dj = 0
+        for a in range(max(0, ci - r), min(nx, ci + r + 1)):
+            for b in range(max(0, cj - r), min(ny, cj + r + 1)):
+                if (a - ci) ** 2 + (b - cj) ** 2 <= r * r and field[a, b] < best:
+                    best = field[a, b]
+                    di = a - ci
+                    dj = b - cj
+        if di == 0 and dj == 0:
             break
-        pn, pe, walked = pn + d[0], pe + d[1], walked + step
+        qn += di * cell
+        qe += dj * cell
+        walked += math.hypot(di * cell, dj * cell)
+        if walked >= carrot_m and not have_carrot:
+            cn, ce, have_carrot = qn, qe, True
+        if (
+            visible_m > 0.0
+            and walked <= visible_m
+            and _segment_clear(blocked, north0, east0, cell, pn, pe, qn, qe, skip_m)
+        ):
+            vn, ve, seen = qn, qe, walked
     if walked == 0.0:
         return gn, ge
-    return pn, pe
+    if seen >= carrot_m:
+        return vn, ve
+    if have_carrot:
+        return cn, ce
+    return qn, qe
 
 
 class RouteGuide:
@@ -259,6 +334,7 @@ class RouteGuide:
         goals_ne_m: list[tuple[float, float]] | tuple[tuple[float, float], ...],
         carrot_m: float = CARROT_M,
         block_m: float = GUIDE_BLOCK_M,
+        visible_m: float = VISIBLE_M,
     ) -> None:
         from fdm.geometry import PackedIndex
 
@@ -268,11 +344,18 @@ class RouteGuide:
         self.grid = OccupancyGrid.build(pack, bounds, block_m=block_m)
         self.goals = [(float(n), float(e)) for n, e in goals_ne_m]
         self.carrot_m = float(carrot_m)
+        self.visible_m = float(visible_m)
         self._fields = [self.grid.distance_field(n, e) for n, e in self.goals]
 
     def aim(self, leg: int, north_m: float, east_m: float) -> tuple[float, float]:
         """The point the policy should head for on leg ``leg`` from its estimated position."""
         leg = min(max(int(leg), 0), len(self.goals) - 1)
         return carrot_point(
-            self.grid, self._fields[leg], north_m, east_m, self.goals[leg], self.carrot_m
+            self.grid,
+            self._fields[leg],
+            north_m,
+            east_m,
+            self.goals[leg],
+            self.carrot_m,
+            self.visible_m,
         )

@@ -161,3 +161,29 @@ def test_carrot_observation_points_along_the_path():
     assert abs(bearing["carrot"] - 0.5) < 0.1  # ahead, towards the gap
     with pytest.raises(UsageError, match="obs_goal"):
         make_config(obs_goal="moon")
+
+
+def test_carrot_in_sight_aims_at_the_goal_or_the_farthest_visible_path_point():
+    from fdm.geodesic import GUIDE_BLOCK_M, _segment_clear, carrot_point
+
+    world = courtyard_world()
+    pack = PackedIndex.build([(world.obstacle_segments(90.0), world.bounds_m)])
+    grid = OccupancyGrid.build(pack, world.bounds_m, block_m=GUIDE_BLOCK_M)
+    args = (grid.blocked, grid.north0_m, grid.east0_m, grid.cell_m)
+    assert _segment_clear(*args, -200.0, -200.0, -200.0, 200.0, 7.5)  # open ground
+    assert not _segment_clear(*args, 0.0, 0.0, 150.0, 0.0, 7.5)  # through the north wall
+    assert not _segment_clear(*args, 0.0, 0.0, 0.0, 400.0, 7.5)  # off the map
+    # out in the open with the goal in sight: the goal itself, however far
+    far_goal = (-200.0, 250.0)
+    field = grid.distance_field(*far_goal)
+    assert carrot_point(grid, field, -200.0, -250.0, far_goal, 80.0, 300.0) == far_goal
+    plain = carrot_point(grid, field, -200.0, -250.0, far_goal, 80.0, 0.0)
+    assert math.hypot(plain[0] + 200.0, plain[1] + 250.0) == pytest.approx(80.0, abs=15.0)
+    # inside the courtyard, goal beyond the north wall: the path leaves by the south gap,
+    # and the farthest point in sight lies past the 80 m carrot, still in the gap's line
+    goal = (150.0, 0.0)
+    field = grid.distance_field(*goal)
+    near = carrot_point(grid, field, 0.0, 0.0, goal, 40.0, 0.0)
+    seen = carrot_point(grid, field, 0.0, 0.0, goal, 40.0, 300.0)
+    assert near[0] < -20.0 and seen[0] < near[0]  # farther south, towards and past the gap
+    assert _segment_clear(*args, 0.0, 0.0, seen[0], seen[1], 7.5)
