@@ -52,7 +52,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--fdm", choices=["kinematic", "jsbsim"], default="kinematic")
     p.add_argument("--preset", default="default")
     p.add_argument("--out", required=True)
-    p.add_argument("--num-envs", type=int, default=50)
+    p.add_argument(
+        "--num-envs",
+        type=int,
+        default=50,
+        help="lanes flown at once (default 50; the lanes share one sensor-noise stream, so "
+        "the figures for a seed are those of this lane count)",
+    )
     p.add_argument("--altitudes", default=None, help="e.g. 50,60,70,80,90 (Fig. 8)")
     p.add_argument("--scale", default=None, help="e.g. 1,2,4 (Fig. 9)")
     p.add_argument(

@@ -74,7 +74,8 @@ def run_missions(
     If the env reports ``info["mission_id"]`` (an env built with a mission list), the
     result is one record per mission id ``0 .. episodes - 1`` in id order. Otherwise lane
     ``i`` contributes its first ``episodes // N (+1 for i < episodes % N)`` episodes. Either
-    way the result depends only on the seed, not on which episodes end first.
+    way the result depends only on the seed and the env's number of lanes (the lanes
+    share the env's sensor-noise stream), not on which episodes end first.
     ``on_step(done, info)`` is called after every env step (for trajectory recording).
     """
     n = env.num_envs
