@@ -135,9 +135,17 @@ class World:
         key = float(altitude_m)
         seg = self._segment_cache.get(key)
         if seg is None:
-            parts = [b.edges() for b in self.buildings if b.height_m > altitude_m]
-            seg = np.vstack(parts) if parts else np.zeros((0, 4))
-            seg = np.ascontiguousarray(seg, dtype=np.float64)
+            # Building.edges of every obstacle, back to back, in one pass over all rings
+            rings = [r for b in self.buildings if b.height_m > altitude_m for r in b.rings]
+            if rings:
+                pts = np.concatenate(rings).astype(np.float64, copy=False)
+                lens = np.array([len(r) for r in rings])
+                ends = np.cumsum(lens)
+                nxt = np.arange(1, len(pts) + 1)
+                nxt[ends - 1] = ends - lens  # each ring's last vertex closes to its first
+                seg = np.ascontiguousarray(np.hstack([pts, pts[nxt]]))
+            else:
+                seg = np.zeros((0, 4))
             self._segment_cache[key] = seg
         return seg
 

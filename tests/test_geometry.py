@@ -554,3 +554,18 @@ def test_translation_invariance(shift: tuple[float, float]) -> None:
     np.testing.assert_allclose(got, base, atol=1e-6)
     near0 = nearest_wall(ObstacleIndex.build(seg, (0.0, 0.0, 300.0, 300.0)), 0, pn, pe, 30.0)
     np.testing.assert_allclose(nearest_wall(pack, 0, pn + dn, pe + de, 30.0), near0, atol=1e-6)
+
+
+def test_obstacle_segments_are_every_obstacle_ring_edge_in_order() -> None:
+    ring = np.array(box(0, 0, 40, 40), float)
+    hole = np.array(box(10, 10, 20, 20), float)[::-1]
+    tall = Building((ring, hole), 120.0)
+    low = Building((np.array(box(100, 100, 110, 130), float),), 40.0)
+    tri = Building((np.array([[200.0, 0.0], [230.0, 10.0], [210.0, 40.0]]),), 95.0)
+    world = World((tall, low, tri), (-50.0, -50.0, 300.0, 300.0))
+    seg = world.obstacle_segments(90.0)
+    assert np.array_equal(seg, np.vstack([tall.edges(), tri.edges()]))  # the low one is left out
+    assert seg.shape == (4 + 4 + 3, 4) and seg.flags.c_contiguous
+    # each ring closes on itself: the last edge of the hole ends at the hole's first vertex
+    assert np.array_equal(seg[7, 2:], hole[0]) and np.array_equal(seg[10, 2:], tri.exterior[0])
+    assert world.obstacle_segments(500.0).shape == (0, 4)
