@@ -695,9 +695,9 @@ class NavCore:
         pack = self.pool.index()
         s, su, f = self.backend.state, self.sensors, self.sensors.filter
         e, g = su.estimate, su.gps
-        if self.left_area.dtype != np.bool_ or self.left_area.shape != (n,):
-            self.left_area = np.zeros(n, dtype=bool)
+        # fresh output arrays every step, as the reference path returns
         reward, outcome, clearance = np.empty(n), np.empty(n, dtype=np.int64), np.empty(n)
+        self.left_area = np.empty(n, dtype=bool)
         navstep.fused_step(
             self.time_s, par, ipar, a,
             (s.north_m, s.east_m, s.altitude_m, s.velocity_north_m_s, s.velocity_east_m_s,
