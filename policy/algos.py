@@ -27,6 +27,7 @@ unroll plus one batched cell step.
 from __future__ import annotations
 
 import copy
+import math
 from dataclasses import asdict, dataclass, field, replace
 from typing import Any, Literal
 
@@ -84,6 +85,12 @@ class AlgoConfig:
             observation (an asymmetric critic; the city env's ``privileged_obs``: geodesic
             distance and the shortest path's direction). The actor never sees them, so
             the trained policy flies on the observation alone. 0 (paper): off.
+        bc_weight: with ``privileged_dim`` 3, a behaviour-cloning term towards the map's
+            shortest path in the actor loss (as TD3+BC, scaled by the batch's mean |Q|):
+            ``-Q + bc_weight * mean|Q| * (mu - a*)^2`` where ``a*`` steers along the path's
+            direction (privileged entries 1-2), ``clip(angle / bc_turn_rad, -1, 1)``.
+            The actor still sees only the observation. 0 (paper): off.
+        bc_turn_rad: the env's maximum turn per step, to turn that angle into an action.
 
     """
 
@@ -114,6 +121,8 @@ class AlgoConfig:
     target_noise_clip: float = 0.5
     actor_delay: int = 1
     privileged_dim: int = 0
+    bc_weight: float = 0.0
+    bc_turn_rad: float = math.pi / 4
 
     def to_dict(self) -> dict[str, Any]:
         """Plain nested dict."""
@@ -145,6 +154,10 @@ class AlgoConfig:
             raise UsageError(
                 f"learner.privileged_dim must be an integer >= 0, got {self.privileged_dim!r}"
             )
+        if not (self.bc_weight >= 0 and self.bc_turn_rad > 0):
+            raise UsageError("learner.bc_weight must be >= 0 and bc_turn_rad > 0")
+        if self.bc_weight > 0 and self.privileged_dim != 3:
+            raise UsageError("learner.bc_weight needs learner.privileged_dim: 3 (the path)")
         if (self.twin_critics or self.target_noise > 0) and self.critic_layout != "fig4":
             raise UsageError("twin_critics and target_noise need critic_layout: fig4")
 
@@ -270,9 +283,22 @@ class RecurrentDPG:
         self.critic.requires_grad_(False)
         q_mu = self.critic.step(batch.obs, mu, before)
         self.critic.requires_grad_(True)
-        actor_loss = -_masked_mean(q_mu, mask)
+        actor_loss = -_masked_mean(q_mu, mask) + self._bc_term(batch, mu, q_mu, mask)
         self._step(self.actor_opt, actor_loss)
         return self._finish(critic_loss, actor_loss, q, mask)
+
+    def _bc_term(
+        self, batch: SequenceBatch, mu: torch.Tensor, q_mu: torch.Tensor, mask: torch.Tensor
+    ) -> torch.Tensor:
+        """``bc_weight * mean|Q| * (mu - a*)^2`` towards the privileged path direction."""
+        c = self.cfg
+        if c.bc_weight <= 0:
+            return mu.new_zeros(())
+        k = c.net.obs_dim
+        angle = torch.atan2(batch.obs[..., k + 1 : k + 2], batch.obs[..., k + 2 : k + 3])
+        target = (angle / c.bc_turn_rad).clamp(-1.0, 1.0)
+        scale = _masked_mean(q_mu.abs(), mask).detach()
+        return c.bc_weight * scale * _masked_mean(((mu - target) ** 2).sum(-1), mask)
 
     @staticmethod
     def _target_value(critic: Critic, batch: SequenceBatch, a_next: torch.Tensor) -> torch.Tensor:
@@ -306,7 +332,7 @@ class RecurrentDPG:
         self.critic.requires_grad_(False)
         q_mu = self.critic.value(z.detach(), mu)
         self.critic.requires_grad_(True)
-        actor_loss = -_masked_mean(q_mu, mask)
+        actor_loss = -_masked_mean(q_mu, mask) + self._bc_term(batch, mu, q_mu, mask)
         self._step(self.actor_opt, actor_loss)
         return self._finish(critic_loss, actor_loss, q, mask)
 

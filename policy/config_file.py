@@ -68,6 +68,8 @@ class LearnerSection(_Strict):
     target_noise_clip: float | None = Field(default=None, ge=0)
     actor_delay: int | None = Field(default=None, ge=1)
     privileged_dim: int | None = Field(default=None, ge=0)
+    bc_weight: float | None = Field(default=None, ge=0)
+    bc_turn_rad: float | None = Field(default=None, gt=0)
 
 
 class RunFile(_Strict):

@@ -467,3 +467,27 @@ def test_actor_ignores_entries_beyond_its_observation() -> None:
     a, _ = actor.unroll(obs, prev)
     b, _ = actor.unroll(wide, prev)
     torch.testing.assert_close(a, b)
+
+
+def test_bc_term_pulls_the_actor_towards_the_privileged_path() -> None:
+    from types import SimpleNamespace
+
+    with pytest.raises(UsageError, match="bc_weight"):
+        AlgoConfig(bc_weight=0.5).validate()  # needs the privileged path entries
+    with pytest.raises(UsageError, match="bc_weight"):
+        AlgoConfig(bc_weight=-1.0, privileged_dim=3).validate()
+    net = NetConfig(obs_dim=2, fc1=8, fc2=8, rnn=8)
+    cfg = AlgoConfig(net=net, privileged_dim=3, bc_weight=0.5, bc_turn_rad=np.pi / 4)
+    learner = RecurrentDPG(cfg, seed=0)
+    obs = torch.zeros(4, 6, 5)
+    obs[..., 3] = np.sin(np.pi / 8)  # the path lies 22.5 deg to the right: a* = 0.5
+    obs[..., 4] = np.cos(np.pi / 8)
+    batch = SimpleNamespace(obs=obs)
+    mask = torch.ones(4, 6)
+    mu = torch.full((4, 6, 1), 0.1)
+    q_mu = torch.full((4, 6), -20.0)
+    term = learner._bc_term(batch, mu, q_mu, mask)
+    assert float(term) == pytest.approx(0.5 * 20.0 * (0.1 - 0.5) ** 2, rel=1e-5)
+    assert float(learner._bc_term(batch, torch.full((4, 6, 1), 0.5), q_mu, mask)) < 1e-9
+    off = RecurrentDPG(AlgoConfig(net=net, privileged_dim=3), seed=0)
+    assert float(off._bc_term(batch, mu, q_mu, mask)) == 0.0  # the paper's loss by default
