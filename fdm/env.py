@@ -419,8 +419,7 @@ class NavCore:
         self.time_s = 0.0
         # the fused step (fdm.navstep): parameters packed on first use, scratch arrays
         self.fused = True
-        self._fused_par: tuple[np.ndarray, np.ndarray] | None = None
-        self._fused_offsets = np.zeros((0, 2))
+        self._fused_par: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self._cmd, self._n0, self._e0 = np.zeros(n), np.zeros(n), np.zeros(n)
         self._crossed = np.zeros(n, dtype=bool)
         self._active: list[tuple[str, int]] = []
@@ -682,11 +681,10 @@ class NavCore:
         cfg, n = self.cfg, self.n
         if self._fused_par is None:
             self._fused_par = navstep.pack_params(
-                cfg, self.backend, self.sensors, self.ahead, self.proximity_radius_m
-            )
-            off = self.offsets_rad
-            self._fused_offsets = np.ascontiguousarray(np.column_stack([np.cos(off), np.sin(off)]))
-        par, ipar = self._fused_par
+                cfg, self.backend, self.sensors, self.offsets_rad, self.ahead,
+                self.proximity_radius_m,
+            )  # fmt: skip
+        par, ipar, offsets = self._fused_par
         a = np.ascontiguousarray(np.asarray(actions, dtype=np.float64).reshape(n))
         self.time_s += cfg.control_period_s
         noise = navstep.draw_noise(
@@ -711,7 +709,7 @@ class NavCore:
              self._n0, self._e0),
             noise,
             (reward, outcome, clearance, self.left_area, self._crossed),
-            self._fused_offsets,
+            offsets,
             pack._args(),
         )  # fmt: skip
         return reward, outcome, clearance

@@ -99,24 +99,37 @@ def descent_offsets(
     The offset to the lowest-valued finite cell within ``radius_m`` (zeros where none is).
     """
     i, j = grid.cell_of(north_m, east_m)
-    r = max(1, int(round(radius_m / grid.cell_m)))
-    return _descent(field, i, j, r) * grid.cell_m
+    return _descent(field, i, j, _cells(radius_m, grid.cell_m)) * grid.cell_m
+
+
+def _cells(radius_m: float, cell_m: float) -> int:
+    """A search radius in whole cells (at least one)."""
+    return max(1, int(round(radius_m / cell_m)))
+
+
+@nb.njit(cache=True, inline="always")
+def _lowest_near(field, ci, cj, r):  # type: ignore[no-untyped-def]
+    """(di, dj) cells to the lowest-valued cell within ``r`` cells of (ci, cj); (0, 0) if none."""
+    nx, ny = field.shape
+    best = np.inf
+    out_i = 0
+    out_j = 0
+    for a in range(max(0, ci - r), min(nx, ci + r + 1)):
+        for b in range(max(0, cj - r), min(ny, cj + r + 1)):
+            di = a - ci
+            dj = b - cj
+            if di * di + dj * dj <= r * r and field[a, b] < best:
+                best = field[a, b]
+                out_i = di
+                out_j = dj
+    return out_i, out_j
 
 
 @nb.njit(cache=True)
 def _descent(field, ci, cj, r):  # type: ignore[no-untyped-def]
-    nx, ny = field.shape
     out = np.zeros((ci.shape[0], 2))
     for k in range(ci.shape[0]):
-        best = np.inf
-        for a in range(max(0, ci[k] - r), min(nx, ci[k] + r + 1)):
-            for b in range(max(0, cj[k] - r), min(ny, cj[k] + r + 1)):
-                di = a - ci[k]
-                dj = b - cj[k]
-                if di * di + dj * dj <= r * r and field[a, b] < best:
-                    best = field[a, b]
-                    out[k, 0] = di
-                    out[k, 1] = dj
+        out[k, 0], out[k, 1] = _lowest_near(field, ci[k], cj[k], r)
     return out
 
 
@@ -211,6 +224,8 @@ def _lookup(field, ci, cj, cell):  # type: ignore[no-untyped-def]
 #: validation missions (``bench/bench_oracle.py --carrot-policy ... --seed 1``: 75 / 100 /
 #: 125 m gave 96.0 / 95.3 / 92.0 % in world IV).
 CARROT_M = 80.0
+#: The carrot's walk steps to the lowest cell within this distance (m).
+CARROT_STEP_M = 15.0
 #: Wall margin of the guidance's grid: cells within this of a wall are blocked (m).
 GUIDE_BLOCK_M = 6.0
 #: How far along the path the guidance looks for the farthest point in sight (m); 0: it
@@ -236,7 +251,8 @@ def carrot_point(
     """Where to aim from (north_m, east_m) on the field's shortest path to the goal.
 
     The goal itself when it is within ``carrot_m`` or in sight. Otherwise the path is
-    walked down the field (steps to the lowest cell within 15 m) up to ``visible_m``, and
+    walked down the field (steps to the lowest cell within ``CARROT_STEP_M``) up to
+    ``visible_m``, and
     the aim is the farthest point of it in sight, if that lies at least ``carrot_m`` along
     the path; else the point ``carrot_m`` along the path (the goal where the field gives
     no way). "In sight": the straight segment to it crosses no blocked cell of ``grid``
@@ -244,9 +260,10 @@ def carrot_point(
     ``visible_m = 0`` turns sight off: always the point ``carrot_m`` along the path.
     """
     gn, ge = _carrot(
-        grid.blocked, field, grid.north0_m, grid.east0_m, grid.cell_m, float(north_m),
-        float(east_m), float(goal_ne_m[0]), float(goal_ne_m[1]), float(carrot_m),
-        float(visible_m), SIGHT_SKIP_M,
+        grid.blocked, field, grid.north0_m, grid.east0_m, grid.cell_m,
+        _cells(CARROT_STEP_M, grid.cell_m), float(north_m), float(east_m),
+        float(goal_ne_m[0]), float(goal_ne_m[1]), float(carrot_m), float(visible_m),
+        SIGHT_SKIP_M,
     )  # fmt: skip
     return float(gn), float(ge)
 
@@ -274,13 +291,12 @@ def _segment_clear(blocked, north0, east0, cell, an, ae, bn, be, skip_m):  # typ
 
 
 @nb.njit(cache=True)
-def _carrot(blocked, field, north0, east0, cell, pn, pe, gn, ge, carrot_m, visible_m, skip_m):  # type: ignore[no-untyped-def]
+def _carrot(blocked, field, north0, east0, cell, r, pn, pe, gn, ge, carrot_m, visible_m, skip_m):  # type: ignore[no-untyped-def]
     if math.hypot(gn - pn, ge - pe) <= carrot_m:
         return gn, ge
     if visible_m > 0.0 and _segment_clear(blocked, north0, east0, cell, pn, pe, gn, ge, skip_m):
         return gn, ge
     nx, ny = field.shape
-    r = 3  # descent steps to the lowest cell within 15 m (3 cells of 5 m)
     qn, qe = pn, pe
     walked = 0.0
     cn, ce, have_carrot = pn, pe, False
@@ -288,15 +304,7 @@ def _carrot(blocked, field, north0, east0, cell, pn, pe, gn, ge, carrot_m, visib
     while walked < max(carrot_m, visible_m):
         ci = min(max(int(math.floor((qn - north0) / cell)), 0), nx - 1)
         cj = min(max(int(math.floor((qe - east0) / cell)), 0), ny - 1)
-        best = np.inf
-        di = 0
-        dj = 0
-        for a in range(max(0, ci - r), min(nx, ci + r + 1)):
-            for b in range(max(0, cj - r), min(ny, cj + r + 1)):
-                if (a - ci) ** 2 + (b - cj) ** 2 <= r * r and field[a, b] < best:
-                    best = field[a, b]
-                    di = a - ci
-                    dj = b - cj
+        di, dj = _lowest_near(field, ci, cj, r)
         if di == 0 and dj == 0:
             break
         qn += di * cell

@@ -77,11 +77,16 @@ _TWO_PI = 2.0 * math.pi
 ) = range(37)
 
 # integer parameters, by index into ``ipar``
-I_LAGGED, I_SUBSTEPS, I_AHEAD, I_MAX_STEPS, I_IDEAL_POS, I_IDEAL_HEAD, I_FILTER, N_IPAR = range(8)
+I_LAGGED, I_SUBSTEPS, I_AHEAD, I_MAX_STEPS, I_IDEAL_POS, I_IDEAL_HEAD, N_IPAR = range(7)
 
 
-def pack_params(cfg: Any, backend: Any, sensors: Any, ahead: int, proximity_m: float) -> tuple:
-    """(par, ipar) arrays for :func:`fused_step` from the objects the reference path uses."""
+def pack_params(
+    cfg: Any, backend: Any, sensors: Any, offsets_rad: np.ndarray, ahead: int, proximity_m: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(par, ipar, beam offsets) for :func:`fused_step` from the reference path's objects.
+
+    The beam offsets are (K, 2) cosines and sines, as ``geometry.cast_rays`` turns them.
+    """
     from fdm.estimator import _cv_q
 
     dt = float(cfg.control_period_s)
@@ -131,10 +136,10 @@ def pack_params(cfg: Any, backend: Any, sensors: Any, ahead: int, proximity_m: f
     ipar[I_SUBSTEPS] = kp.substeps
     ipar[I_AHEAD] = ahead
     ipar[I_MAX_STEPS] = cfg.max_steps
-    ipar[I_IDEAL_POS] = sensors._noiseless_gps
+    ipar[I_IDEAL_POS] = sensors.ideal_position
     ipar[I_IDEAL_HEAD] = sensors.ideal_heading
-    ipar[I_FILTER] = not (sensors._noiseless_gps and sensors.ideal_heading)
-    return par, ipar
+    off = np.asarray(offsets_rad, dtype=np.float64)
+    return par, ipar, np.ascontiguousarray(np.column_stack([np.cos(off), np.sin(off)]))
 
 
 def draw_noise(
@@ -232,7 +237,7 @@ def _agent_body(i, now, par, ipar, act, truth, sens, filt, est, nav, noise, out,
     gyro = rate_true + gyro_bias[i] + par[P_GYRO_SIGMA] * z_gyro[i]
     heading = _wrap(yaw[i] + par[P_COMPASS_SIGMA] * z_compass[i])
 
-    if ipar[I_FILTER]:
+    if not (ipar[I_IDEAL_POS] and ipar[I_IDEAL_HEAD]):
         # estimator.FleetEstimator.predict
         for ax in range(2):
             pos[ax, i] += vel[ax, i] * dt
