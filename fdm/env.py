@@ -31,11 +31,13 @@ from dataclasses import dataclass
 from typing import Any
 
 import gymnasium as gym
+import numba as nb
 import numpy as np
 from gymnasium import spaces
 from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
 
+from fdm import navstep
 from fdm.config import EnvConfig, make_config
 from fdm.errors import UsageError
 from fdm.vehicle import FlightBackend, make_backend, wrap_pi
@@ -303,15 +305,34 @@ def _sample_mission_batch(
     pts: np.ndarray, rng: np.random.Generator, lo_m: float, hi_m: float, k: int
 ) -> tuple[np.ndarray, np.ndarray]:
     """``k`` (departure, destination) pairs at once, as :func:`_sample_mission_points`."""
-    dep = pts[rng.integers(len(pts), size=k)]
-    cand = pts[rng.integers(len(pts), size=(k, 64))]
-    dist = np.hypot(cand[..., 0] - dep[:, None, 0], cand[..., 1] - dep[:, None, 1])
-    ok = (dist >= lo_m) & (dist <= hi_m)
-    first = ok.argmax(axis=1)
-    goal = cand[np.arange(k), first]
-    for i in np.flatnonzero(~ok.any(axis=1)):
+    dep_idx = rng.integers(len(pts), size=k)
+    cand_idx = rng.integers(len(pts), size=(k, 64))
+    dep, goal, missed = _first_in_band(pts, dep_idx, cand_idx, lo_m, hi_m)
+    for i in np.flatnonzero(missed):
         dep[i], goal[i] = _sample_mission_points(pts, rng, lo_m, hi_m)
     return dep, goal
+
+
+@nb.njit(cache=True)
+def _first_in_band(pts, dep_idx, cand_idx, lo_m, hi_m):  # type: ignore[no-untyped-def]
+    """Per departure, its first candidate ``lo_m``..``hi_m`` away (the first one if none)."""
+    k = dep_idx.shape[0]
+    dep = np.empty((k, 2))
+    goal = np.empty((k, 2))
+    missed = np.ones(k, dtype=np.bool_)
+    for i in range(k):
+        d = pts[dep_idx[i]]
+        dep[i, 0], dep[i, 1] = d[0], d[1]
+        pick = cand_idx[i, 0]
+        for j in range(cand_idx.shape[1]):
+            c = pts[cand_idx[i, j]]
+            dist = np.hypot(c[0] - d[0], c[1] - d[1])
+            if dist >= lo_m and dist <= hi_m:
+                pick = cand_idx[i, j]
+                missed[i] = False
+                break
+        goal[i, 0], goal[i, 1] = pts[pick, 0], pts[pick, 1]
+    return dep, goal, missed
 
 
 def _parse_world_spec(spec: str | World) -> tuple[str, World | None]:
@@ -380,7 +401,9 @@ class NavCore:
         self.pool_size = 1 if fixed is not None else int(pool_size or cfg.world_pool_size)
         # a big batch starts many episodes per step: scale the refresh interval with it
         self.refresh_resets = int(refresh_resets or max(cfg.world_refresh_resets, self.n // 2))
-        self.capacity = self.pool_size + self.n + 1
+        # slots: the active cities, plus the older cities that agents not being reset still
+        # fly in (at most n - 1 when one is reset); a full pool grows rather than evicts
+        self.capacity = self.pool_size + self.n - 1
         self.missions = list(missions) if missions is not None else None
         self.next_mission = 0
         self.offsets_rad = cfg.range_finder_offsets_rad
@@ -420,6 +443,7 @@ class NavCore:
         # the fused step (fdm.navstep): parameters packed on first use, scratch arrays
         self.fused = True
         self._fused_par: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._fused_config: bool | None = None  # the configuration part of fused_ok
         self._cmd, self._n0, self._e0 = np.zeros(n), np.zeros(n), np.zeros(n)
         self._crossed = np.zeros(n, dtype=bool)
         self._active: list[tuple[str, int]] = []
@@ -486,7 +510,10 @@ class NavCore:
         else:
             self._resets_since_refresh += idx.size
             self._refresh()
-            choice = self.rng.integers(len(self._active), size=idx.size)
+            if len(self._active) > 1:
+                choice = self.rng.integers(len(self._active), size=idx.size)
+            else:  # the same: a draw from a range of one consumes no random bits
+                choice = np.zeros(idx.size, dtype=np.int64)
             for i, c in zip(idx, choice, strict=True):
                 slot = self.pool.add(self._active[int(c)], self.capacity, self._active)
                 self.slot[i] = slot
@@ -502,6 +529,9 @@ class NavCore:
                 if self.cfg.mission_enclosed_fraction > 0:
                     self._enclosed_departures(int(slot), agents, dep)
             yaw0[idx] = self.rng.uniform(-math.pi, math.pi, idx.size)
+        if self.fused and self.fused_ok():
+            self._reset_fused(idx, dep, yaw0)
+            return
         self.backend.reset(mask, dep[:, 0], dep[:, 1], yaw0)
         self.sensors.reset(mask, self.backend.state, self.rng)
         self.steps[idx] = 0
@@ -524,6 +554,30 @@ class NavCore:
                 grid = self.pool.grid(int(self.slot[i]), GUIDE_BLOCK_M)
                 self.carrot_fields[i] = grid.distance_field(self.goal[i, 0], self.goal[i, 1])
         self._sense(idx)
+
+    def _reset_fused(self, idx: np.ndarray, dep: np.ndarray, yaw0: np.ndarray) -> None:
+        """The rest of ``reset_agents`` as one numba call (``fdm.navstep.reset``)."""
+        par, ipar, offsets = self._fused_params()
+        z = self.rng.standard_normal((4, self.n))  # gyro bias, first fix, compass
+        k, sigma = len(self.offsets_rad), self.cfg.range_noise_sigma_m
+        z_range = self.rng.normal(0.0, sigma, (idx.size, k)) if sigma > 0 else None
+        s, su, f = self.backend.state, self.sensors, self.sensors.filter
+        e, g = su.estimate, su.gps
+        s.velocity_down_m_s[idx] = 0.0
+        navstep.reset(
+            idx, par, ipar, dep, yaw0, z, navstep.zeros_if_none(z_range, idx.size, k),
+            (s.north_m, s.east_m, s.altitude_m, s.velocity_north_m_s, s.velocity_east_m_s,
+             s.yaw_rad, s.yaw_rate_rad_s),
+            (su._prev_yaw, su.gyro.bias_rad_s, g.next_fix_s, g.last_s, g.dropout_until_s),
+            (f.pos, f.vel, f.p_pp, f.p_pv, f.p_vv, f.yaw, f.bias, f.h_yy, f.h_yb, f.h_bb),
+            (e.north_m, e.east_m, e.velocity_north_m_s, e.velocity_east_m_s, e.yaw_rad,
+             e.gps_valid, e.position_sigma_m),
+            (self.goal, self.slot, self.pool.bounds_m, self.steps, self.dist_prev, self.flown_m,
+             self.min_clearance_m, self.ep_return, self.ranges_m, self.obs, self._cmd,
+             self._n0, self._e0),
+            offsets,
+            self.pool.index().kernel_args,
+        )  # fmt: skip
 
     def _enclosed_departures(self, slot: int, agents: np.ndarray, dep: np.ndarray) -> None:
         """Move a ``mission_enclosed_fraction`` share of ``agents`` to enclosed departures.
@@ -662,29 +716,31 @@ class NavCore:
 
     def fused_ok(self) -> bool:
         """Whether the fused step covers this configuration (see ``fdm.navstep``)."""
-        from fdm.vehicle import KinematicFleet
+        if self._fused_config is None:
+            from fdm.vehicle import KinematicFleet
 
-        cfg = self.cfg
-        return (
-            isinstance(self.backend, KinematicFleet)
-            and not self.sensors.gps._forced
-            and not self.geodesic
-            and not cfg.privileged_obs
-            and cfg.obs_goal == "destination"
-            and self.track is None
-            and cfg.observation_size == 3 + len(self.offsets_rad)
-        )
+            cfg = self.cfg
+            self._fused_config = (
+                isinstance(self.backend, KinematicFleet)
+                and not self.geodesic
+                and not cfg.privileged_obs
+                and cfg.obs_goal == "destination"
+                and self.track is None
+                and cfg.observation_size == 3 + len(self.offsets_rad)
+            )
+        return self._fused_config and not self.sensors.gps._forced
 
-    def _step_fused(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        from fdm import navstep
-
-        cfg, n = self.cfg, self.n
+    def _fused_params(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         if self._fused_par is None:
             self._fused_par = navstep.pack_params(
-                cfg, self.backend, self.sensors, self.offsets_rad, self.ahead,
+                self.cfg, self.backend, self.sensors, self.offsets_rad, self.ahead,
                 self.proximity_radius_m,
             )  # fmt: skip
-        par, ipar, offsets = self._fused_par
+        return self._fused_par
+
+    def _step_fused(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        cfg, n = self.cfg, self.n
+        par, ipar, offsets = self._fused_par or self._fused_params()
         a = np.ascontiguousarray(np.asarray(actions, dtype=np.float64).reshape(n))
         self.time_s += cfg.control_period_s
         noise = navstep.draw_noise(
@@ -710,7 +766,7 @@ class NavCore:
             noise,
             (reward, outcome, clearance, self.left_area, self._crossed),
             offsets,
-            pack._args(),
+            pack.kernel_args,
         )  # fmt: skip
         return reward, outcome, clearance
 
@@ -868,28 +924,28 @@ class CityNavEnv(gym.Env[np.ndarray, np.ndarray]):
         """Fly one control period with steering action rho in [-1, 1]."""
         if self._done:
             raise RuntimeError("step() called on a finished episode; call reset() first")
-        reward, outcome, _ = self.core.step(np.asarray(action, dtype=np.float64).reshape(1))
-        s = self.core.backend.state
+        c = self.core
+        reward, outcome, _ = c.step(np.asarray(action, dtype=np.float64).reshape(1))
+        s = c.backend.state
         self._trajectory.append((float(s.north_m[0]), float(s.east_m[0])))
         code = int(outcome[0])
-        term, trunc = self.core.episode_end(outcome)
-        terminated, truncated = bool(term[0]), bool(trunc[0])
+        # NavCore.episode_end for one agent
+        terminated = code == _SUCCESS or code == _CRASH or bool(c.left_area[0])
+        truncated = code == _STRAY and not terminated
         self._done = terminated or truncated
         info = self._info(code if self._done else None)
-        return self.core.obs[0].copy(), float(reward[0]), terminated, truncated, info
+        return c.obs[0].copy(), float(reward[0]), terminated, truncated, info
 
     def _info(self, code: int | None) -> dict[str, Any]:
         c = self.core
-        s = c.backend.state
+        n, e = self._trajectory[-1]
         info: dict[str, Any] = {
-            "distance_to_goal_m": float(
-                np.hypot(c.goal[0, 0] - s.north_m[0], c.goal[0, 1] - s.east_m[0])
-            ),
+            "distance_to_goal_m": math.hypot(float(c.goal[0, 0]) - n, float(c.goal[0, 1]) - e),
             "steps": int(c.steps[0]),
             "ranges_m": c.ranges_m[0].copy(),
         }
         if code is not None:
-            info["outcome"] = str(_OUTCOME_NAMES[code])
+            info["outcome"] = _OUTCOME_NAMES[code]
             info["distance_flown_m"] = float(c.flown_m[0])
             info["min_clearance_m"] = float(c.min_clearance_m[0])
             info["episode_return"] = float(c.ep_return[0])

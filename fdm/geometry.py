@@ -49,8 +49,10 @@ on one thread. Results do not depend on the thread count.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Any
 
 import numba as nb
@@ -231,6 +233,9 @@ def _build_csr(seg, seg_world, world_seg0, gx0, gy0, cell, nx, ny, cell_base, to
                 for j in range(4):
                     cseg[pos, j] = seg[s, j]
     return cell_start, items, cseg
+
+
+_build_csr_serial = nb.njit(cache=True, fastmath=False)(_build_csr.py_func)
 
 
 @nb.njit(cache=True, fastmath=False)
@@ -579,6 +584,17 @@ PARALLEL_MIN_WORLDS = 8
 # --------------------------------------------------------------------------------------
 
 
+@nb.njit(cache=True)
+def _extent(seg):  # type: ignore[no-untyped-def]
+    """(north_min, east_min, north_max, east_max) over both ends of every wall."""
+    nmin, emin, nmax, emax = np.inf, np.inf, -np.inf, -np.inf
+    for s in range(seg.shape[0]):
+        for j in (0, 2):
+            nmin, nmax = min(nmin, seg[s, j]), max(nmax, seg[s, j])
+            emin, emax = min(emin, seg[s, j + 1]), max(emax, seg[s, j + 1])
+    return nmin, emin, nmax, emax
+
+
 def _grid_params(
     segments: np.ndarray, bounds_m: Sequence[float], cell_m: float
 ) -> tuple[float, float, float, int, int]:
@@ -589,16 +605,16 @@ def _grid_params(
         raise UsageError("geometry: bounds_m must be (north_min, east_min, north_max, east_max)")
     nmin, emin, nmax, emax = (float(v) for v in bounds_m)
     if segments.shape[0]:
-        nmin = min(nmin, float(segments[:, [0, 2]].min()))
-        nmax = max(nmax, float(segments[:, [0, 2]].max()))
-        emin = min(emin, float(segments[:, [1, 3]].min()))
-        emax = max(emax, float(segments[:, [1, 3]].max()))
-    if not (nmax >= nmin and emax >= emin) or not np.isfinite([nmin, emin, nmax, emax]).all():
+        sn0, se0, sn1, se1 = _extent(segments)
+        nmin, emin, nmax, emax = min(nmin, sn0), min(emin, se0), max(nmax, sn1), max(emax, se1)
+    if not (nmax >= nmin and emax >= emin) or not all(
+        math.isfinite(v) for v in (nmin, emin, nmax, emax)
+    ):
         raise UsageError(f"geometry: bounds_m {tuple(bounds_m)} are not a finite box")
     cell = float(cell_m)
     while True:
-        nx = int(np.ceil((nmax - nmin) / cell)) + 2
-        ny = int(np.ceil((emax - emin) / cell)) + 2
+        nx = math.ceil((nmax - nmin) / cell) + 2
+        ny = math.ceil((emax - emin) / cell) + 2
         if nx * ny <= _MAX_CELLS_PER_WORLD:
             break
         cell *= 2.0
@@ -656,28 +672,27 @@ class PackedIndex:
             raise UsageError("geometry: PackedIndex.build needs at least one world")
         segs = [_as_segments(s) for s, _ in worlds]
         params = [_grid_params(s, b, cell_m) for s, (_, b) in zip(segs, worlds, strict=True)]
-        gx0 = np.array([p[0] for p in params], dtype=np.float64)
-        gy0 = np.array([p[1] for p in params], dtype=np.float64)
-        cell = np.array([p[2] for p in params], dtype=np.float64)
-        nx = np.array([p[3] for p in params], dtype=np.int64)
-        ny = np.array([p[4] for p in params], dtype=np.int64)
+        gx0, gy0, cell = (np.array([p[k] for p in params], dtype=np.float64) for k in range(3))
+        nx, ny = (np.array([p[k] for p in params], dtype=np.int64) for k in (3, 4))
         ncell = nx * ny
-        base = np.concatenate([[0], np.cumsum(ncell)[:-1]]).astype(np.int64)
-        seg = np.ascontiguousarray(np.vstack(segs)) if segs else np.zeros((0, 4))
-        seg_world = np.repeat(np.arange(len(segs), dtype=np.int64), [s.shape[0] for s in segs])
-        world_seg0 = np.concatenate([[0], np.cumsum([s.shape[0] for s in segs])]).astype(np.int64)
+        lens = [s.shape[0] for s in segs]
+        if len(segs) == 1:  # one city (a pool adding one): the same arrays, fewer calls
+            seg = segs[0]
+            base = np.zeros(1, dtype=np.int64)
+            seg_world = np.zeros(lens[0], dtype=np.int64)
+            world_seg0 = np.array([0, lens[0]], dtype=np.int64)
+        else:
+            seg = np.ascontiguousarray(np.vstack(segs))
+            base = np.concatenate([[0], np.cumsum(ncell)[:-1]]).astype(np.int64)
+            seg_world = np.repeat(np.arange(len(segs), dtype=np.int64), lens)
+            world_seg0 = np.concatenate([[0], np.cumsum(lens)]).astype(np.int64)
         # The kernel is parallel over worlds; for a few worlds numba's thread pool costs far
         # more than it gains (measured: one type-IV city 0.6 ms on one thread, 12-37 ms on
-        # two when the other core is busy), so small builds run on the calling thread.
-        threads = nb.get_num_threads()
-        if len(segs) < PARALLEL_MIN_WORLDS:
-            nb.set_num_threads(1)
-        try:
-            cell_start, items, cseg = _build_csr(
-                seg, seg_world, world_seg0, gx0, gy0, cell, nx, ny, base, int(ncell.sum())
-            )
-        finally:
-            nb.set_num_threads(threads)
+        # two when the other core is busy), so small builds take its serial twin.
+        kernel = _build_csr if len(segs) >= PARALLEL_MIN_WORLDS else _build_csr_serial
+        cell_start, items, cseg = kernel(
+            seg, seg_world, world_seg0, gx0, gy0, cell, nx, ny, base, int(ncell.sum())
+        )
         clear = _cell_clearance(cell_start, cell, nx, ny, base)
         return cls(seg, seg_world, gx0, gy0, cell, nx, ny, base, cell_start, items, cseg, clear)
 
@@ -690,6 +705,8 @@ class PackedIndex:
         """
         if len(packs) == 0:
             raise UsageError("geometry: PackedIndex.concat needs at least one index")
+        if len(packs) == 1:
+            return packs[0]  # immutable: nothing to copy
         seg_off = np.cumsum([0] + [p.segments.shape[0] for p in packs])
         world_off = np.cumsum([0] + [p.num_worlds for p in packs])
         cell_off = np.cumsum([0] + [p.cell_start.shape[0] - 1 for p in packs])
@@ -721,7 +738,9 @@ class PackedIndex:
         """Index the walls a horizontal beam at ``altitude_m`` can hit in each ``World``."""
         return cls.build([(w.obstacle_segments(altitude_m), w.bounds_m) for w in worlds], cell_m)
 
-    def _args(self) -> tuple[np.ndarray, ...]:
+    @cached_property
+    def kernel_args(self) -> tuple[np.ndarray, ...]:
+        """The arrays the numba queries take, in their order."""
         return (
             self.cell_segments,
             self.cell_start,
@@ -786,7 +805,7 @@ def cast_rays(
     off = np.ascontiguousarray(np.column_stack([np.cos(off_rad), np.sin(off_rad)]))
     out = np.empty((pn.shape[0], off.shape[0]))
     kernel = _cast_rays_par if pn.shape[0] >= PARALLEL_MIN_AGENTS else _cast_rays_ser
-    kernel(out, widx, pn, pe, yaw, off, float(max_range_m), pack._args())
+    kernel(out, widx, pn, pe, yaw, off, float(max_range_m), pack.kernel_args)
     return out
 
 
@@ -801,7 +820,7 @@ def nearest_wall(
     widx, pn, pe = _agents(pack, world_idx, north_m, east_m)
     out = np.empty(pn.shape[0])
     kernel = _nearest_par if pn.shape[0] >= PARALLEL_MIN_AGENTS else _nearest_ser
-    kernel(out, widx, pn, pe, float(radius_m), pack._args())
+    kernel(out, widx, pn, pe, float(radius_m), pack.kernel_args)
     return out
 
 
@@ -820,7 +839,7 @@ def crosses_wall(
     widx, a, b, c, d = _agents(pack, world_idx, n0, e0, n1, e1)
     out = np.empty(a.shape[0], dtype=np.bool_)
     kernel = _crosses_par if a.shape[0] >= PARALLEL_MIN_AGENTS else _crosses_ser
-    kernel(out, widx, a, b, c, d, pack._args())
+    kernel(out, widx, a, b, c, d, pack.kernel_args)
     return out
 
 
@@ -838,7 +857,7 @@ def inside_obstacle(
     widx, pn, pe = _agents(pack, world_idx, north_m, east_m)
     out = np.empty(pn.shape[0], dtype=np.bool_)
     kernel = _inside_par if pn.shape[0] >= PARALLEL_MIN_AGENTS else _inside_ser
-    kernel(out, widx, pn, pe, pack._args())
+    kernel(out, widx, pn, pe, pack.kernel_args)
     return out
 
 

@@ -23,6 +23,7 @@ carrot goal and the revisit memory (``NavCore.fused_ok``).
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import Any
 
@@ -73,8 +74,12 @@ _TWO_PI = 2.0 * math.pi
     P_R_SUCCESS,
     P_R_CRASH,
     P_R_LEAVE,
+    P_ALTITUDE,
+    P_GYRO_BIAS_SIGMA,
+    P_VAR_VEL0,
+    P_VAR_BIAS0,
     N_PAR,
-) = range(37)
+) = range(41)
 
 # integer parameters, by index into ``ipar``
 I_LAGGED, I_SUBSTEPS, I_AHEAD, I_MAX_STEPS, I_IDEAL_POS, I_IDEAL_HEAD, N_IPAR = range(7)
@@ -131,6 +136,10 @@ def pack_params(
     par[P_R_SUCCESS] = rw.r_success
     par[P_R_CRASH] = rw.r_crash
     par[P_R_LEAVE] = rw.r_leave
+    par[P_ALTITUDE] = backend.altitude_m
+    par[P_GYRO_BIAS_SIGMA] = yp.bias_sigma_rad_s
+    par[P_VAR_VEL0] = ep.var(ep.initial_velocity_sigma_m_s)
+    par[P_VAR_BIAS0] = ep.gyro_bias_sigma_rad_s**2
     ipar = np.zeros(N_IPAR, dtype=np.int64)
     ipar[I_LAGGED] = kp.turn_time_constant_s > 0.0 or np.isfinite(kp.max_yaw_rate_rad_s)
     ipar[I_SUBSTEPS] = kp.substeps
@@ -149,22 +158,38 @@ def draw_noise(
 
     ``GpsModel.measure`` (4 normals per agent; a uniform and an exponential per agent
     with dropouts), ``GyroModel.measure``, ``CompassModel.measure``, then the range
-    noise of ``NavCore._sense``.
+    noise of ``NavCore._sense``. Returns (z, u, dur, ranges): the normals ``z`` (6, N)
+    are GPS (rows 0-3), gyro (4) and compass (5).
     """
     gp = sensors.gps.params
-    gps = rng.standard_normal((4, n))
     if gp.dropout_rate_per_s > 0.0:
+        gps = rng.standard_normal((4, n))
         u = rng.random(n)
         dur = rng.exponential(gp.dropout_mean_s, n) if gp.dropout_mean_s > 0 else np.zeros(n)
-    else:
-        u = dur = np.zeros(n)
-    gyro = rng.standard_normal(n)
-    compass = rng.standard_normal(n)
+        gyro = rng.standard_normal(n)
+        compass = rng.standard_normal(n)
+        z = np.concatenate([gps, gyro[None], compass[None]])
+    else:  # the same normals in one call: a Generator fills arrays one draw after another
+        z = rng.standard_normal((6, n))
+        u = dur = _zeros(n)
     if range_sigma_m > 0:
         ranges = rng.normal(0.0, range_sigma_m, (n, num_beams))
     else:
-        ranges = np.zeros((n, num_beams))
-    return gps, u, dur, gyro, compass, ranges
+        ranges = _zeros(n, num_beams)
+    return z, u, dur, ranges
+
+
+def zeros_if_none(z: np.ndarray | None, *shape: int) -> np.ndarray:
+    """``z``, or shared zeros of ``shape`` for a switched-off noise source."""
+    return _zeros(*shape) if z is None else z
+
+
+@functools.lru_cache(maxsize=64)
+def _zeros(*shape: int) -> np.ndarray:
+    """A shared read-only array of zeros (the draws of a switched-off noise source)."""
+    z = np.zeros(shape)
+    z.flags.writeable = False
+    return z
 
 
 @nb.njit(cache=True, fastmath=False, inline="always")
@@ -177,6 +202,116 @@ def _clip(x, lo, hi):  # type: ignore[no-untyped-def]
     return min(max(x, lo), hi)
 
 
+@nb.njit(cache=True, fastmath=False)
+def _sense_agent(i, row, par, north, east, yaw, e_n, e_e, e_yaw, goal, slot, ranges, obs,
+                 z_range, offsets, grid):  # type: ignore[no-untyped-def]  # fmt: skip
+    """Range finders of agent ``i`` on its true pose (noise ``z_range[row]``), observation."""
+    rmax = par[P_RANGE_MAX]
+    _cast_rays_agent(i, ranges, slot, north, east, yaw, offsets, rmax, grid)
+    k_beams = offsets.shape[0]
+    if par[P_RANGE_SIGMA] > 0:
+        for k in range(k_beams):
+            ranges[i, k] = _clip(ranges[i, k] + z_range[row, k], 0.0, rmax)
+    dn = goal[i, 0] - e_n[i]
+    de = goal[i, 1] - e_e[i]
+    d_goal = np.hypot(dn, de)
+    bearing = _wrap(np.arctan2(de, dn) - e_yaw[i])
+    obs[i, 0] = _clip(np.float32((_wrap(e_yaw[i]) + _PI) / _TWO_PI), 0.0, 1.0)
+    for k in range(k_beams):
+        obs[i, 1 + k] = _clip(np.float32(_clip(ranges[i, k] / rmax, 0.0, 1.0)), 0.0, 1.0)
+    obs[i, 1 + k_beams] = _clip(np.float32(_clip(d_goal / par[P_DIST_NORM], 0.0, 1.0)), 0.0, 1.0)
+    obs[i, 2 + k_beams] = _clip(np.float32((bearing + _PI) / _TWO_PI), 0.0, 1.0)
+
+
+@nb.njit(cache=True, fastmath=False)
+def _publish_agent(i, ipar, truth, filt, est, valid):  # type: ignore[no-untyped-def]
+    """``SensorSuite._publish`` for agent ``i``."""
+    north, east, _, vn, ve, yaw, _ = truth
+    pos, vel, p_pp, _, _, f_yaw = filt[:6]
+    e_n, e_e, e_vn, e_ve, e_yaw, e_valid, e_sigma = est
+    if ipar[I_IDEAL_POS]:
+        e_n[i] = north[i]
+        e_e[i] = east[i]
+        e_vn[i] = vn[i]
+        e_ve[i] = ve[i]
+        e_sigma[i] = 0.0
+    else:
+        e_n[i] = pos[0, i]
+        e_e[i] = pos[1, i]
+        e_vn[i] = vel[0, i]
+        e_ve[i] = vel[1, i]
+        e_sigma[i] = np.sqrt(max(p_pp[0, i], p_pp[1, i]))
+    e_yaw[i] = _wrap(yaw[i]) if ipar[I_IDEAL_HEAD] else f_yaw[i]
+    e_valid[i] = valid
+
+
+@nb.njit(cache=True, fastmath=False)
+def _reset_some(agents, par, ipar, dep, yaw0, z, z_range, truth, sens, filt, est, nav,
+                offsets, grid):  # type: ignore[no-untyped-def]  # fmt: skip
+    north, east, alt, vn, ve, yaw, rate = truth
+    prev_yaw, gyro_bias, next_fix, last_s, dropout_until = sens
+    pos, vel, p_pp, p_pv, p_vv, f_yaw, f_bias, h_yy, h_yb, h_bb = filt
+    e_n, e_e, _, _, e_yaw, _, _ = est
+    goal, slot, _, steps, dist_prev, flown, min_clear, ep_return = nav[:8]
+    ranges, obs = nav[8:10]
+    for row in range(agents.shape[0]):
+        i = agents[row]
+        # vehicle.KinematicFleet.reset
+        north[i] = dep[i, 0]
+        east[i] = dep[i, 1]
+        yaw[i] = _wrap(yaw0[i])
+        alt[i] = par[P_ALTITUDE]
+        rate[i] = 0.0
+        vn[i] = par[P_SPEED] * np.cos(yaw[i])
+        ve[i] = par[P_SPEED] * np.sin(yaw[i])
+        # sensors.SensorSuite.reset: GPS, gyro bias, first fix and compass, filter
+        next_fix[i] = -np.inf
+        last_s[i] = np.nan
+        dropout_until[i] = -np.inf
+        gyro_bias[i] = par[P_GYRO_BIAS_SIGMA] * z[0, i]
+        fix_n = north[i] + par[P_GPS_SIGMA] * z[1, i]
+        fix_e = east[i] + par[P_GPS_SIGMA] * z[2, i]
+        heading = _wrap(yaw[i] + par[P_COMPASS_SIGMA] * z[3, i])
+        pos[0, i] = fix_n
+        pos[1, i] = fix_e
+        vel[0, i] = vn[i]
+        vel[1, i] = ve[i]
+        for ax in range(2):
+            p_pp[ax, i] = par[P_VAR_GPS]
+            p_pv[ax, i] = 0.0
+            p_vv[ax, i] = par[P_VAR_VEL0]
+        f_yaw[i] = _wrap(heading)
+        f_bias[i] = 0.0
+        h_yy[i] = par[P_VAR_COMPASS]
+        h_yb[i] = 0.0
+        h_bb[i] = par[P_VAR_BIAS0]
+        prev_yaw[i] = yaw[i]
+        _publish_agent(i, ipar, truth, filt, est, True)
+        # NavCore.reset_agents
+        steps[i] = 0
+        flown[i] = 0.0
+        ep_return[i] = 0.0
+        min_clear[i] = np.inf
+        dist_prev[i] = np.hypot(goal[i, 0] - north[i], goal[i, 1] - east[i])
+        _sense_agent(i, row, par, north, east, yaw, e_n, e_e, e_yaw, goal, slot, ranges, obs,
+                     z_range, offsets, grid)  # fmt: skip
+
+
+def reset(agents: np.ndarray, par: np.ndarray, ipar: np.ndarray, departure: np.ndarray,
+          yaw0: np.ndarray, z: np.ndarray, z_range: np.ndarray, truth: tuple, sens: tuple,
+          filt: tuple, est: tuple, nav: tuple, offsets: np.ndarray,
+          grid: tuple) -> None:  # fmt: skip
+    """The reset of ``agents`` after their missions are drawn (``NavCore.reset_agents``).
+
+    ``departure`` (N, 2) and ``yaw0`` (N,) are indexed by agent; ``z`` (4, N) holds the
+    normals of the gyro bias, first fix (2) and compass reading of every agent, drawn in
+    that order as the reference path draws them; ``z_range`` the range noise of
+    ``agents`` in order. Argument tuples as :func:`fused_step`.
+    """
+    _reset_some(agents, par, ipar, departure, yaw0, z, z_range, truth, sens, filt, est, nav,
+                offsets, grid)  # fmt: skip
+
+
 def _agent_body(i, now, par, ipar, act, truth, sens, filt, est, nav, noise, out, offsets, grid):  # type: ignore[no-untyped-def]
     north, east, alt, vn, ve, yaw, rate = truth
     prev_yaw, gyro_bias, next_fix, last_s, dropout_until = sens
@@ -184,7 +319,7 @@ def _agent_body(i, now, par, ipar, act, truth, sens, filt, est, nav, noise, out,
     e_n, e_e, e_vn, e_ve, e_yaw, e_valid, e_sigma = est
     goal, slot, bounds, steps, dist_prev, flown, min_clear, ep_return = nav[:8]
     ranges, obs, cmd, n0, e0 = nav[8:]
-    z_gps, z_u, z_dur, z_gyro, z_compass, z_range = noise
+    z, z_u, z_dur, z_range = noise  # z: GPS (rows 0-3), gyro (4), compass (5)
     reward, outcome, clearance, left_area, crossed = out
     dt = par[P_DT]
     v = par[P_SPEED]
@@ -227,15 +362,15 @@ def _agent_body(i, now, par, ipar, act, truth, sens, filt, est, nav, noise, out,
     if due:
         next_fix[i] = nxt
     valid = due and not (now < dropout_until[i])
-    fix_n = north[i] + par[P_GPS_SIGMA] * z_gps[0, i]
-    fix_e = east[i] + par[P_GPS_SIGMA] * z_gps[1, i]
-    fix_vn = vn[i] + par[P_GPS_VEL_SIGMA] * z_gps[2, i]
-    fix_ve = ve[i] + par[P_GPS_VEL_SIGMA] * z_gps[3, i]
+    fix_n = north[i] + par[P_GPS_SIGMA] * z[0, i]
+    fix_e = east[i] + par[P_GPS_SIGMA] * z[1, i]
+    fix_vn = vn[i] + par[P_GPS_VEL_SIGMA] * z[2, i]
+    fix_ve = ve[i] + par[P_GPS_VEL_SIGMA] * z[3, i]
     # gyro and compass (sensors.SensorSuite.step)
     rate_true = _wrap(yaw[i] - prev_yaw[i]) / dt
     prev_yaw[i] = yaw[i]
-    gyro = rate_true + gyro_bias[i] + par[P_GYRO_SIGMA] * z_gyro[i]
-    heading = _wrap(yaw[i] + par[P_COMPASS_SIGMA] * z_compass[i])
+    gyro = rate_true + gyro_bias[i] + par[P_GYRO_SIGMA] * z[4, i]
+    heading = _wrap(yaw[i] + par[P_COMPASS_SIGMA] * z[5, i])
 
     if not (ipar[I_IDEAL_POS] and ipar[I_IDEAL_HEAD]):
         # estimator.FleetEstimator.predict
@@ -286,20 +421,7 @@ def _agent_body(i, now, par, ipar, act, truth, sens, filt, est, nav, noise, out,
         h_yb[i] = ybn
         h_bb[i] = bb
     # SensorSuite._publish
-    if ipar[I_IDEAL_POS]:
-        e_n[i] = north[i]
-        e_e[i] = east[i]
-        e_vn[i] = vn[i]
-        e_ve[i] = ve[i]
-        e_sigma[i] = 0.0
-    else:
-        e_n[i] = pos[0, i]
-        e_e[i] = pos[1, i]
-        e_vn[i] = vel[0, i]
-        e_ve[i] = vel[1, i]
-        e_sigma[i] = np.sqrt(max(p_pp[0, i], p_pp[1, i]))
-    e_yaw[i] = _wrap(yaw[i]) if ipar[I_IDEAL_HEAD] else f_yaw[i]
-    e_valid[i] = valid
+    _publish_agent(i, ipar, truth, filt, est, valid)
 
     # outcome checks (NavCore.step)
     n1 = north[i]
@@ -317,21 +439,9 @@ def _agent_body(i, now, par, ipar, act, truth, sens, filt, est, nav, noise, out,
     left = n1 < bounds[b, 0] or e1 < bounds[b, 1] or n1 > bounds[b, 2] or e1 > bounds[b, 3]
 
     # range finders on the true pose, observation from the estimate (NavCore._sense)
+    _sense_agent(i, i, par, north, east, yaw, e_n, e_e, e_yaw, goal, slot, ranges, obs,
+                 z_range, offsets, grid)  # fmt: skip
     rmax = par[P_RANGE_MAX]
-    _cast_rays_agent(i, ranges, slot, north, east, yaw, offsets, rmax, grid)
-    k_beams = offsets.shape[0]
-    if par[P_RANGE_SIGMA] > 0:
-        for k in range(k_beams):
-            ranges[i, k] = _clip(ranges[i, k] + z_range[i, k], 0.0, rmax)
-    dn = goal[i, 0] - e_n[i]
-    de = goal[i, 1] - e_e[i]
-    d_goal = np.hypot(dn, de)
-    bearing = _wrap(np.arctan2(de, dn) - e_yaw[i])
-    obs[i, 0] = _clip(np.float32((_wrap(e_yaw[i]) + _PI) / _TWO_PI), 0.0, 1.0)
-    for k in range(k_beams):
-        obs[i, 1 + k] = _clip(np.float32(_clip(ranges[i, k] / rmax, 0.0, 1.0)), 0.0, 1.0)
-    obs[i, 1 + k_beams] = _clip(np.float32(_clip(d_goal / par[P_DIST_NORM], 0.0, 1.0)), 0.0, 1.0)
-    obs[i, 2 + k_beams] = _clip(np.float32((bearing + _PI) / _TWO_PI), 0.0, 1.0)
 
     # reward eq. 9-11 and the terminal terms
     progress = dist_prev[i] - dist

@@ -19,9 +19,11 @@ than the altitude), which is all the geometry the sensors and collision checks n
 
 from __future__ import annotations
 
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
 
+import numba as nb
 import numpy as np
 
 #: WGS84 origin used when a procedural world is exported without a home position
@@ -89,6 +91,113 @@ class Building:
 
 
 @dataclass(frozen=True, eq=False)
+class Footprints:
+    """Every ring of a world back to back (for vectorised and numba code).
+
+    Building ``b`` has the rings ``building_ring_start[b]:building_ring_start[b + 1]``, its
+    exterior first; ring ``r`` has the vertices ``xy_m[ring_start[r]:ring_start[r + 1]]``
+    (north_m, east_m), not closed. ``heights_m`` (B,) are the buildings' heights.
+    """
+
+    xy_m: np.ndarray
+    ring_start: np.ndarray
+    building_ring_start: np.ndarray
+    heights_m: np.ndarray
+
+    @classmethod
+    def of(cls, buildings: Sequence[Building]) -> Footprints:
+        """Pack ``buildings`` (the order of buildings, rings and vertices is kept)."""
+        rings = [r for b in buildings for r in b.rings]
+        lens = np.array([0] + [len(r) for r in rings], dtype=np.int64)
+        per = np.array([0] + [len(b.rings) for b in buildings], dtype=np.int64)
+        xy = np.concatenate(rings).astype(np.float64) if rings else np.zeros((0, 2))
+        heights = np.array([b.height_m for b in buildings], dtype=np.float64)
+        return cls(np.ascontiguousarray(xy), np.cumsum(lens), np.cumsum(per), heights)
+
+    @property
+    def num_buildings(self) -> int:
+        """Number of buildings."""
+        return int(self.heights_m.shape[0])
+
+    def exterior_rings(self) -> np.ndarray:
+        """Ring index of every building's exterior, (B,)."""
+        return self.building_ring_start[:-1]
+
+    def make_buildings(self) -> tuple[Building, ...]:
+        """The :class:`Building` objects (rings are views into ``xy_m``)."""
+        xy, rs, brs = self.xy_m, self.ring_start.tolist(), self.building_ring_start.tolist()
+        return tuple(
+            Building(rings=tuple(xy[rs[r] : rs[r + 1]] for r in range(brs[b], brs[b + 1])),
+                     height_m=h)
+            for b, h in enumerate(self.heights_m.tolist())
+        )  # fmt: skip
+
+    def segments(self, altitude_m: float) -> np.ndarray:
+        """Every edge of every building taller than ``altitude_m``, (m, 4), in ring order."""
+        return _segments(
+            self.xy_m, self.ring_start, self.building_ring_start, self.heights_m,
+            float(altitude_m),
+        )  # fmt: skip
+
+
+@nb.njit(cache=True)
+def _segments(xy, ring_start, building_ring_start, heights, altitude_m):  # type: ignore[no-untyped-def]
+    """``Footprints.segments``: ``Building.edges`` of the taller buildings, back to back."""
+    m = 0
+    for b in range(heights.shape[0]):
+        if heights[b] > altitude_m:
+            m += ring_start[building_ring_start[b + 1]] - ring_start[building_ring_start[b]]
+    seg = np.empty((m, 4))
+    k = 0
+    for b in range(heights.shape[0]):
+        if not heights[b] > altitude_m:
+            continue
+        for r in range(building_ring_start[b], building_ring_start[b + 1]):
+            s, e = ring_start[r], ring_start[r + 1]
+            for v in range(s, e):
+                w = v + 1 if v + 1 < e else s  # the ring's last vertex closes to its first
+                seg[k, 0], seg[k, 1] = xy[v, 0], xy[v, 1]
+                seg[k, 2], seg[k, 3] = xy[w, 0], xy[w, 1]
+                k += 1
+    return seg
+
+
+class LazyBuildings(Sequence[Building]):
+    """The buildings of :class:`Footprints`, made into :class:`Building` objects on first use.
+
+    A generated city is flown through its packed form; most never need the objects.
+    """
+
+    __slots__ = ("_footprints", "_items")
+
+    def __init__(self, footprints: Footprints) -> None:
+        self._footprints = footprints
+        self._items: tuple[Building, ...] | None = None
+
+    def _all(self) -> tuple[Building, ...]:
+        if self._items is None:
+            self._items = self._footprints.make_buildings()
+        return self._items
+
+    def __len__(self) -> int:
+        return self._footprints.num_buildings
+
+    def __getitem__(self, i):  # type: ignore[no-untyped-def, override]
+        return self._all()[i]
+
+    def __iter__(self) -> Iterator[Building]:
+        return iter(self._all())
+
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, Sequence) and tuple(self) == tuple(other)
+
+    __hash__ = None  # type: ignore[assignment]
+
+    def __repr__(self) -> str:
+        return f"LazyBuildings({len(self)} buildings)"
+
+
+@dataclass(frozen=True, eq=False)
 class World:
     """An immutable city.
 
@@ -99,7 +208,7 @@ class World:
     the seed that generated it, if any.
     """
 
-    buildings: tuple[Building, ...]
+    buildings: Sequence[Building]
     bounds_m: tuple[float, float, float, float]
     origin_lat_deg: float = DEFAULT_ORIGIN_LAT_DEG
     origin_lon_deg: float = DEFAULT_ORIGIN_LON_DEG
@@ -122,10 +231,22 @@ class World:
         dn, de = self.size_m
         return dn * de / 1e6
 
+    @classmethod
+    def from_footprints(cls, footprints: Footprints, **kwargs: object) -> World:
+        """A world whose buildings are ``footprints`` (kept as its packed form)."""
+        world = cls(buildings=LazyBuildings(footprints), **kwargs)  # type: ignore[arg-type]
+        world.__dict__["footprints"] = footprints  # the cached_property's slot
+        return world
+
     @cached_property
+    def footprints(self) -> Footprints:
+        """The buildings packed back to back (see :class:`Footprints`)."""
+        return Footprints.of(self.buildings)
+
+    @property
     def heights_m(self) -> np.ndarray:
         """Heights of all buildings, (B,) metres."""
-        return np.array([b.height_m for b in self.buildings], dtype=np.float64)
+        return self.footprints.heights_m
 
     def obstacle_segments(self, altitude_m: float) -> np.ndarray:
         """Edges of every building taller than ``altitude_m``, (m, 4) ``[n0, e0, n1, e1]``.
@@ -135,17 +256,7 @@ class World:
         key = float(altitude_m)
         seg = self._segment_cache.get(key)
         if seg is None:
-            # Building.edges of every obstacle, back to back, in one pass over all rings
-            rings = [r for b in self.buildings if b.height_m > altitude_m for r in b.rings]
-            if rings:
-                pts = np.concatenate(rings).astype(np.float64, copy=False)
-                lens = np.array([len(r) for r in rings])
-                ends = np.cumsum(lens)
-                nxt = np.arange(1, len(pts) + 1)
-                nxt[ends - 1] = ends - lens  # each ring's last vertex closes to its first
-                seg = np.ascontiguousarray(np.hstack([pts, pts[nxt]]))
-            else:
-                seg = np.zeros((0, 4))
+            seg = self.footprints.segments(altitude_m)
             self._segment_cache[key] = seg
         return seg
 

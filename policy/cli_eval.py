@@ -180,8 +180,8 @@ def evaluate_world(
 
     def on_step(done: np.ndarray, info: dict[str, Any]) -> None:
         s = env.core.backend.state
-        for i in np.flatnonzero(done):
-            classify(int(i), info)
+        for j in np.flatnonzero(done):
+            classify(int(j), info)
         count[done] = 0
         remember()
         for i in range(n):

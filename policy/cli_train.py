@@ -248,7 +248,8 @@ def run(args: argparse.Namespace) -> int:
     # from ~25 to 0.4 updates/s.
     import numba
 
-    numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
+    cores = numba.config.NUMBA_NUM_THREADS  # type: ignore[attr-defined]
+    numba.set_num_threads(min(threads, cores))
     make_env, make_eval_env, obs_dim = env_factories(env_kwargs, cfg)
     algo = dataclasses.replace(cfg.algo, net=dataclasses.replace(cfg.algo.net, obs_dim=obs_dim))
     cfg = dataclasses.replace(cfg, algo=algo)

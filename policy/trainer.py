@@ -221,6 +221,7 @@ class Trainer:
                     stored_priv = next_priv
                     if done.any():
                         final = self._privileged(info, "final_privileged", next_obs)
+                        assert final is not None  # the env sends it with every ended episode
                         stored_priv = np.where(done[:, None], final, next_priv)
                     stored_next = np.concatenate([stored_next, stored_priv], axis=1)
                 else:

@@ -2,15 +2,21 @@
 
 from __future__ import annotations
 
+import hashlib
+import json
 import math
+import pickle
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
 import shapely
 
 from fdm.cities import CITY_KINDS, clearance_at, free_mask, generate_city, sample_mission
-from fdm.world import Building, World
+from fdm.world import Building, Footprints, World
+
+DATA = Path(__file__).parent / "data"
 
 
 def _polys(world: World, altitude_m: float | None = None) -> list[shapely.Polygon]:
@@ -244,3 +250,85 @@ def test_small_and_odd_map_sizes_stay_valid() -> None:
         assert int(np.sum(a < b)) == 0, (kind, sn, se)
     with pytest.raises(ValueError, match="map sides"):
         generate_city("IV", np.random.default_rng(0), size_m=(150.0, 1000.0))
+
+
+def _digest(world: World) -> str:
+    h = hashlib.sha256()
+    for b in world.buildings:
+        h.update(np.float64(b.height_m).tobytes())
+        h.update(np.int64(len(b.rings)).tobytes())
+        for r in b.rings:
+            h.update(np.ascontiguousarray(r, dtype=np.float64).tobytes())
+    h.update(np.array(world.bounds_m, dtype=np.float64).tobytes())
+    return h.hexdigest()[:32]
+
+
+def test_cities_are_those_of_the_recorded_seeds() -> None:
+    """Every seed keeps its city (digests recorded from the generator the results used)."""
+    recorded = json.loads((DATA / "city_digests.json").read_text())
+    assert len(recorded) > 200
+    for key, want in recorded.items():
+        kind, seed, scale = key.split("/")
+        rng = np.random.default_rng(int(seed))
+        w = generate_city(kind, rng, scale=float(scale))
+        got = (w.kind, len(w.buildings), _digest(w), rng.random())
+        assert got == (want["kind"], want["buildings"], want["digest"], want["next_random"]), key
+
+
+def test_mission_free_points_are_those_of_the_recorded_seeds() -> None:
+    from fdm.config import make_config
+    from fdm.env import _WorldPool
+
+    recorded = json.loads((DATA / "free_point_digests.json").read_text())
+    cfg = make_config(world="IV")
+    for key, want in recorded.items():
+        kind, seed = key.split("/")
+        pool = _WorldPool(cfg, None)
+        slot = pool.add((kind, int(seed)), 1)
+        pool.index()
+        pts = np.ascontiguousarray(pool.free_points[slot])
+        assert len(pts) == want["count"], key
+        assert hashlib.sha256(pts.tobytes()).hexdigest()[:32] == want["digest"], key
+
+
+@pytest.mark.parametrize("kind", CITY_KINDS)
+def test_free_mask_agrees_with_shapely(kind: str) -> None:
+    """The numba free-space test against shapely's on the filled exteriors (the oracle)."""
+    rng = np.random.default_rng(CITY_KINDS.index(kind))
+    for seed in range(3):
+        w = generate_city(kind, np.random.default_rng(seed))
+        alt = float(rng.uniform(40.0, 160.0))
+        filled = [shapely.Polygon(b.exterior) for b in w.buildings if b.height_m > alt]
+        tree = shapely.STRtree(filled)
+        n0, e0, n1, e1 = w.bounds_m
+        pn, pe = rng.uniform(n0 - 20, n1 + 20, 3000), rng.uniform(e0 - 20, e1 + 20, 3000)
+        # and points right on walls and vertices
+        verts = np.vstack([b.exterior for b in w.buildings if b.height_m > alt])[:300]
+        pn, pe = np.concatenate([pn, verts[:, 0]]), np.concatenate([pe, verts[:, 1]])
+        for clearance in (0.0, 4.0, 15.0):
+            got = free_mask(w, alt, pn, pe, clearance_m=clearance, margin_m=5.0)
+            inside = (pn >= n0 + 5) & (pn <= n1 - 5) & (pe >= e0 + 5) & (pe <= e1 - 5)
+            pts = shapely.points(pn, pe)
+            if clearance > 0:
+                hit = tree.query(pts, predicate="dwithin", distance=clearance)[0]
+            else:
+                hit = tree.query(pts, predicate="intersects")[0]
+            want = inside.copy()
+            want[np.unique(hit)] = False
+            assert np.array_equal(got, want), (kind, seed, clearance, np.flatnonzero(got != want))
+            assert 0.2 < got.mean() < 0.9
+
+
+def test_footprints_pack_the_buildings_and_make_them_on_demand() -> None:
+    w = generate_city("IV", np.random.default_rng(2))
+    fp = w.footprints
+    again = Footprints.of(w.buildings)  # packing the objects gives the generator's arrays
+    for name in ("xy_m", "ring_start", "building_ring_start", "heights_m"):
+        assert np.array_equal(getattr(fp, name), getattr(again, name)), name
+    assert len(w.buildings) == fp.num_buildings == len(list(w.buildings))
+    assert w.buildings[3].same_as(list(w.buildings)[3], tol_m=0.0)
+    assert any(len(b.holes) for b in w.buildings)  # closed courtyards keep their hole
+    edges = np.vstack([b.edges() for b in w.buildings if b.height_m > 90.0])
+    assert np.array_equal(w.obstacle_segments(90.0), edges)
+    back = pickle.loads(pickle.dumps(w))
+    assert back.same_as(w, tol_m=0.0) and back.kind == w.kind

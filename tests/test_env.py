@@ -422,11 +422,20 @@ def _rollout(env: CityNavVecEnv, steps: int, seed: int) -> list[tuple[np.ndarray
     core, out = env.core, []
     for t in range(steps):
         obs, rew, term, trunc, info = env.step(act[t].astype(np.float32))
-        s, e = core.backend.state, core.sensors.estimate
         outcome = info.get("outcome", np.array([], dtype=object))
-        out.append((obs, rew, term, trunc, outcome, s.north_m.copy(), s.east_m.copy(),
-                    s.yaw_rad.copy(), e.north_m.copy(), e.yaw_rad.copy()))  # fmt: skip
+        out.append((obs, rew, term, trunc, outcome, *_state_arrays(core)))
     return out
+
+
+def _state_arrays(core) -> list[np.ndarray]:  # type: ignore[no-untyped-def]
+    """Copies of every array of the core's state: vehicle, sensors, filter, estimate, tallies."""
+    su = core.sensors
+    holders = [core.backend.state, su.filter, su.estimate, su.gps, su.gyro, su]
+    arrays = [v for h in holders for v in vars(h).values() if isinstance(v, np.ndarray)]
+    arrays += [core.steps, core.dist_prev, core.flown_m, core.min_clearance_m, core.ep_return,
+               core.ranges_m, core.goal, core.slot]  # fmt: skip
+    assert len(arrays) > 30
+    return [a.copy() for a in arrays]
 
 
 @pytest.mark.parametrize(
@@ -448,8 +457,9 @@ def test_fused_step_flies_exactly_the_reference_step(options):
         env.close()
     ended = 0
     for t, (a, b) in enumerate(zip(*runs, strict=True)):
-        for x, y in zip(a, b, strict=True):
-            assert np.array_equal(x, y), f"step {t} differs"
+        for k, (x, y) in enumerate(zip(a, b, strict=True)):
+            nan = x.dtype.kind == "f"
+            assert np.array_equal(x, y, equal_nan=nan), f"step {t} differs in item {k}"
         ended += int((a[2] | a[3]).sum())
     assert ended >= 6  # resets in between were compared too
 
