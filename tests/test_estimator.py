@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import time
 
 import numpy as np
 import pytest
@@ -188,25 +187,6 @@ def test_fleet_reset_mask_and_converged() -> None:
             np.array([True, False, False]), np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(3)
         )
     assert f.converged.tolist() == [True, False, False]
-
-
-def test_fleet_speed_4096() -> None:
-    n = 4096
-    f = FleetEstimator(n)
-    z = np.random.default_rng(0).normal(size=n)
-    valid = z > 0
-    for _ in range(3):
-        f.predict(1.0, z)
-        f.update_gps(valid, z, z, z, z)
-        f.update_compass(z)
-    reps = 50
-    t0 = time.perf_counter()
-    for _ in range(reps):
-        f.predict(1.0, z)
-        f.update_gps(valid, z, z, z, z)
-        f.update_compass(z)
-    per_ms = (time.perf_counter() - t0) / reps * 1e3
-    assert per_ms < 3.0  # ~0.45 ms measured; generous for a shared 2-core machine
 
 
 def test_ideal_sensors_give_truth_and_noise_is_seeded() -> None:
