@@ -1166,7 +1166,9 @@ class PackedIndex3D:
             clear,
         )
 
-    def _args(self) -> tuple[np.ndarray, ...]:
+    @cached_property
+    def kernel_args(self) -> tuple[np.ndarray, ...]:
+        """The arrays the numba 3-D query takes, in its order."""
         p = self.walls
         return (
             p.cell_segments,
@@ -1217,5 +1219,5 @@ def cast_rays_3d(
         raise ValueError("geometry: elevations must lie in [-pi/2, pi/2]")
     out = np.empty((pn.shape[0], az.shape[0], el.shape[0]))
     kernel = _cast_3d_par if pn.shape[0] >= PARALLEL_MIN_AGENTS else _cast_3d_ser
-    kernel(out, widx, pn, pe, alt, yaw, az, el, float(max_range_m), pack3d._args())
+    kernel(out, widx, pn, pe, alt, yaw, az, el, float(max_range_m), pack3d.kernel_args)
     return out
