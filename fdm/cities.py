@@ -19,7 +19,10 @@ connected network of free corridors. The types differ by footprint shape, size a
 
 Heights are drawn from U(30 m, 200 m) for every building, so at the paper's 90 m flight
 altitude about 65 % of the buildings are obstacles. All generation draws come from the
-injected ``numpy.random.Generator``: the same generator state gives the same city.
+injected ``numpy.random.Generator``: the same generator state gives the same city. The
+street grid and the heights are drawn in numpy, the block layouts in numba from the same
+generator (numba shares its state and draws numpy's numbers), which writes them packed
+(:class:`fdm.world.Footprints`).
 
 Rings are stored in the RFC 7946 orientation of the (east, north) plane: exterior
 counter-clockwise, holes clockwise (seen with east on x and north on y).
@@ -42,10 +45,6 @@ CITY_KINDS: tuple[str, ...] = ("I", "II", "III", "IV")
 
 #: Building height distribution of the paper, metres.
 HEIGHT_RANGE_M: tuple[float, float] = (30.0, 200.0)
-
-_Ring = np.ndarray
-_Shape = list[_Ring]  # exterior first, then holes
-
 
 @dataclass(frozen=True)
 class _KindParams:
@@ -534,7 +533,7 @@ def generate_city(
 
 @dataclass(frozen=True)
 class _Obstacles:
-    """Shapely view of the buildings taller than one altitude."""
+    """Shapely view of the buildings taller than one altitude (for ``clearance_at``)."""
 
     filled: np.ndarray  # exteriors without holes (a point in a closed courtyard is trapped)
     filled_tree: shapely.STRtree
