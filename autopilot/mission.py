@@ -116,6 +116,9 @@ class MissionProtocol:
         self.items: list[MissionItem] = []
         self.current_seq = 0
         self._upload: _Upload | None = None
+        # (link, sysid, compid, count) of the last completed upload: its final item sent again
+        # means our MISSION_ACK was lost, so it is answered again (as PX4 does)
+        self._done: tuple[int, int, int, int] | None = None
         self._on_changed = on_changed
 
     # -- upload -----------------------------------------------------------------------
@@ -124,6 +127,7 @@ class MissionProtocol:
         src = (msg.get_srcSystem(), msg.get_srcComponent())
         if msg.mission_type != mavlink.MAV_MISSION_TYPE_MISSION:
             return [(link, self._ack(src, mavlink.MAV_MISSION_UNSUPPORTED, msg.mission_type))]
+        self._done = None
         if msg.count == 0:
             self._upload = None
             self.items, self.current_seq = [], 0
@@ -137,6 +141,8 @@ class MissionProtocol:
         """MISSION_ITEM_INT / MISSION_ITEM during an upload."""
         up = self._upload
         src = (msg.get_srcSystem(), msg.get_srcComponent())
+        if up is None and self._done is not None and self._done == (link, *src, msg.seq + 1):
+            return [(link, self._ack(src, mavlink.MAV_MISSION_ACCEPTED))]
         if up is None or link != up.link or src != (up.sysid, up.compid):
             return [(link, self._ack(src, mavlink.MAV_MISSION_DENIED))] if up is None else []
         expected = len(up.items)
@@ -154,6 +160,7 @@ class MissionProtocol:
         if len(up.items) < up.count:
             return [(link, self._request(len(up.items)))]
         self._upload = None
+        self._done = (link, up.sysid, up.compid, up.count)
         self.items = [replace(it, current=int(i == 0)) for i, it in enumerate(up.items)]
         self.current_seq = 0
         return [(link, self._ack(src, mavlink.MAV_MISSION_ACCEPTED)), *self._on_changed(link)]
@@ -214,7 +221,7 @@ class MissionProtocol:
         src = (msg.get_srcSystem(), msg.get_srcComponent())
         if msg.mission_type not in (mavlink.MAV_MISSION_TYPE_MISSION, mavlink.MAV_MISSION_TYPE_ALL):
             return [(link, self._ack(src, mavlink.MAV_MISSION_ACCEPTED, msg.mission_type))]
-        self.items, self.current_seq, self._upload = [], 0, None
+        self.items, self.current_seq, self._upload, self._done = [], 0, None, None
         return [(link, self._ack(src, mavlink.MAV_MISSION_ACCEPTED)), *self._on_changed(link)]
 
     def set_current(self, seq: int) -> bool:

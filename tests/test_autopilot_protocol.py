@@ -306,6 +306,23 @@ def test_mission_upload_download_and_mission_changed_on_other_link():
     assert of_type(r, "MISSION_ACK")[0].type == 0 and h.ep.mission.items == []
 
 
+def test_a_repeated_final_item_gets_the_lost_ack_again():
+    """A GCS that missed the MISSION_ACK sends the last item again: PX4 acks it again."""
+    h = Harness()
+    pts = [ORIGIN.to_geodetic(30.0 * k, 20.0, 0.0)[:2] + (15.0 + k,) for k in range(2)]
+    upload(h, pts)
+    lat, lon, alt = pts[-1]
+    again = h.send(_item(h.gcs, 1, lat, lon, alt))
+    assert [m.type for m in of_type(again, "MISSION_ACK")] == [mavlink.MAV_MISSION_ACCEPTED]
+    assert len(h.ep.mission.items) == 2
+    # any other stray item outside an upload is still denied
+    stray = h.send(_item(h.gcs, 0, lat, lon, alt))
+    assert [m.type for m in of_type(stray, "MISSION_ACK")] == [mavlink.MAV_MISSION_DENIED]
+    h.send(h.gcs.mission_clear_all_encode(1, 1, 0))  # a clear forgets the finished upload
+    late = h.send(_item(h.gcs, 1, lat, lon, alt))
+    assert [m.type for m in of_type(late, "MISSION_ACK")] == [mavlink.MAV_MISSION_DENIED]
+
+
 def test_mission_upload_retransmits_and_refuses_unsupported_items():
     h = Harness()
     h.send(h.gcs.mission_count_encode(1, 1, 2, 0))

@@ -55,6 +55,8 @@ pytestmark = [
 ]
 
 SPEEDUP = 5.0
+#: DISTANCE_SENSOR rate set in the fixture (see there), Hz of simulated time.
+RANGE_RATE_HZ = 2.0
 #: Wall-clock budget of the whole module (SITL + MAVProxy start, all tests, teardown).
 MODULE_BUDGET_S = 55.0
 #: MAVProxy's prompt is the flight-mode name + "> ", written without a newline whenever it
@@ -218,7 +220,16 @@ def gcs(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory
         # the save of mav.parm) before the tests, so no line of it is taken for theirs.
         _m, i = mp.expect_at(r"Received \d+ parameters", 0, 10.0)
         mp.expect(r"Saved \d+ parameters to", i, 5.0)
-        yield Session(sitl, mp, workdir, deadline)
+        session = Session(sitl, mp, workdir, deadline)
+        # Nine DISTANCE_SENSOR at 20 Hz of simulated time are 900 datagrams/s at SPEEDUP 5:
+        # when MAVProxy stalls for ~0.2 s on a busy machine its UDP receive buffer overflows,
+        # and a dropped MISSION_ACK is lost for good (MAVProxy does not send the last item
+        # again). The range finders are not under test here: 2 Hz.
+        mp.send(f"param set SIM_RNG_RATE {RANGE_RATE_HZ}")
+        session.wait_for(
+            "SIM_RNG_RATE set", lambda: session.ep.params["SIM_RNG_RATE"] == RANGE_RATE_HZ, 5.0
+        )
+        yield session
         ok = request.session.testsfailed == failed_before
     finally:
         if mp is not None:
