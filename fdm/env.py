@@ -47,6 +47,7 @@ from fdm.world import World
 OBS_DIM = 12
 OUTCOMES = ("success", "crash", "stray")
 _RUNNING, _SUCCESS, _CRASH, _STRAY = 0, 1, 2, 3
+_Arrays = tuple[np.ndarray, ...]
 _OUTCOME_NAMES = np.array(["", "success", "crash", "stray"], dtype=object)
 #: A free point is enclosed (``mission_enclosed_fraction``) when at least
 #: ENCLOSURE_MIN_BLOCKED of ENCLOSURE_BEAMS beams around it meet a wall within range.
@@ -559,13 +560,20 @@ class NavCore:
         """The rest of ``reset_agents`` as one numba call (``fdm.navstep.reset``)."""
         par, ipar, offsets = self._fused_params()
         z = self.rng.standard_normal((4, self.n))  # gyro bias, first fix, compass
-        k, sigma = len(self.offsets_rad), self.cfg.range_noise_sigma_m
-        z_range = self.rng.normal(0.0, sigma, (idx.size, k)) if sigma > 0 else None
+        z_range = navstep.range_noise(
+            self.rng, self.cfg.range_noise_sigma_m, idx.size, len(self.offsets_rad)
+        )
+        self.backend.state.velocity_down_m_s[idx] = 0.0
+        navstep.reset(
+            idx, par, ipar, dep, yaw0, z, z_range, *self._fused_state(), offsets,
+            self.pool.index().kernel_args,
+        )  # fmt: skip
+
+    def _fused_state(self) -> tuple[_Arrays, _Arrays, _Arrays, _Arrays, _Arrays]:
+        """The state arrays the fused kernels take: (truth, sens, filt, est, nav)."""
         s, su, f = self.backend.state, self.sensors, self.sensors.filter
         e, g = su.estimate, su.gps
-        s.velocity_down_m_s[idx] = 0.0
-        navstep.reset(
-            idx, par, ipar, dep, yaw0, z, navstep.zeros_if_none(z_range, idx.size, k),
+        return (
             (s.north_m, s.east_m, s.altitude_m, s.velocity_north_m_s, s.velocity_east_m_s,
              s.yaw_rad, s.yaw_rate_rad_s),
             (su._prev_yaw, su.gyro.bias_rad_s, g.next_fix_s, g.last_s, g.dropout_until_s),
@@ -575,8 +583,6 @@ class NavCore:
             (self.goal, self.slot, self.pool.bounds_m, self.steps, self.dist_prev, self.flown_m,
              self.min_clearance_m, self.ep_return, self.ranges_m, self.obs, self._cmd,
              self._n0, self._e0),
-            offsets,
-            self.pool.index().kernel_args,
         )  # fmt: skip
 
     def _enclosed_departures(self, slot: int, agents: np.ndarray, dep: np.ndarray) -> None:
@@ -740,30 +746,18 @@ class NavCore:
 
     def _step_fused(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         cfg, n = self.cfg, self.n
-        par, ipar, offsets = self._fused_par or self._fused_params()
+        par, ipar, offsets = self._fused_params()
         a = np.ascontiguousarray(np.asarray(actions, dtype=np.float64).reshape(n))
         self.time_s += cfg.control_period_s
         noise = navstep.draw_noise(
             self.rng, n, len(self.offsets_rad), self.sensors, cfg.range_noise_sigma_m
         )
         pack = self.pool.index()
-        s, su, f = self.backend.state, self.sensors, self.sensors.filter
-        e, g = su.estimate, su.gps
         # fresh output arrays every step, as the reference path returns
         reward, outcome, clearance = np.empty(n), np.empty(n, dtype=np.int64), np.empty(n)
         self.left_area = np.empty(n, dtype=bool)
         navstep.fused_step(
-            self.time_s, par, ipar, a,
-            (s.north_m, s.east_m, s.altitude_m, s.velocity_north_m_s, s.velocity_east_m_s,
-             s.yaw_rad, s.yaw_rate_rad_s),
-            (su._prev_yaw, su.gyro.bias_rad_s, g.next_fix_s, g.last_s, g.dropout_until_s),
-            (f.pos, f.vel, f.p_pp, f.p_pv, f.p_vv, f.yaw, f.bias, f.h_yy, f.h_yb, f.h_bb),
-            (e.north_m, e.east_m, e.velocity_north_m_s, e.velocity_east_m_s, e.yaw_rad,
-             e.gps_valid, e.position_sigma_m),
-            (self.goal, self.slot, self.pool.bounds_m, self.steps, self.dist_prev, self.flown_m,
-             self.min_clearance_m, self.ep_return, self.ranges_m, self.obs, self._cmd,
-             self._n0, self._e0),
-            noise,
+            self.time_s, par, ipar, a, *self._fused_state(), noise,
             (reward, outcome, clearance, self.left_area, self._crossed),
             offsets,
             pack.kernel_args,

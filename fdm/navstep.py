@@ -172,16 +172,14 @@ def draw_noise(
     else:  # the same normals in one call: a Generator fills arrays one draw after another
         z = rng.standard_normal((6, n))
         u = dur = _zeros(n)
-    if range_sigma_m > 0:
-        ranges = rng.normal(0.0, range_sigma_m, (n, num_beams))
-    else:
-        ranges = _zeros(n, num_beams)
-    return z, u, dur, ranges
+    return z, u, dur, range_noise(rng, range_sigma_m, n, num_beams)
 
 
-def zeros_if_none(z: np.ndarray | None, *shape: int) -> np.ndarray:
-    """``z``, or shared zeros of ``shape`` for a switched-off noise source."""
-    return _zeros(*shape) if z is None else z
+def range_noise(rng: np.random.Generator, sigma_m: float, n: int, num_beams: int) -> np.ndarray:
+    """The range noise of ``n`` agents as ``NavCore._sense`` draws it (zeros when off)."""
+    if sigma_m > 0:
+        return rng.normal(0.0, sigma_m, (n, num_beams))
+    return _zeros(n, num_beams)
 
 
 @functools.lru_cache(maxsize=64)
@@ -316,7 +314,7 @@ def _agent_body(i, now, par, ipar, act, truth, sens, filt, est, nav, noise, out,
     north, east, alt, vn, ve, yaw, rate = truth
     prev_yaw, gyro_bias, next_fix, last_s, dropout_until = sens
     pos, vel, p_pp, p_pv, p_vv, f_yaw, f_bias, h_yy, h_yb, h_bb = filt
-    e_n, e_e, e_vn, e_ve, e_yaw, e_valid, e_sigma = est
+    e_n, e_e, _, _, e_yaw, _, _ = est
     goal, slot, bounds, steps, dist_prev, flown, min_clear, ep_return = nav[:8]
     ranges, obs, cmd, n0, e0 = nav[8:]
     z, z_u, z_dur, z_range = noise  # z: GPS (rows 0-3), gyro (4), compass (5)
