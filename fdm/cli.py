@@ -7,6 +7,7 @@ Examples::
         --departure=-120,40 --destination 200,-80 --trajectory flight.csv
     uav-companion world export --type IV --seed 3 -o city.geojson
     uav-companion world info --geojson city.geojson --altitude 60
+    uav-companion world import zurich.osm.pbf --bbox 47.370,8.535,47.380,8.550 -o zurich.geojson
 
 Bad input raises :class:`fdm.errors.UsageError`; the dispatcher prints it on one line and
 exits 2.
@@ -83,8 +84,30 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     )
     info.set_defaults(func=_cmd_info)
 
+    imp = wsub.add_parser(
+        "import",
+        help="import OpenStreetMap buildings (.osm, .osm.pbf, GeoJSON export) as a world",
+        description="Buildings (ways and multipolygon relations tagged building or "
+        "building:part, courtyards kept) to the project's GeoJSON. Heights: height (m, ft; "
+        "'3;4' takes the largest), else building:levels x 3 m, else the default; "
+        "min_height is kept. Needs pyosmium for OSM files: pip install 'uav-companion[osm]'.",
+    )
+    imp.add_argument("source", metavar="FILE", help=".osm, .osm.pbf, .osm.gz or .geojson")
+    imp.add_argument(
+        "--bbox", metavar="S,W,N,E", help="keep buildings meeting this box (degrees); the map area"
+    )
+    imp.add_argument(
+        "--default-height",
+        type=float,
+        default=None,
+        metavar="M",
+        help="height of buildings without height/levels tags, m (30)",
+    )
+    imp.add_argument("-o", "--output", required=True, help="GeoJSON path to write")
+    imp.set_defaults(func=_cmd_import)
+
     def _no_action(_args: argparse.Namespace) -> int:
-        raise UsageError("world: give an action: show, export or info")
+        raise UsageError("world: give an action: show, export, info or import")
 
     world.set_defaults(func=_no_action)
 
@@ -242,4 +265,26 @@ def _cmd_info(args: argparse.Namespace) -> int:
     altitude_m = _altitude(args)
     world = _world_from_args(args)
     print(_summary(world, altitude_m))
+    return 0
+
+
+def _cmd_import(args: argparse.Namespace) -> int:
+    import datetime as dt
+
+    from fdm.geojson import PROVENANCE_MEMBER, save_geojson, world_from_doc
+    from fdm.osm import DEFAULT_HEIGHT_M, import_world_doc, parse_bbox
+
+    out = Path(args.output)
+    _check_output_dir(out)
+    bbox = parse_bbox(args.bbox) if args.bbox is not None else None
+    stamp = dt.datetime.now(dt.UTC).replace(microsecond=0).isoformat()
+    default_m = DEFAULT_HEIGHT_M if args.default_height is None else args.default_height
+    doc, stats = import_world_doc(
+        args.source, bbox=bbox, default_height_m=default_m, imported_utc=stamp
+    )
+    world = world_from_doc(doc, Path(args.source))
+    save_geojson(world, out, provenance=doc[PROVENANCE_MEMBER])
+    print(f"imported {stats.summary()}")
+    print(_summary(world, 90.0))
+    print(f"wrote {out}")
     return 0

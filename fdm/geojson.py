@@ -3,14 +3,22 @@
 A world file is a ``FeatureCollection`` whose features are building footprints
 (``Polygon`` or ``MultiPolygon``; every polygon part becomes one :class:`~fdm.world.Building`)
 in WGS84 ``[lon, lat]`` positions, with the building height in metres in the ``height``
-property. OSM-style values are accepted too: ``"45"``, ``"45 m"``, and ``building:levels``
-times 3 m when there is no height. Footprints may be non-convex and have holes.
+property. OSM-style values are accepted too (the rules of :func:`fdm.osm.parse_height_m`):
+``"45"``, ``"45 m"``, ``"82 ft"``, ``"3;4"`` (the largest), and ``building:levels`` times
+3 m when there is no height; ``min_height`` (or ``building:min_level`` x 3 m) is kept as
+the building's underside. Footprints may be non-convex and have holes.
+
+The map area is, in this order: the saved ``uav_companion.bounds_m``; the RFC 7946
+``bbox`` member ``[west, south, east, north]`` projected to the local frame; else the
+buildings' extent + ``margin_m`` (100 m), a *derived* area (``World.bounds_given`` False)
+that a mission grows to hold its own points (:meth:`fdm.world.World.including`).
 
 Positions are projected to the local (north_m, east_m) frame with pymap3d (geodetic ->
 ENU on the ellipsoid surface, h = 0, around the origin). Files written by
 :func:`save_geojson` carry a foreign member ``"uav_companion"`` with the origin, map
-bounds, kind, seed and name, so ``load_geojson(save_geojson(world, path))`` reproduces
-the world to well below a micrometre.
+bounds (when given), kind, seed and name, so ``load_geojson(save_geojson(world, path))``
+reproduces the world to well below a micrometre; ``"uav_companion:provenance"`` (written
+by ``uav-companion world import``) says where the buildings came from and is not read.
 
 Malformed input raises :class:`fdm.errors.UsageError` with a one-line message naming the
 file and the feature (index, and ``id``/``name`` when present).
@@ -21,7 +29,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import re
 import tempfile
 import warnings
 from pathlib import Path
@@ -31,18 +38,19 @@ import numpy as np
 import pymap3d
 
 from fdm.errors import UsageError
+from fdm.osm import DEFAULT_HEIGHT_M, STOREY_HEIGHT_M, parse_height_m
 from fdm.world import Building, World
 
 #: Name of our foreign member (top level) and of the per-feature ring-order marker.
 FOREIGN_MEMBER = "uav_companion"
 _REVERSED_PROP = "uav_companion:reversed_rings"
+#: Top-level member with the import provenance (source, date, counts); never read back.
+PROVENANCE_MEMBER = "uav_companion:provenance"
 
-#: Metres per storey used for ``building:levels``.
-LEVEL_HEIGHT_M = 3.0
-
-_HEIGHT_RE = re.compile(
-    r"^\s*([+-]?(?:\d+(?:\.\d*)?|\.\d+)(?:[eE][+-]?\d+)?)\s*(m|meters?|metres?)?\s*$"
-)
+#: Metres per storey used for ``building:levels`` (:data:`fdm.osm.STOREY_HEIGHT_M`).
+LEVEL_HEIGHT_M = STOREY_HEIGHT_M
+#: Free margin around the buildings (and a mission's points) of a derived map area.
+MAP_MARGIN_M = 100.0
 
 
 def _is_number(x: object) -> TypeGuard[int | float]:
@@ -65,34 +73,31 @@ def _feature_label(index: int, feature: object) -> str:
     return f"feature {index}" + (f" ({', '.join(extra)})" if extra else "")
 
 
-def _parse_height(value: object, what: str) -> float:
-    """A height in metres from a number or an OSM-style string; raises ValueError."""
-    if _is_number(value):
-        h = float(value)
-    elif isinstance(value, str):
-        m = _HEIGHT_RE.match(value)
-        if not m:
-            raise ValueError(f"{what} {value!r} is not a height in metres")
-        h = float(m.group(1))
-    else:
-        raise ValueError(f"{what} {value!r} is not a number")
-    if not math.isfinite(h):
-        raise ValueError(f"{what} {value!r} is not finite")
-    if h < 0:
-        raise ValueError(f"{what} {value!r} is negative")
-    if h == 0:
-        raise ValueError(f"{what} {value!r} is zero")
-    return h
-
-
 def _feature_height(props: dict[str, Any]) -> float | None:
     """Height from ``height`` or ``building:levels``; None if neither is present."""
     if props.get("height") is not None:
-        return _parse_height(props["height"], "height")
+        return parse_height_m(props["height"], "height")
     levels = props.get("building:levels")
     if levels is not None:
-        return LEVEL_HEIGHT_M * _parse_height(levels, "building:levels")
+        return LEVEL_HEIGHT_M * parse_height_m(levels, "building:levels", units=False)
     return None
+
+
+def _feature_min_height(props: dict[str, Any], height_m: float) -> float:
+    """Underside from ``min_height`` or ``building:min_level`` (0 if neither is present)."""
+    if props.get("min_height") is not None:
+        low = parse_height_m(props["min_height"], "min_height", allow_zero=True)
+        what = "min_height"
+    elif props.get("building:min_level") is not None:
+        level = parse_height_m(
+            props["building:min_level"], "building:min_level", units=False, allow_zero=True
+        )
+        low, what = LEVEL_HEIGHT_M * level, "building:min_level"
+    else:
+        return 0.0
+    if low >= height_m:
+        raise ValueError(f"{what} ({low:g} m) is not below the height ({height_m:g} m)")
+    return low
 
 
 def _check_ring(ring: object, where: str) -> np.ndarray:
@@ -168,8 +173,8 @@ def _meta_float(meta: dict[str, Any], key: str, path: Path) -> float:
 def load_geojson(
     path: str | os.PathLike[str],
     *,
-    default_height_m: float = 30.0,
-    margin_m: float = 100.0,
+    default_height_m: float = DEFAULT_HEIGHT_M,
+    margin_m: float = MAP_MARGIN_M,
 ) -> World:
     """Load a FeatureCollection of building footprints as a :class:`World`.
 
@@ -181,7 +186,7 @@ def load_geojson(
         Height given (with a ``warnings.warn``) to features with neither ``height`` nor
         ``building:levels``.
     margin_m:
-        Free margin around the buildings' extent when the file has no saved bounds.
+        Free margin around the buildings' extent when the file gives no map area.
 
     Returns
     -------
@@ -197,7 +202,55 @@ def load_geojson(
 
     """
     path = Path(path)
-    doc = _read_json(path)
+    return world_from_doc(
+        _read_json(path), path, default_height_m=default_height_m, margin_m=margin_m
+    )
+
+
+def lonlat_centre(lonlat: np.ndarray) -> tuple[float, float]:
+    """(lat_deg, lon_deg) of the centre of the bbox of (k, 2) [lon, lat] positions."""
+    lons = lonlat[:, 0]
+    if lons.max() - lons.min() > 180.0:  # straddles the antimeridian
+        lons = np.where(lons < 0.0, lons + 360.0, lons)
+    lon0 = 0.5 * float(lons.min() + lons.max())
+    lon0 = lon0 - 360.0 if lon0 >= 180.0 else lon0
+    return 0.5 * float(lonlat[:, 1].min() + lonlat[:, 1].max()), lon0
+
+
+def _project(lonlat: np.ndarray, lat0: float, lon0: float) -> np.ndarray:
+    """(k, 2) [lon, lat] -> (k, 2) (north_m, east_m) around the origin (surface, h = 0)."""
+    e, n, _u = pymap3d.geodetic2enu(
+        lonlat[:, 1], lonlat[:, 0], np.zeros(len(lonlat)), lat0, lon0, 0.0
+    )
+    return np.column_stack([np.asarray(n, dtype=np.float64), np.asarray(e, dtype=np.float64)])
+
+
+def _bbox_bounds(bbox: object, lat0: float, lon0: float, path: Path) -> tuple[float, ...]:
+    """Local bounds of an RFC 7946 ``bbox`` [west, south, east, north] (2-D or 3-D)."""
+    ok = isinstance(bbox, list) and len(bbox) in (4, 6) and all(_is_number(v) for v in bbox)
+    if ok:
+        assert isinstance(bbox, list)
+        k = len(bbox) // 2
+        w, s, e, n = float(bbox[0]), float(bbox[1]), float(bbox[k]), float(bbox[k + 1])
+        ok = -180.0 <= w < e <= 180.0 and -90.0 <= s < n <= 90.0
+    if not ok:
+        raise UsageError(
+            f"{path}: bbox must be [west, south, east, north] in degrees with west < east "
+            f"and south < north, got {bbox!r}"
+        )
+    corners = _project(np.array([[w, s], [w, n], [e, s], [e, n]]), lat0, lon0)
+    mn, mx = corners.min(axis=0), corners.max(axis=0)
+    return (float(mn[0]), float(mn[1]), float(mx[0]), float(mx[1]))
+
+
+def world_from_doc(
+    doc: Any,
+    path: Path,
+    *,
+    default_height_m: float = DEFAULT_HEIGHT_M,
+    margin_m: float = MAP_MARGIN_M,
+) -> World:
+    """:func:`load_geojson` of an already parsed document; ``path`` names it in messages."""
     if not isinstance(doc, dict) or doc.get("type") != "FeatureCollection":
         found = doc.get("type") if isinstance(doc, dict) else type(doc).__name__
         raise UsageError(f"{path}: expected a GeoJSON FeatureCollection, got {found!r}")
@@ -208,8 +261,8 @@ def load_geojson(
     if meta is not None and not isinstance(meta, dict):
         raise UsageError(f"{path}: {FOREIGN_MEMBER} must be an object")
 
-    # (rings [lon, lat], height, reversed ring indices) per building
-    parts: list[tuple[list[np.ndarray], float, set[int]]] = []
+    # (rings [lon, lat], height, min height, reversed ring indices) per building
+    parts: list[tuple[list[np.ndarray], float, float, set[int]]] = []
     for i, feat in enumerate(features):
         label = _feature_label(i, feat)
         try:
@@ -222,50 +275,42 @@ def load_geojson(
                 raise ValueError("properties must be an object")
             polys = _polygons(feat["geometry"])
             height = _feature_height(props)
+            if height is None:
+                warnings.warn(
+                    f"{path}: {label} has no height; using {default_height_m:g} m",
+                    stacklevel=3,
+                )
+                height = float(default_height_m)
+            low = _feature_min_height(props, height)
             rev = props.get(_REVERSED_PROP, [])
             reversed_rings = {int(r) for r in rev} if isinstance(rev, list) else set()
         except ValueError as exc:
             raise UsageError(f"{path}: {label} {exc}") from None
-        if height is None:
-            warnings.warn(
-                f"{path}: {label} has no height; using {default_height_m:g} m",
-                stacklevel=2,
-            )
-            height = float(default_height_m)
         for rings in polys:
-            parts.append((rings, height, reversed_rings))
+            parts.append((rings, height, low, reversed_rings))
 
     if meta is not None:
         lat0 = _meta_float(meta, "origin_lat_deg", path)
         lon0 = _meta_float(meta, "origin_lon_deg", path)
     elif parts:
-        allpts = np.vstack([r for rings, _, _ in parts for r in rings])
-        lons = allpts[:, 0]
-        if lons.max() - lons.min() > 180.0:  # straddles the antimeridian
-            lons = np.where(lons < 0.0, lons + 360.0, lons)
-        lon0 = 0.5 * float(lons.min() + lons.max())
-        lon0 = lon0 - 360.0 if lon0 >= 180.0 else lon0
-        lat0 = 0.5 * float(allpts[:, 1].min() + allpts[:, 1].max())
+        lat0, lon0 = lonlat_centre(np.vstack([r for rings, *_ in parts for r in rings]))
     else:
         raise UsageError(f"{path}: no buildings and no {FOREIGN_MEMBER}.origin to anchor the map")
 
     buildings: list[Building] = []
     if parts:
-        flat = np.vstack([r for rings, _, _ in parts for r in rings])
-        e, n, _u = pymap3d.geodetic2enu(
-            flat[:, 1], flat[:, 0], np.zeros(len(flat)), lat0, lon0, 0.0
-        )
-        ne = np.column_stack([np.asarray(n, dtype=np.float64), np.asarray(e, dtype=np.float64)])
+        ne = _project(np.vstack([r for rings, *_ in parts for r in rings]), lat0, lon0)
         pos = 0
-        for rings, height, reversed_rings in parts:
+        for rings, height, low, reversed_rings in parts:
             local = []
             for j, r in enumerate(rings):
                 ring = ne[pos : pos + len(r)]
                 pos += len(r)
                 local.append(np.ascontiguousarray(ring[::-1] if j in reversed_rings else ring))
-            buildings.append(Building(rings=tuple(local), height_m=height))
+            buildings.append(Building(rings=tuple(local), height_m=height, min_height_m=low))
 
     bounds: tuple[float, float, float, float]
+    bounds_given = True
     saved_bounds = meta.get("bounds_m") if meta is not None else None
     if saved_bounds is not None:
         if (
@@ -279,13 +324,16 @@ def load_geojson(
                 f"east_max] with min < max, got {saved_bounds!r}"
             )
         bounds = tuple(float(b) for b in saved_bounds)  # type: ignore[assignment]
+    elif doc.get("bbox") is not None:
+        bounds = _bbox_bounds(doc["bbox"], lat0, lon0, path)  # type: ignore[assignment]
     elif buildings:
         allne = np.vstack([b.exterior for b in buildings])
         mn = allne.min(axis=0) - margin_m
         mx = allne.max(axis=0) + margin_m
         bounds = (float(mn[0]), float(mn[1]), float(mx[0]), float(mx[1]))
+        bounds_given = False
     else:
-        raise UsageError(f"{path}: no buildings and no {FOREIGN_MEMBER}.bounds_m")
+        raise UsageError(f"{path}: no buildings and no {FOREIGN_MEMBER}.bounds_m or bbox")
 
     kind, seed, name = "geojson", None, path.stem
     if meta is not None:
@@ -301,6 +349,7 @@ def load_geojson(
         kind=kind,
         seed=seed,
         name=name,
+        bounds_given=bounds_given,
     )
 
 
@@ -336,13 +385,17 @@ def _ccw_lonlat(ring: np.ndarray) -> bool:
     return float(np.dot(x, np.roll(y, -1)) - np.dot(np.roll(x, -1), y)) > 0.0
 
 
-def save_geojson(world: World, path: str | os.PathLike[str]) -> Path:
+def save_geojson(
+    world: World, path: str | os.PathLike[str], *, provenance: dict[str, Any] | None = None
+) -> Path:
     """Write a world as an RFC 7946 FeatureCollection, atomically; returns the path.
 
-    One Polygon feature per building with its ``height`` in metres; rings closed, exterior
-    counter-clockwise and holes clockwise (a ring stored the other way round is reversed
-    and marked, so loading restores its vertex order). The foreign member
-    ``"uav_companion"`` stores the origin, bounds, kind, seed and name.
+    One Polygon feature per building with its ``height`` in metres (and ``min_height``
+    when above the ground); rings closed, exterior counter-clockwise and holes clockwise
+    (a ring stored the other way round is reversed and marked, so loading restores its
+    vertex order). The foreign member ``"uav_companion"`` stores the origin, the bounds
+    (only when the map area was given: a derived one is derived again on loading), kind,
+    seed and name; ``provenance`` goes into :data:`PROVENANCE_MEMBER`.
     """
     path = Path(path)
     lat0, lon0 = world.origin_lat_deg, world.origin_lon_deg
@@ -363,6 +416,8 @@ def save_geojson(world: World, path: str | os.PathLike[str]) -> Path:
             closed = np.vstack([ll, ll[:1]])
             coords.append(closed.tolist())
         props: dict[str, Any] = {"height": float(b.height_m)}
+        if b.min_height_m > 0:
+            props["min_height"] = float(b.min_height_m)
         if reversed_rings:
             props[_REVERSED_PROP] = reversed_rings
         features.append(
@@ -372,18 +427,14 @@ def save_geojson(world: World, path: str | os.PathLike[str]) -> Path:
                 "geometry": {"type": "Polygon", "coordinates": coords},
             }
         )
-    doc = {
-        "type": "FeatureCollection",
-        FOREIGN_MEMBER: {
-            "origin_lat_deg": lat0,
-            "origin_lon_deg": lon0,
-            "bounds_m": [float(x) for x in world.bounds_m],
-            "kind": world.kind,
-            "seed": world.seed,
-            "name": world.name,
-        },
-        "features": features,
-    }
+    meta: dict[str, Any] = {"origin_lat_deg": lat0, "origin_lon_deg": lon0}
+    if world.bounds_given:
+        meta["bounds_m"] = [float(x) for x in world.bounds_m]
+    meta |= {"kind": world.kind, "seed": world.seed, "name": world.name}
+    doc: dict[str, Any] = {"type": "FeatureCollection", FOREIGN_MEMBER: meta}
+    if provenance is not None:
+        doc[PROVENANCE_MEMBER] = provenance
+    doc["features"] = features
     text = json.dumps(doc, separators=(",", ":"), allow_nan=False)
     parent = path.parent if str(path.parent) else Path(".")
     try:

@@ -20,7 +20,7 @@ than the altitude), which is all the geometry the sensors and collision checks n
 from __future__ import annotations
 
 from collections.abc import Iterator, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import cached_property
 
 import numba as nb
@@ -38,10 +38,14 @@ class Building:
 
     ``rings[0]`` is the exterior ring, ``rings[1:]`` are holes (courtyards open to the
     sky). Each ring is a float64 ``(k, 2)`` array of (north_m, east_m), k >= 3, not closed.
+    ``min_height_m`` is the underside (OSM ``min_height``, an overhang or a bridge
+    building; 0 = from the ground). Horizontal flight treats the whole column from the
+    ground to ``height_m`` as solid; the underside is kept for 3-D navigation.
     """
 
     rings: tuple[np.ndarray, ...]
     height_m: float
+    min_height_m: float = 0.0
 
     def __post_init__(self) -> None:
         if not self.rings:
@@ -51,6 +55,10 @@ class Building:
                 raise ValueError(f"ring must be (k>=3, 2), got {ring.shape}")
         if not np.isfinite(self.height_m) or self.height_m <= 0:
             raise ValueError(f"building height must be positive, got {self.height_m}")
+        if not (0.0 <= self.min_height_m < self.height_m):
+            raise ValueError(
+                f"building min height must be in [0, {self.height_m}), got {self.min_height_m}"
+            )
 
     @property
     def exterior(self) -> np.ndarray:
@@ -83,6 +91,8 @@ class Building:
     def same_as(self, other: Building, tol_m: float = 1e-6) -> bool:
         """Geometric equality within ``tol_m`` (ring order and vertex order as stored)."""
         if len(self.rings) != len(other.rings) or abs(self.height_m - other.height_m) > tol_m:
+            return False
+        if abs(self.min_height_m - other.min_height_m) > tol_m:
             return False
         return all(
             a.shape == b.shape and bool(np.all(np.abs(a - b) <= tol_m))
@@ -205,7 +215,9 @@ class World:
     ends an episode as a stray. ``origin_lat_deg``/``origin_lon_deg`` anchor the local
     frame to WGS84 (north_m = east_m = 0 there). ``kind`` names where the world came from
     (``"I"``..``"IV"`` for procedural cities, ``"geojson"`` for loaded ones) and ``seed``
-    the seed that generated it, if any.
+    the seed that generated it, if any. ``bounds_given`` is False when the map area was
+    not given but derived from the buildings (a GeoJSON file without one): such a map
+    grows to take in a mission's own points (:meth:`including`).
     """
 
     buildings: Sequence[Building]
@@ -215,6 +227,7 @@ class World:
     kind: str = "custom"
     seed: int | None = None
     name: str = ""
+    bounds_given: bool = True
     _segment_cache: dict[float, np.ndarray] = field(
         default_factory=dict, init=False, repr=False, compare=False
     )
@@ -268,6 +281,25 @@ class World:
         """True if the point lies inside the map bounds."""
         n0, e0, n1, e1 = self.bounds_m
         return n0 <= north_m <= n1 and e0 <= east_m <= e1
+
+    def including(self, points_m: Sequence[Sequence[float]], margin_m: float) -> World:
+        """The world with its derived map area grown to hold ``points_m`` with a margin.
+
+        ``points_m`` are (north_m, east_m). A world whose map area was given
+        (``bounds_given``) is returned unchanged (a point outside it stays outside). The
+        result's map area counts as given: it is now fixed.
+        """
+        if self.bounds_given or not len(points_m):
+            return self
+        pts = np.asarray(points_m, dtype=np.float64).reshape(-1, 2)
+        n0, e0, n1, e1 = self.bounds_m
+        grown = (
+            min(n0, float(pts[:, 0].min()) - margin_m),
+            min(e0, float(pts[:, 1].min()) - margin_m),
+            max(n1, float(pts[:, 0].max()) + margin_m),
+            max(e1, float(pts[:, 1].max()) + margin_m),
+        )
+        return replace(self, bounds_m=grown, bounds_given=True)
 
     def same_as(self, other: World, tol_m: float = 1e-6) -> bool:
         """Geometric equality of buildings and bounds within ``tol_m``."""
