@@ -37,6 +37,7 @@ from typing import Any
 import numpy as np
 
 from fdm.errors import UsageError
+from fdm.geojson import MAP_MARGIN_M, save_geojson
 from mission.companion import Companion
 from mission.driver import (
     DriverOptions,
@@ -477,6 +478,7 @@ def run(args: argparse.Namespace) -> int:
     world = load_world_for(spec)
     if mission is not None and not args.from_vehicle:
         route = resolve_route(mission, world.origin_lat_deg, world.origin_lon_deg)
+        world = world.including((route.departure_m, *route.goals_m), MAP_MARGIN_M)
         check_route(world, route, mission.cruise.altitude_m, mission.source or mission.name)
         load_runner(mission.policy, max_turn_rad=math.radians(45.0))  # fail early
     name = mission.name if mission else "vehicle-mission"
@@ -517,8 +519,8 @@ def run(args: argparse.Namespace) -> int:
             else:
                 raise UsageError("--from-vehicle with a child simulator needs --home LAT,LON")
             argv = [sys.executable, "-m", "mission.cli", "sim"]
-            if spec.geojson:
-                argv += ["--geojson", spec.geojson]
+            if spec.geojson:  # the map flown (its area may have grown to hold the route)
+                argv += ["--geojson", str(save_geojson(world, out / "world.geojson"))]
             else:
                 argv += ["--world", str(spec.type), "--seed", str(spec.seed)]
             argv += ["--home", home, "--speedup", f"{args.speedup:g}"]

@@ -251,4 +251,28 @@ def load_mission(path: str | Path) -> Mission:
         raise UsageError(f"{p}: YAML syntax error{where}: {problem}") from None
     if data is None:
         raise UsageError(f"{p}: the mission file is empty")
-    return mission_from_dict(data, str(p))
+    return resolve_paths(mission_from_dict(data, str(p)), p.parent)
+
+
+#: A policy given with one of these suffixes (or with a '/') is a file, not a shipped name.
+POLICY_FILE_SUFFIXES = (".npz", ".pt", ".onnx")
+
+
+def resolve_paths(mission: Mission, base: Path) -> Mission:
+    """The mission with its relative file paths (world GeoJSON, policy file) under ``base``.
+
+    Paths inside a mission file are relative to the file's folder, as in other config
+    files; absolute paths and shipped policy names are kept.
+    """
+    update: dict[str, Any] = {}
+    world = mission.world
+    if world is not None and world.geojson is not None and not Path(world.geojson).is_absolute():
+        update["world"] = world.model_copy(update={"geojson": str(base / world.geojson)})
+    pol = mission.policy
+    if ("/" in pol or pol.lower().endswith(POLICY_FILE_SUFFIXES)) and not Path(pol).is_absolute():
+        update["policy"] = str(base / pol)
+    if not update:
+        return mission
+    out = mission.model_copy(update=update)
+    out._source = mission.source
+    return out
