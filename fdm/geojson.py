@@ -148,6 +148,60 @@ def _polygons(geometry: object) -> list[list[np.ndarray]]:
     return out
 
 
+def _all_polygons_fast(features: list[Any]) -> list[list[list[np.ndarray]]] | None:
+    """:func:`_polygons` of every feature, validated in one pass over one array.
+
+    Returns None when anything is unusual (a wrong type, an open ring, a coordinate out of
+    range): the feature-by-feature path then names the first problem. Large imported
+    cities load in seconds this way; the answer is the same.
+    """
+    raw: list[list[Any]] = []
+    index: list[list[list[int]]] = []
+    for feat in features:
+        geometry = feat.get("geometry") if type(feat) is dict else None
+        if type(geometry) is not dict:
+            return None
+        gtype, coords = geometry.get("type"), geometry.get("coordinates")
+        if gtype == "Polygon":
+            polys = [coords]
+        elif gtype == "MultiPolygon" and type(coords) is list and coords:
+            polys = coords
+        else:
+            return None
+        ids: list[list[int]] = []
+        for poly in polys:
+            if type(poly) is not list or not poly:
+                return None
+            if any(type(ring) is not list or len(ring) < 4 for ring in poly):
+                return None
+            ids.append(list(range(len(raw), len(raw) + len(poly))))
+            raw.extend(poly)
+        index.append(ids)
+    positions = [pos for ring in raw for pos in ring]
+    if {type(pos) for pos in positions} - {list}:
+        return None
+    if {type(c) for pos in positions for c in pos} - {int, float}:
+        return None
+    try:
+        arr = np.array(positions, dtype=np.float64)
+    except ValueError:  # positions of different lengths
+        return None
+    if arr.ndim != 2 or arr.shape[1] < 2:
+        return None
+    lon, lat = arr[:, 0], arr[:, 1]
+    if not (
+        np.isfinite(arr).all() and (np.abs(lat) <= 90.0).all() and (np.abs(lon) <= 180.0).all()
+    ):
+        return None
+    ends = np.cumsum([len(r) for r in raw])
+    starts = ends - np.array([len(r) for r in raw])
+    xy = np.ascontiguousarray(arr[:, :2])
+    if len(raw) and not np.array_equal(xy[starts], xy[ends - 1]):
+        return None
+    rings = [xy[s : e - 1] for s, e in zip(starts.tolist(), ends.tolist(), strict=True)]
+    return [[[rings[j] for j in poly] for poly in ids] for ids in index]
+
+
 def _read_json(path: Path) -> Any:
     try:
         text = path.read_text(encoding="utf-8")
@@ -263,6 +317,7 @@ def world_from_doc(
 
     # (rings [lon, lat], height, min height, reversed ring indices) per building
     parts: list[tuple[list[np.ndarray], float, float, set[int]]] = []
+    fast = _all_polygons_fast(features)
     for i, feat in enumerate(features):
         label = _feature_label(i, feat)
         try:
@@ -273,7 +328,7 @@ def world_from_doc(
             props = feat.get("properties") or {}
             if not isinstance(props, dict):
                 raise ValueError("properties must be an object")
-            polys = _polygons(feat["geometry"])
+            polys = fast[i] if fast is not None else _polygons(feat["geometry"])
             height = _feature_height(props)
             if height is None:
                 warnings.warn(
@@ -379,10 +434,16 @@ def _ne_to_lonlat(ne: np.ndarray, lat0: float, lon0: float) -> np.ndarray:
     return np.column_stack([np.asarray(lon, dtype=np.float64), np.asarray(lat, dtype=np.float64)])
 
 
-def _ccw_lonlat(ring: np.ndarray) -> bool:
-    """True if a (k, 2) [lon, lat] ring is counter-clockwise."""
-    x, y = ring[:, 0], ring[:, 1]
-    return float(np.dot(x, np.roll(y, -1)) - np.dot(np.roll(x, -1), y)) > 0.0
+def _ccw_rings(lonlat: np.ndarray, lengths: np.ndarray) -> np.ndarray:
+    """Counter-clockwise flag of each ring packed back to back in (k, 2) [lon, lat]."""
+    if not len(lengths):
+        return np.zeros(0, dtype=bool)
+    starts = np.concatenate([[0], np.cumsum(lengths)[:-1]])
+    nxt = np.arange(len(lonlat)) + 1
+    nxt[starts + lengths - 1] = starts  # each ring's last vertex closes to its first
+    x, y = lonlat[:, 0], lonlat[:, 1]
+    twice_area = np.add.reduceat(x * y[nxt] - x[nxt] * y, starts)
+    return twice_area > 0.0
 
 
 def save_geojson(
@@ -401,20 +462,25 @@ def save_geojson(
     lat0, lon0 = world.origin_lat_deg, world.origin_lon_deg
     rings_all = [r for b in world.buildings for r in b.rings]
     lonlat = _ne_to_lonlat(np.vstack(rings_all), lat0, lon0) if rings_all else np.zeros((0, 2))
+    lengths = np.array([len(r) for r in rings_all], dtype=np.int64)
+    ccw = _ccw_rings(lonlat, lengths).tolist()
+    positions = lonlat.tolist()
     features = []
     pos = 0
+    ring = 0
     for b in world.buildings:
         coords = []
         reversed_rings = []
         for j, r in enumerate(b.rings):
-            ll = lonlat[pos : pos + len(r)]
+            ll = positions[pos : pos + len(r)]
             pos += len(r)
-            if _ccw_lonlat(ll) != (j == 0):
+            if ccw[ring] != (j == 0):
                 # the loader reverses marked rings back: an exact inverse
                 ll = ll[::-1]
                 reversed_rings.append(j)
-            closed = np.vstack([ll, ll[:1]])
-            coords.append(closed.tolist())
+            ring += 1
+            ll.append(ll[0])
+            coords.append(ll)
         props: dict[str, Any] = {"height": float(b.height_m)}
         if b.min_height_m > 0:
             props["min_height"] = float(b.min_height_m)

@@ -29,6 +29,7 @@ map area; without it the map area is the default of :func:`fdm.geojson.load_geoj
 
 from __future__ import annotations
 
+import functools
 import math
 import re
 from collections.abc import Iterable, Iterator, Mapping
@@ -73,6 +74,18 @@ def _one_value(text: str, units: bool) -> float | None:
     return None
 
 
+@functools.lru_cache(maxsize=4096)
+def _text_value(text: str, units: bool) -> float | None:
+    """The largest of the ``;``-separated values of a tag, or None if one does not parse.
+
+    Cached: a city's height tags repeat a few hundred distinct values.
+    """
+    parts = [_one_value(p, units) for p in text.split(";")]
+    if any(p is None for p in parts):
+        return None
+    return max(p for p in parts if p is not None)
+
+
 def parse_height_m(
     value: object, what: str = "height", *, units: bool = True, allow_zero: bool = False
 ) -> float:
@@ -85,11 +98,11 @@ def parse_height_m(
     if isinstance(value, int | float) and not isinstance(value, bool):
         h = float(value)
     elif isinstance(value, str):
-        parts = [_one_value(p, units) for p in value.split(";")]
-        if not parts or any(p is None for p in parts):
+        parsed = _text_value(value, units)
+        if parsed is None:
             allowed = "a number with an optional unit m or ft" if units else "a number"
             raise ValueError(f"{what} {value!r} is not a height ({allowed})")
-        h = max(p for p in parts if p is not None)
+        h = parsed
     else:
         raise ValueError(f"{what} {value!r} is not a number")
     if not math.isfinite(h):
@@ -187,19 +200,17 @@ class ImportStats:
 
 @dataclass
 class OsmBuilding:
-    """One building as read: ``polygons`` of rings of (k, 2) [lon, lat] (not closed)."""
+    """One building as read: ``polygons`` of closed rings of ``[lon, lat]`` positions."""
 
     osm_id: str
     tags: dict[str, str]
-    polygons: list[list[np.ndarray]] = field(default_factory=list)
+    polygons: list[list[list[list[float]]]] = field(default_factory=list)
 
     def lonlat_bounds(self) -> tuple[float, float, float, float]:
         """(west, south, east, north) of the exterior rings."""
-        ext = np.vstack([p[0] for p in self.polygons])
-        return (
-            float(ext[:, 0].min()), float(ext[:, 1].min()),
-            float(ext[:, 0].max()), float(ext[:, 1].max()),
-        )  # fmt: skip
+        lons = [pos[0] for poly in self.polygons for pos in poly[0]]
+        lats = [pos[1] for poly in self.polygons for pos in poly[0]]
+        return min(lons), min(lats), max(lons), max(lats)
 
 
 def parse_bbox(text: str) -> tuple[float, float, float, float]:
@@ -255,7 +266,7 @@ def select_buildings(
         props: dict[str, Any] = {"height": est.height_m}
         if est.min_height_m > 0:
             props["min_height"] = est.min_height_m
-        coords = [[np.vstack([r, r[:1]]).tolist() for r in poly] for poly in b.polygons]
+        coords = b.polygons
         geometry = (
             {"type": "Polygon", "coordinates": coords[0]}
             if len(coords) == 1
@@ -268,16 +279,17 @@ def select_buildings(
 # -- adapters: OSM files through pyosmium, GeoJSON exports -------------------------------
 
 
-def _ring_lonlat(ring: Any) -> np.ndarray:
-    pts = np.array([(n.lon, n.lat) for n in ring], dtype=np.float64)
-    return pts[:-1] if len(pts) > 1 and np.array_equal(pts[0], pts[-1]) else pts
+#: The tags a building's height is read from (the only ones copied out of libosmium).
+HEIGHT_KEYS = ("height", "building:levels", "min_height", "building:min_level")
 
 
 def read_osm(path: Path, stats: ImportStats) -> Iterator[OsmBuilding]:
     """Buildings of an ``.osm`` / ``.osm.pbf`` file (areas assembled by libosmium).
 
-    Counts unclosed building ways in ``stats``. Raises UsageError when pyosmium is missing
-    or the file cannot be read.
+    Each area becomes WKB in libosmium, and all of them are split into rings at once with
+    shapely (a Python loop over the nodes would dominate the import). Counts unclosed
+    building ways in ``stats``. Raises UsageError when pyosmium is missing or the file
+    cannot be read.
     """
     try:
         import osmium
@@ -285,8 +297,13 @@ def read_osm(path: Path, stats: ImportStats) -> Iterator[OsmBuilding]:
         raise UsageError(
             "world import: reading OSM files needs pyosmium: pip install 'uav-companion[osm]'"
         ) from None
+    import shapely
+
     keys = osmium.filter.KeyFilter(*BUILDING_KEYS)
     proc = osmium.FileProcessor(str(path)).with_areas(keys).with_filter(keys)
+    wkb = osmium.geom.WKBFactory()
+    found: list[OsmBuilding] = []
+    blobs: list[str | None] = []
     try:
         for item in proc:
             obj: Any = item  # the iterator yields the union of all OSM object types
@@ -297,18 +314,29 @@ def read_osm(path: Path, stats: ImportStats) -> Iterator[OsmBuilding]:
             if not obj.is_area():
                 continue
             kind = "way" if obj.from_way() else "relation"
-            building = OsmBuilding(f"{kind}/{obj.orig_id()}", dict(obj.tags))
+            tags = obj.tags
+            wanted = {k: tags.get(k) for k in HEIGHT_KEYS if k in tags}
+            found.append(OsmBuilding(f"{kind}/{obj.orig_id()}", wanted))
             try:
-                for outer in obj.outer_rings():
-                    rings = [_ring_lonlat(outer)]
-                    rings += [_ring_lonlat(inner) for inner in obj.inner_rings(outer)]
-                    if all(len(r) >= 3 for r in rings):
-                        building.polygons.append(rings)
-            except osmium.InvalidLocationError:
-                building.polygons = []
-            yield building
+                blobs.append(wkb.create_multipolygon(obj))
+            except (osmium.InvalidLocationError, RuntimeError):
+                blobs.append(None)  # no polygons: counted as invalid geometry
     except RuntimeError as exc:
         raise UsageError(f"{path}: cannot read as OSM data: {exc}") from None
+    geoms = shapely.from_wkb(np.array(blobs, dtype=object), on_invalid="ignore")
+    polys, of_building = shapely.get_parts(geoms, return_index=True)
+    rings, of_poly = shapely.get_rings(polys, return_index=True)
+    coords, of_ring = shapely.get_coordinates(rings, return_index=True)
+    cuts = np.flatnonzero(np.diff(of_ring)) + 1
+    positions = [c.tolist() for c in np.split(coords, cuts)] if len(coords) else []
+    prev_poly = -1
+    for r, poly in enumerate(of_poly.tolist()):
+        b = found[int(of_building[poly])]
+        if poly != prev_poly:
+            b.polygons.append([])
+            prev_poly = poly
+        b.polygons[-1].append(positions[r])
+    yield from found
 
 
 def read_geojson_export(path: Path, stats: ImportStats) -> Iterator[OsmBuilding]:
@@ -343,7 +371,8 @@ def read_geojson_export(path: Path, stats: ImportStats) -> Iterator[OsmBuilding]
         except ValueError as exc:
             raise UsageError(f"{path}: {_feature_label(i, feat)} {exc}") from None
         fid = feat.get("id", props.get("@id", f"feature/{i}"))
-        yield OsmBuilding(str(fid), tags, polys)
+        closed = [[np.vstack([r, r[:1]]).tolist() for r in poly] for poly in polys]
+        yield OsmBuilding(str(fid), tags, closed)
 
 
 def import_world_doc(
@@ -385,9 +414,7 @@ def import_world_doc(
         s, w, n, e = bbox
         meta["origin_lat_deg"], meta["origin_lon_deg"] = 0.5 * (s + n), 0.5 * (w + e)
     else:
-        pts = np.vstack(
-            [np.asarray(ring, dtype=np.float64) for f in features for ring in _rings(f)]
-        )
+        pts = np.array([pos for f in features for poly in _polygons_of(f) for pos in poly[0]])
         meta["origin_lat_deg"], meta["origin_lon_deg"] = lonlat_centre(pts)
     provenance = {
         "source": p.name,
@@ -410,8 +437,6 @@ def import_world_doc(
     return doc, stats
 
 
-def _rings(feature: dict[str, Any]) -> Iterator[list[list[float]]]:
+def _polygons_of(feature: dict[str, Any]) -> list[Any]:
     geom = feature["geometry"]
-    polys = [geom["coordinates"]] if geom["type"] == "Polygon" else geom["coordinates"]
-    for poly in polys:
-        yield from poly
+    return [geom["coordinates"]] if geom["type"] == "Polygon" else geom["coordinates"]
