@@ -23,6 +23,7 @@ SUBCOMMANDS: tuple[tuple[str, str, str], ...] = (
     ("fly", "mission.fly", "fly a mission with the companion computer through MAVSDK"),
     ("train", "policy.cli_train", "train Fast-RDPG / RDPG / DDPG"),
     ("eval", "policy.cli_eval", "evaluate a policy: Table II, altitude and scale sweeps, figures"),
+    ("export", "policy.onnx_export", "export a policy's actor for a companion board (ONNX)"),
 )
 
 

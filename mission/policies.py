@@ -24,6 +24,10 @@ def load_runner(name_or_path: str, max_turn_rad: float) -> PolicyRunner:
         return ReactivePolicy(max_turn_rad=max_turn_rad)
     if name_or_path == DIRECT:
         return DirectPolicy(max_turn_rad=max_turn_rad)
+    if name_or_path.lower().endswith(".onnx"):  # an exported actor, run by onnxruntime
+        from policy.onnx_export import load_onnx_policy
+
+        return load_onnx_policy(name_or_path)
     try:
         from policy import load_policy  # type: ignore[attr-defined]
     except ImportError:
