@@ -5,6 +5,9 @@
 # altitude lie on the straight line. The depot is 60 m south of the world's derived map area
 # (buildings + 100 m): the map grows to hold the mission's own points. 911 m straight.
 # In the kinematic env the shipped policy flies it 3/3 (noise seeds of run_missions, seed 3).
+# Full loop (uav-companion fly --fdm kinematic --speedup 10, 2026-12-17, load average ~7 on
+# 2 cores): success, 1099 m flown, min clearance 1.8 m; with --policy actor.onnx (exported,
+# onnxruntime) success, 1100 m, 3.8 m, after one ONNX run aborted on a 5.7 s telemetry gap.
 # Paths below are relative to this file.
 name: kreis5-low
 world: {geojson: worlds/kreis5_city.geojson}
