@@ -96,3 +96,6 @@ Modules: :mod:`autopilot.modes`, :mod:`autopilot.params`, :mod:`autopilot.protoc
 :mod:`autopilot.snapshot`, :mod:`autopilot.transport` (the only socket code),
 :mod:`autopilot.tlog`, :mod:`autopilot.sitl`, :mod:`autopilot.cli`.
 """
+
+#: The flight models ``uav-companion sim`` offers (``SitlConfig.fdm``).
+FDM_CHOICES = ("jsbsim", "kinematic")

@@ -1,4 +1,8 @@
-"""``uav-companion sim``: serve the simulated vehicle as a PX4-compatible MAVLink endpoint."""
+"""``uav-companion sim``: serve the simulated vehicle as a PX4-compatible MAVLink endpoint.
+
+The parser needs the standard library only; the simulation (:mod:`autopilot.sitl`, with
+numba, JSBSim and the world) is imported when the command runs.
+"""
 
 from __future__ import annotations
 
@@ -8,8 +12,8 @@ import sys
 import threading
 from pathlib import Path
 
-from autopilot.sitl import FDM_CHOICES, SitlConfig, run_sitl
-from fdm.errors import UsageError
+from autopilot import FDM_CHOICES
+from uav_errors import UsageError
 
 
 def _home(text: str) -> tuple[float, float]:
@@ -66,6 +70,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
 
 def run(args: argparse.Namespace) -> int:
     """Run the simulator until interrupted (or ``--duration``)."""
+    from autopilot.sitl import SitlConfig, run_sitl
+
     links = tuple(x for x in (args.gcs, args.companion, *args.link) if x and x != "none")
     tlog = None if args.no_tlog else (args.tlog or f"sim-{args.seed}.tlog")
     config = SitlConfig(

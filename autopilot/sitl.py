@@ -27,13 +27,12 @@ from typing import Any, TextIO
 
 import numpy as np
 
+from autopilot import FDM_CHOICES
 from autopilot.protocol import Endpoint, EndpointConfig
 from autopilot.snapshot import Clock, GeoOrigin, VehicleSnapshot
 from autopilot.tlog import TlogWriter
 from autopilot.transport import Link, LinkSpec
-from fdm.errors import UsageError
-
-FDM_CHOICES = ("jsbsim", "kinematic")
+from uav_errors import UsageError
 
 
 @dataclass(frozen=True)

@@ -11,7 +11,7 @@ import struct
 from pathlib import Path
 from typing import BinaryIO
 
-from fdm.errors import UsageError
+from uav_errors import UsageError
 
 
 class TlogWriter:

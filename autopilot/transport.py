@@ -22,7 +22,7 @@ from typing import Any
 from pymavlink.dialects.v20 import common as mavlink
 
 from autopilot.tlog import TlogWriter
-from fdm.errors import UsageError
+from uav_errors import UsageError
 
 #: At most this many datagrams / recv() calls per link per poll (flood protection).
 MAX_READS_PER_POLL = 64

@@ -167,7 +167,7 @@ def fly_companion(m: dict, out: Path, args: argparse.Namespace) -> dict:
     path = out / f"{m['name']}.yaml"
     path.write_text(yaml.safe_dump(spec))
     run_dir = out / m["name"]
-    cmd = [sys.executable, "-m", "mission.cli", "fly", "--mission", str(path),
+    cmd = [sys.executable, "-m", "app.cli", "fly", "--mission", str(path),
            "--out", str(run_dir), "--speedup", str(args.speedup), "--quiet",
            "--timeout", "900"]  # fmt: skip
     if args.fdm:
@@ -188,13 +188,13 @@ async def _baseline_async(m: dict, speedup: float, fdm: str | None) -> dict:
     """Fly the endpoint's Mission mode on mission m; outcome from the vehicle's reports."""
     from mavsdk.asyncio.plugins.mission_raw import MissionItem
 
+    from app.child_sim import ChildSim
     from mission.driver import DriverOptions, FlightAbort, VehicleSession, _command, wait_until
-    from mission.fly import ChildSim
     from mission.link import free_udp_port
 
     port, gcs = free_udp_port(), free_udp_port()
     lat, lon = m["departure"]["lat_deg"], m["departure"]["lon_deg"]
-    argv = [sys.executable, "-m", "mission.cli", "sim", "--world", m["world"]["type"],
+    argv = [sys.executable, "-m", "app.cli", "sim", "--world", m["world"]["type"],
             "--seed", str(m["world"]["seed"]), "--home", f"{lat:.8f},{lon:.8f}",
             "--speedup", f"{speedup:g}", "--companion", f"udpout:127.0.0.1:{port}",
             "--gcs", f"udpout:127.0.0.1:{gcs}"]  # fmt: skip

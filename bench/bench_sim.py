@@ -106,7 +106,7 @@ def cpu(window_s: float) -> tuple[float, dict[str, float]]:
     sock.settimeout(0.01)
     port = sock.getsockname()[1]
     tlog = tempfile.NamedTemporaryFile(suffix=".tlog", delete=False).name
-    cmd = [sys.executable, "-m", "mission.cli", "sim", "--fdm", "jsbsim", "--speedup", "1",
+    cmd = [sys.executable, "-m", "app.cli", "sim", "--fdm", "jsbsim", "--speedup", "1",
            "--gcs", "none", "--companion", f"udpout:127.0.0.1:{port}", "--tlog", tlog]  # fmt: skip
     child = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
     lines: list[str] = []

@@ -21,11 +21,14 @@ import math
 import sys
 import warnings
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from fdm.errors import UsageError
-from fdm.world import World
+from uav_errors import UsageError
+
+if TYPE_CHECKING:  # numba is imported when the command runs, not to build its parser
+    from fdm.world import World
 
 
 def _add_world_source(p: argparse.ArgumentParser) -> None:

@@ -1,10 +1,9 @@
-"""The one exception type for bad user input (files, options, configs).
+"""``UsageError`` under its historical name: the same class as :class:`uav_errors.UsageError`.
 
-Raise ``UsageError`` with a one-line message that names the file/field/option and what is
-allowed; the CLI prints it as ``uav-companion: error: <message>`` and exits with code 2,
-never with a traceback.
+New code imports it from :mod:`uav_errors`, which has no dependencies (importing this
+module first imports :mod:`fdm`, which registers the gymnasium environment).
 """
 
+from uav_errors import UsageError
 
-class UsageError(Exception):
-    """Bad input from the user: a clear one-line message, exit code 2."""
+__all__ = ["UsageError"]

@@ -1,14 +1,11 @@
-"""``uav-companion fly``: fly a mission with the companion computer through MAVSDK.
+"""Flying a mission with the companion computer through MAVSDK (``uav-companion fly``).
 
-::
-
-    uav-companion fly --mission missions/delivery.yaml [--connect URL] [--speedup N]
-                      [--out DIR] [--from-vehicle] [--world IV --seed 7 | --geojson FILE]
-
-Without ``--connect`` it starts ``uav-companion sim`` for the mission's world as a child
-process on free local ports, waits for its ``READY`` line and stops it at the end; with
-``--connect`` (``udpin://0.0.0.0:14540``, ``udpout://HOST:PORT``, ``tcpout://...``,
-``serial://...``) it flies whatever vehicle answers, through the same code.
+:func:`prepare` checks the options and loads the mission, its world and the policy;
+:func:`fly` connects to the vehicle at a MAVLink URL (``udpin://0.0.0.0:14540``,
+``udpout://HOST:PORT``, ``tcpout://...``, ``serial://...``), flies the mission and writes
+the outputs. The vehicle is whatever answers on that link: this package reaches it only
+over MAVLink. The command line and the child simulator it starts when no ``--connect`` is
+given are :mod:`app.fly` and :mod:`app.child_sim`.
 
 Outputs under ``--out`` (default ``runs/<mission>-<UTC time>/``): ``companion.tlog`` (the
 companion link, both directions, recorded by the relay of :mod:`mission.link` on UDP
@@ -25,18 +22,16 @@ import csv
 import datetime as dt
 import json
 import math
-import os
-import subprocess
 import sys
 import threading
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
-from fdm.errors import UsageError
 from mission.companion import Companion
 from mission.driver import (
     DriverOptions,
@@ -49,46 +44,16 @@ from mission.driver import (
     summarize_latency,
 )
 from mission.geo import Route, resolve_route
-from mission.link import UdpRelay, free_udp_port, parse_udp_url
+from mission.link import UdpRelay, parse_udp_url
 from mission.plan import items_from_mavsdk, mission_from_items
 from mission.policies import load_runner, policy_env_config
 from mission.schema import Mission, WorldSpec, load_mission
+from uav_errors import UsageError
 
 #: Clearance a departure or destination needs from walls at the cruise altitude.
 MIN_POINT_CLEARANCE_M = 3.0
 #: Clearance from any building (of any height) for take-off and landing points.
 MIN_GROUND_CLEARANCE_M = 1.0
-
-
-def add_parser(subparsers: argparse._SubParsersAction) -> None:
-    """Register ``fly`` with the ``uav-companion`` dispatcher."""
-    p = subparsers.add_parser(
-        "fly",
-        help="fly a mission with the companion computer through MAVSDK",
-        description=__doc__.split("\n\n")[0] if __doc__ else None,
-    )
-    p.add_argument("--mission", help="mission file (.yaml, or a QGroundControl .plan)")
-    p.add_argument("--connect", help="vehicle address (default: start `uav-companion sim`)")
-    p.add_argument("--speedup", type=float, default=1.0, help="simulated-time factor (default 1)")
-    p.add_argument("--out", help="output folder (default runs/<mission>-<time>/)")
-    p.add_argument(
-        "--from-vehicle",
-        action="store_true",
-        help="wait for a ground station to upload a mission to the vehicle, then fly it",
-    )
-    p.add_argument("--world", help="world type I|II|III|IV|mixed (for .plan / --from-vehicle)")
-    p.add_argument("--seed", type=int, help="world seed (with --world)")
-    p.add_argument("--geojson", help="world from a GeoJSON file (for .plan / --from-vehicle)")
-    p.add_argument("--policy", help="override the mission's policy (shipped name or checkpoint)")
-    p.add_argument("--fdm", choices=("jsbsim", "kinematic"), help="flight model of the child sim")
-    p.add_argument(
-        "--gcs-port", type=int, help="UDP port the child sim sends ground-station data to"
-    )
-    p.add_argument("--home", help="LAT,LON of the vehicle for --from-vehicle with a child sim")
-    p.add_argument("--timeout", type=float, default=0.0, help="wall-clock limit of the run (s)")
-    p.add_argument("--quiet", action="store_true", help="only the summary on the terminal")
-    p.add_argument("--inject-blackout", help=argparse.SUPPRESS)
-    p.set_defaults(func=run)
 
 
 # ----------------------------------------------------------------------------- world
@@ -192,71 +157,6 @@ def _free_region_of(world: Any, altitude_m: float, point: tuple[float, float]) -
         if part.covers(pt):
             return part
     return None
-
-
-# ----------------------------------------------------------------------------- child sim
-
-
-class ChildSim:
-    """``uav-companion sim`` as a child process; ``start()`` waits for its READY line."""
-
-    def __init__(self, argv: list[str], log_path: Path) -> None:
-        self.argv = argv
-        self.log_path = log_path
-        self.proc: subprocess.Popen[str] | None = None
-        self._ready = threading.Event()
-        self._lines: list[str] = []
-        self._thread: threading.Thread | None = None
-
-    def start(self, timeout_s: float = 90.0) -> None:
-        """Start the process and wait for READY (raises FlightAbort on failure)."""
-        env = dict(os.environ, PYTHONUNBUFFERED="1")
-        self.proc = subprocess.Popen(
-            self.argv,
-            stdout=subprocess.PIPE,
-            stderr=subprocess.STDOUT,
-            stdin=subprocess.DEVNULL,
-            text=True,
-            env=env,
-        )
-        self._thread = threading.Thread(target=self._pump, daemon=True)
-        self._thread.start()
-        end = time.monotonic() + timeout_s
-        while not self._ready.wait(0.1):
-            if self.proc.poll() is not None:
-                tail = " | ".join(self._lines[-3:]) or "no output"
-                raise FlightAbort(f"the simulator exited with code {self.proc.returncode}: {tail}")
-            if time.monotonic() > end:
-                self.stop()
-                raise FlightAbort(f"the simulator did not print READY within {timeout_s:.0f} s")
-
-    def _pump(self) -> None:
-        assert self.proc is not None and self.proc.stdout is not None
-        with self.log_path.open("w", encoding="utf-8") as log:
-            for line in self.proc.stdout:
-                log.write(line)
-                log.flush()
-                self._lines.append(line.rstrip())
-                del self._lines[:-20]
-                if line.strip().startswith("READY") or line.strip() == "READY":
-                    self._ready.set()
-
-    def stop(self) -> None:
-        """Interrupt, then terminate, then kill (each with a deadline)."""
-        p = self.proc
-        if p is None or p.poll() is not None:
-            return
-        import signal
-
-        for sig, wait_s in ((signal.SIGINT, 5.0), (signal.SIGTERM, 3.0), (signal.SIGKILL, 3.0)):
-            try:
-                p.send_signal(sig)
-                p.wait(wait_s)
-                break
-            except subprocess.TimeoutExpired:
-                continue
-        if self._thread is not None:
-            self._thread.join(timeout=2.0)
 
 
 # ----------------------------------------------------------------------------- outputs
@@ -374,7 +274,9 @@ def _json_default(x: Any) -> Any:
 # ----------------------------------------------------------------------------- the run
 
 
-def _printer(quiet: bool) -> Callable[[str], None]:
+def printer(quiet: bool) -> Callable[[str], None]:
+    """``say(text)``: a progress line on the terminal unless ``quiet``."""
+
     def say(text: str) -> None:
         if not quiet:
             print(text, flush=True)
@@ -462,8 +364,37 @@ async def fly_async(
         return await Flight(session, make_core, route, opt).run()
 
 
-def run(args: argparse.Namespace) -> int:
-    """Entry point of ``uav-companion fly``; returns the exit code."""
+@dataclass(frozen=True)
+class FlightSetup:
+    """What :func:`prepare` checked and resolved before any connection.
+
+    ``mission`` is None with ``--from-vehicle`` and no mission file; ``route`` is None
+    when the mission comes from the vehicle (resolved once it is downloaded); ``out`` is
+    the output folder (created).
+    """
+
+    mission: Mission | None
+    spec: WorldSpec
+    world: Any
+    route: Route | None
+    out: Path
+
+
+class Vehicle(Protocol):
+    """Something started before a flight and stopped after it (the child simulator)."""
+
+    def start(self) -> None:
+        """Start it; raise :class:`FlightAbort` when it cannot be."""
+
+    def stop(self) -> None:
+        """Stop it (idempotent)."""
+
+
+def prepare(args: argparse.Namespace) -> FlightSetup:
+    """Check the options, load the mission, world and policy; create the output folder.
+
+    Raises :class:`UsageError` on bad input, before anything is started.
+    """
     if not math.isfinite(args.speedup) or not 0.1 <= args.speedup <= 200:
         raise UsageError(f"--speedup must be between 0.1 and 200, got {args.speedup}")
     mission: Mission | None = None
@@ -475,6 +406,7 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError("--mission FILE is required (or --from-vehicle)")
     spec = _world_spec(mission, args)
     world = load_world_for(spec)
+    route: Route | None = None
     if mission is not None and not args.from_vehicle:
         route = resolve_route(mission, world.origin_lat_deg, world.origin_lon_deg)
         check_route(world, route, mission.cruise.altitude_m, mission.source or mission.name)
@@ -483,7 +415,26 @@ def run(args: argparse.Namespace) -> int:
     stamp = dt.datetime.now(dt.UTC).strftime("%Y%m%d-%H%M%S")
     out = Path(args.out) if args.out else Path("runs") / f"{name}-{stamp}"
     out.mkdir(parents=True, exist_ok=True)
-    say = _printer(args.quiet)
+    return FlightSetup(mission, spec, world, route, out)
+
+
+def fly(
+    setup: FlightSetup,
+    args: argparse.Namespace,
+    url: str,
+    vehicle: Vehicle | None = None,
+    extra: dict[str, Any] | None = None,
+    ready_message: str = "",
+) -> int:
+    """Fly ``setup`` over the MAVLink link ``url``; write the outputs; return the exit code.
+
+    ``vehicle`` (the child simulator, when the caller started one for this flight) is
+    started once the link's relay listens and stopped when the flight ends, whatever
+    the outcome; ``ready_message`` is printed once it is up. ``extra`` goes into
+    ``summary.json``.
+    """
+    mission, world, out = setup.mission, setup.world, setup.out
+    say = printer(args.quiet)
 
     from mavsdk import log_subscribe
 
@@ -497,50 +448,22 @@ def run(args: argparse.Namespace) -> int:
     # The decision loop shares the GIL with the link relay and MAVSDK's callbacks: a 5 ms
     # default switch interval would let either delay a decision by that much.
     sys.setswitchinterval(0.0005)
-    sim: ChildSim | None = None
     relay: UdpRelay | None = None
-    extra: dict[str, Any] = {"speedup": args.speedup}
+    extra = {"speedup": args.speedup, **(extra or {})}
     holder: dict[str, Any] = {}
     t_wall = time.monotonic()
     try:
-        if args.connect:
-            url = args.connect
-            udp = parse_udp_url(url)
-        else:
-            port = free_udp_port()
-            gcs = args.gcs_port or free_udp_port()
-            if mission is not None and mission.departure is not None and not args.from_vehicle:
-                lat, lon = route.departure_geodetic
-                home = f"{lat:.8f},{lon:.8f}"
-            elif args.home:
-                home = args.home
-            else:
-                raise UsageError("--from-vehicle with a child simulator needs --home LAT,LON")
-            argv = [sys.executable, "-m", "mission.cli", "sim"]
-            if spec.geojson:
-                argv += ["--geojson", spec.geojson]
-            else:
-                argv += ["--world", str(spec.type), "--seed", str(spec.seed)]
-            argv += ["--home", home, "--speedup", f"{args.speedup:g}"]
-            argv += ["--companion", f"udpout:127.0.0.1:{port}", "--gcs", f"udpout:127.0.0.1:{gcs}"]
-            argv += ["--tlog", str(out / "vehicle.tlog")]
-            if args.fdm:
-                argv += ["--fdm", args.fdm]
-            say(f"starting the simulator: {' '.join(argv[2:])}")
-            sim = ChildSim(argv, out / "sim.log")
-            url = f"udpin://127.0.0.1:{port}"
-            udp = ("udpin", "127.0.0.1", port)
-            extra["simulator"] = " ".join(argv[3:])
-            extra["gcs_link"] = f"udpin://0.0.0.0:{gcs}"
+        udp = parse_udp_url(url)
         if udp is not None:
             relay = UdpRelay(udp[0], udp[1], udp[2], tlog_path=out / "companion.tlog").start()
             mavsdk_url = relay.mavsdk_url
         else:
             mavsdk_url = url
             say("note: companion.tlog is recorded on UDP links only")
-        if sim is not None:
-            sim.start()
-            say(f"simulator READY; ground station link: {extra['gcs_link']}")
+        if vehicle is not None:
+            vehicle.start()
+            if ready_message:
+                say(ready_message)
         opt = DriverOptions(connect_url=url, speedup=args.speedup, progress=say)
         opt.vehicle_label = url
         _inject_blackout(opt, relay, args.inject_blackout)
@@ -549,8 +472,8 @@ def run(args: argparse.Namespace) -> int:
     except FlightAbort as exc:
         result = FlightResult(exc.outcome, str(exc))
     finally:
-        if sim is not None:
-            sim.stop()
+        if vehicle is not None:
+            vehicle.stop()
         if relay is not None:
             relay.close()
             extra["companion_tlog_messages"] = relay.tlog.messages if relay.tlog else 0

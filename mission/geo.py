@@ -14,8 +14,8 @@ from dataclasses import dataclass
 
 import pymap3d
 
-from fdm.errors import UsageError
 from mission.schema import Mission, Point
+from uav_errors import UsageError
 
 
 def geodetic_to_local(

@@ -5,9 +5,9 @@ from __future__ import annotations
 from typing import Any
 
 from fdm.config import EnvConfig
-from fdm.errors import UsageError
 from mission.companion import PolicyRunner
 from mission.fallback import DirectPolicy, ReactivePolicy
+from uav_errors import UsageError
 
 #: Name of the hand-written development policy (never the shipped flight).
 REACTIVE = "reactive"

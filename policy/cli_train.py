@@ -18,14 +18,12 @@ import dataclasses
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import yaml
+from uav_errors import UsageError
 
-from fdm.errors import UsageError
-from policy.config_file import apply_set, build_train_config, load_yaml, parse_run
-from policy.evaluation import eval_seed
-from policy.trainer import TrainConfig, Trainer
+if TYPE_CHECKING:  # torch is imported when the command runs, not to build its parser
+    from policy.trainer import TrainConfig, Trainer
 
 TRAIN_EVAL_SEED_OFFSET = 10**6
 
@@ -65,6 +63,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 def resolve(args: argparse.Namespace) -> tuple[TrainConfig, dict[str, Any], int, dict[str, Any]]:
     """(train config, env kwargs, threads, raw resolved mapping) from file, flags, --set."""
+    from policy.config_file import apply_set, build_train_config, load_yaml, parse_run
+
     config = args.config
     if config is None and args.resume and (Path(args.out) / "config.yaml").is_file():
         config = str(Path(args.out) / "config.yaml")  # a resumed run keeps its settings
@@ -107,6 +107,7 @@ def env_factories(env_kwargs: dict[str, Any], cfg: TrainConfig) -> tuple[Any, An
         return (lambda n: CueCorridorVecEnv(n)), (lambda n: CueCorridorVecEnv(n)), OBS_DIM
     from fdm.config import make_config
     from fdm.env import CityNavVecEnv, make_missions
+    from policy.evaluation import eval_seed
 
     preset_name = kw.pop("preset", "default")
     if cfg.algo.privileged_dim:
@@ -238,8 +239,10 @@ class RunLogger:
 def run(args: argparse.Namespace) -> int:
     """Entry point of ``uav-companion train``."""
     import torch
+    import yaml
 
     from policy.checkpoint import check_compatible, export_policy, load_checkpoint, save_checkpoint
+    from policy.trainer import Trainer
 
     cfg, env_kwargs, threads, raw = resolve(args)
     torch.set_num_threads(threads)

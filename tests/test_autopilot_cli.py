@@ -7,7 +7,7 @@ import sys
 
 from pymavlink import mavutil
 
-from mission.cli import main
+from app.cli import main
 
 
 def test_bad_options_exit_2_with_one_line(capsys):
@@ -25,7 +25,7 @@ def test_bad_options_exit_2_with_one_line(capsys):
 
 def test_sim_prints_ready_and_status_and_writes_a_tlog(tmp_path):
     tlog = tmp_path / "s.tlog"
-    cmd = [sys.executable, "-m", "mission.cli", "sim", "--fdm", "kinematic", "--speedup", "4",
+    cmd = [sys.executable, "-m", "app.cli", "sim", "--fdm", "kinematic", "--speedup", "4",
            "--duration", "6", "--companion", "udpout:127.0.0.1:9", "--gcs", "none",
            "--tlog", str(tlog)]  # fmt: skip
     done = subprocess.run(cmd, capture_output=True, text=True, timeout=60)
@@ -44,7 +44,7 @@ def test_sigint_and_sigterm_stop_the_sim_cleanly(tmp_path):
 
     for sig in (signal.SIGINT, signal.SIGTERM):
         tlog = tmp_path / f"{sig}.tlog"
-        cmd = [sys.executable, "-m", "mission.cli", "sim", "--fdm", "kinematic", "--gcs", "none",
+        cmd = [sys.executable, "-m", "app.cli", "sim", "--fdm", "kinematic", "--gcs", "none",
                "--companion", "udpout:127.0.0.1:9", "--tlog", str(tlog)]  # fmt: skip
         p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
         try:

@@ -40,7 +40,7 @@ SHORT = {
 
 def _sim_available() -> bool:
     r = subprocess.run(
-        [sys.executable, "-m", "mission.cli", "sim", "--help"], capture_output=True, text=True
+        [sys.executable, "-m", "app.cli", "sim", "--help"], capture_output=True, text=True
     )
     return r.returncode == 0 and "--companion" in r.stdout
 
@@ -54,7 +54,7 @@ def _fly(tmp_path: Path, *extra: str, mission: dict | None = None, timeout: floa
     mpath = tmp_path / "m.yaml"
     mpath.write_text(yaml.safe_dump(mission or SHORT))
     out = tmp_path / "out"
-    cmd = [sys.executable, "-m", "mission.cli", "fly", "--mission", str(mpath), "--out", str(out),
+    cmd = [sys.executable, "-m", "app.cli", "fly", "--mission", str(mpath), "--out", str(out),
            "--speedup", SPEEDUP, "--fdm", "kinematic", "--timeout", str(timeout - 10),
            *extra]  # fmt: skip
     r = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, cwd=ROOT)
@@ -113,7 +113,7 @@ def test_link_loss_mid_flight_vehicle_failsafe_reported(tmp_path):
 
 def _start_sim(tmp_path: Path, port: int, gcs: int, home: str) -> subprocess.Popen:
     p = subprocess.Popen(
-        [sys.executable, "-m", "mission.cli", "sim", "--world", "IV", "--seed", "7", "--home", home,
+        [sys.executable, "-m", "app.cli", "sim", "--world", "IV", "--seed", "7", "--home", home,
          "--speedup", SPEEDUP, "--fdm", "kinematic", "--companion", f"udpout:127.0.0.1:{port}",
          "--gcs", f"udpout:127.0.0.1:{gcs}", "--tlog", str(tmp_path / "v.tlog")],  # fmt: skip
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=ROOT,
@@ -158,7 +158,7 @@ def test_companion_restart_mid_flight_resumes(tmp_path):
         mpath = tmp_path / "m.yaml"
         # offboard loss -> Hold: the vehicle hovers where the killed companion left it
         mpath.write_text(yaml.safe_dump({**SHORT, "on_fault": {"link_loss": "hold"}}))
-        base = [sys.executable, "-m", "mission.cli", "fly", "--mission", str(mpath),
+        base = [sys.executable, "-m", "app.cli", "fly", "--mission", str(mpath),
                 "--connect", f"udpin://0.0.0.0:{port}", "--speedup", SPEEDUP]  # fmt: skip
         first = subprocess.Popen(base + ["--out", str(tmp_path / "first")], stdout=subprocess.PIPE,
                                  stderr=subprocess.STDOUT, text=True, cwd=ROOT)  # fmt: skip
@@ -199,7 +199,7 @@ def test_from_vehicle_ground_station_upload(tmp_path):
     base = {k: v for k, v in SHORT.items() if k not in ("departure", "destinations")}
     mpath = tmp_path / "settings.yaml"
     mpath.write_text(yaml.safe_dump({**base, "destinations": [{"north_m": 0.0, "east_m": 0.0}]}))
-    cmd = [sys.executable, "-m", "mission.cli", "fly", "--from-vehicle", "--mission", str(mpath),
+    cmd = [sys.executable, "-m", "app.cli", "fly", "--from-vehicle", "--mission", str(mpath),
            "--home", _home_of(SHORT), "--gcs-port", str(gcs), "--speedup", SPEEDUP, "--fdm",
            "kinematic", "--out", str(out), "--timeout", "100"]  # fmt: skip
     fly = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
@@ -249,7 +249,7 @@ def test_delivery_mission_with_shipped_policy(tmp_path):
         pytest.fail(f"the shipped policy {m.policy!r} is not loadable: {exc}")
     out = tmp_path / "delivery"
     r = subprocess.run(
-        [sys.executable, "-m", "mission.cli", "fly", "--mission", "missions/delivery.yaml",
+        [sys.executable, "-m", "app.cli", "fly", "--mission", "missions/delivery.yaml",
          "--speedup", SPEEDUP, "--out", str(out), "--timeout", "170"],  # fmt: skip
         capture_output=True, text=True, timeout=180, cwd=ROOT,
     )  # fmt: skip
@@ -276,7 +276,7 @@ def test_ground_station_takes_the_mode_companion_stops(tmp_path):
     mpath = tmp_path / "m.yaml"
     mpath.write_text(yaml.safe_dump(SHORT))
     out = tmp_path / "out"
-    cmd = [sys.executable, "-m", "mission.cli", "fly", "--mission", str(mpath), "--gcs-port",
+    cmd = [sys.executable, "-m", "app.cli", "fly", "--mission", str(mpath), "--gcs-port",
            str(gcs), "--speedup", SPEEDUP, "--fdm", "kinematic", "--out", str(out),
            "--timeout", "80"]  # fmt: skip
     fly = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,

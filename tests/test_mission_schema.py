@@ -121,7 +121,7 @@ def test_missing_file_and_unknown_suffix(tmp_path):
 def test_cli_bad_mission_exit_2_no_traceback(tmp_path):
     p = write(tmp_path, _variant(**{"cruise.altitude_m": 1000}))
     r = subprocess.run(
-        [sys.executable, "-m", "mission.cli", "fly", "--mission", str(p)],
+        [sys.executable, "-m", "app.cli", "fly", "--mission", str(p)],
         capture_output=True,
         text=True,
         timeout=60,
@@ -255,7 +255,7 @@ def test_bad_plans(tmp_path, doc, expected):
 
 def _cli(*args: str) -> subprocess.CompletedProcess:
     return subprocess.run(
-        [sys.executable, "-m", "mission.cli", "fly", *args], capture_output=True, text=True,
+        [sys.executable, "-m", "app.cli", "fly", *args], capture_output=True, text=True,
         timeout=60,
     )  # fmt: skip
 
@@ -297,7 +297,7 @@ def test_route_checks_against_the_world(departure, destination, expected):
 
 @pytest.mark.parametrize(("data", "expected"), BAD)
 def test_every_bad_mission_through_the_cli_exits_2_with_one_line(tmp_path, capsys, data, expected):
-    from mission.cli import main
+    from app.cli import main
 
     p = write(tmp_path, data)
     assert main(["fly", "--mission", str(p)]) == 2

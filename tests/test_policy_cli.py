@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 import torch
 
-from mission.cli import main
+from app.cli import main
 from policy import load_policy
 from policy.checkpoint import export_policy
 from policy.networks import Actor

@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from app.cli import main
 from fdm.cities import generate_city, sample_mission
 from fdm.geojson import load_geojson
 from fdm.render import (
@@ -18,7 +19,6 @@ from fdm.render import (
     save_png,
 )
 from fdm.world import Building, World
-from mission.cli import main
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLE = ROOT / "missions" / "worlds" / "old_town.geojson"

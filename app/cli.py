@@ -2,8 +2,10 @@
 
 Every subcommand lives next to the code it drives and contributes an ``add_parser(sub)``
 function that registers its arguments and sets ``func``; this module only collects them.
-Bad input raises :class:`fdm.errors.UsageError`, printed here as a one-line error with
-exit code 2.
+Only the module of the subcommand being run is imported (``uav-companion --help`` imports
+none), and those modules import their heavy dependencies (torch, numba, matplotlib) when
+the subcommand runs, so the command line starts fast. Bad input raises
+:class:`uav_errors.UsageError`, printed here as a one-line error with exit code 2.
 """
 
 from __future__ import annotations
@@ -13,53 +15,51 @@ import importlib
 import sys
 from collections.abc import Sequence
 
-from fdm.errors import UsageError
+from uav_errors import UsageError
 
-#: (subcommand, module providing ``add_parser``, one-line help). A module that does not
-#: exist yet leaves a placeholder that says so and exits non-zero.
+#: (subcommand, module providing ``add_parser``, one-line help).
 SUBCOMMANDS: tuple[tuple[str, str, str], ...] = (
     ("world", "fdm.cli", "generate, load, convert and render city worlds"),
     ("sim", "autopilot.cli", "serve the simulated vehicle as a PX4-compatible MAVLink endpoint"),
-    ("fly", "mission.fly", "fly a mission with the companion computer through MAVSDK"),
+    ("fly", "app.fly", "fly a mission with the companion computer through MAVSDK"),
     ("train", "policy.cli_train", "train Fast-RDPG / RDPG / DDPG"),
     ("eval", "policy.cli_eval", "evaluate a policy: Table II, altitude and scale sweeps, figures"),
 )
 
 
-def _placeholder(name: str, help_text: str, sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser(name, help=f"{help_text} (not available yet)")
-    p.add_argument("rest", nargs=argparse.REMAINDER)
+def build_parser(command: str | None = "*") -> argparse.ArgumentParser:
+    """The argument parser; ``command`` names the one subcommand to build in full.
 
-    def run(_args: argparse.Namespace) -> int:
-        print(f"uav-companion {name}: not available yet in this version", file=sys.stderr)
-        return 3
-
-    p.set_defaults(func=run)
-
-
-def build_parser() -> argparse.ArgumentParser:
-    """The full argument parser."""
+    ``"*"`` (the default) builds every subcommand; any other value builds only that one
+    (importing only its module) and lists the others by name and help.
+    """
     parser = argparse.ArgumentParser(
         prog="uav-companion",
         description="Fly a UAV through a dense city with a learned Fast-RDPG policy.",
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name, module_name, help_text in SUBCOMMANDS:
-        try:
-            module = importlib.import_module(module_name)
-        except ModuleNotFoundError as exc:
-            if exc.name != module_name:
-                raise
-            _placeholder(name, help_text, sub)
-            continue
-        module.add_parser(sub)
+        if command in ("*", name):
+            importlib.import_module(module_name).add_parser(sub)
+        else:
+            sub.add_parser(name, help=help_text)
     return parser
+
+
+def _command_of(argv: Sequence[str]) -> str | None:
+    """The subcommand named on the command line (the first word that is not an option)."""
+    names = {name for name, _, _ in SUBCOMMANDS}
+    for word in argv:
+        if not word.startswith("-"):
+            return word if word in names else None
+    return None
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the console script; returns the exit code."""
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    words = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser(_command_of(words))
+    args = parser.parse_args(words)
     if not getattr(args, "func", None):
         parser.print_help()
         return 2
