@@ -61,6 +61,7 @@ def _runner(name: str):
 
 def bench_latency(args: argparse.Namespace) -> None:
     from fdm.config import make_config
+    from fdm.observation import ObservationContract
     from mission.companion import Companion, Telemetry
     from mission.geo import resolve_route
     from mission.schema import mission_from_dict
@@ -76,7 +77,8 @@ def bench_latency(args: argparse.Namespace) -> None:
         },
         "bench",
     )
-    core = Companion(m, resolve_route(m, 47.3769, 8.5417), runner, cfg)
+    contract = ObservationContract.from_env_config(cfg)
+    core = Companion(m, resolve_route(m, 47.3769, 8.5417), runner, contract)
     core.start(0.0)
     rng = np.random.default_rng(0)
     times: list[float] = []

@@ -8,7 +8,7 @@ position (:mod:`fdm.geometry`), the noisy sensors and Kalman estimate
 auto-reset) are thin gymnasium adapters over it, so both run exactly the same code.
 
 Observation (``OBS_DIM = 12``, float32, every entry in [0, 1]), built by
-:func:`build_observation` from the *estimate*, never from ground truth:
+:func:`build_observation` (:mod:`fdm.observation`) from the *estimate*, never from ground truth:
 ``[heading, d0 .. d8, d9, bearing]`` with heading = (yaw_est + pi) / 2pi, d_i = range_i /
 range_max (beam i at -90 + 22.5 i degrees, negative to the left), d9 = distance to the
 destination / distance_norm (clipped to 1), bearing = (bearing to the destination
@@ -40,7 +40,8 @@ from gymnasium.vector.utils import batch_space
 from fdm import navstep
 from fdm.config import EnvConfig, make_config
 from fdm.errors import UsageError
-from fdm.vehicle import FlightBackend, make_backend, wrap_pi
+from fdm.observation import build_observation, heading_command
+from fdm.vehicle import FlightBackend, make_backend
 from fdm.world import World
 
 #: Observation size with the paper's nine beams (``EnvConfig.observation_size`` in general).
@@ -58,44 +59,6 @@ ENCLOSURE_MIN_BLOCKED = 12
 #: Entries of ``NavCore.priv`` (geodesic distance, sin and cos of the path's direction).
 PRIVILEGED_DIM = 3
 PRIVILEGED_RADIUS_M = 15.0
-
-
-def heading_command(
-    yaw_est_rad: np.ndarray | float, action: np.ndarray | float, max_turn_rad: float
-) -> np.ndarray:
-    """Heading setpoint for action rho: wrap(yaw_est + clip(rho, -1, 1) * max_turn)."""
-    a = np.clip(np.nan_to_num(np.asarray(action, dtype=np.float64), nan=0.0), -1.0, 1.0)
-    return np.asarray(wrap_pi(np.asarray(yaw_est_rad, dtype=np.float64) + a * max_turn_rad))
-
-
-def build_observation(
-    yaw_est_rad: np.ndarray,
-    ranges_m: np.ndarray,
-    north_m: np.ndarray,
-    east_m: np.ndarray,
-    goal_north_m: np.ndarray,
-    goal_east_m: np.ndarray,
-    cfg: EnvConfig,
-) -> np.ndarray:
-    """The paper's observation o = [theta, d0..d8, d9, varpi], normalised to [0, 1].
-
-    Shapes: ``yaw_est_rad``, positions and goals (N,); ``ranges_m`` (N, K), K = 9 for the
-    paper's beams. Returns (N, 3 + K) float32. Positions are the estimate; ranges are
-    what the range finders read.
-    """
-    yaw = np.asarray(yaw_est_rad, dtype=np.float64)
-    dn = np.asarray(goal_north_m, dtype=np.float64) - north_m
-    de = np.asarray(goal_east_m, dtype=np.float64) - east_m
-    dist = np.hypot(dn, de)
-    bearing = wrap_pi(np.arctan2(de, dn) - yaw)
-    ranges = np.asarray(ranges_m)
-    k = ranges.shape[-1]
-    obs = np.empty((yaw.shape[0], 3 + k), dtype=np.float32)
-    obs[:, 0] = (wrap_pi(yaw) + math.pi) / (2.0 * math.pi)
-    obs[:, 1 : 1 + k] = np.clip(ranges / cfg.range_max_m, 0.0, 1.0)
-    obs[:, 1 + k] = np.clip(dist / cfg.distance_norm_m, 0.0, 1.0)
-    obs[:, 2 + k] = (bearing + math.pi) / (2.0 * math.pi)
-    return np.clip(obs, 0.0, 1.0)
 
 
 def proximity_radius_m(cfg: EnvConfig, negligible: float = 1e-3) -> float:

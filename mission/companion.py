@@ -5,10 +5,11 @@ This is pure logic on plain values: no MAVSDK, no sockets, no clock. The async d
 period, calls :meth:`Companion.step`, and carries out the returned :class:`Decision`
 (stream the velocity + yaw setpoint, or perform the safe action and end).
 
-The observation is built by :func:`fdm.env.build_observation` and the action mapped to a
-heading by :func:`fdm.env.heading_command` -- the same two functions the policy was
-trained with -- from the vehicle's *estimated* state (GLOBAL_POSITION_INT: the Kalman
-estimate) and its nine DISTANCE_SENSOR beams.
+The observation is built by :func:`fdm.observation.build_observation` and the action
+mapped to a heading by :func:`fdm.observation.heading_command` -- the same two functions
+the policy was trained with -- with the numbers of the policy's
+:class:`~fdm.observation.ObservationContract`, from the vehicle's *estimated* state
+(GLOBAL_POSITION_INT: the Kalman estimate) and its nine DISTANCE_SENSOR beams.
 
 Frames and units: ``north_m``/``east_m`` in the world frame, headings radians clockwise
 from north in [-pi, pi), velocities NED m/s, times in seconds of vehicle (simulated) time.
@@ -23,13 +24,15 @@ from typing import Literal, Protocol
 
 import numpy as np
 
-from fdm.config import EnvConfig
+from fdm.observation import ObservationContract
 from fdm.vehicle import wrap_pi
 from mission.geo import Route
 from mission.schema import Mission
 
 #: Number of horizontal range finders (DISTANCE_SENSOR ids 0..8, -90..+90 deg).
 NUM_BEAMS = 9
+#: Their directions from the nose, radians (negative = left), in DISTANCE_SENSOR id order.
+BEAM_ANGLES_RAD = tuple(float(a) for a in np.deg2rad(np.linspace(-90.0, 90.0, NUM_BEAMS)))
 
 Verdict = Literal["fly", "hold", "leg", "done", "fault"]
 Outcome = Literal["", "success", "crash", "stray", "aborted"]
@@ -119,8 +122,9 @@ class CoreLimits:
 class Companion:
     """The stateful-but-pure decision core for one mission.
 
-    ``route`` is in the world frame; ``env_cfg`` the :class:`fdm.env.EnvConfig` the policy
-    was trained with (range normalisation, maximum turn, distance normalisation);
+    ``route`` is in the world frame; ``contract`` the policy's
+    :class:`~fdm.observation.ObservationContract` (range and distance normalisation,
+    maximum turn, control period; nine beams);
     ``bounds_m`` the flyable map (north_min, east_min, north_max, east_max) or None.
     ``guide`` (map-aided guidance, ``Mission.guidance == "map"``) maps (leg, north_m,
     east_m) to the point the observation's distance and bearing refer to; None: the
@@ -133,7 +137,7 @@ class Companion:
     mission: Mission
     route: Route
     policy: PolicyRunner
-    env_cfg: EnvConfig
+    contract: ObservationContract
     bounds_m: tuple[float, float, float, float] | None = None
     guide: Callable[[int, float, float], tuple[float, float]] | None = None
     limits: CoreLimits = field(default_factory=CoreLimits)
@@ -146,12 +150,12 @@ class Companion:
     def __post_init__(self) -> None:
         if self.time_limit_s <= 0:
             self.time_limit_s = self.mission.effective_time_limit_s(self.route.length_m)
-        from fdm.env import build_observation, heading_command
-
-        self._build_observation = build_observation
-        self._heading_command = heading_command
-        self._max_turn_rad = float(self.env_cfg.max_turn_rad)
-        self._range_max_m = float(self.env_cfg.range_max_m)
+        if self.contract.num_beams != NUM_BEAMS:
+            raise ValueError(
+                f"the companion flies {NUM_BEAMS} range finders; the contract has "
+                f"{self.contract.num_beams}"
+            )
+        self._range_max_m = float(self.contract.range_max_m)
         self._last_ranges = np.full(NUM_BEAMS, self._range_max_m)
         self._stale_since_s: float | None = None
         self._last_step_s = math.nan
@@ -209,7 +213,7 @@ class Companion:
         # a gap between two decisions means no telemetry reached us in between (the link
         # was out even if no decision saw it stale): remember when it started
         prev_s, self._last_step_s = self._last_step_s, tel.time_s
-        gap_limit_s = self.limits.stale_s + float(self.env_cfg.control_period_s)
+        gap_limit_s = self.limits.stale_s + float(self.contract.control_period_s)
         if self._stale_since_s is None and tel.time_s - prev_s > gap_limit_s:
             self._stale_since_s = prev_s
         if not tel.connected or age_s > self.limits.link_lost_s:
@@ -222,7 +226,7 @@ class Companion:
             )
         # a mode change during a gap, or just after one (the first fresh position can
         # arrive before the heartbeat that shows the failsafe's mode), is the link's doing
-        window_s = self.limits.stale_s + 2.0 * float(self.env_cfg.control_period_s)
+        window_s = self.limits.stale_s + 2.0 * float(self.contract.control_period_s)
         gap = self._last_gap_s
         if self._stale_since_s is not None:
             gap = (self._stale_since_s, tel.time_s)  # in a gap now
@@ -310,14 +314,13 @@ class Companion:
             aim_n, aim_e = goal_n, goal_e
             if self.guide is not None:
                 aim_n, aim_e = self.guide(self.leg, tel.north_m, tel.east_m)
-            obs = self._build_observation(
+            obs = self.contract.observe(
                 np.array([tel.yaw_rad]),
                 self._last_ranges[None, :],
                 np.array([tel.north_m]),
                 np.array([tel.east_m]),
                 np.array([aim_n]),
                 np.array([aim_e]),
-                self.env_cfg,
             )[0]
             action = float(np.clip(float(self.policy.act(obs)), -1.0, 1.0))
             if not math.isfinite(action):
@@ -331,7 +334,7 @@ class Companion:
                 distance_to_goal_m=dist,
                 nearest_obstacle_m=nearest,
             )
-        yaw_cmd_arr = self._heading_command(tel.yaw_rad, action, self._max_turn_rad)
+        yaw_cmd_arr = self.contract.heading(tel.yaw_rad, action)
         yaw_cmd = float(np.asarray(yaw_cmd_arr).reshape(-1)[0])
         vn, ve = self.cruise_velocity(tel.yaw_rad, yaw_cmd)
         return Decision(

@@ -46,7 +46,7 @@ from mission.driver import (
 from mission.geo import Route, resolve_route
 from mission.link import UdpRelay, parse_udp_url
 from mission.plan import items_from_mavsdk, mission_from_items
-from mission.policies import load_runner, policy_env_config
+from mission.policies import load_runner
 from mission.schema import Mission, WorldSpec, load_mission
 from uav_errors import UsageError
 
@@ -335,19 +335,7 @@ async def fly_async(
         route = resolve_route(mission, world.origin_lat_deg, world.origin_lon_deg)
         check_route(world, route, mission.cruise.altitude_m, mission.source or mission.name)
         holder["mission"], holder["route"] = mission, route
-        runner = load_runner(mission.policy, max_turn_rad=math.radians(45.0))
-        cfg = policy_env_config(runner)
-        if cfg is None:
-            from fdm.config import make_config
-
-            cfg = make_config(
-                "default",
-                altitude_m=mission.cruise.altitude_m,
-                speed_m_s=mission.cruise.speed_m_s,
-                control_period_s=mission.control_period_s,
-            )
-        if hasattr(runner, "max_turn_rad"):
-            runner.max_turn_rad = cfg.max_turn_rad  # type: ignore[attr-defined]
+        runner, contract = load_runner(mission.policy, mission)
         limits = default_limits(opt.speedup)
 
         def make_core(r: Route) -> Companion:
@@ -355,7 +343,7 @@ async def fly_async(
                 mission,
                 r,
                 runner,
-                cfg,
+                contract,
                 bounds_m=world.bounds_m,
                 guide=make_guide(mission, world, r),
                 limits=limits,
@@ -410,7 +398,7 @@ def prepare(args: argparse.Namespace) -> FlightSetup:
     if mission is not None and not args.from_vehicle:
         route = resolve_route(mission, world.origin_lat_deg, world.origin_lon_deg)
         check_route(world, route, mission.cruise.altitude_m, mission.source or mission.name)
-        load_runner(mission.policy, max_turn_rad=math.radians(45.0))  # fail early
+        load_runner(mission.policy, mission)  # fail early: loads, agrees with the mission
     name = mission.name if mission else "vehicle-mission"
     stamp = dt.datetime.now(dt.UTC).strftime("%Y%m%d-%H%M%S")
     out = Path(args.out) if args.out else Path("runs") / f"{name}-{stamp}"

@@ -9,7 +9,14 @@ Exported policy (``policy/shipped/NAME.npz``): a small ``numpy.savez`` file with
 actor weights (``w/<param name>``), ``net_config`` (JSON), ``obs_offset`` / ``obs_scale``
 (the observation normalisation ``(obs - offset) / scale`` applied before the actor; the
 city env already normalises to [0, 1], so a trained policy ships identity values) and
-``meta`` (JSON: algorithm, episodes, env preset). Loading needs numpy only.
+``meta`` (JSON: algorithm, episodes, env preset, and ``observation``: the
+:class:`fdm.observation.ObservationContract` the actor was trained with). Loading needs
+numpy only.
+
+Every loaded policy carries its contract (``runner.contract``): the stored one, or for a
+file saved before contracts existed the one derived from its stored env config
+(``meta["env"]``, or the checkpoint's ``"env"``) by :func:`fdm.observation.contract_from_env`;
+None for the toy world's policies and files with neither.
 
 ``load_policy("fast-rdpg-city")`` resolves a shipped name under ``policy/shipped/``; any
 other argument is a path to an exported ``.npz`` or a training checkpoint ``.pt``.
@@ -21,12 +28,15 @@ import json
 import os
 import tempfile
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from fdm.errors import UsageError
 from policy.numpy_actor import NetConfig, NumpyActor
+
+if TYPE_CHECKING:  # fdm.observation (numba) is imported when a contract is read
+    from fdm.observation import ObservationContract
 
 CHECKPOINT_FORMAT = "uav-companion/train-checkpoint"
 POLICY_FORMAT = "uav-companion/policy"
@@ -119,11 +129,15 @@ def export_policy(
     meta: dict[str, Any] | None = None,
     obs_offset: np.ndarray | None = None,
     obs_scale: np.ndarray | None = None,
+    contract: ObservationContract | None = None,
 ) -> None:
-    """Write the small shipped-policy file (atomically)."""
+    """Write the small shipped-policy file (atomically); ``contract`` goes into its meta."""
     arrays = {f"w/{k}": v.detach().cpu().numpy().astype(np.float32) for k, v in actor_state.items()}
     arrays["net_config"] = np.array(json.dumps(net.to_dict()))
-    arrays["meta"] = np.array(json.dumps({"format": POLICY_FORMAT, **(meta or {})}))
+    stored = {"format": POLICY_FORMAT, **(meta or {})}
+    if contract is not None:
+        stored["observation"] = contract.to_dict()
+    arrays["meta"] = np.array(json.dumps(stored))
     arrays["obs_offset"] = np.zeros(net.obs_dim, np.float32) if obs_offset is None else obs_offset
     arrays["obs_scale"] = np.ones(net.obs_dim, np.float32) if obs_scale is None else obs_scale
     _atomic_write(Path(path), lambda fh: np.savez(fh, **arrays))
@@ -144,10 +158,13 @@ class PolicyRunner:
         obs_offset: np.ndarray,
         obs_scale: np.ndarray,
         meta: dict[str, Any] | None = None,
+        contract: ObservationContract | None = None,
     ) -> None:
         """Build from exported arrays (see :func:`load_policy`)."""
         self.net = net
         self.meta = dict(meta or {})
+        #: what the actor observes and how its action maps to a heading (None: unknown)
+        self.contract = contract
         self._actor = NumpyActor(net, weights)
         self.obs_offset = np.asarray(obs_offset, np.float64).reshape(net.obs_dim)
         self.obs_scale = np.asarray(obs_scale, np.float64).reshape(net.obs_dim)
@@ -265,6 +282,24 @@ def resolve_policy_path(name_or_path: str | Path) -> Path:
     )
 
 
+def stored_contract(saved: dict[str, Any], source: str) -> ObservationContract | None:
+    """The observation contract a policy file stores, or derives from its env config.
+
+    ``saved`` is an exported policy's meta or a checkpoint's trainer state: its
+    ``"observation"`` (written by the trainer) wins; otherwise its ``"env"`` (the training
+    environment's preset + overrides) is rebuilt into one; None for the toy world and for
+    a file with neither.
+    """
+    from fdm.observation import ObservationContract, contract_from_env
+
+    if saved.get("observation") is not None:
+        return ObservationContract.from_dict(saved["observation"], source)
+    env = saved.get("env")
+    if not isinstance(env, dict) or env.get("world") == "toy":
+        return None
+    return contract_from_env(env, source)
+
+
 def load_policy(name_or_path: str | Path) -> PolicyRunner:
     """A :class:`PolicyRunner` from a shipped name, an exported ``.npz`` or a ``.pt`` checkpoint."""
     path = resolve_policy_path(name_or_path)
@@ -275,7 +310,9 @@ def load_policy(name_or_path: str | Path) -> PolicyRunner:
         cfg = TrainConfig.from_dict(trainer["config"])
         weights = {k: v.numpy() for k, v in trainer["learner"]["actor"].items()}
         n = cfg.algo.net.obs_dim
-        return PolicyRunner(cfg.algo.net, weights, np.zeros(n), np.ones(n), {"algo": cfg.algo.algo})
+        contract = stored_contract(trainer, f"policy {path}")
+        meta = {"algo": cfg.algo.algo}
+        return PolicyRunner(cfg.algo.net, weights, np.zeros(n), np.ones(n), meta, contract)
     try:
         with np.load(path, allow_pickle=False) as data:
             meta = json.loads(str(data["meta"]))
@@ -290,4 +327,5 @@ def load_policy(name_or_path: str | Path) -> PolicyRunner:
         ) from None
     if meta.get("format") != POLICY_FORMAT:
         raise UsageError(f"{path} is not a uav-companion policy file")
-    return PolicyRunner(net, weights, offset, scale, meta)
+    contract = stored_contract(meta, f"policy {path}")
+    return PolicyRunner(net, weights, offset, scale, meta, contract)

@@ -241,7 +241,13 @@ def run(args: argparse.Namespace) -> int:
     import torch
     import yaml
 
-    from policy.checkpoint import check_compatible, export_policy, load_checkpoint, save_checkpoint
+    from policy.checkpoint import (
+        check_compatible,
+        export_policy,
+        load_checkpoint,
+        save_checkpoint,
+        stored_contract,
+    )
     from policy.trainer import Trainer
 
     cfg, env_kwargs, threads, raw = resolve(args)
@@ -281,6 +287,9 @@ def run(args: argparse.Namespace) -> int:
     # the run's settings as a config file: ``--config runs/NAME/config.yaml`` repeats it
     (out / "config.yaml").write_text(yaml.safe_dump(raw, sort_keys=False))
     meta = {"algo": cfg.algo.algo, "env": env_kwargs, "seed": cfg.seed}
+    # what the companion needs to fly the actor, written into every policy file saved below
+    # (derived from the env config exactly as load_policy derives it for older files)
+    contract = stored_contract({"env": env_kwargs}, "the run's env config")
 
     def snapshot(tr: Trainer, summary: dict[str, Any]) -> None:
         # keep the actor of every Fig. 7 evaluation: model selection on these missions
@@ -290,18 +299,22 @@ def run(args: argparse.Namespace) -> int:
             tr.learner.actor.state_dict(),
             tr.cfg.algo.net,
             {**meta, "episodes": tr.episodes, "env_steps": tr.env_steps, "fig7": summary},
+            contract=contract,
         )
 
     logger = RunLogger(out, cfg.episodes, trainer.episodes, not args.no_progress, snapshot)
 
     def checkpoint(tr: Trainer) -> None:
         logger.flush()
-        save_checkpoint(ckpt, {**tr.state_dict(), "env": env_kwargs, "threads": threads})
+        observation = contract.to_dict() if contract is not None else None
+        state = {**tr.state_dict(), "env": env_kwargs, "threads": threads}
+        save_checkpoint(ckpt, {**state, "observation": observation})
         export_policy(
             out / "policy.npz",
             tr.learner.actor.state_dict(),
             tr.cfg.algo.net,
             {**meta, "episodes": tr.episodes, "env_steps": tr.env_steps},
+            contract=contract,
         )
 
     try:

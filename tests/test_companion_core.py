@@ -5,12 +5,14 @@ import pytest
 
 from fdm.config import make_config
 from fdm.env import build_observation
+from fdm.observation import ObservationContract
 from mission.companion import Companion, CoreLimits, Telemetry
 from mission.fallback import ReactivePolicy
 from mission.geo import geodetic_to_local, local_to_geodetic, resolve_route
 from mission.schema import mission_from_dict
 
 CFG = make_config("default")
+CONTRACT = ObservationContract.from_env_config(CFG)
 FREE = np.full(9, 100.0)
 
 
@@ -44,7 +46,7 @@ class Recorder:
 def core(policy=None, m=None, **kw):
     m = m or mission()
     route = resolve_route(m, 47.0, 8.0)
-    return Companion(m, route, policy or Recorder(), CFG, **kw)
+    return Companion(m, route, policy or Recorder(), CONTRACT, **kw)
 
 
 def tel(t=0.0, n=0.0, e=0.0, yaw=0.0, ranges=FREE, **kw):
@@ -289,18 +291,65 @@ def test_mode_change_just_after_a_gap_is_still_link_loss():
     assert d.message.startswith("flight mode changed"), d.message
 
 
-def test_a_policy_for_another_sensor_fan_is_refused(tmp_path):
-    from fdm.errors import UsageError
-    from mission.policies import load_runner
+def _export(path, obs_dim, contract=None, meta=None):
     from policy.checkpoint import export_policy
     from policy.networks import Actor
     from policy.numpy_actor import NetConfig
 
-    cfg = NetConfig(obs_dim=19, fc1=8, fc2=8, rnn=8)
-    export_policy(tmp_path / "p19.npz", Actor(cfg).state_dict(), cfg)
-    with pytest.raises(UsageError, match="19 observation values"):
-        load_runner(str(tmp_path / "p19.npz"), 0.7)
-    assert load_runner("fast-rdpg-city", 0.7).obs_dim == 12
+    cfg = NetConfig(obs_dim=obs_dim, fc1=8, fc2=8, rnn=8)
+    export_policy(path, Actor(cfg).state_dict(), cfg, meta, contract=contract)
+    return str(path)
+
+
+def test_a_policy_for_another_sensor_fan_is_refused(tmp_path):
+    from fdm.errors import UsageError
+    from mission.policies import load_runner
+
+    fan = ObservationContract.from_env_config(
+        make_config("default", range_finder_beams=16, range_finder_fov_deg=360.0)
+    )
+    path = _export(tmp_path / "p19.npz", 19, fan)
+    with pytest.raises(UsageError, match="19 observation values from 16 range finders"):
+        load_runner(path, mission())
+    runner, contract = load_runner("fast-rdpg-city", mission())
+    assert runner.obs_dim == 12 and contract.size == 12
+
+
+def test_a_policy_without_a_contract_is_refused_not_defaulted(tmp_path):
+    from fdm.errors import UsageError
+    from mission.policies import load_runner
+
+    path = _export(tmp_path / "bare.npz", 12)
+    with pytest.raises(UsageError, match="carries no observation contract"):
+        load_runner(path, mission())
+    broken = _export(tmp_path / "broken.npz", 12, meta={"env": {"preset": "nonsense"}})
+    with pytest.raises(UsageError, match="stored env config cannot be rebuilt"):
+        load_runner(broken, mission())
+
+
+@pytest.mark.parametrize(
+    ("change", "field"),
+    [
+        ({"cruise": {"altitude_m": 90.0, "speed_m_s": 3.0}}, "cruise.speed_m_s is 3 m/s"),
+        ({"control_period_s": 0.5}, "control_period_s is 0.5 s"),
+    ],
+)
+def test_a_mission_that_disagrees_with_the_policy_is_refused(change, field):
+    from fdm.errors import UsageError
+    from mission.policies import load_runner
+
+    with pytest.raises(UsageError, match=field) as err:
+        load_runner("fast-rdpg-city", mission(**change))
+    assert "\n" not in str(err.value) and "was trained with" in str(err.value)
+
+
+def test_fallback_policies_fly_the_mission_speed_and_period():
+    from mission.policies import load_runner
+
+    runner, contract = load_runner("reactive", mission(control_period_s=0.5))
+    assert contract.control_period_s == 0.5 and contract.speed_m_s == 5.0
+    assert runner.max_turn_rad == contract.max_turn_rad == CFG.max_turn_rad
+    assert contract == ObservationContract.from_env_config(make_config(control_period_s=0.5))
 
 
 def test_map_guidance_moves_only_the_goal_input():
