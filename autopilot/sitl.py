@@ -420,7 +420,9 @@ class Sitl:
         self._print(f"READY ports={','.join(str(p) for p in self.status.ports)}")
         if on_ready is not None:
             on_ready(self)
-        while stop_event is None or not stop_event.is_set():
+        # the stop request is checked after each step, so a run stopped as soon as it is
+        # READY has still stepped once (its .tlog holds a HEARTBEAT and the first telemetry)
+        while True:
             if cfg.duration_s is not None and self.status.sim_s >= cfg.duration_s - 1e-9:
                 break
             if cfg.speedup > 0:
@@ -434,6 +436,8 @@ class Sitl:
             if cfg.status_interval_s > 0 and self.status.wall_s >= next_status:
                 next_status = self.status.wall_s + cfg.status_interval_s
                 self._print(self.status_line())
+            if stop_event is not None and stop_event.is_set():
+                break
         return self.status
 
 
