@@ -22,7 +22,6 @@ import json
 import math
 import os
 import re
-import tempfile
 import warnings
 from pathlib import Path
 from typing import Any, TypeGuard
@@ -30,6 +29,7 @@ from typing import Any, TypeGuard
 import numpy as np
 import pymap3d
 
+from fdm.atomic import atomic_write_text
 from fdm.errors import UsageError
 from fdm.world import Building, World
 
@@ -385,25 +385,7 @@ def save_geojson(world: World, path: str | os.PathLike[str]) -> Path:
         "features": features,
     }
     text = json.dumps(doc, separators=(",", ":"), allow_nan=False)
-    parent = path.parent if str(path.parent) else Path(".")
-    try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=parent)
-    except FileNotFoundError:
-        raise UsageError(f"{path}: directory {parent} does not exist") from None
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-            fh.write("\n")
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
-    return path
+    return atomic_write_text(path, text + "\n")
 
 
 def load_world(spec: str, rng: np.random.Generator | None = None) -> World:

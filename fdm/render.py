@@ -13,13 +13,13 @@ and evaluation panels: pass ``ax`` to draw into a figure from :func:`new_figure`
 from __future__ import annotations
 
 import os
-import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from fdm.atomic import atomic_write
 from fdm.world import World
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -234,18 +234,5 @@ def _add_scale_bar(ax: Axes, width_m: float) -> None:
 
 
 def save_png(fig: Figure, path: str | os.PathLike[str], *, dpi: int | None = None) -> Path:
-    """Write ``fig`` as a PNG atomically (temp file in the same folder, then rename)."""
-    path = Path(path)
-    parent = path.parent if str(path.parent) else Path(".")
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fig.savefig(fh, format="png", dpi=dpi)
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
-    return path
+    """Write ``fig`` as a PNG atomically (:func:`fdm.atomic.atomic_write`)."""
+    return atomic_write(path, lambda fh: fig.savefig(fh, format="png", dpi=dpi))

@@ -20,6 +20,7 @@ import argparse
 import asyncio
 import csv
 import datetime as dt
+import io
 import json
 import math
 import sys
@@ -32,6 +33,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from fdm.atomic import atomic_write, atomic_write_text
 from mission.companion import Companion
 from mission.driver import (
     DriverOptions,
@@ -167,11 +169,12 @@ def _write_csv(path: Path, rows: list[dict[str, Any]]) -> None:
         "time_s", "phase", "north_m", "east_m", "altitude_m", "yaw_deg", "mode", "leg",
         "distance_to_goal_m", "nearest_obstacle_m", "action", "yaw_cmd_deg",
     ]  # fmt: skip
-    with path.open("w", newline="", encoding="utf-8") as fh:
-        w = csv.DictWriter(fh, fieldnames=fields)
-        w.writeheader()
-        for r in sorted(rows, key=lambda r: r["time_s"] if math.isfinite(r["time_s"]) else 0.0):
-            w.writerow(r)
+    text = io.StringIO(newline="")
+    w = csv.DictWriter(text, fieldnames=fields)
+    w.writeheader()
+    for r in sorted(rows, key=lambda r: r["time_s"] if math.isfinite(r["time_s"]) else 0.0):
+        w.writerow(r)
+    atomic_write_text(path, text.getvalue())
 
 
 def _track(rows: list[dict[str, Any]], phases: tuple[str, ...] | None = None) -> np.ndarray:
@@ -240,7 +243,10 @@ def write_outputs(
             outcome=[result.outcome] if len(full) else None,
             title=f"{mission.name}: {result.outcome}, {dist:.0f} m flown",
         )
-        fig.savefig(out / "flight.png", dpi=110, bbox_inches="tight")
+        atomic_write(
+            out / "flight.png",
+            lambda fh: fig.savefig(fh, format="png", dpi=110, bbox_inches="tight"),
+        )
         import matplotlib.pyplot as plt
 
         plt.close(fig)
@@ -248,7 +254,8 @@ def write_outputs(
     except Exception as exc:  # noqa: BLE001 - a plot failure must not hide the flight
         summary["plot_error"] = f"{exc.__class__.__name__}: {exc}"
     summary["files"] = sorted(p.name for p in out.iterdir()) + ["summary.json"]
-    (out / "summary.json").write_text(json.dumps(_finite(summary), indent=2, default=_json_default))
+    text = json.dumps(_finite(summary), indent=2, default=_json_default)
+    atomic_write_text(out / "summary.json", text)
     return summary
 
 

@@ -25,13 +25,12 @@ other argument is a path to an exported ``.npz`` or a training checkpoint ``.pt`
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from fdm.atomic import atomic_write
 from fdm.errors import UsageError
 from policy.numpy_actor import NetConfig, NumpyActor
 
@@ -43,30 +42,12 @@ POLICY_FORMAT = "uav-companion/policy"
 SHIPPED_DIR = Path(__file__).resolve().parent / "shipped"
 
 
-def _atomic_write(path: Path, write: Any) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            write(fh)
-            fh.flush()
-            os.fsync(fh.fileno())
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)  # mkstemp creates 0600; give the usual file mode
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
 def save_checkpoint(path: str | Path, trainer_state: dict[str, Any]) -> None:
     """Atomically write a training checkpoint (temp file + ``os.replace``)."""
     import torch
 
     payload = {"format": CHECKPOINT_FORMAT, "version": 1, "trainer": trainer_state}
-    _atomic_write(Path(path), lambda fh: torch.save(payload, fh))
+    atomic_write(path, lambda fh: torch.save(payload, fh), make_parents=True)
 
 
 def load_checkpoint(path: str | Path) -> dict[str, Any]:
@@ -140,7 +121,7 @@ def export_policy(
     arrays["meta"] = np.array(json.dumps(stored))
     arrays["obs_offset"] = np.zeros(net.obs_dim, np.float32) if obs_offset is None else obs_offset
     arrays["obs_scale"] = np.ones(net.obs_dim, np.float32) if obs_scale is None else obs_scale
-    _atomic_write(Path(path), lambda fh: np.savez(fh, **arrays))
+    atomic_write(path, lambda fh: np.savez(fh, **arrays), make_parents=True)
 
 
 class PolicyRunner:
