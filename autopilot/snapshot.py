@@ -12,7 +12,8 @@ from dataclasses import dataclass, field
 from typing import NamedTuple
 
 import numpy as np
-import pymap3d
+
+from fdm.frames import geodetic_to_local, local_to_geodetic
 
 
 class Clock(NamedTuple):
@@ -41,16 +42,15 @@ class GeoOrigin:
     ) -> tuple[float, float, float]:
         """(lat_deg, lon_deg, amsl_m) of a local point.
 
-        Horizontal conversion on the ellipsoid at height 0 (the same as ``mission.geo``, so
-        both sides agree to well below a millimetre); AMSL = ground + ``altitude_m``.
+        Horizontal conversion: :func:`fdm.frames.local_to_geodetic` (the companion's too,
+        so both sides agree exactly); AMSL = ground + ``altitude_m``.
         """
-        lat, lon, _h = pymap3d.ned2geodetic(north_m, east_m, 0.0, self.lat_deg, self.lon_deg, 0.0)
-        return float(lat), float(lon), self.ground_amsl_m + float(altitude_m)
+        lat, lon = local_to_geodetic(float(north_m), float(east_m), self.lat_deg, self.lon_deg)
+        return lat, lon, self.ground_amsl_m + float(altitude_m)
 
     def to_local(self, lat_deg: float, lon_deg: float) -> tuple[float, float]:
         """(north_m, east_m) of a WGS84 point."""
-        n, e, _d = pymap3d.geodetic2ned(lat_deg, lon_deg, 0.0, self.lat_deg, self.lon_deg, 0.0)
-        return float(n), float(e)
+        return geodetic_to_local(float(lat_deg), float(lon_deg), self.lat_deg, self.lon_deg)
 
 
 @dataclass(frozen=True)

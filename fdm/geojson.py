@@ -6,7 +6,7 @@ in WGS84 ``[lon, lat]`` positions, with the building height in metres in the ``h
 property. OSM-style values are accepted too: ``"45"``, ``"45 m"``, and ``building:levels``
 times 3 m when there is no height. Footprints may be non-convex and have holes.
 
-Positions are projected to the local (north_m, east_m) frame with pymap3d (geodetic ->
+Positions are projected to the local (north_m, east_m) frame with :mod:`fdm.frames` (geodetic ->
 ENU on the ellipsoid surface, h = 0, around the origin). Files written by
 :func:`save_geojson` carry a foreign member ``"uav_companion"`` with the origin, map
 bounds, kind, seed and name, so ``load_geojson(save_geojson(world, path))`` reproduces
@@ -27,10 +27,10 @@ from pathlib import Path
 from typing import Any, TypeGuard
 
 import numpy as np
-import pymap3d
 
 from fdm.atomic import atomic_write_text
 from fdm.errors import UsageError
+from fdm.frames import geodetic_to_local, local_to_geodetic
 from fdm.world import Building, World
 
 #: Name of our foreign member (top level) and of the per-feature ring-order marker.
@@ -252,10 +252,8 @@ def load_geojson(
     buildings: list[Building] = []
     if parts:
         flat = np.vstack([r for rings, _, _ in parts for r in rings])
-        e, n, _u = pymap3d.geodetic2enu(
-            flat[:, 1], flat[:, 0], np.zeros(len(flat)), lat0, lon0, 0.0
-        )
-        ne = np.column_stack([np.asarray(n, dtype=np.float64), np.asarray(e, dtype=np.float64)])
+        n, e = geodetic_to_local(flat[:, 1], flat[:, 0], lat0, lon0)
+        ne = np.column_stack([n, e])
         pos = 0
         for rings, height, reversed_rings in parts:
             local = []
@@ -307,19 +305,18 @@ def load_geojson(
 def _ne_to_lonlat(ne: np.ndarray, lat0: float, lon0: float) -> np.ndarray:
     """Inverse of the loader's projection (h = 0 surface points), (k, 2) -> (k, 2) [lon, lat].
 
-    ``enu2geodetic`` maps a tangent-plane point, which lies above the ellipsoid; the loader
-    reads surface points (h = 0). A few fixed-point corrections make the two exact inverses
-    (error < 1e-9 m).
+    :func:`fdm.frames.local_to_geodetic` maps a tangent-plane point, which lies above the
+    ellipsoid; the loader reads surface points (h = 0). A few fixed-point corrections make
+    the two exact inverses (error < 1e-9 m).
     """
     tgt_e = ne[:, 1].astype(np.float64)
     tgt_n = ne[:, 0].astype(np.float64)
     e, n = tgt_e.copy(), tgt_n.copy()
-    zeros = np.zeros(len(ne))
     for _ in range(4):
-        lat, lon, _h = pymap3d.enu2geodetic(e, n, zeros, lat0, lon0, 0.0)
-        e2, n2, _u = pymap3d.geodetic2enu(lat, lon, zeros, lat0, lon0, 0.0)
-        de = tgt_e - np.asarray(e2)
-        dn = tgt_n - np.asarray(n2)
+        lat, lon = local_to_geodetic(n, e, lat0, lon0)
+        n2, e2 = geodetic_to_local(lat, lon, lat0, lon0)
+        de = tgt_e - e2
+        dn = tgt_n - n2
         if (
             max(float(np.max(np.abs(de), initial=0.0)), float(np.max(np.abs(dn), initial=0.0)))
             < 1e-10
@@ -327,7 +324,7 @@ def _ne_to_lonlat(ne: np.ndarray, lat0: float, lon0: float) -> np.ndarray:
             break
         e = e + de
         n = n + dn
-    return np.column_stack([np.asarray(lon, dtype=np.float64), np.asarray(lat, dtype=np.float64)])
+    return np.column_stack([lon, lat])
 
 
 def _ccw_lonlat(ring: np.ndarray) -> bool:

@@ -1,10 +1,8 @@
 """WGS84 <-> local world frame, and the mission's route in that frame.
 
 The world frame is a local tangent plane at the world's WGS84 origin (``World``'s
-``origin_lat_deg``/``origin_lon_deg``): ``north_m``/``east_m`` in metres, computed with
-pymap3d on the ellipsoid at height 0 (so a point and its conversion back agree to well
-below a millimetre at city scale: the tangent plane and the ellipsoid part by
-centimetres in height over a kilometre, which moves the horizontal position by micrometres).
+``origin_lat_deg``/``origin_lon_deg``); the conversions are :mod:`fdm.frames`' (the
+simulator's too), re-exported here as ``geodetic_to_local`` / ``local_to_geodetic``.
 """
 
 from __future__ import annotations
@@ -12,26 +10,11 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import pymap3d
-
+from fdm.frames import geodetic_to_local, local_to_geodetic
 from mission.schema import Mission, Point
 from uav_errors import UsageError
 
-
-def geodetic_to_local(
-    lat_deg: float, lon_deg: float, origin_lat_deg: float, origin_lon_deg: float
-) -> tuple[float, float]:
-    """(north_m, east_m) of a WGS84 point in the world frame at the given origin."""
-    n, e, _d = pymap3d.geodetic2ned(lat_deg, lon_deg, 0.0, origin_lat_deg, origin_lon_deg, 0.0)
-    return float(n), float(e)
-
-
-def local_to_geodetic(
-    north_m: float, east_m: float, origin_lat_deg: float, origin_lon_deg: float
-) -> tuple[float, float]:
-    """(lat_deg, lon_deg) of a world-frame point (on the ellipsoid at the origin's height)."""
-    lat, lon, _h = pymap3d.ned2geodetic(north_m, east_m, 0.0, origin_lat_deg, origin_lon_deg, 0.0)
-    return float(lat), float(lon)
+__all__ = ["Route", "geodetic_to_local", "local_to_geodetic", "resolve_route"]
 
 
 @dataclass(frozen=True)

@@ -1,4 +1,4 @@
-"""The one atomic-write helper."""
+"""The one copy of each helper: atomic writes, WGS84 <-> world frame."""
 
 from __future__ import annotations
 
@@ -40,3 +40,23 @@ def test_missing_folder_is_a_usage_error_unless_asked_to_create_it(tmp_path):
         atomic_write_text(tmp_path / "no" / "c.txt", "x")
     atomic_write_text(tmp_path / "yes" / "c.txt", "x", make_parents=True)
     assert (tmp_path / "yes" / "c.txt").read_text() == "x"
+
+
+def test_one_frame_conversion_serves_scalars_and_arrays():
+    import numpy as np
+
+    from fdm.frames import geodetic_to_local, local_to_geodetic
+
+    lat0, lon0 = 47.3769, 8.5417
+    n, e = geodetic_to_local(47.3808848, 8.5353385, lat0, lon0)
+    assert isinstance(n, float) and 400 < n < 480 and -520 < e < -440
+    lat, lon = local_to_geodetic(n, e, lat0, lon0)
+    assert abs(lat - 47.3808848) < 1e-10 and abs(lon - 8.5353385) < 1e-10
+    rng = np.random.default_rng(0)
+    nn, ee = rng.uniform(-1500, 1500, (2, 50))
+    la, lo = local_to_geodetic(nn, ee, lat0, lon0)
+    assert la.shape == (50,)
+    for i in (0, 17, 49):  # the array form is the scalar form, elementwise
+        assert (la[i], lo[i]) == local_to_geodetic(float(nn[i]), float(ee[i]), lat0, lon0)
+    back_n, back_e = geodetic_to_local(la, lo, lat0, lon0)
+    assert np.max(np.hypot(back_n - nn, back_e - ee)) < 1e-3
