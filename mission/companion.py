@@ -38,8 +38,12 @@ Verdict = Literal["fly", "hold", "leg", "done", "fault"]
 Outcome = Literal["", "success", "crash", "stray", "aborted"]
 
 
-class PolicyRunner(Protocol):
-    """What the companion needs from a policy: carried state, one action per step."""
+class SteeringPolicy(Protocol):
+    """What the companion needs from a policy: carried state, one action per step.
+
+    ``policy.PolicyRunner`` (a trained actor) and the fallbacks of :mod:`mission.fallback`
+    are ones.
+    """
 
     def reset(self) -> None:
         """Forget the carried (recurrent) state: a new navigation leg starts."""
@@ -136,7 +140,7 @@ class Companion:
 
     mission: Mission
     route: Route
-    policy: PolicyRunner
+    policy: SteeringPolicy
     contract: ObservationContract
     bounds_m: tuple[float, float, float, float] | None = None
     guide: Callable[[int, float, float], tuple[float, float]] | None = None

@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from fdm.observation import ObservationContract
-from mission.companion import BEAM_ANGLES_RAD, PolicyRunner
+from mission.companion import BEAM_ANGLES_RAD, SteeringPolicy
 from mission.fallback import DirectPolicy, ReactivePolicy
 from mission.schema import Mission
 from uav_errors import UsageError
@@ -27,7 +27,7 @@ REACTIVE = "reactive"
 DIRECT = "direct"
 
 
-def load_runner(name_or_path: str, mission: Mission) -> tuple[PolicyRunner, ObservationContract]:
+def load_runner(name_or_path: str, mission: Mission) -> tuple[SteeringPolicy, ObservationContract]:
     """The policy ``name_or_path`` and its contract, checked against ``mission``.
 
     ``reactive`` / ``direct`` are the development fallbacks; anything else goes to
