@@ -10,56 +10,40 @@ arrays give arrays of the same shape.
 
 from __future__ import annotations
 
-from typing import overload
+from typing import Any, TypeVar
 
 import numpy as np
 import pymap3d
 
+#: A float, or an array of floats (the outputs have the inputs' kind and shape).
+T = TypeVar("T", float, np.ndarray)
 
-@overload
+
+def _on_ellipsoid(convert: Any, a: Any, b: Any, lat0: float, lon0: float) -> Any:
+    """``convert(a, b, 0, lat0, lon0, 0)``'s first two outputs, as floats or float arrays."""
+    zeros = np.zeros(np.shape(a)) if np.ndim(a) else 0.0
+    x, y, _z = convert(a, b, zeros, lat0, lon0, 0.0)
+    if np.ndim(a):
+        return np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64)
+    return float(x), float(y)
+
+
 def geodetic_to_local(
-    lat_deg: float, lon_deg: float, origin_lat_deg: float, origin_lon_deg: float
-) -> tuple[float, float]: ...
-@overload
-def geodetic_to_local(
-    lat_deg: np.ndarray, lon_deg: np.ndarray, origin_lat_deg: float, origin_lon_deg: float
-) -> tuple[np.ndarray, np.ndarray]: ...
-def geodetic_to_local(
-    lat_deg: float | np.ndarray,
-    lon_deg: float | np.ndarray,
-    origin_lat_deg: float,
-    origin_lon_deg: float,
-) -> tuple[float, float] | tuple[np.ndarray, np.ndarray]:
+    lat_deg: T, lon_deg: T, origin_lat_deg: float, origin_lon_deg: float
+) -> tuple[T, T]:
     """(north_m, east_m) of WGS84 points (on the ellipsoid) in the frame at the origin."""
-    zeros = np.zeros(np.shape(lat_deg)) if np.ndim(lat_deg) else 0.0
-    e, n, _u = pymap3d.geodetic2enu(lat_deg, lon_deg, zeros, origin_lat_deg, origin_lon_deg, 0.0)
-    if np.ndim(lat_deg):
-        return np.asarray(n, dtype=np.float64), np.asarray(e, dtype=np.float64)
-    return float(n), float(e)
+    e, n = _on_ellipsoid(pymap3d.geodetic2enu, lat_deg, lon_deg, origin_lat_deg, origin_lon_deg)
+    return n, e
 
 
-@overload
 def local_to_geodetic(
-    north_m: float, east_m: float, origin_lat_deg: float, origin_lon_deg: float
-) -> tuple[float, float]: ...
-@overload
-def local_to_geodetic(
-    north_m: np.ndarray, east_m: np.ndarray, origin_lat_deg: float, origin_lon_deg: float
-) -> tuple[np.ndarray, np.ndarray]: ...
-def local_to_geodetic(
-    north_m: float | np.ndarray,
-    east_m: float | np.ndarray,
-    origin_lat_deg: float,
-    origin_lon_deg: float,
-) -> tuple[float, float] | tuple[np.ndarray, np.ndarray]:
+    north_m: T, east_m: T, origin_lat_deg: float, origin_lon_deg: float
+) -> tuple[T, T]:
     """(lat_deg, lon_deg) of world-frame points, on the ellipsoid at the origin's height.
 
     A tangent-plane point lies slightly above the ellipsoid, so this is the inverse of
     :func:`geodetic_to_local` to micrometres, not exactly (``fdm.geojson`` iterates it
     where it needs an exact inverse).
     """
-    zeros = np.zeros(np.shape(north_m)) if np.ndim(north_m) else 0.0
-    lat, lon, _h = pymap3d.enu2geodetic(east_m, north_m, zeros, origin_lat_deg, origin_lon_deg, 0.0)
-    if np.ndim(north_m):
-        return np.asarray(lat, dtype=np.float64), np.asarray(lon, dtype=np.float64)
-    return float(lat), float(lon)
+    lat, lon = _on_ellipsoid(pymap3d.enu2geodetic, east_m, north_m, origin_lat_deg, origin_lon_deg)
+    return lat, lon
