@@ -37,7 +37,7 @@ sys.path.insert(0, str(ROOT))
 
 
 def _runner(name: str):
-    from fdm.errors import UsageError
+    from uav_errors import UsageError
 
     try:
         from policy import load_policy
@@ -115,10 +115,10 @@ def bench_latency(args: argparse.Namespace) -> None:
 def make_missions(n: int, seed: int) -> list[dict]:
     """n delivery missions over worlds I-IV: departure/destination 600-1000 m apart."""
     from fdm.cities import sample_mission
-    from fdm.errors import UsageError
     from fdm.geojson import load_world
     from mission.fly import check_route
     from mission.geo import Route, local_to_geodetic
+    from uav_errors import UsageError
 
     kinds = ("I", "II", "III", "IV")
     out = []

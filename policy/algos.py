@@ -35,9 +35,9 @@ import numpy as np
 import torch
 from torch import nn
 
-from fdm.errors import UsageError
 from policy.networks import Actor, Critic, NetConfig, State
 from policy.replay import EpisodeReplay, SequenceBatch
+from uav_errors import UsageError
 
 ReplayMode = Literal["window", "episode"]
 UpdateWhen = Literal["step", "episode"]

@@ -23,9 +23,9 @@ from typing import Any, Literal
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
-from fdm.errors import UsageError
 from policy.algos import AlgoConfig, preset
 from policy.trainer import TrainConfig
+from uav_errors import UsageError
 
 
 class _Strict(BaseModel):

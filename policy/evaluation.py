@@ -16,7 +16,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from fdm.errors import UsageError
+from uav_errors import UsageError
 
 EVAL_SEED_BASE = 2**31
 TRAIN_SEED_LIMIT = 2**31

@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from fdm.errors import UsageError
+from uav_errors import UsageError
 
 
 @dataclass(frozen=True)

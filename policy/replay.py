@@ -35,7 +35,7 @@ from typing import Any, NamedTuple
 import numpy as np
 import torch
 
-from fdm.errors import UsageError
+from uav_errors import UsageError
 
 
 class SequenceBatch(NamedTuple):
