@@ -6,7 +6,7 @@ The companion computer uses exactly::
 
     runner = load_policy("fast-rdpg-city")  # a shipped name, a .npz or a .pt checkpoint
     runner.reset()                          # at the start of a mission
-    rho = runner.act(obs)                   # obs: (12,) from fdm.env.build_observation
+    rho = runner.act(obs)                   # obs: (12,) from runner.contract.observe(...)
 """
 
 from policy.checkpoint import PolicyRunner, load_policy

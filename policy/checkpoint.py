@@ -127,7 +127,7 @@ def export_policy(
 class PolicyRunner:
     """A trained actor flying one vehicle: :meth:`reset` per mission, :meth:`act` per step.
 
-    ``act(obs)`` takes the 12-value observation of ``fdm.env.build_observation`` and
+    ``act(obs)`` takes the 12-value observation of ``fdm.observation.build_observation`` and
     returns the steering action rho in [-1, 1] (a float), carrying the LSTM state and the
     previous action between calls. Plain numpy, ~0.1 ms per call.
     """
