@@ -37,7 +37,7 @@ sys.path.insert(0, str(ROOT))
 
 
 def _runner(name: str):
-    from fdm.errors import UsageError
+    from uav_errors import UsageError
 
     try:
         from policy import load_policy
@@ -61,6 +61,7 @@ def _runner(name: str):
 
 def bench_latency(args: argparse.Namespace) -> None:
     from fdm.config import make_config
+    from fdm.observation import ObservationContract
     from mission.companion import Companion, Telemetry
     from mission.geo import resolve_route
     from mission.schema import mission_from_dict
@@ -76,7 +77,8 @@ def bench_latency(args: argparse.Namespace) -> None:
         },
         "bench",
     )
-    core = Companion(m, resolve_route(m, 47.3769, 8.5417), runner, cfg)
+    contract = ObservationContract.from_env_config(cfg)
+    core = Companion(m, resolve_route(m, 47.3769, 8.5417), runner, contract)
     core.start(0.0)
     rng = np.random.default_rng(0)
     times: list[float] = []
@@ -113,10 +115,10 @@ def bench_latency(args: argparse.Namespace) -> None:
 def make_missions(n: int, seed: int) -> list[dict]:
     """n delivery missions over worlds I-IV: departure/destination 600-1000 m apart."""
     from fdm.cities import sample_mission
-    from fdm.errors import UsageError
     from fdm.geojson import load_world
     from mission.fly import check_route
     from mission.geo import Route, local_to_geodetic
+    from uav_errors import UsageError
 
     kinds = ("I", "II", "III", "IV")
     out = []
@@ -167,7 +169,7 @@ def fly_companion(m: dict, out: Path, args: argparse.Namespace) -> dict:
     path = out / f"{m['name']}.yaml"
     path.write_text(yaml.safe_dump(spec))
     run_dir = out / m["name"]
-    cmd = [sys.executable, "-m", "mission.cli", "fly", "--mission", str(path),
+    cmd = [sys.executable, "-m", "app.cli", "fly", "--mission", str(path),
            "--out", str(run_dir), "--speedup", str(args.speedup), "--quiet",
            "--timeout", "900"]  # fmt: skip
     if args.fdm:
@@ -188,13 +190,13 @@ async def _baseline_async(m: dict, speedup: float, fdm: str | None) -> dict:
     """Fly the endpoint's Mission mode on mission m; outcome from the vehicle's reports."""
     from mavsdk.asyncio.plugins.mission_raw import MissionItem
 
+    from app.child_sim import ChildSim
     from mission.driver import DriverOptions, FlightAbort, VehicleSession, _command, wait_until
-    from mission.fly import ChildSim
     from mission.link import free_udp_port
 
     port, gcs = free_udp_port(), free_udp_port()
     lat, lon = m["departure"]["lat_deg"], m["departure"]["lon_deg"]
-    argv = [sys.executable, "-m", "mission.cli", "sim", "--world", m["world"]["type"],
+    argv = [sys.executable, "-m", "app.cli", "sim", "--world", m["world"]["type"],
             "--seed", str(m["world"]["seed"]), "--home", f"{lat:.8f},{lon:.8f}",
             "--speedup", f"{speedup:g}", "--companion", f"udpout:127.0.0.1:{port}",
             "--gcs", f"udpout:127.0.0.1:{gcs}"]  # fmt: skip

@@ -13,7 +13,7 @@ The map area is, in this order: the saved ``uav_companion.bounds_m``; the RFC 79
 buildings' extent + ``margin_m`` (100 m), a *derived* area (``World.bounds_given`` False)
 that a mission grows to hold its own points (:meth:`fdm.world.World.including`).
 
-Positions are projected to the local (north_m, east_m) frame with pymap3d (geodetic ->
+Positions are projected to the local (north_m, east_m) frame with :mod:`fdm.frames` (geodetic ->
 ENU on the ellipsoid surface, h = 0, around the origin). Files written by
 :func:`save_geojson` carry a foreign member ``"uav_companion"`` with the origin, map
 bounds (when given), kind, seed and name, so ``load_geojson(save_geojson(world, path))``
@@ -29,15 +29,15 @@ from __future__ import annotations
 import json
 import math
 import os
-import tempfile
 import warnings
 from pathlib import Path
 from typing import Any, TypeGuard
 
 import numpy as np
-import pymap3d
 
+from fdm.atomic import atomic_write_text
 from fdm.errors import UsageError
+from fdm.frames import geodetic_to_local, local_to_geodetic
 from fdm.osm import DEFAULT_HEIGHT_M, STOREY_HEIGHT_M, parse_height_m
 from fdm.world import Building, World
 
@@ -273,9 +273,7 @@ def lonlat_centre(lonlat: np.ndarray) -> tuple[float, float]:
 
 def _project(lonlat: np.ndarray, lat0: float, lon0: float) -> np.ndarray:
     """(k, 2) [lon, lat] -> (k, 2) (north_m, east_m) around the origin (surface, h = 0)."""
-    e, n, _u = pymap3d.geodetic2enu(
-        lonlat[:, 1], lonlat[:, 0], np.zeros(len(lonlat)), lat0, lon0, 0.0
-    )
+    n, e = geodetic_to_local(lonlat[:, 1], lonlat[:, 0], lat0, lon0)
     return np.column_stack([np.asarray(n, dtype=np.float64), np.asarray(e, dtype=np.float64)])
 
 
@@ -411,19 +409,18 @@ def world_from_doc(
 def _ne_to_lonlat(ne: np.ndarray, lat0: float, lon0: float) -> np.ndarray:
     """Inverse of the loader's projection (h = 0 surface points), (k, 2) -> (k, 2) [lon, lat].
 
-    ``enu2geodetic`` maps a tangent-plane point, which lies above the ellipsoid; the loader
-    reads surface points (h = 0). A few fixed-point corrections make the two exact inverses
-    (error < 1e-9 m).
+    :func:`fdm.frames.local_to_geodetic` maps a tangent-plane point, which lies above the
+    ellipsoid; the loader reads surface points (h = 0). A few fixed-point corrections make
+    the two exact inverses (error < 1e-9 m).
     """
     tgt_e = ne[:, 1].astype(np.float64)
     tgt_n = ne[:, 0].astype(np.float64)
     e, n = tgt_e.copy(), tgt_n.copy()
-    zeros = np.zeros(len(ne))
     for _ in range(4):
-        lat, lon, _h = pymap3d.enu2geodetic(e, n, zeros, lat0, lon0, 0.0)
-        e2, n2, _u = pymap3d.geodetic2enu(lat, lon, zeros, lat0, lon0, 0.0)
-        de = tgt_e - np.asarray(e2)
-        dn = tgt_n - np.asarray(n2)
+        lat, lon = local_to_geodetic(n, e, lat0, lon0)
+        n2, e2 = geodetic_to_local(lat, lon, lat0, lon0)
+        de = tgt_e - e2
+        dn = tgt_n - n2
         if (
             max(float(np.max(np.abs(de), initial=0.0)), float(np.max(np.abs(dn), initial=0.0)))
             < 1e-10
@@ -431,7 +428,7 @@ def _ne_to_lonlat(ne: np.ndarray, lat0: float, lon0: float) -> np.ndarray:
             break
         e = e + de
         n = n + dn
-    return np.column_stack([np.asarray(lon, dtype=np.float64), np.asarray(lat, dtype=np.float64)])
+    return np.column_stack([lon, lat])
 
 
 def _ccw_rings(lonlat: np.ndarray, lengths: np.ndarray) -> np.ndarray:
@@ -502,25 +499,7 @@ def save_geojson(
         doc[PROVENANCE_MEMBER] = provenance
     doc["features"] = features
     text = json.dumps(doc, separators=(",", ":"), allow_nan=False)
-    parent = path.parent if str(path.parent) else Path(".")
-    try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=parent)
-    except FileNotFoundError:
-        raise UsageError(f"{path}: directory {parent} does not exist") from None
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-            fh.write("\n")
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
-    return path
+    return atomic_write_text(path, text + "\n")
 
 
 def load_world(spec: str, rng: np.random.Generator | None = None) -> World:

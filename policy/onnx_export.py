@@ -134,12 +134,12 @@ def build_model(runner: Any, dtype: str = "float32") -> Any:
 
 def export_onnx(runner: Any, path: str | Path, dtype: str = "float32") -> Path:
     """Write the actor of ``runner`` as an ONNX file (atomically); returns the path."""
-    from policy.checkpoint import _atomic_write
+    from fdm.atomic import atomic_write
 
     model = build_model(runner, dtype)
     data = model.SerializeToString()
     p = Path(path)
-    _atomic_write(p, lambda fh: fh.write(data))
+    atomic_write(p, lambda fh: fh.write(data))
     return p
 
 
@@ -179,6 +179,10 @@ class OnnxPolicyRunner:
                 f"actor ({type(exc).__name__}{': ' + reason if reason else ''})"
             ) from None
         self._dtype = np.float32 if props.get("dtype", "float32") == "float32" else np.float64
+        from policy.checkpoint import stored_contract
+
+        #: the observation contract of the exported actor (see ``fdm.observation``)
+        self.contract = stored_contract(self.meta, str(self.path))
         self.reset()
 
     @property

@@ -8,9 +8,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from app.cli import main
 from fdm.errors import UsageError
-from mission.cli import main
-from mission.policies import load_runner, policy_env_config
+from mission.policies import load_runner
+from mission.schema import mission_from_dict
 from policy.checkpoint import PolicyRunner, load_policy
 from policy.numpy_actor import NetConfig
 
@@ -95,17 +96,28 @@ def test_feed_forward_actor(tmp_path: Path) -> None:
     assert _parity(numpy_runner, onnx_runner, 50) < 1e-12
 
 
+def _mission():
+    return mission_from_dict(
+        {
+            "name": "onnx",
+            "world": {"type": "I", "seed": 1},
+            "departure": {"north_m": 0.0, "east_m": 0.0},
+            "destinations": [{"north_m": 100.0, "east_m": 0.0}],
+        },
+        "test.yaml",
+    )
+
+
 def test_cli_export_and_mission_runner(
     tmp_path: Path, capsys: pytest.CaptureFixture[str], shipped: PolicyRunner
 ) -> None:
     out = tmp_path / "actor.onnx"
     assert main(["export", "--policy", SHIPPED, "--format", "onnx", "-o", str(out)]) == 0
     assert f"opset {OPSET}" in capsys.readouterr().out
-    runner = load_runner(str(out), max_turn_rad=0.8)
+    runner, contract = load_runner(str(out), _mission())
     assert isinstance(runner, OnnxPolicyRunner)
-    # the trained env config travels in the ONNX metadata as in the .npz
-    trained = policy_env_config(shipped)
-    assert trained is not None and policy_env_config(runner) == trained
+    # the observation contract travels in the ONNX metadata as in the .npz
+    assert shipped.contract is not None and contract == shipped.contract
     for argv, message in [
         (["export", "--policy", SHIPPED, "--format", "tflite", "-o", str(out)], "--format"),
         (["export", "--policy", SHIPPED, "-o", str(tmp_path / "a.npz")], "must end in .onnx"),
@@ -134,7 +146,7 @@ def test_corrupt_onnx_is_a_one_line_error(tmp_path: Path, content: bytes | None)
     else:
         path.write_bytes(content)
     with pytest.raises(UsageError, match="corrupt or not an exported") as info:
-        load_runner(str(path), max_turn_rad=0.8)
+        load_runner(str(path), _mission())
     assert "\n" not in str(info.value)
 
 
@@ -143,4 +155,4 @@ def test_missing_onnxruntime_is_a_one_line_error(
 ) -> None:
     monkeypatch.setitem(sys.modules, "onnxruntime", None)
     with pytest.raises(UsageError, match=r"uav-companion\[onnx\]"):
-        load_runner(str(tmp_path / "actor.onnx"), max_turn_rad=0.8)
+        load_runner(str(tmp_path / "actor.onnx"), _mission())

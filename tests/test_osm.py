@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 import shapely
 
+from app.cli import main
 from fdm.errors import UsageError
 from fdm.geojson import PROVENANCE_MEMBER, load_geojson, save_geojson, world_from_doc
 from fdm.osm import (
@@ -21,7 +22,6 @@ from fdm.osm import (
     parse_bbox,
     parse_height_m,
 )
-from mission.cli import main
 
 BLOCK = Path(__file__).resolve().parent / "data" / "osm" / "kreis5_block.osm"
 STAMP = "2026-12-17T00:00:00+00:00"
