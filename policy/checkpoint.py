@@ -3,13 +3,21 @@
 Training checkpoint (``runs/NAME/checkpoint.pt``): ``torch.save`` of
 ``{"format": CHECKPOINT_FORMAT, "version": 1, "trainer": Trainer.state_dict()}`` written
 to a temporary file in the same folder and moved into place with ``os.replace``, so a
-kill never leaves a half-written checkpoint.
+kill never leaves a half-written checkpoint. The payload holds only tensors and plain
+Python values (numpy arrays become tensors, numpy scalars Python numbers), and it is read
+back with ``torch.load(weights_only=True)``: a file that would build any other object
+(a crafted pickle running code, say) is refused before anything in it runs. Checkpoints
+written before this rule also hold numpy arrays; the allow-list admits exactly those
+(``ndarray``, ``dtype`` and scalars: data, never callables).
 
 Exported policy (``policy/shipped/NAME.npz``): a small ``numpy.savez`` file with the
 actor weights (``w/<param name>``), ``net_config`` (JSON), ``obs_offset`` / ``obs_scale``
 (the observation normalisation ``(obs - offset) / scale`` applied before the actor; the
 city env already normalises to [0, 1], so a trained policy ships identity values) and
 ``meta`` (JSON: algorithm, episodes, env preset). Loading needs numpy only.
+
+Loading a policy refuses non-finite (NaN or infinite) weights and normalisation values: a
+diverged run would otherwise fly (or evaluate to 0 %) without a word.
 
 ``load_policy("fast-rdpg-city")`` resolves a shipped name under ``policy/shipped/``; any
 other argument is a path to an exported ``.npz`` or a training checkpoint ``.pt``.
@@ -51,24 +59,61 @@ def _atomic_write(path: Path, write: Any) -> None:
         raise
 
 
-def save_checkpoint(path: str | Path, trainer_state: dict[str, Any]) -> None:
-    """Atomically write a training checkpoint (temp file + ``os.replace``)."""
+def _plain(value: Any) -> Any:
+    """``value`` with numpy arrays as tensors and numpy scalars as Python numbers (recursive).
+
+    What ``torch.load(weights_only=True)`` reads back without any allow-list.
+    """
     import torch
 
-    payload = {"format": CHECKPOINT_FORMAT, "version": 1, "trainer": trainer_state}
+    if isinstance(value, np.ndarray):
+        return torch.from_numpy(np.ascontiguousarray(value))
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, dict):
+        return {k: _plain(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return type(value)(_plain(v) for v in value)
+    return value
+
+
+def _numpy_data_globals() -> list[Any]:
+    """The numpy names an older checkpoint's arrays and scalars unpickle through (data only)."""
+    from numpy._core import multiarray
+
+    dtype_classes = {type(np.dtype(c)) for c in np.typecodes["All"] if c not in "O"}
+    return [multiarray._reconstruct, multiarray.scalar, np.ndarray, np.dtype, *dtype_classes]
+
+
+def save_checkpoint(path: str | Path, trainer_state: dict[str, Any]) -> None:
+    """Atomically write a training checkpoint (temp file + ``os.replace``), tensors only."""
+    import torch
+
+    payload = {"format": CHECKPOINT_FORMAT, "version": 1, "trainer": _plain(trainer_state)}
     _atomic_write(Path(path), lambda fh: torch.save(payload, fh))
 
 
 def load_checkpoint(path: str | Path) -> dict[str, Any]:
-    """Read a training checkpoint; a missing, corrupt or foreign file is a UsageError."""
+    """Read a training checkpoint; a missing, corrupt, foreign or unsafe file is a UsageError.
+
+    ``weights_only=True``: tensors, plain Python values and numpy data (older files) only.
+    """
+    import pickle
+
     import torch
 
     p = Path(path)
     if not p.is_file():
         raise UsageError(f"checkpoint {p} does not exist")
     try:
-        payload = torch.load(p, map_location="cpu", weights_only=False)
-    except Exception as exc:  # noqa: BLE001 - any unpickling failure means "corrupt"
+        with torch.serialization.safe_globals(_numpy_data_globals()):
+            payload = torch.load(p, map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError:
+        raise UsageError(
+            f"checkpoint {p} refused: it holds objects other than weights and plain values "
+            "(only weights_only checkpoints are read)"
+        ) from None
+    except Exception as exc:  # noqa: BLE001 - any other failure means "corrupt"
         raise UsageError(
             f"checkpoint {p} is corrupt or not a checkpoint ({type(exc).__name__})"
         ) from None
@@ -272,10 +317,15 @@ def load_policy(name_or_path: str | Path) -> PolicyRunner:
         trainer = load_checkpoint(path)
         from policy.trainer import TrainConfig
 
-        cfg = TrainConfig.from_dict(trainer["config"])
-        weights = {k: v.numpy() for k, v in trainer["learner"]["actor"].items()}
+        try:
+            cfg = TrainConfig.from_dict(trainer["config"])
+            weights = {k: np.asarray(v) for k, v in trainer["learner"]["actor"].items()}
+        except (KeyError, TypeError, AttributeError) as exc:
+            raise UsageError(f"checkpoint {path} holds no actor ({type(exc).__name__})") from None
         n = cfg.algo.net.obs_dim
-        return PolicyRunner(cfg.algo.net, weights, np.zeros(n), np.ones(n), {"algo": cfg.algo.algo})
+        offset, scale = np.zeros(n), np.ones(n)
+        _check_finite(path, weights, offset, scale)
+        return PolicyRunner(cfg.algo.net, weights, offset, scale, {"algo": cfg.algo.algo})
     try:
         with np.load(path, allow_pickle=False) as data:
             meta = json.loads(str(data["meta"]))
@@ -290,4 +340,23 @@ def load_policy(name_or_path: str | Path) -> PolicyRunner:
         ) from None
     if meta.get("format") != POLICY_FORMAT:
         raise UsageError(f"{path} is not a uav-companion policy file")
+    _check_finite(path, weights, offset, scale)
     return PolicyRunner(net, weights, offset, scale, meta)
+
+
+def _check_finite(
+    path: Path, weights: dict[str, np.ndarray], offset: np.ndarray, scale: np.ndarray
+) -> None:
+    """UsageError naming the first array of a policy that holds NaN or infinite values."""
+    arrays = {**{f"weight {k}": v for k, v in weights.items()}, "obs_offset": offset}
+    arrays["obs_scale"] = scale
+    for name, value in arrays.items():
+        a = np.asarray(value)
+        if not np.issubdtype(a.dtype, np.number):
+            raise UsageError(f"policy {path}: {name} is not numeric ({a.dtype})")
+        bad = int(np.count_nonzero(~np.isfinite(a)))
+        if bad:
+            raise UsageError(
+                f"policy {path}: {name} has {bad} non-finite value(s) (NaN/inf): "
+                "a diverged or damaged policy is not flown"
+            )

@@ -130,6 +130,13 @@ def evaluate_world(
     kw = dict(env_kw)
     preset = kw.pop("preset", "default")
     cfg = make_config(preset, world=world, **kw)
+    policy_obs = getattr(runner, "obs_dim", cfg.observation_size)
+    if policy_obs != cfg.observation_size:
+        raise UsageError(
+            f"--policy reads {policy_obs} observation values, but the env (preset {preset!r}, "
+            f"world {world}) gives {cfg.observation_size}: evaluate it with the env it was "
+            "trained in (--preset/--set)"
+        )
     missions = make_missions(world, episodes, eval_seed(seed), cfg)
     n = max(1, min(num_envs, episodes))
     env = CityNavVecEnv(n, config=cfg, missions=missions)
