@@ -2,16 +2,17 @@
 
 Names follow PX4 where PX4 has the parameter (``MIS_TAKEOFF_ALT``, ``RTL_RETURN_ALT``,
 ``COM_OF_LOSS_T``, ``COM_OBL_RC_ACT``, ``GF_ACTION``, ...) so ground stations and MAVSDK
-find them; simulator-only ones start with ``SIM_``. Integer parameters travel as
-``MAV_PARAM_TYPE_INT32`` in PX4's byte-wise encoding (the int's four bytes in the float
-field), reals as ``MAV_PARAM_TYPE_REAL32``.
+find them; simulator-only ones start with ``SIM_``. Defaults that depend on the world
+(``RTL_RETURN_ALT`` above its tallest building) come from :func:`specs_for_world`.
+Integer parameters travel as ``MAV_PARAM_TYPE_INT32`` in PX4's byte-wise encoding (the
+int's four bytes in the float field), reals as ``MAV_PARAM_TYPE_REAL32``.
 """
 
 from __future__ import annotations
 
 import math
 import struct
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 MAV_PARAM_TYPE_INT32 = 6
 MAV_PARAM_TYPE_REAL32 = 9
@@ -51,7 +52,10 @@ def _i(name: str, default: int, lo: int, hi: int, text: str) -> ParamSpec:
 #: The table, in the order PARAM_REQUEST_LIST sends it (param_index is the position).
 PARAM_SPECS: tuple[ParamSpec, ...] = (
     _f("MIS_TAKEOFF_ALT", 2.5, 0.0, 80.0, "m", "takeoff altitude above home when p7 is NaN"),
-    _f("RTL_RETURN_ALT", 60.0, 0.0, 150.0, "m", "RTL climbs to this altitude above home"),
+    _f("RTL_RETURN_ALT", 60.0, 0.0, 1000.0, "m", "RTL climbs to this altitude above home"),
+    _f("RTL_DESCEND_ALT", 30.0, 2.0, 1000.0, "m", "RTL descends to this altitude above home"),
+    _f("RTL_LAND_DELAY", 0.0, -1.0, 300.0, "s", "RTL hover at RTL_DESCEND_ALT (-1 never land)"),
+    _f("RTL_MIN_DIST", 5.0, 0.5, 100.0, "m", "RTL this close to home: land there, no climb"),
     _f("MPC_XY_CRUISE", 5.0, 1.0, 12.0, "m/s", "horizontal speed in Mission and RTL"),
     _f("MPC_Z_VEL_MAX_UP", 3.0, 0.5, 8.0, "m/s", "climb rate in Mission and RTL"),
     _f("MPC_Z_VEL_MAX_DN", 1.5, 0.5, 4.0, "m/s", "descent rate in Mission and RTL"),
@@ -70,6 +74,29 @@ PARAM_SPECS: tuple[ParamSpec, ...] = (
     _i("MAV_TYPE", 2, 2, 2, "MAV_TYPE_QUADROTOR (read-only)"),
     _i("SYS_AUTOSTART", 4001, 4001, 4001, "airframe (generic quadrotor, read-only)"),
 )
+
+
+#: Clearance above the tallest building that the world default of RTL_RETURN_ALT keeps (m).
+RTL_BUILDING_MARGIN_M = 10.0
+
+
+def specs_for_world(
+    tallest_building_m: float, specs: tuple[ParamSpec, ...] = PARAM_SPECS
+) -> tuple[ParamSpec, ...]:
+    """``specs`` with the defaults a vehicle flying among buildings this tall needs.
+
+    ``RTL_RETURN_ALT`` defaults to ``tallest_building_m + RTL_BUILDING_MARGIN_M`` (rounded
+    up to the metre) or PX4's 60 m where that is higher, so an RTL started anywhere in the
+    city climbs above every roof before it turns for home. Its maximum is 1000 m (PX4 1.9
+    capped it at 150 m; the cities here have 200 m towers).
+    """
+    out = []
+    for spec in specs:
+        if spec.name == "RTL_RETURN_ALT":
+            alt = max(spec.default, float(math.ceil(tallest_building_m + RTL_BUILDING_MARGIN_M)))
+            spec = replace(spec, default=min(alt, spec.maximum))
+        out.append(spec)
+    return tuple(out)
 
 
 def encode_value(spec: ParamSpec, value: float) -> tuple[float, int]:

@@ -18,6 +18,15 @@ frame; its controller (and Mission/RTL guidance here) closes the loops on the tr
 while everything reported (positions, heading, home) comes from the estimate. MAVLink's
 local frame (LOCAL_POSITION_NED, offboard setpoints) has its origin at home, as PX4's EKF
 origin is where the vehicle booted.
+
+RTL is PX4's multicopter Return mode with the home return type (``RTL_TYPE`` 0): climb
+where the vehicle is to ``RTL_RETURN_ALT`` (keep the altitude when already higher), fly the
+straight line home at that altitude, descend to ``RTL_DESCEND_ALT``, hover
+``RTL_LAND_DELAY`` s (-1: for ever), land; within ``RTL_MIN_DIST`` of home it lands at
+once. The simulator sets ``RTL_RETURN_ALT``'s default
+above its world's tallest building (:func:`autopilot.params.specs_for_world`), so every
+RTL failsafe (offboard loss, link loss, geofence) returns above the roofs. Not modelled:
+PX4's return cone (``RTL_CONE_ANG``), rally points, returning along the flown path.
 """
 
 from __future__ import annotations
@@ -154,6 +163,9 @@ class Endpoint:
         self._landed_since_s: float | None = None
         self._outside_fence = False
         self._rtl_phase = ""
+        self._rtl_entry = (config.home_north_m, config.home_east_m)
+        self._rtl_alt_m = 0.0
+        self._rtl_loiter_since_s: float | None = None
         self._mission_target: Target | None = None
         self._mission_speed_m_s: float | None = None
         self._takeoff_target_m = 0.0
@@ -234,7 +246,7 @@ class Endpoint:
             if sp is None or clock.wall_s - sp.wall_s > loss_s:
                 out += self._failsafe(int(self.params["COM_OBL_RC_ACT"]), "offboard setpoints lost")
         elif self.mode is FlightMode.RTL:
-            out += self._rtl_step(truth)
+            out += self._rtl_step(truth, clock)
         elif self.mode is FlightMode.MISSION:
             out += self._mission_step(truth)
         out += self._fence_check(truth)
@@ -319,7 +331,7 @@ class Endpoint:
         elif mode is FlightMode.LAND:
             self.vehicle.land()
         elif mode is FlightMode.RTL:
-            self._rtl_phase = "climb"
+            self._rtl_start()
         elif mode is FlightMode.MISSION:
             self._mission_target = None
         elif mode is FlightMode.OFFBOARD:
@@ -359,31 +371,68 @@ class Endpoint:
         return ACCEPTED, ""
 
     # ------------------------------------------------------------------ RTL and mission
-    def _rtl_step(self, truth: Any) -> list[Reply]:
-        rtl_alt = max(self.params["RTL_RETURN_ALT"], 0.0)
+    def _rtl_start(self) -> None:
+        """Enter RTL's first phase where the vehicle is now (see :meth:`_rtl_step`)."""
+        s = self.vehicle.state
+        self._rtl_phase = "climb"
+        self._rtl_entry = (float(s.north_m), float(s.east_m))
+        self._rtl_alt_m = max(self.params["RTL_RETURN_ALT"], float(s.altitude_m))
+        self._rtl_loiter_since_s = None
+        home_dist_m = math.hypot(s.north_m - self.home_north_m, s.east_m - self.home_east_m)
+        if home_dist_m < self.params["RTL_MIN_DIST"]:  # PX4: land straight on home
+            self._rtl_phase = "land"
+            self.vehicle.land()
+
+    def _rtl_step(self, truth: Any, clock: Clock) -> list[Reply]:
+        """PX4's multicopter RTL (``RTL_TYPE`` 0, home return; no cone, no rally points).
+
+        1. **climb**: hold the point where RTL began and climb to ``RTL_RETURN_ALT`` (or keep
+           the current altitude when already higher): a straight line home is only clear
+           above the buildings, so nothing moves horizontally before that altitude.
+        2. **return**: fly the straight line home at that altitude.
+        3. **descend**: above home, descend to ``RTL_DESCEND_ALT`` (never climb again: to
+           ``min(RTL_DESCEND_ALT, return altitude)``).
+        4. **loiter**: hold there ``RTL_LAND_DELAY`` seconds of sim time (-1: for ever).
+        5. **land**: land at home; the auto-disarm ends RTL.
+
+        Started within ``RTL_MIN_DIST`` of home, RTL lands at once (PX4 1.9-1.11's rule).
+        """
         here = (truth.north_m, truth.east_m, truth.altitude_m)
         home = (self.home_north_m, self.home_east_m)
+        up, down = self.params["MPC_Z_VEL_MAX_UP"], self.params["MPC_Z_VEL_MAX_DN"]
+        cruise = self.params["MPC_XY_CRUISE"]
         if self._rtl_phase == "climb":
-            if truth.altitude_m >= rtl_alt - 0.5:
-                self._rtl_phase = "return"
-            else:
-                self.vehicle.set_velocity_ned(0.0, 0.0, -self.params["MPC_Z_VEL_MAX_UP"], None)
+            if truth.altitude_m < self._rtl_alt_m - 0.5:
+                n0, e0 = self._rtl_entry
+                vn, ve, vd, _ = goto_velocity(here, (n0, e0, self._rtl_alt_m), cruise, up, down)
+                self.vehicle.set_velocity_ned(vn, ve, vd, None)
                 return []
+            self._rtl_phase = "return"
         if self._rtl_phase == "return":
-            cruise_alt = max(rtl_alt, self._rtl_cruise_alt(truth))
-            if math.hypot(home[0] - here[0], home[1] - here[1]) < 1.0:
-                self._rtl_phase = "land"
-                self.vehicle.land()
+            if math.hypot(home[0] - here[0], home[1] - here[1]) >= 1.0:
+                vn, ve, vd, yaw = goto_velocity(
+                    here, (home[0], home[1], self._rtl_alt_m), cruise, up, down
+                )
+                self.vehicle.set_velocity_ned(vn, ve, vd, yaw)
                 return []
-            vn, ve, vd, yaw = goto_velocity(
-                here, (home[0], home[1], cruise_alt), self.params["MPC_XY_CRUISE"],
-                self.params["MPC_Z_VEL_MAX_UP"], self.params["MPC_Z_VEL_MAX_DN"],
-            )  # fmt: skip
-            self.vehicle.set_velocity_ned(vn, ve, vd, yaw)
+            self._rtl_phase = "descend"
+        descend_alt = min(self.params["RTL_DESCEND_ALT"], self._rtl_alt_m)
+        if self._rtl_phase == "descend":
+            if truth.altitude_m > descend_alt + 0.5:
+                vn, ve, vd, _ = goto_velocity(here, (*home, descend_alt), cruise, up, down)
+                self.vehicle.set_velocity_ned(vn, ve, vd, None)
+                return []
+            self._rtl_phase = "loiter"
+            self._rtl_loiter_since_s = clock.sim_s
+            self.vehicle.set_position_ned(home[0], home[1], descend_alt, None)
+        if self._rtl_phase == "loiter":
+            delay_s = self.params["RTL_LAND_DELAY"]
+            since = self._rtl_loiter_since_s if self._rtl_loiter_since_s is not None else 0.0
+            if delay_s < 0 or clock.sim_s - since < delay_s:
+                return []
+            self._rtl_phase = "land"
+            self.vehicle.land()
         return []
-
-    def _rtl_cruise_alt(self, truth: Any) -> float:
-        return float(truth.altitude_m) if self._rtl_phase == "return" else 0.0
 
     def _mission_step(self, truth: Any) -> list[Reply]:
         out: list[Reply] = []

@@ -27,6 +27,7 @@ from typing import Any, TextIO
 
 import numpy as np
 
+from autopilot.params import ParamTable, specs_for_world
 from autopilot.protocol import Endpoint, EndpointConfig
 from autopilot.snapshot import Clock, GeoOrigin, VehicleSnapshot
 from autopilot.tlog import TlogWriter
@@ -299,6 +300,7 @@ class Sitl:
                 home[1],
                 streams_on_sim_clock=cfg.speedup > 0,
             ),
+            ParamTable(specs_for_world(max((b.height_m for b in self.world.buildings), default=0))),
         )
         if cfg.tlog:
             self._tlog = TlogWriter(cfg.tlog).open()

@@ -129,6 +129,7 @@ class TelemetryCache:
     disconnected_since_s: float = math.inf
     crashed: bool = False
     crash_text: str = ""
+    status_known: bool = False  # an autopilot heartbeat (its system_status) has arrived
     global_ok: bool = False
     home_ok: bool = False
     home_lat_deg: float = math.nan
@@ -260,6 +261,7 @@ class VehicleSession:
             f = _json(msg)
             if msg.component_id not in (0, 1) and f.get("autopilot") == 8:
                 return  # MAV_AUTOPILOT_INVALID: another peer's heartbeat
+            c.status_known = True
             if f.get("system_status") == _MAV_STATE_EMERGENCY and not c.crashed:
                 c.crashed = True
                 c.crash_text = c.crash_text or "vehicle status EMERGENCY"
@@ -580,15 +582,24 @@ class Flight:
             lambda c: c.global_ok and c.home_ok and math.isfinite(c.lat_deg),
             opt.health_timeout_s,
             "get a global position and home (health)",
+            watch_crash=False,  # an old crash is reported below, after the system state
         )
         # health can arrive before the armed / in-air state: deciding "on the ground" from the
         # defaults would abort a companion restarted mid-flight
         await wait_until(
             s,
-            lambda c: c.armed_known and c.in_air_known and c.flight_mode != "UNKNOWN",
+            lambda c: (
+                c.armed_known and c.in_air_known and c.flight_mode != "UNKNOWN" and c.status_known
+            ),
             opt.health_timeout_s,
-            "learn the vehicle's armed, in-air and mode state",
+            "learn the vehicle's armed, in-air, mode and system state",
+            watch_crash=False,
         )
+        if c.crashed:  # a crash before this companion started: the vehicle says so
+            raise FlightAbort(
+                f"the vehicle has crashed ({c.crash_text}): reboot it "
+                "(MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN) before flying a mission"
+            )
         tel = s.snapshot(self.route, opt.speedup)
         self._t0_vehicle = tel.time_s
         alt = self.mission.cruise.altitude_m

@@ -288,11 +288,11 @@ def test_param_set_show_round_trip(gcs: Session, name: str, value: float) -> Non
 def test_param_set_out_of_range_is_refused_and_echoes_the_old_value(gcs: Session) -> None:
     ep, mp = gcs.ep, gcs.mp
     before = ep.params["RTL_RETURN_ALT"]
-    since = mp.send("param set RTL_RETURN_ALT 999")
+    since = mp.send("param set RTL_RETURN_ALT 5000")
     mp.expect(r"AP: param refused: RTL_RETURN_ALT", since, 5.0)
     # MAVProxy retries, then reports the value the vehicle echoed back (unchanged).
     m = mp.expect(
-        r"Failed to set RTL_RETURN_ALT to 999 \(invalid returned value (\S+)\)", since, 10.0
+        r"Failed to set RTL_RETURN_ALT to 5000 \(invalid returned value (\S+)\)", since, 10.0
     )
     assert float(m[1]) == pytest.approx(before)
     assert ep.params["RTL_RETURN_ALT"] == before
