@@ -3,8 +3,9 @@
 :class:`Endpoint` owns everything PX4's commander, navigator and mavlink modules would:
 arming with pre-arm checks, flight modes (Hold, Takeoff, Mission, RTL, Land, Offboard),
 commands and their COMMAND_ACKs, the parameter and mission protocols, telemetry streams,
-the offboard-loss failsafe, the geofence and the crash state. It does no I/O and reads no
-clock: the caller passes
+the offboard-loss failsafe, the geofence and the crash state, and one offboard commander
+at a time (:mod:`autopilot.commander`: a second source's setpoints are refused and
+reported by STATUSTEXT). It does no I/O and reads no clock: the caller passes
 
 * each decoded incoming message with the id of the link it came in on to :meth:`handle`,
 * the latest :class:`~autopilot.snapshot.VehicleSnapshot` and :class:`Clock` to :meth:`tick`,
@@ -39,6 +40,7 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 from autopilot import telemetry as tm
+from autopilot.commander import OffboardArbiter, Source
 from autopilot.mission import (
     MissionItem,
     MissionProtocol,
@@ -133,6 +135,7 @@ class Counters:
     unknown: int = 0
     bad_setpoint: int = 0
     refused_commands: int = 0
+    foreign_setpoints: int = 0  # offboard setpoints of a second source (one commander)
 
 
 class Endpoint:
@@ -158,6 +161,7 @@ class Endpoint:
         self.clock = Clock(0.0, 0.0)
         self.peers: dict[int, _Peer] = {}
         self._setpoint: _Setpoint | None = None
+        self.arbiter = OffboardArbiter()
         self._status_dirty = True
         self._airborne_since_arm = False
         self._landed_since_s: float | None = None
@@ -317,6 +321,8 @@ class Endpoint:
     # ------------------------------------------------------------------ modes
     def _set_mode(self, mode: FlightMode) -> None:
         if mode is not self.mode:
+            if self.mode is FlightMode.OFFBOARD:
+                self.arbiter.release()
             self.mode = mode
             self._status_dirty = True
 
@@ -667,7 +673,10 @@ class Endpoint:
         if fn is None:
             result, why = UNSUPPORTED, ""
         else:
+            was_offboard = self.mode is FlightMode.OFFBOARD
             result, why, extra = fn(self, p)
+            if not was_offboard and self.mode is FlightMode.OFFBOARD:  # who starts it commands
+                self.arbiter.claim(self._source(msg, link), self.clock.wall_s)
         return self._ack_reply(msg, link, command, result, why) + [
             (link if lk == -1 else lk, m) for lk, m in extra
         ]
@@ -892,9 +901,39 @@ class Endpoint:
         del msg, link
         return []
 
+    @staticmethod
+    def _source(msg: Any, link: int) -> Source:
+        """Who sent ``msg``: link, ids and the peer address the transport saw (if any)."""
+        return (link, msg.get_srcSystem(), msg.get_srcComponent(), getattr(msg, "src_addr", None))
+
+    def _admit_setpoint(self, msg: Any, link: int, claim: bool = True) -> list[Reply] | None:
+        """None when ``msg``'s source may command; else the (maybe empty) refusal replies."""
+        window = max(self.params["COM_OF_LOSS_T"], 0.5)
+        ok, warn = self.arbiter.admit(
+            self._source(msg, link), self.clock.wall_s, self.mode is FlightMode.OFFBOARD,
+            window, claim,
+        )  # fmt: skip
+        if ok:
+            return None
+        self.counters.foreign_setpoints += 1
+        if warn is None:
+            return []
+        return [(None, self._statustext(mavlink.MAV_SEVERITY_WARNING, warn))]
+
     def _on_setpoint_msg(self, msg: Any, link: int) -> list[Reply]:
-        del link
-        return self._on_setpoint(msg)
+        refused = self._admit_setpoint(msg, link)
+        return self._on_setpoint(msg) if refused is None else refused
+
+    def _on_unflown_setpoint(self, msg: Any, link: int) -> list[Reply]:
+        """SET_POSITION_TARGET_GLOBAL_INT / SET_ATTITUDE_TARGET: setpoints not flown here.
+
+        A second commander sending them is still refused and reported.
+        """
+        refused = self._admit_setpoint(msg, link, claim=False)
+        if refused is None:
+            self.counters.unknown += 1
+            return []
+        return refused
 
     # ------------------------------------------------------------------ outgoing
     def _statustext(self, severity: int, text: str) -> mavlink.MAVLink_message:
@@ -1092,6 +1131,8 @@ _HANDLERS = {
     "MISSION_SET_CURRENT": Endpoint._on_mission_set_current,
     "MISSION_ACK": Endpoint._on_mission_ack,
     "SET_POSITION_TARGET_LOCAL_NED": Endpoint._on_setpoint_msg,
+    "SET_POSITION_TARGET_GLOBAL_INT": Endpoint._on_unflown_setpoint,
+    "SET_ATTITUDE_TARGET": Endpoint._on_unflown_setpoint,
 }
 
 _COMMANDS = {

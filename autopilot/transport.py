@@ -233,7 +233,11 @@ class Link:
                     self._drop_stream()
                     break
                 continue
-            out += self._decode(data)
+            msgs = self._decode(data)
+            if s.kind.startswith("udp"):
+                for m in msgs:
+                    m.src_addr = addr  # who sent it (the core tells commanders apart by it)
+            out += msgs
         return out
 
     def _decode(self, data: bytes) -> list[Any]:

@@ -12,6 +12,7 @@ wall clock; it runs in one daemon thread.
 
 from __future__ import annotations
 
+import errno
 import select
 import socket
 import struct
@@ -115,7 +116,8 @@ class UdpRelay:
     """Forwards MAVLink datagrams between a vehicle UDP link and a local MAVSDK port.
 
     ``mode`` ``"udpin"``: bind ``host:port`` and wait for the vehicle to send there (the
-    vehicle's address is learnt from its datagrams); ``"udpout"``: send to the vehicle at
+    vehicle's address is learnt from its datagrams; the port is bound exclusively, so a
+    second companion on it fails at once); ``"udpout"``: send to the vehicle at
     ``host:port``. MAVSDK is given ``udpin://127.0.0.1:<mavsdk_port>``
     (:attr:`mavsdk_url`). Use as a context manager or call :meth:`start`/:meth:`close`.
     """
@@ -146,11 +148,17 @@ class UdpRelay:
         """Open the sockets and start forwarding."""
         self._vsock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         if self.mode == "udpin":
-            self._vsock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            # exclusive: no SO_REUSEADDR/SO_REUSEPORT (on UDP they let a second companion
+            # bind the same port and take the vehicle's datagrams from the first)
             try:
                 self._vsock.bind((self.host, self.port))
             except OSError as exc:
                 self._vsock.close()
+                if exc.errno == errno.EADDRINUSE:
+                    raise UsageError(
+                        f"--connect udpin://{self.host}:{self.port}: port {self.port} is in use "
+                        "(another companion or program listens there; one commander at a time)"
+                    ) from None
                 raise UsageError(
                     f"--connect udpin://{self.host}:{self.port}: cannot bind ({exc.strerror})"
                 ) from None
