@@ -15,7 +15,10 @@ Mapping (multirotor):
 - on arrival: ``land`` if the last item is NAV_LAND, ``rtl`` if it is
   NAV_RETURN_TO_LAUNCH (20), otherwise ``hold``.
 Complex items (surveys, corridor scans) and other commands are rejected with a clear
-error; the world is not part of a .plan and is given on the command line.
+error; the world is not part of a .plan and is given on the command line. Numbers must
+be finite (JSON's ``1e999`` is infinity: refused), ``command`` and ``frame`` exact
+integers (``16.9`` is refused, not truncated), and a waypoint's altitude above 0 m (a
+negative one is refused, never replaced by the default; a take-off's 0 means "none").
 """
 
 from __future__ import annotations
@@ -97,7 +100,11 @@ def mission_from_items(
                     f"{where}: AMSL altitude frame {it.frame} not supported "
                     "(allowed: relative-altitude frames 3, 6, 10, 11)"
                 )
-            if altitude_m is None and it.altitude_m > 0:
+            # a take-off's 0 m is "no altitude given"; anything else must be above home
+            takeoff_default = it.command == MAV_CMD_NAV_TAKEOFF and it.altitude_m == 0
+            if it.altitude_m <= 0 and not takeoff_default:
+                raise UsageError(f"{where}: altitude {it.altitude_m:g} m: must be > 0 m above home")
+            if altitude_m is None and not takeoff_default:
                 altitude_m = float(it.altitude_m)
         if it.command == MAV_CMD_NAV_WAYPOINT:
             if not has_pos:
@@ -131,13 +138,33 @@ def mission_from_items(
     return mission_from_dict(data, source)
 
 
-def _num(x: Any) -> float:
-    """A JSON number or null as float (null -> NaN)."""
+def _num(x: Any, what: str) -> float:
+    """A finite JSON number or null as float (null -> NaN, "absent"); UsageError otherwise.
+
+    ``what`` names the field for the message (JSON's ``1e999``, ``NaN`` and ``Infinity``
+    parse as non-finite floats and are refused here).
+    """
     if x is None:
         return math.nan
     if isinstance(x, bool) or not isinstance(x, int | float):
-        raise TypeError(f"not a number: {x!r}")
-    return float(x)
+        raise UsageError(f"{what}: must be a number or null (got {x!r:.40})")
+    try:
+        value = float(x)
+    except OverflowError:  # an integer too large for a float
+        raise UsageError(
+            f"{what}: must be a finite number (got an integer too large for a float)"
+        ) from None
+    if not math.isfinite(value):
+        raise UsageError(f"{what}: must be a finite number (got {x!r})")
+    return value
+
+
+def _exact_int(x: Any, what: str) -> int:
+    """A JSON integer (``16`` or ``16.0``, never ``16.9``, ``true`` or ``1e999``)."""
+    value = _num(x, what)
+    if math.isnan(value) or value != int(value):
+        raise UsageError(f"{what}: must be an integer (got {x!r:.40})")
+    return int(value)
 
 
 def _safe_name(stem: str) -> str:
@@ -156,7 +183,7 @@ def load_plan(path: str | Path, extra: dict[str, Any] | None = None) -> Mission:
         doc = json.loads(p.read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise UsageError(f"{src}: plan file not found") from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+    except (OSError, ValueError) as exc:  # JSONDecodeError, UnicodeDecodeError, int limits
         line = getattr(exc, "lineno", None)
         where = f" at line {line}" if line else ""
         raise UsageError(f"{src}: not a valid QGroundControl .plan (JSON error{where})") from None
@@ -168,36 +195,33 @@ def load_plan(path: str | Path, extra: dict[str, Any] | None = None) -> Mission:
     home = mission.get("plannedHomePosition")
     home_lat = home_lon = None
     if home is not None:
-        try:
-            home_lat, home_lon = _num(home[0]), _num(home[1])
-        except (TypeError, IndexError, KeyError):
-            raise UsageError(
-                f"{src}: mission.plannedHomePosition: must be [lat_deg, lon_deg, alt_m]"
-            ) from None
+        where = f"{src}: mission.plannedHomePosition"
+        if not isinstance(home, list) or len(home) < 2:
+            raise UsageError(f"{where}: must be [lat_deg, lon_deg, alt_m]")
+        home_lat, home_lon = _num(home[0], where), _num(home[1], where)
+        if math.isnan(home_lat) or math.isnan(home_lon):
+            raise UsageError(f"{where}: latitude and longitude must be numbers")
     items: list[Item] = []
     for i, raw in enumerate(_flatten(mission["items"], src)):
-        try:
-            params = raw["params"]
-            if len(params) != 7:
-                raise ValueError
-            items.append(
-                Item(
-                    command=int(raw["command"]),
-                    frame=int(raw.get("frame", 3)),
-                    lat_deg=_num(params[4]),
-                    lon_deg=_num(params[5]),
-                    altitude_m=_num(params[6]),
-                )
-            )
-        except (KeyError, TypeError, ValueError):
+        where = f"{src}: mission.items[{i}]"
+        params = raw.get("params")
+        if "command" not in raw or not isinstance(params, list) or len(params) != 7:
             raise UsageError(
-                f"{src}: mission.items[{i}]: a SimpleItem needs 'command', 'frame' and "
-                "'params' (7 numbers or null)"
-            ) from None
+                f"{where}: a SimpleItem needs 'command', 'frame' and 'params' (7 numbers or null)"
+            )
+        items.append(
+            Item(
+                command=_exact_int(raw["command"], f"{where}.command"),
+                frame=_exact_int(raw.get("frame", 3), f"{where}.frame"),
+                lat_deg=_num(params[4], f"{where}.params[4] (latitude)"),
+                lon_deg=_num(params[5], f"{where}.params[5] (longitude)"),
+                altitude_m=_num(params[6], f"{where}.params[6] (altitude)"),
+            )
+        )
     speed = mission.get("hoverSpeed")
-    speed_m_s = (
-        float(speed) if isinstance(speed, int | float) and not isinstance(speed, bool) else None
-    )
+    speed_m_s = None if speed is None else _num(speed, f"{src}: mission.hoverSpeed")
+    if speed_m_s is not None and math.isnan(speed_m_s):
+        speed_m_s = None
     return mission_from_items(
         items,
         name=_safe_name(p.stem),

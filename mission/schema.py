@@ -21,9 +21,19 @@ from pathlib import Path
 from typing import Any, Literal
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, ValidationError, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    PrivateAttr,
+    StrictFloat,
+    StrictInt,
+    ValidationError,
+    model_validator,
+)
 
 from fdm.errors import UsageError
+from fdm.yaml_load import load_yaml_text
 
 #: World types the procedural city generator knows.
 WORLD_TYPES = ("I", "II", "III", "IV", "mixed")
@@ -33,16 +43,21 @@ SafeAction = Literal["land", "rtl", "hold"]
 
 
 class _Strict(BaseModel):
-    """Base: unknown keys are errors, models are immutable."""
+    """Base: unknown keys are errors, models are immutable, numbers are numbers.
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    ``StrictFloat`` / ``StrictInt`` fields take no booleans (``speed_m_s: true`` is not
+    1 m/s) and no strings; a float field takes an integer, an integer field no fraction;
+    NaN and infinity are refused.
+    """
+
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
 
 class WorldSpec(_Strict):
     """The city: a procedural ``type`` + ``seed``, or a GeoJSON file (``geojson``)."""
 
     type: Literal["I", "II", "III", "IV", "mixed"] | None = None
-    seed: int | None = Field(default=None, ge=0)
+    seed: StrictInt | None = Field(default=None, ge=0)
     geojson: str | None = None
 
     @model_validator(mode="after")
@@ -63,10 +78,10 @@ class WorldSpec(_Strict):
 class Point(_Strict):
     """A position: WGS84 ``lat_deg`` + ``lon_deg``, or local ``north_m`` + ``east_m``."""
 
-    lat_deg: float | None = Field(default=None, ge=-90.0, le=90.0)
-    lon_deg: float | None = Field(default=None, ge=-180.0, le=180.0)
-    north_m: float | None = Field(default=None, ge=-1e5, le=1e5)
-    east_m: float | None = Field(default=None, ge=-1e5, le=1e5)
+    lat_deg: StrictFloat | None = Field(default=None, ge=-90.0, le=90.0)
+    lon_deg: StrictFloat | None = Field(default=None, ge=-180.0, le=180.0)
+    north_m: StrictFloat | None = Field(default=None, ge=-1e5, le=1e5)
+    east_m: StrictFloat | None = Field(default=None, ge=-1e5, le=1e5)
 
     @model_validator(mode="after")
     def _one_form(self) -> Point:
@@ -91,8 +106,8 @@ class Point(_Strict):
 class Cruise(_Strict):
     """Cruise altitude above ground and ground speed of the navigation legs."""
 
-    altitude_m: float = Field(default=90.0, ge=5.0, le=300.0)
-    speed_m_s: float = Field(default=5.0, gt=0.0, le=20.0)
+    altitude_m: StrictFloat = Field(default=90.0, ge=5.0, le=300.0)
+    speed_m_s: StrictFloat = Field(default=5.0, gt=0.0, le=20.0)
 
 
 class Faults(_Strict):
@@ -127,12 +142,12 @@ class Mission(_Strict):
     departure: Point | None = None
     destinations: tuple[Point, ...] = Field(min_length=1, max_length=50)
     cruise: Cruise = Cruise()
-    acceptance_radius_m: float = Field(default=15.0, gt=0.0, le=200.0)
+    acceptance_radius_m: StrictFloat = Field(default=15.0, gt=0.0, le=200.0)
     policy: str = Field(default="fast-rdpg-city", min_length=1)
     on_arrival: SafeAction = "land"
     on_fault: Faults = Faults()
-    time_limit_s: float = Field(default=0.0, ge=0.0, le=36000.0)
-    control_period_s: float = Field(default=1.0, gt=0.0, le=5.0)
+    time_limit_s: StrictFloat = Field(default=0.0, ge=0.0, le=36000.0)
+    control_period_s: StrictFloat = Field(default=1.0, gt=0.0, le=5.0)
     guidance: Literal["direct", "map"] = "direct"
     _source: str = PrivateAttr(default="")
 
@@ -158,6 +173,19 @@ def _loc(loc: tuple[Any, ...]) -> str:
     return "".join(parts) or "(top level)"
 
 
+#: pydantic type-error kinds -> what the field needs, for the one-line message.
+_TYPE_NAMES = {
+    "float_type": "a number",
+    "int_type": "an integer",
+    "int_from_float": "an integer",
+    "string_type": "a string",
+    "bool_type": "true or false",
+    "tuple_type": "a list",
+    "model_type": "a mapping of fields",
+    "model_attributes_type": "a mapping of fields",
+}
+
+
 def format_validation_error(source: str, exc: ValidationError) -> str:
     """One line naming the file, the first failing field and what is allowed."""
     err = exc.errors(include_url=False)[0]
@@ -177,6 +205,10 @@ def format_validation_error(source: str, exc: ValidationError) -> str:
         msg = f"{msg.lower()} (got {err.get('input')!r})"
     elif kind == "value_error":
         msg = msg.removeprefix("Value error, ")
+    elif kind in _TYPE_NAMES:
+        msg = f"must be {_TYPE_NAMES[kind]} (got {err.get('input')!r})"
+    elif kind == "finite_number":
+        msg = f"must be a finite number (got {err.get('input')!r})"
     elif kind == "string_pattern_mismatch":
         msg = "may contain only letters, digits, '.', '_' and '-'"
     more = len(exc.errors()) - 1
@@ -243,7 +275,7 @@ def load_mission(path: str | Path) -> Mission:
     except (OSError, UnicodeDecodeError) as exc:
         raise UsageError(f"{p}: cannot read mission file ({exc.__class__.__name__})") from None
     try:
-        data = yaml.safe_load(text)
+        data = load_yaml_text(text)
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""

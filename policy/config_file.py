@@ -24,6 +24,7 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from fdm.errors import UsageError
+from fdm.yaml_load import load_yaml_text
 from policy.algos import AlgoConfig, preset
 from policy.trainer import TrainConfig
 
@@ -107,11 +108,14 @@ def load_yaml(path: str | Path) -> dict[str, Any]:
     """Read a YAML mapping (UsageError when missing, unreadable or not a mapping)."""
     p = Path(path)
     try:
-        data = yaml.safe_load(p.read_text())
+        data = load_yaml_text(p.read_text())
     except OSError as exc:
         raise UsageError(f"cannot read config {p}: {exc.strerror}") from None
     except yaml.YAMLError as exc:
-        raise UsageError(f"config {p} is not valid YAML: {str(exc).splitlines()[0]}") from None
+        mark = getattr(exc, "problem_mark", None)
+        where = f" at line {mark.line + 1}" if mark is not None else ""
+        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+        raise UsageError(f"config {p} is not valid YAML{where}: {problem}") from None
     if data is None:
         return {}
     if not isinstance(data, dict):
