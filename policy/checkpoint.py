@@ -41,7 +41,8 @@ POLICY_FORMAT = "uav-companion/policy"
 SHIPPED_DIR = Path(__file__).resolve().parent / "shipped"
 
 
-def _atomic_write(path: Path, write: Any) -> None:
+def atomic_write(path: Path, write: Any) -> None:
+    """Write ``path`` through ``write(binary file)`` into a temp file, then ``os.replace``."""
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
@@ -90,7 +91,7 @@ def save_checkpoint(path: str | Path, trainer_state: dict[str, Any]) -> None:
     import torch
 
     payload = {"format": CHECKPOINT_FORMAT, "version": 1, "trainer": _plain(trainer_state)}
-    _atomic_write(Path(path), lambda fh: torch.save(payload, fh))
+    atomic_write(Path(path), lambda fh: torch.save(payload, fh))
 
 
 def load_checkpoint(path: str | Path) -> dict[str, Any]:
@@ -171,7 +172,7 @@ def export_policy(
     arrays["meta"] = np.array(json.dumps({"format": POLICY_FORMAT, **(meta or {})}))
     arrays["obs_offset"] = np.zeros(net.obs_dim, np.float32) if obs_offset is None else obs_offset
     arrays["obs_scale"] = np.ones(net.obs_dim, np.float32) if obs_scale is None else obs_scale
-    _atomic_write(Path(path), lambda fh: np.savez(fh, **arrays))
+    atomic_write(Path(path), lambda fh: np.savez(fh, **arrays))
 
 
 class PolicyRunner:

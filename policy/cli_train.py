@@ -5,7 +5,14 @@ Writes into ``--out`` (e.g. ``runs/NAME``): ``config.yaml`` (the resolved run),
 actor, loadable by ``load_policy``), ``episodes.csv`` (one row per training episode),
 ``eval.csv`` (Fig. 7: mean discounted return over fresh missions every
 ``eval_every_episodes``), ``snapshots/policy_epN.npz`` (the actor at each of those
-evaluations, for model selection) and ``tb/`` (TensorBoard).
+evaluations, for model selection) and ``tb/`` (TensorBoard: episode-indexed scalars in
+``tb/``, losses by update in ``tb/updates/``, speeds by env step in ``tb/env_steps/``).
+
+Resume after a kill: the episodes trained after the last checkpoint are lost with the
+process, so ``--resume`` first rolls ``episodes.csv`` and ``eval.csv`` back to the
+checkpoint's episode (atomically) and opens each TensorBoard writer with ``purge_step`` at
+the checkpoint's episode / update / env-step count, so the re-trained episodes appear
+once. The run stops at exactly ``--episodes`` episodes.
 
 ``--world toy`` trains on the memory toy of :mod:`policy.toy` (for smoke tests).
 """
@@ -141,12 +148,29 @@ class RunLogger:
         initial: int,
         progress: bool,
         on_evaluation: Callable[[Trainer, dict[str, Any]], None] | None = None,
+        resume_from: Trainer | None = None,
     ) -> None:
-        """Open the log files in ``out``; ``on_evaluation`` runs after each Fig. 7 row."""
+        """Open the log files in ``out``; ``on_evaluation`` runs after each Fig. 7 row.
+
+        ``resume_from``: the trainer just restored from the checkpoint; the logs are
+        rolled back to its counters first (see the module docstring).
+        """
         from torch.utils.tensorboard import SummaryWriter
         from tqdm import tqdm
 
         self.out = out
+        self.rolled_back = 0
+        purge: dict[str, int | None] = {"episodes": None, "updates": None, "env_steps": None}
+        if resume_from is not None:
+            last = resume_from.episodes
+            self.rolled_back = sum(
+                roll_back_csv(out / name, last) for name in ("episodes.csv", "eval.csv")
+            )
+            purge = {
+                "episodes": last + 1,
+                "updates": resume_from.learner.num_updates + 1,
+                "env_steps": resume_from.env_steps + 1,
+            }
         new_ep = not (out / "episodes.csv").exists()
         new_ev = not (out / "eval.csv").exists()
         self._ep_fh = open(out / "episodes.csv", "a", newline="")  # noqa: SIM115
@@ -163,7 +187,9 @@ class RunLogger:
                 ["episode", "env_steps", "updates", "mean_discounted_return", "mean_return",
                  "success", "crash", "stray", "wall_s"]
             )  # fmt: skip
-        self.tb = SummaryWriter(str(out / "tb"))
+        self.tb = SummaryWriter(str(out / "tb"), purge_step=purge["episodes"])
+        self.tb_updates = SummaryWriter(str(out / "tb" / "updates"), purge_step=purge["updates"])
+        self.tb_steps = SummaryWriter(str(out / "tb" / "env_steps"), purge_step=purge["env_steps"])
         self.bar = tqdm(total=total, initial=initial, unit="ep", disable=not progress)
         self.t0 = time.perf_counter()
         self._last_post = 0.0
@@ -196,9 +222,9 @@ class RunLogger:
         )
         if losses:
             for k, v in losses.items():
-                self.tb.add_scalar(f"loss/{k}", v, tr.learner.num_updates)
-        self.tb.add_scalar("speed/env_steps_s", tr.speed["env_steps_s"], tr.env_steps)
-        self.tb.add_scalar("speed/updates_s", tr.speed["updates_s"], tr.env_steps)
+                self.tb_updates.add_scalar(f"loss/{k}", v, tr.learner.num_updates)
+        self.tb_steps.add_scalar("speed/env_steps_s", tr.speed["env_steps_s"], tr.env_steps)
+        self.tb_steps.add_scalar("speed/updates_s", tr.speed["updates_s"], tr.env_steps)
 
     def evaluation(self, tr: Trainer, s: dict[str, Any]) -> None:
         """One Fig. 7 evaluation."""
@@ -225,14 +251,40 @@ class RunLogger:
         """Flush files (at checkpoints)."""
         self._ep_fh.flush()
         self._ev_fh.flush()
-        self.tb.flush()
+        for tb in (self.tb, self.tb_updates, self.tb_steps):
+            tb.flush()
 
     def close(self) -> None:
         """Close everything."""
         self.bar.close()
         self._ep_fh.close()
         self._ev_fh.close()
-        self.tb.close()
+        for tb in (self.tb, self.tb_updates, self.tb_steps):
+            tb.close()
+
+
+def roll_back_csv(path: Path, last_episode: int) -> int:
+    """Keep the header and the rows of episodes ``<= last_episode`` (atomic); rows dropped.
+
+    The first column is the episode count; a missing file or one without rows is left
+    alone. A torn last line (a kill mid-write) is dropped with the rest.
+    """
+    from policy.checkpoint import atomic_write
+
+    if not path.is_file():
+        return 0
+    lines = path.read_text().splitlines(keepends=True)
+    if not lines:
+        return 0
+    keep = [lines[0]]
+    for line in lines[1:]:
+        head = line.split(",", 1)[0]
+        if line.endswith("\n") and head.isdigit() and int(head) <= last_episode:
+            keep.append(line)
+    dropped = len(lines) - len(keep)
+    if dropped:
+        atomic_write(path, lambda fh: fh.write("".join(keep).encode()))
+    return dropped
 
 
 def run(args: argparse.Namespace) -> int:
@@ -289,7 +341,13 @@ def run(args: argparse.Namespace) -> int:
             {**meta, "episodes": tr.episodes, "env_steps": tr.env_steps, "fig7": summary},
         )
 
-    logger = RunLogger(out, cfg.episodes, trainer.episodes, not args.no_progress, snapshot)
+    logger = RunLogger(
+        out, cfg.episodes, trainer.episodes, not args.no_progress, snapshot,
+        resume_from=trainer if args.resume else None,
+    )  # fmt: skip
+    if args.resume and logger.rolled_back:
+        print(f"resume: dropped {logger.rolled_back} log rows after episode {trainer.episodes} "
+              "(trained after the last checkpoint)")  # fmt: skip
 
     def checkpoint(tr: Trainer) -> None:
         logger.flush()

@@ -236,6 +236,8 @@ class Trainer:
                 obs = next_obs
                 n_done = int(done.sum())
                 for i in np.nonzero(done)[0]:
+                    if self.episodes >= cfg.episodes:
+                        break  # exactly cfg.episodes: lanes finishing in the same step past it
                     self.episodes += 1
                     self.recent.append(str(info["outcome"][i]))
                     self.recent_returns.append(float(info["episode_return"][i]))
