@@ -55,7 +55,6 @@ PARAM_SPECS: tuple[ParamSpec, ...] = (
     _f("RTL_RETURN_ALT", 60.0, 0.0, 1000.0, "m", "RTL climbs to this altitude above home"),
     _f("RTL_DESCEND_ALT", 30.0, 2.0, 1000.0, "m", "RTL descends to this altitude above home"),
     _f("RTL_LAND_DELAY", 0.0, -1.0, 300.0, "s", "RTL hover at RTL_DESCEND_ALT (-1 never land)"),
-    _f("RTL_MIN_DIST", 5.0, 0.5, 100.0, "m", "RTL this close to home: land there, no climb"),
     _f("MPC_XY_CRUISE", 5.0, 1.0, 12.0, "m/s", "horizontal speed in Mission and RTL"),
     _f("MPC_Z_VEL_MAX_UP", 3.0, 0.5, 8.0, "m/s", "climb rate in Mission and RTL"),
     _f("MPC_Z_VEL_MAX_DN", 1.5, 0.5, 4.0, "m/s", "descent rate in Mission and RTL"),

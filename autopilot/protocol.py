@@ -23,8 +23,7 @@ origin is where the vehicle booted.
 RTL is PX4's multicopter Return mode with the home return type (``RTL_TYPE`` 0): climb
 where the vehicle is to ``RTL_RETURN_ALT`` (keep the altitude when already higher), fly the
 straight line home at that altitude, descend to ``RTL_DESCEND_ALT``, hover
-``RTL_LAND_DELAY`` s (-1: for ever), land; within ``RTL_MIN_DIST`` of home it lands at
-once. The simulator sets ``RTL_RETURN_ALT``'s default
+``RTL_LAND_DELAY`` s (-1: for ever), land. The simulator sets ``RTL_RETURN_ALT``'s default
 above its world's tallest building (:func:`autopilot.params.specs_for_world`), so every
 RTL failsafe (offboard loss, link loss, geofence) returns above the roofs. Not modelled:
 PX4's return cone (``RTL_CONE_ANG``), rally points, returning along the flown path.
@@ -384,10 +383,6 @@ class Endpoint:
         self._rtl_entry = (float(s.north_m), float(s.east_m))
         self._rtl_alt_m = max(self.params["RTL_RETURN_ALT"], float(s.altitude_m))
         self._rtl_loiter_since_s = None
-        home_dist_m = math.hypot(s.north_m - self.home_north_m, s.east_m - self.home_east_m)
-        if home_dist_m < self.params["RTL_MIN_DIST"]:  # PX4: land straight on home
-            self._rtl_phase = "land"
-            self.vehicle.land()
 
     def _rtl_step(self, truth: Any, clock: Clock) -> list[Reply]:
         """PX4's multicopter RTL (``RTL_TYPE`` 0, home return; no cone, no rally points).
@@ -400,8 +395,6 @@ class Endpoint:
            ``min(RTL_DESCEND_ALT, return altitude)``).
         4. **loiter**: hold there ``RTL_LAND_DELAY`` seconds of sim time (-1: for ever).
         5. **land**: land at home; the auto-disarm ends RTL.
-
-        Started within ``RTL_MIN_DIST`` of home, RTL lands at once (PX4 1.9-1.11's rule).
         """
         here = (truth.north_m, truth.east_m, truth.altitude_m)
         home = (self.home_north_m, self.home_east_m)
@@ -1134,6 +1127,9 @@ _HANDLERS = {
     "SET_POSITION_TARGET_GLOBAL_INT": Endpoint._on_unflown_setpoint,
     "SET_ATTITUDE_TARGET": Endpoint._on_unflown_setpoint,
 }
+
+#: Message ids :meth:`Endpoint.handle` acts on (the transport decodes only these).
+HANDLED_MESSAGE_IDS = frozenset(getattr(mavlink, f"MAVLINK_MSG_ID_{name}") for name in _HANDLERS)
 
 _COMMANDS = {
     mavlink.MAV_CMD_COMPONENT_ARM_DISARM: Endpoint._cmd_arm,
