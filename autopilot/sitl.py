@@ -28,7 +28,7 @@ from typing import Any, TextIO
 import numpy as np
 
 from autopilot.params import ParamTable, specs_for_world
-from autopilot.protocol import Endpoint, EndpointConfig
+from autopilot.protocol import HANDLED_MESSAGE_IDS, Endpoint, EndpointConfig
 from autopilot.snapshot import Clock, GeoOrigin, VehicleSnapshot
 from autopilot.tlog import TlogWriter
 from autopilot.transport import Link, LinkSpec
@@ -307,6 +307,7 @@ class Sitl:
         self._sel = selectors.DefaultSelector()
         for i, spec in enumerate(specs):
             link = Link(spec, i, cfg.signing_key, self._tlog).open()
+            link.wanted_ids = HANDLED_MESSAGE_IDS  # a flood of other messages costs ~nothing
             self.links.append(link)
         self.status.ports = [lk.local_port for lk in self.links]
         self._snapshot = self.sensors.snapshot(truth, 0.0, 0.0)
@@ -371,6 +372,9 @@ class Sitl:
         near = snap.nearest_obstacle_m
         near_text = f"{near:5.1f}m" if math.isfinite(near) else "  none"
         flags = " CRASHED" if ep.crashed else ""
+        dropped = sum(lk.stats.bad_frames + lk.stats.flood_dropped for lk in self.links)
+        if dropped:
+            flags += f" link-drops={dropped}"  # unparsable or over the rate budget
         armed = "yes" if ep.armed else "no "
         return (
             f"t={self.status.sim_s:8.2f}s mode={ep.mode.label:<8} armed={armed} "

@@ -70,11 +70,13 @@ class LinkSpec:
 class LinkStats:
     """Per-link counters."""
 
+    datagrams_in: int = 0  # UDP datagrams / TCP reads taken from the socket
     frames_in: int = 0
     frames_out: int = 0
     bad_frames: int = 0
     bad_signature: int = 0
     flood_dropped: int = 0
+    unwanted: int = 0  # frames of messages the endpoint does not handle (not decoded)
 
 
 class Link:
@@ -90,6 +92,8 @@ class Link:
         self.spec = spec
         self.link_id = link_id
         self.stats = LinkStats()
+        #: message ids worth decoding (None: all); the rest are skipped unparsed (cheap)
+        self.wanted_ids: frozenset[int] | None = None
         self.codec = mavlink.MAVLink(None, 1, 1)
         self.codec.robust_parsing = True
         self._key = signing_key
@@ -233,6 +237,7 @@ class Link:
                     self._drop_stream()
                     break
                 continue
+            self.stats.datagrams_in += 1
             msgs = self._decode(data)
             if s.kind.startswith("udp"):
                 for m in msgs:
@@ -241,12 +246,15 @@ class Link:
         return out
 
     def _decode(self, data: bytes) -> list[Any]:
-        try:
-            msgs = self.codec.parse_buffer(data) or []
-        except Exception:  # noqa: BLE001 - a hostile frame must never stop the vehicle
-            self.stats.bad_frames += 1
-            self.codec.buf, self.codec.buf_index = bytearray(), 0
-            return []
+        if self.spec.kind.startswith("udp"):
+            msgs = self._decode_datagram(data)
+        else:
+            try:
+                msgs = self.codec.parse_buffer(data) or []
+            except Exception:  # noqa: BLE001 - a hostile frame must never stop the vehicle
+                self.stats.bad_frames += 1
+                self.codec.buf, self.codec.buf_index = bytearray(), 0
+                return []
         good = []
         wall = time.time()
         for m in msgs:
@@ -265,6 +273,58 @@ class Link:
                 self._tlog.write(wall, m.get_msgbuf())
             good.append(m)
         return good
+
+    def _decode_datagram(self, data: bytes) -> list[Any]:
+        """The frames of one UDP datagram (MAVLink never splits a frame across datagrams).
+
+        Each datagram is parsed on its own, so garbage cannot hold a half frame that eats
+        the next datagram's command. Candidate frames start at a 0xFD/0xFE byte (found by
+        ``bytes.find``, not a Python loop per byte) and are checked (length, CRC,
+        signature) by the codec's ``decode``; after a bad one the scan resumes one byte
+        later, so a real frame behind garbage is still found. Bad candidates come back as
+        BAD_DATA for the caller's counters. With :attr:`wanted_ids` set, frames of other
+        messages are counted (``stats.unwanted``) and skipped without decoding: pymavlink's
+        decode is the costly step of a flood (~0.1 ms a frame).
+        """
+        out: list[Any] = []
+        codec = self.codec
+        i, n = 0, len(data)
+        while i < n:
+            v2, v1 = data.find(b"\xfd", i), data.find(b"\xfe", i)
+            j = min(v2, v1) if v2 >= 0 and v1 >= 0 else max(v2, v1)
+            if j < 0 or j + 3 > n:
+                break
+            if data[j] == 0xFD:
+                flags = data[j + 2]
+                size = 12 + data[j + 1] + (13 if flags & 1 else 0)
+                if flags & ~1:
+                    i = j + 1
+                    continue
+            else:
+                size = 8 + data[j + 1]
+            if j + size > n:
+                i = j + 1
+                continue
+            msg_id = (
+                data[j + 5] if data[j] == 0xFE else int.from_bytes(data[j + 7 : j + 10], "little")
+            )
+            wanted = self.wanted_ids
+            if msg_id not in (mavlink.mavlink_map if wanted is None else wanted):
+                # not decoded: pymavlink takes an unknown id without a CRC check, which would
+                # let garbage swallow a real frame behind it
+                self.stats.unwanted += 1
+                i = j + 1
+                continue
+            try:
+                out.append(codec.decode(bytearray(data[j : j + size])))
+            except Exception as exc:  # noqa: BLE001 - MAVError, struct errors: not a frame
+                out.append(mavlink.MAVLink_bad_data(bytearray(data[j : j + size]), str(exc)))
+                i = j + 1
+                continue
+            i = j + size
+        if i < n and not out:
+            out.append(mavlink.MAVLink_bad_data(bytearray(data[i:]), "no frame"))
+        return out
 
     def send(self, msg: Any) -> None:
         """Pack with this link's codec and send; silently dropped when no peer is known."""
