@@ -3,8 +3,9 @@
 :class:`Endpoint` owns everything PX4's commander, navigator and mavlink modules would:
 arming with pre-arm checks, flight modes (Hold, Takeoff, Mission, RTL, Land, Offboard),
 commands and their COMMAND_ACKs, the parameter and mission protocols, telemetry streams,
-the offboard-loss failsafe, the geofence and the crash state. It does no I/O and reads no
-clock: the caller passes
+the offboard-loss failsafe, the geofence and the crash state, and one offboard commander
+at a time (:mod:`autopilot.commander`: a second source's setpoints are refused and
+reported by STATUSTEXT). It does no I/O and reads no clock: the caller passes
 
 * each decoded incoming message with the id of the link it came in on to :meth:`handle`,
 * the latest :class:`~autopilot.snapshot.VehicleSnapshot` and :class:`Clock` to :meth:`tick`,
@@ -18,6 +19,14 @@ frame; its controller (and Mission/RTL guidance here) closes the loops on the tr
 while everything reported (positions, heading, home) comes from the estimate. MAVLink's
 local frame (LOCAL_POSITION_NED, offboard setpoints) has its origin at home, as PX4's EKF
 origin is where the vehicle booted.
+
+RTL is PX4's multicopter Return mode with the home return type (``RTL_TYPE`` 0): climb
+where the vehicle is to ``RTL_RETURN_ALT`` (keep the altitude when already higher), fly the
+straight line home at that altitude, descend to ``RTL_DESCEND_ALT``, hover
+``RTL_LAND_DELAY`` s (-1: for ever), land. The simulator sets ``RTL_RETURN_ALT``'s default
+above its world's tallest building (:func:`autopilot.params.specs_for_world`), so every
+RTL failsafe (offboard loss, link loss, geofence) returns above the roofs. Not modelled:
+PX4's return cone (``RTL_CONE_ANG``), rally points, returning along the flown path.
 """
 
 from __future__ import annotations
@@ -30,6 +39,7 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 from autopilot import telemetry as tm
+from autopilot.commander import OffboardArbiter, Source
 from autopilot.mission import (
     MissionItem,
     MissionProtocol,
@@ -124,6 +134,7 @@ class Counters:
     unknown: int = 0
     bad_setpoint: int = 0
     refused_commands: int = 0
+    foreign_setpoints: int = 0  # offboard setpoints of a second source (one commander)
 
 
 class Endpoint:
@@ -149,11 +160,15 @@ class Endpoint:
         self.clock = Clock(0.0, 0.0)
         self.peers: dict[int, _Peer] = {}
         self._setpoint: _Setpoint | None = None
+        self.arbiter = OffboardArbiter()
         self._status_dirty = True
         self._airborne_since_arm = False
         self._landed_since_s: float | None = None
         self._outside_fence = False
         self._rtl_phase = ""
+        self._rtl_entry = (config.home_north_m, config.home_east_m)
+        self._rtl_alt_m = 0.0
+        self._rtl_loiter_since_s: float | None = None
         self._mission_target: Target | None = None
         self._mission_speed_m_s: float | None = None
         self._takeoff_target_m = 0.0
@@ -234,7 +249,7 @@ class Endpoint:
             if sp is None or clock.wall_s - sp.wall_s > loss_s:
                 out += self._failsafe(int(self.params["COM_OBL_RC_ACT"]), "offboard setpoints lost")
         elif self.mode is FlightMode.RTL:
-            out += self._rtl_step(truth)
+            out += self._rtl_step(truth, clock)
         elif self.mode is FlightMode.MISSION:
             out += self._mission_step(truth)
         out += self._fence_check(truth)
@@ -305,6 +320,8 @@ class Endpoint:
     # ------------------------------------------------------------------ modes
     def _set_mode(self, mode: FlightMode) -> None:
         if mode is not self.mode:
+            if self.mode is FlightMode.OFFBOARD:
+                self.arbiter.release()
             self.mode = mode
             self._status_dirty = True
 
@@ -319,7 +336,7 @@ class Endpoint:
         elif mode is FlightMode.LAND:
             self.vehicle.land()
         elif mode is FlightMode.RTL:
-            self._rtl_phase = "climb"
+            self._rtl_start()
         elif mode is FlightMode.MISSION:
             self._mission_target = None
         elif mode is FlightMode.OFFBOARD:
@@ -359,31 +376,62 @@ class Endpoint:
         return ACCEPTED, ""
 
     # ------------------------------------------------------------------ RTL and mission
-    def _rtl_step(self, truth: Any) -> list[Reply]:
-        rtl_alt = max(self.params["RTL_RETURN_ALT"], 0.0)
+    def _rtl_start(self) -> None:
+        """Enter RTL's first phase where the vehicle is now (see :meth:`_rtl_step`)."""
+        s = self.vehicle.state
+        self._rtl_phase = "climb"
+        self._rtl_entry = (float(s.north_m), float(s.east_m))
+        self._rtl_alt_m = max(self.params["RTL_RETURN_ALT"], float(s.altitude_m))
+        self._rtl_loiter_since_s = None
+
+    def _rtl_step(self, truth: Any, clock: Clock) -> list[Reply]:
+        """PX4's multicopter RTL (``RTL_TYPE`` 0, home return; no cone, no rally points).
+
+        1. **climb**: hold the point where RTL began and climb to ``RTL_RETURN_ALT`` (or keep
+           the current altitude when already higher): a straight line home is only clear
+           above the buildings, so nothing moves horizontally before that altitude.
+        2. **return**: fly the straight line home at that altitude.
+        3. **descend**: above home, descend to ``RTL_DESCEND_ALT`` (never climb again: to
+           ``min(RTL_DESCEND_ALT, return altitude)``).
+        4. **loiter**: hold there ``RTL_LAND_DELAY`` seconds of sim time (-1: for ever).
+        5. **land**: land at home; the auto-disarm ends RTL.
+        """
         here = (truth.north_m, truth.east_m, truth.altitude_m)
         home = (self.home_north_m, self.home_east_m)
+        up, down = self.params["MPC_Z_VEL_MAX_UP"], self.params["MPC_Z_VEL_MAX_DN"]
+        cruise = self.params["MPC_XY_CRUISE"]
         if self._rtl_phase == "climb":
-            if truth.altitude_m >= rtl_alt - 0.5:
-                self._rtl_phase = "return"
-            else:
-                self.vehicle.set_velocity_ned(0.0, 0.0, -self.params["MPC_Z_VEL_MAX_UP"], None)
+            if truth.altitude_m < self._rtl_alt_m - 0.5:
+                n0, e0 = self._rtl_entry
+                vn, ve, vd, _ = goto_velocity(here, (n0, e0, self._rtl_alt_m), cruise, up, down)
+                self.vehicle.set_velocity_ned(vn, ve, vd, None)
                 return []
+            self._rtl_phase = "return"
         if self._rtl_phase == "return":
-            cruise_alt = max(rtl_alt, self._rtl_cruise_alt(truth))
-            if math.hypot(home[0] - here[0], home[1] - here[1]) < 1.0:
-                self._rtl_phase = "land"
-                self.vehicle.land()
+            if math.hypot(home[0] - here[0], home[1] - here[1]) >= 1.0:
+                vn, ve, vd, yaw = goto_velocity(
+                    here, (home[0], home[1], self._rtl_alt_m), cruise, up, down
+                )
+                self.vehicle.set_velocity_ned(vn, ve, vd, yaw)
                 return []
-            vn, ve, vd, yaw = goto_velocity(
-                here, (home[0], home[1], cruise_alt), self.params["MPC_XY_CRUISE"],
-                self.params["MPC_Z_VEL_MAX_UP"], self.params["MPC_Z_VEL_MAX_DN"],
-            )  # fmt: skip
-            self.vehicle.set_velocity_ned(vn, ve, vd, yaw)
+            self._rtl_phase = "descend"
+        descend_alt = min(self.params["RTL_DESCEND_ALT"], self._rtl_alt_m)
+        if self._rtl_phase == "descend":
+            if truth.altitude_m > descend_alt + 0.5:
+                vn, ve, vd, _ = goto_velocity(here, (*home, descend_alt), cruise, up, down)
+                self.vehicle.set_velocity_ned(vn, ve, vd, None)
+                return []
+            self._rtl_phase = "loiter"
+            self._rtl_loiter_since_s = clock.sim_s
+            self.vehicle.set_position_ned(home[0], home[1], descend_alt, None)
+        if self._rtl_phase == "loiter":
+            delay_s = self.params["RTL_LAND_DELAY"]
+            since = self._rtl_loiter_since_s if self._rtl_loiter_since_s is not None else 0.0
+            if delay_s < 0 or clock.sim_s - since < delay_s:
+                return []
+            self._rtl_phase = "land"
+            self.vehicle.land()
         return []
-
-    def _rtl_cruise_alt(self, truth: Any) -> float:
-        return float(truth.altitude_m) if self._rtl_phase == "return" else 0.0
 
     def _mission_step(self, truth: Any) -> list[Reply]:
         out: list[Reply] = []
@@ -618,7 +666,10 @@ class Endpoint:
         if fn is None:
             result, why = UNSUPPORTED, ""
         else:
+            was_offboard = self.mode is FlightMode.OFFBOARD
             result, why, extra = fn(self, p)
+            if not was_offboard and self.mode is FlightMode.OFFBOARD:  # who starts it commands
+                self.arbiter.claim(self._source(msg, link), self.clock.wall_s)
         return self._ack_reply(msg, link, command, result, why) + [
             (link if lk == -1 else lk, m) for lk, m in extra
         ]
@@ -843,9 +894,39 @@ class Endpoint:
         del msg, link
         return []
 
+    @staticmethod
+    def _source(msg: Any, link: int) -> Source:
+        """Who sent ``msg``: link, ids and the peer address the transport saw (if any)."""
+        return (link, msg.get_srcSystem(), msg.get_srcComponent(), getattr(msg, "src_addr", None))
+
+    def _admit_setpoint(self, msg: Any, link: int, claim: bool = True) -> list[Reply] | None:
+        """None when ``msg``'s source may command; else the (maybe empty) refusal replies."""
+        window = max(self.params["COM_OF_LOSS_T"], 0.5)
+        ok, warn = self.arbiter.admit(
+            self._source(msg, link), self.clock.wall_s, self.mode is FlightMode.OFFBOARD,
+            window, claim,
+        )  # fmt: skip
+        if ok:
+            return None
+        self.counters.foreign_setpoints += 1
+        if warn is None:
+            return []
+        return [(None, self._statustext(mavlink.MAV_SEVERITY_WARNING, warn))]
+
     def _on_setpoint_msg(self, msg: Any, link: int) -> list[Reply]:
-        del link
-        return self._on_setpoint(msg)
+        refused = self._admit_setpoint(msg, link)
+        return self._on_setpoint(msg) if refused is None else refused
+
+    def _on_unflown_setpoint(self, msg: Any, link: int) -> list[Reply]:
+        """SET_POSITION_TARGET_GLOBAL_INT / SET_ATTITUDE_TARGET: setpoints not flown here.
+
+        A second commander sending them is still refused and reported.
+        """
+        refused = self._admit_setpoint(msg, link, claim=False)
+        if refused is None:
+            self.counters.unknown += 1
+            return []
+        return refused
 
     # ------------------------------------------------------------------ outgoing
     def _statustext(self, severity: int, text: str) -> mavlink.MAVLink_message:
@@ -1043,7 +1124,12 @@ _HANDLERS = {
     "MISSION_SET_CURRENT": Endpoint._on_mission_set_current,
     "MISSION_ACK": Endpoint._on_mission_ack,
     "SET_POSITION_TARGET_LOCAL_NED": Endpoint._on_setpoint_msg,
+    "SET_POSITION_TARGET_GLOBAL_INT": Endpoint._on_unflown_setpoint,
+    "SET_ATTITUDE_TARGET": Endpoint._on_unflown_setpoint,
 }
+
+#: Message ids :meth:`Endpoint.handle` acts on (the transport decodes only these).
+HANDLED_MESSAGE_IDS = frozenset(getattr(mavlink, f"MAVLINK_MSG_ID_{name}") for name in _HANDLERS)
 
 _COMMANDS = {
     mavlink.MAV_CMD_COMPONENT_ARM_DISARM: Endpoint._cmd_arm,

@@ -3,7 +3,12 @@
 Training checkpoint (``runs/NAME/checkpoint.pt``): ``torch.save`` of
 ``{"format": CHECKPOINT_FORMAT, "version": 1, "trainer": Trainer.state_dict()}`` written
 to a temporary file in the same folder and moved into place with ``os.replace``, so a
-kill never leaves a half-written checkpoint.
+kill never leaves a half-written checkpoint. The payload holds only tensors and plain
+Python values (numpy arrays become tensors, numpy scalars Python numbers), and it is read
+back with ``torch.load(weights_only=True)``: a file that would build any other object
+(a crafted pickle running code, say) is refused before anything in it runs. Checkpoints
+written before this rule also hold numpy arrays; the allow-list admits exactly those
+(``ndarray``, ``dtype`` and scalars: data, never callables).
 
 Exported policy (``policy/shipped/NAME.npz``): a small ``numpy.savez`` file with the
 actor weights (``w/<param name>``), ``net_config`` (JSON), ``obs_offset`` / ``obs_scale``
@@ -17,6 +22,9 @@ Every loaded policy carries its contract (``runner.contract``): the stored one, 
 file saved before contracts existed the one derived from its stored env config
 (``meta["env"]``, or the checkpoint's ``"env"``) by :func:`fdm.observation.contract_from_env`;
 None for the toy world's policies and files with neither.
+
+Loading a policy refuses non-finite (NaN or infinite) weights and normalisation values: a
+diverged run would otherwise fly (or evaluate to 0 %) without a word.
 
 ``load_policy("fast-rdpg-city")`` resolves a shipped name under ``policy/shipped/``; any
 other argument is a path to an exported ``.npz`` or a training checkpoint ``.pt``.
@@ -42,24 +50,61 @@ POLICY_FORMAT = "uav-companion/policy"
 SHIPPED_DIR = Path(__file__).resolve().parent / "shipped"
 
 
-def save_checkpoint(path: str | Path, trainer_state: dict[str, Any]) -> None:
-    """Atomically write a training checkpoint (temp file + ``os.replace``)."""
+def _plain(value: Any) -> Any:
+    """``value`` with numpy arrays as tensors and numpy scalars as Python numbers (recursive).
+
+    What ``torch.load(weights_only=True)`` reads back without any allow-list.
+    """
     import torch
 
-    payload = {"format": CHECKPOINT_FORMAT, "version": 1, "trainer": trainer_state}
+    if isinstance(value, np.ndarray):
+        return torch.from_numpy(np.ascontiguousarray(value))
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, dict):
+        return {k: _plain(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return type(value)(_plain(v) for v in value)
+    return value
+
+
+def _numpy_data_globals() -> list[Any]:
+    """The numpy names an older checkpoint's arrays and scalars unpickle through (data only)."""
+    from numpy._core import multiarray
+
+    dtype_classes = {type(np.dtype(c)) for c in np.typecodes["All"] if c not in "O"}
+    return [multiarray._reconstruct, multiarray.scalar, np.ndarray, np.dtype, *dtype_classes]
+
+
+def save_checkpoint(path: str | Path, trainer_state: dict[str, Any]) -> None:
+    """Atomically write a training checkpoint (temp file + ``os.replace``), tensors only."""
+    import torch
+
+    payload = {"format": CHECKPOINT_FORMAT, "version": 1, "trainer": _plain(trainer_state)}
     atomic_write(path, lambda fh: torch.save(payload, fh), make_parents=True)
 
 
 def load_checkpoint(path: str | Path) -> dict[str, Any]:
-    """Read a training checkpoint; a missing, corrupt or foreign file is a UsageError."""
+    """Read a training checkpoint; a missing, corrupt, foreign or unsafe file is a UsageError.
+
+    ``weights_only=True``: tensors, plain Python values and numpy data (older files) only.
+    """
+    import pickle
+
     import torch
 
     p = Path(path)
     if not p.is_file():
         raise UsageError(f"checkpoint {p} does not exist")
     try:
-        payload = torch.load(p, map_location="cpu", weights_only=False)
-    except Exception as exc:  # noqa: BLE001 - any unpickling failure means "corrupt"
+        with torch.serialization.safe_globals(_numpy_data_globals()):
+            payload = torch.load(p, map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError:
+        raise UsageError(
+            f"checkpoint {p} refused: it holds objects other than weights and plain values "
+            "(only weights_only checkpoints are read)"
+        ) from None
+    except Exception as exc:  # noqa: BLE001 - any other failure means "corrupt"
         raise UsageError(
             f"checkpoint {p} is corrupt or not a checkpoint ({type(exc).__name__})"
         ) from None
@@ -288,12 +333,17 @@ def load_policy(name_or_path: str | Path) -> PolicyRunner:
         trainer = load_checkpoint(path)
         from policy.trainer import TrainConfig
 
-        cfg = TrainConfig.from_dict(trainer["config"])
-        weights = {k: v.numpy() for k, v in trainer["learner"]["actor"].items()}
+        try:
+            cfg = TrainConfig.from_dict(trainer["config"])
+            weights = {k: np.asarray(v) for k, v in trainer["learner"]["actor"].items()}
+        except (KeyError, TypeError, AttributeError) as exc:
+            raise UsageError(f"checkpoint {path} holds no actor ({type(exc).__name__})") from None
         n = cfg.algo.net.obs_dim
+        offset, scale = np.zeros(n), np.ones(n)
+        _check_finite(path, weights, offset, scale)
         contract = stored_contract(trainer, f"policy {path}")
         meta = {"algo": cfg.algo.algo}
-        return PolicyRunner(cfg.algo.net, weights, np.zeros(n), np.ones(n), meta, contract)
+        return PolicyRunner(cfg.algo.net, weights, offset, scale, meta, contract)
     try:
         with np.load(path, allow_pickle=False) as data:
             meta = json.loads(str(data["meta"]))
@@ -308,5 +358,24 @@ def load_policy(name_or_path: str | Path) -> PolicyRunner:
         ) from None
     if meta.get("format") != POLICY_FORMAT:
         raise UsageError(f"{path} is not a uav-companion policy file")
+    _check_finite(path, weights, offset, scale)
     contract = stored_contract(meta, f"policy {path}")
     return PolicyRunner(net, weights, offset, scale, meta, contract)
+
+
+def _check_finite(
+    path: Path, weights: dict[str, np.ndarray], offset: np.ndarray, scale: np.ndarray
+) -> None:
+    """UsageError naming the first array of a policy that holds NaN or infinite values."""
+    arrays = {**{f"weight {k}": v for k, v in weights.items()}, "obs_offset": offset}
+    arrays["obs_scale"] = scale
+    for name, value in arrays.items():
+        a = np.asarray(value)
+        if not np.issubdtype(a.dtype, np.number):
+            raise UsageError(f"policy {path}: {name} is not numeric ({a.dtype})")
+        bad = int(np.count_nonzero(~np.isfinite(a)))
+        if bad:
+            raise UsageError(
+                f"policy {path}: {name} has {bad} non-finite value(s) (NaN/inf): "
+                "a diverged or damaged policy is not flown"
+            )
