@@ -37,7 +37,7 @@ def test_a_second_fly_after_a_crash_says_the_vehicle_crashed(tmp_path):
     try:
         mpath = tmp_path / "m.yaml"
         mpath.write_text(yaml.safe_dump(INTO_A_WALL))
-        base = [sys.executable, "-m", "mission.cli", "fly", "--mission", str(mpath),
+        base = [sys.executable, "-m", "app.cli", "fly", "--mission", str(mpath),
                 "--connect", f"udpin://0.0.0.0:{port}", "--speedup", SPEEDUP]  # fmt: skip
         first = subprocess.run(base + ["--out", str(tmp_path / "first")], capture_output=True,
                                text=True, timeout=90, cwd=ROOT)  # fmt: skip

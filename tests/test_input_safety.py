@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from mission.cli import main
+from app.cli import main
 
 from fdm.errors import UsageError
 from mission.policies import load_runner

@@ -47,7 +47,7 @@ def test_the_relay_does_not_share_a_port_that_a_reuse_socket_holds() -> None:
 def test_the_cli_refuses_a_taken_connect_port_with_one_line(
     tmp_path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    from mission.cli import main
+    from app.cli import main
 
     port = free_udp_port()
     mission = tmp_path / "m.yaml"

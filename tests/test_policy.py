@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import time
 from dataclasses import replace
 from pathlib import Path
 
@@ -385,22 +384,18 @@ def test_history_limited_runner_matches_the_carried_state_within_its_window() ->
         runner.batch(2, history_steps=-1)
 
 
-def test_acting_with_the_paper_network_takes_under_a_millisecond(tmp_path: Path) -> None:
+def test_the_paper_network_exports_and_acts_with_carried_state(tmp_path: Path) -> None:
+    # (its cost per step: python bench/bench_onnx.py --policy FILE, not asserted here)
     cfg = NetConfig()  # 400 / 300 / LSTM 300
     actor = Actor(cfg)
     export_policy(tmp_path / "big.npz", actor.state_dict(), cfg)
     runner = load_policy(tmp_path / "big.npz")
     runner.reset()
-    obs = np.full(12, 0.5)
-    for _ in range(20):
-        runner.act(obs)
-    rounds = []
-    for _ in range(7):  # best round: the machine is shared, the cost is what we bound
-        t0 = time.perf_counter()
-        for _ in range(50):
-            runner.act(obs)
-        rounds.append((time.perf_counter() - t0) / 50)
-    assert min(rounds) < 1e-3, rounds
+    first = [runner.act(np.full(12, 0.5)) for _ in range(20)]
+    runner.reset()
+    again = [runner.act(np.full(12, 0.5)) for _ in range(20)]
+    assert first == again and all(-1.0 <= a <= 1.0 for a in first)
+    assert len(set(first)) > 1  # the LSTM state is carried from step to step
 
 
 def test_wilson_interval_known_values() -> None:

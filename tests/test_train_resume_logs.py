@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 import torch
-from mission.cli import main
+from app.cli import main
 
 from policy import cli_train
 from policy.cli_train import roll_back_csv
