@@ -34,6 +34,8 @@ from fdm.errors import UsageError
 from fdm.multirotor import JSBSIM_ALIGNED_KINEMATICS
 
 PROGRESS_METRICS = ("euclidean", "geodesic")
+#: What the observation's goal entries point at (``EnvConfig.obs_goal``).
+OBS_GOALS = ("destination", "carrot", "explore")
 
 
 @dataclass(frozen=True)
@@ -105,7 +107,9 @@ class EnvConfig:
     ``obs_goal`` is what the observation's distance and bearing refer to: ``destination``
     (the paper) or ``carrot``, a point ~80 m ahead of the estimated position on the shortest
     path around the buildings (``fdm.geodesic.carrot_point``, 6 m wall margin): the
-    companion's map-aided guidance (``guidance: map``), for training and evaluating it.
+    companion's map-aided guidance (``guidance: map``), for training and evaluating it;
+    or ``explore``, the same carrot on the path planned through the onboard map the vehicle
+    builds from its own range finders and estimate (``fdm.mapping``; ``guidance: explore``).
 
     ``mission_enclosed_fraction`` is a training curriculum: that share of the randomly
     drawn missions departs from an *enclosed* free point (at least 12 of 16 horizontal
@@ -267,8 +271,8 @@ def validate_config(cfg: EnvConfig) -> None:
     f = cfg.mission_enclosed_fraction
     if not (isinstance(f, int | float) and 0.0 <= f <= 1.0):
         raise UsageError(f"mission_enclosed_fraction must be in [0, 1], got {f!r}")
-    if cfg.obs_goal not in ("destination", "carrot"):
-        raise UsageError(f"obs_goal must be destination or carrot, got {cfg.obs_goal!r}")
+    if cfg.obs_goal not in OBS_GOALS:
+        raise UsageError(f"obs_goal must be one of {', '.join(OBS_GOALS)}, got {cfg.obs_goal!r}")
     if cfg.reward.progress_metric not in PROGRESS_METRICS:
         raise UsageError(
             f"progress_metric must be one of {list(PROGRESS_METRICS)}, "

@@ -440,6 +440,8 @@ class NavCore:
         self.priv = np.zeros((n, PRIVILEGED_DIM), dtype=np.float32)
         # per-agent field on the guidance grid, when the observation aims at a carrot
         self.carrot_fields: list[np.ndarray | None] = [None] * n
+        # per-agent onboard map and its planner, when the carrot comes from exploring
+        self.explorers: list[Any] = [None] * n
         self.time_s = 0.0
         # the fused step (fdm.navstep): parameters packed on first use, scratch arrays
         self.fused = True
@@ -554,6 +556,12 @@ class NavCore:
             for i in idx:
                 grid = self.pool.grid(int(self.slot[i]), GUIDE_BLOCK_M)
                 self.carrot_fields[i] = grid.distance_field(self.goal[i, 0], self.goal[i, 1])
+        if self.cfg.obs_goal == "explore":
+            from fdm.mapping import ExploreGuide
+
+            for i in idx:
+                bounds = tuple(float(v) for v in self.pool.bounds_m[int(self.slot[i])])
+                self.explorers[i] = ExploreGuide([tuple(self.goal[i])], bounds_m=bounds)
         self._sense(idx)
 
     def _reset_fused(self, idx: np.ndarray, dep: np.ndarray, yaw0: np.ndarray) -> None:
@@ -628,7 +636,12 @@ class NavCore:
             ranges = np.clip(noisy, 0.0, self.cfg.range_max_m)
         self.ranges_m[sel] = ranges
         est = self.sensors.estimate
-        aim = self.goal[sel] if self.cfg.obs_goal == "destination" else self._carrots(idx)
+        if self.cfg.obs_goal == "destination":
+            aim = self.goal[sel]
+        elif self.cfg.obs_goal == "carrot":
+            aim = self._carrots(idx)
+        else:
+            aim = self._explore(idx, ranges)
         base = build_observation(
             est.yaw_rad[sel],
             ranges,
@@ -656,6 +669,23 @@ class NavCore:
             assert field is not None
             grid = self.pool.grid(int(self.slot[i]), GUIDE_BLOCK_M)
             out[k] = carrot_point(grid, field, est.north_m[i], est.east_m[i], tuple(self.goal[i]))
+        return out
+
+    def _explore(self, idx: np.ndarray | None, ranges_m: np.ndarray) -> np.ndarray:
+        """Onboard-map carrots (k, 2) of agents ``idx`` (all if None).
+
+        Each agent's scan ``ranges_m`` (k, B), as its range finders report it, goes into its
+        map at its *estimated* pose first (``fdm.mapping``: nothing of the world's geometry).
+        """
+        agents = np.arange(self.n) if idx is None else idx
+        est = self.sensors.estimate
+        out = np.empty((agents.size, 2))
+        for k, i in enumerate(agents):
+            guide = self.explorers[i]
+            n, e = float(est.north_m[i]), float(est.east_m[i])
+            guide.observe(n, e, float(est.yaw_rad[i]), ranges_m[k], self.offsets_rad,
+                          self.cfg.range_max_m)  # fmt: skip
+            out[k] = guide.aim(0, n, e)
         return out
 
     def _privileged(self, idx: np.ndarray) -> None:

@@ -34,6 +34,8 @@ WORLDS = ("I", "II", "III", "IV")
 ORBIT_STEPS = 100
 ORBIT_RADIUS_M = 60.0
 STRAY_KINDS = ("left_map", "orbiting", "other")
+#: ``--guidance`` (the mission's names) -> ``EnvConfig.obs_goal``.
+GUIDANCE_GOALS = {"direct": "destination", "map": "carrot", "explore": "explore"}
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -77,6 +79,14 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--trajectories", type=int, default=4, help="missions drawn per world")
     p.add_argument(
         "--failures", type=int, default=4, help="failed flights drawn per world (failures.png)"
+    )
+    p.add_argument(
+        "--guidance",
+        choices=list(GUIDANCE_GOALS),
+        default=None,
+        help="what the policy's goal input points at: direct (the destination, the paper), "
+        "map (a carrot on the shortest path in the known city), explore (a carrot on the path "
+        "planned through the onboard map built in flight); default: the policy's own",
     )
     p.add_argument(
         "--set", action="append", default=[], metavar="FIELD=VALUE", help="env option override"
@@ -529,6 +539,8 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     env_kw = {"preset": args.preset, "fdm": args.fdm, **_env_overrides(args.set)}
+    if args.guidance is not None:
+        env_kw["obs_goal"] = GUIDANCE_GOALS[args.guidance]
     per_world: dict[str, dict[str, Any]] = {}
     flights: dict[str, list[dict[str, Any]]] = {}
     for w in worlds:

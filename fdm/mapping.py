@@ -1,0 +1,748 @@
+"""The onboard map: an evidence grid the vehicle builds from its own range finders, and
+guidance that plans through it (mission ``guidance: explore``).
+
+What goes in is only what a real vehicle has: the range readings (metres, beams at fixed
+body-frame angles) and its *estimated* position and heading. Never the world's geometry.
+
+The grid (:class:`OnboardMap`) is a log-odds evidence grid at the flight altitude, in
+square cells of ``cell_m`` on the world frame, allocated in tiles of ``tile_cells`` x
+``tile_cells`` cells on first touch (an open-addressing hash of tile keys), so memory grows
+with what was seen, not with the city. Per scan:
+
+1. every beam with data carves free space: the cells it crosses get ``free_logodds``, up to
+   ``carve_stop_m`` short of its return, or to the full range when it saw nothing;
+2. every return adds ``hit_logodds`` to the cell it lies in;
+3. two neighbouring beams' returns closer than ``join_m`` are one wall: the cells of the
+   segment between them get ``hit_logodds`` too. The default ``join_m`` is the width the
+   planner cannot pass anyway (two wall margins and a cell), so joining closes gaps in a
+   sparsely seen wall and never a passage the planner would have used.
+
+A cell is *occupied* when its log-odds exceed ``occupied_logodds``. Each cell also counts
+the occupied cells within ``block_cells`` (its hard wall margin) and within ``soft_cells``
+(a soft cost that keeps paths in the middle of a street); the counts change only when a cell
+flips, so reading them costs nothing at planning time.
+
+:class:`ExploreGuide` plans under the free-space assumption (unknown = free: the classic
+complete strategy for an unknown static world): A* (8-connected, octile heuristic) over the
+cells not blocked, from the vehicle to the current destination, within the box around both
+padded by ``pad_m`` (and the mission's area less ``bounds_margin_m``, when given). It replans when a cell of the
+remaining path becomes blocked, when the vehicle is more than ``deviate_m`` from the path,
+every ``replan_every`` decisions, and on a new leg. The policy's goal input points at the
+*carrot*, the point ``carrot_m`` along that path (the destination once it is that close),
+as the map-aided guidance does: every heading is still the actor's.
+
+Frames and units: north/east metres of the world frame; headings radians clockwise from
+north; beam offsets radians relative to the heading.
+"""
+
+from __future__ import annotations
+
+import heapq
+import math
+import os
+import tempfile
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numba as nb
+import numpy as np
+
+from fdm.errors import UsageError
+
+_KEY_OFFSET = 1 << 30
+
+
+@dataclass(frozen=True)
+class MapParams:
+    """Evidence-grid and planner constants (metres, log-odds, cells)."""
+
+    cell_m: float = 5.0
+    tile_cells: int = 32
+    hit_logodds: float = 2.0
+    free_logodds: float = -0.4
+    min_logodds: float = -2.0
+    max_logodds: float = 4.0
+    occupied_logodds: float = 0.5
+    prior_logodds: float = 1.0
+    carve_stop_m: float = 2.5
+    join_m: float = 15.0
+    block_cells: int = 1
+    soft_cells: int = 2
+    soft_cost: float = 2.0
+    pad_m: float = 250.0
+    max_expansions: int = 600_000
+    carrot_m: float = 80.0
+    deviate_m: float = 15.0
+    replan_every: int = 10
+    start_free_cells: int = 1
+    bounds_margin_m: float = 25.0
+
+    def __post_init__(self) -> None:
+        t = self.tile_cells
+        if t < 4 or t & (t - 1):
+            raise UsageError(f"map tile_cells must be a power of two >= 4, got {t}")
+        if not self.cell_m > 0:
+            raise UsageError(f"map cell_m must be positive, got {self.cell_m}")
+        if not 0 <= self.block_cells <= self.soft_cells:
+            raise UsageError("map block_cells must be within 0..soft_cells")
+
+    def floats(self) -> np.ndarray:
+        """The float constants the kernels read, in their order."""
+        return np.array(
+            [self.cell_m, self.hit_logodds, self.free_logodds, self.min_logodds,
+             self.max_logodds, self.occupied_logodds, self.carve_stop_m, self.join_m],
+            dtype=np.float64,
+        )  # fmt: skip
+
+    def ints(self) -> np.ndarray:
+        """The integer constants the kernels read, in their order."""
+        shift = int(self.tile_cells).bit_length() - 1
+        return np.array([shift, self.block_cells, self.soft_cells], dtype=np.int64)
+
+
+# --------------------------------------------------------------------------- tile store
+@nb.njit(cache=True, inline="always")
+def _key(ti, tj):  # type: ignore[no-untyped-def]
+    return ((ti + _KEY_OFFSET) << 31) | (tj + _KEY_OFFSET)
+
+
+@nb.njit(cache=True, inline="always")
+def _slot(ti, tj, mask):  # type: ignore[no-untyped-def]
+    return ((ti * 73856093) ^ (tj * 19349663)) & mask
+
+
+@nb.njit(cache=True)
+def _find(keys, vals, ti, tj):  # type: ignore[no-untyped-def]
+    """Tile index of tile (ti, tj), -1 when never allocated."""
+    mask = keys.size - 1
+    key = _key(ti, tj)
+    h = _slot(ti, tj, mask)
+    while True:
+        k = keys[h]
+        if k == key:
+            return vals[h]
+        if k == -1:
+            return -1
+        h = (h + 1) & mask
+
+
+@nb.njit(cache=True)
+def _add(keys, vals, meta, ti, tj):  # type: ignore[no-untyped-def]
+    """Tile index of (ti, tj), allocating it (the caller guarantees the room)."""
+    mask = keys.size - 1
+    key = _key(ti, tj)
+    h = _slot(ti, tj, mask)
+    while True:
+        k = keys[h]
+        if k == key:
+            return vals[h]
+        if k == -1:
+            idx = meta[0]
+            meta[0] += 1
+            keys[h] = key
+            vals[h] = idx
+            return idx
+        h = (h + 1) & mask
+
+
+@nb.njit(cache=True)
+def _read(keys, vals, lo, blk, near, shift, i, j):  # type: ignore[no-untyped-def]
+    """(log-odds, blocking count, near count) of global cell (i, j); unknown = (0, 0, 0)."""
+    t = _find(keys, vals, i >> shift, j >> shift)
+    if t < 0:
+        return 0.0, 0, 0
+    m = (1 << shift) - 1
+    return lo[t, i & m, j & m], blk[t, i & m, j & m], near[t, i & m, j & m]
+
+
+@nb.njit(cache=True)
+def _bump(keys, vals, lo, blk, near, meta, ipar, i, j, value, lo_min, lo_max, thr):  # type: ignore[no-untyped-def]
+    """Add ``value`` to the log-odds of cell (i, j); keep the counts when it flips.
+
+    Returns +1 when the cell became occupied, -1 when it stopped being, else 0.
+    """
+    shift, rb, rs = ipar[0], ipar[1], ipar[2]
+    m = (1 << shift) - 1
+    t = _add(keys, vals, meta, i >> shift, j >> shift)
+    old = lo[t, i & m, j & m]
+    new = min(max(old + value, lo_min), lo_max)
+    lo[t, i & m, j & m] = new
+    was = old > thr
+    now = new > thr
+    if was == now:
+        return 0
+    d = 1 if now else -1
+    for a in range(i - rs, i + rs + 1):
+        for b in range(j - rs, j + rs + 1):
+            u = _add(keys, vals, meta, a >> shift, b >> shift)
+            near[u, a & m, b & m] += d
+            if abs(a - i) <= rb and abs(b - j) <= rb:
+                blk[u, a & m, b & m] += d
+    return d
+
+
+@nb.njit(cache=True)
+def _update(keys, vals, lo, blk, near, meta, fpar, ipar, pn, pe, yaw, ranges, offsets, range_max):  # type: ignore[no-untyped-def]
+    """One scan into the grid (see the module docstring). Returns cells newly occupied."""
+    cell, hit, free, lo_min, lo_max, thr, stop, join = (
+        fpar[0], fpar[1], fpar[2], fpar[3], fpar[4], fpar[5], fpar[6], fpar[7]
+    )
+    nb_ = ranges.size
+    hn = np.empty(nb_)
+    he = np.empty(nb_)
+    ret = np.zeros(nb_, dtype=np.bool_)
+    flips = 0
+    ci0 = int(math.floor(pn / cell))
+    cj0 = int(math.floor(pe / cell))
+    # 1. free space along every beam with data
+    for b in range(nb_):
+        r = ranges[b]
+        if not (r >= 0.0) or r > range_max or not math.isfinite(r):
+            hn[b] = math.nan
+            continue
+        ang = yaw + offsets[b]
+        cn, ce = math.cos(ang), math.sin(ang)
+        hn[b] = pn + r * cn
+        he[b] = pe + r * ce
+        ret[b] = r < range_max
+        reach = r - stop if ret[b] else r
+        pi, pj = ci0, cj0
+        if reach > 0.0:
+            flips += _bump(keys, vals, lo, blk, near, meta, ipar, pi, pj, free, lo_min, lo_max, thr)
+        k = int(reach / (0.5 * cell))
+        for s in range(1, k + 1):
+            d = s * 0.5 * cell
+            i = int(math.floor((pn + d * cn) / cell))
+            j = int(math.floor((pe + d * ce) / cell))
+            if i == pi and j == pj:
+                continue
+            pi, pj = i, j
+            flips += _bump(keys, vals, lo, blk, near, meta, ipar, i, j, free, lo_min, lo_max, thr)
+    # 2. returns
+    for b in range(nb_):
+        if ret[b]:
+            i = int(math.floor(hn[b] / cell))
+            j = int(math.floor(he[b] / cell))
+            flips += _bump(keys, vals, lo, blk, near, meta, ipar, i, j, hit, lo_min, lo_max, thr)
+    # 3. neighbouring returns on one wall
+    for b in range(nb_ - 1):
+        if not (ret[b] and ret[b + 1]):
+            continue
+        dn = hn[b + 1] - hn[b]
+        de = he[b + 1] - he[b]
+        length = math.hypot(dn, de)
+        if length > join or length <= 0.0:
+            continue
+        i_a = int(math.floor(hn[b] / cell))
+        j_a = int(math.floor(he[b] / cell))
+        i_b = int(math.floor(hn[b + 1] / cell))
+        j_b = int(math.floor(he[b + 1] / cell))
+        pi, pj = i_a, j_a
+        k = int(length / (0.5 * cell))
+        for s in range(1, k + 1):
+            t = s * 0.5 * cell / length
+            i = int(math.floor((hn[b] + t * dn) / cell))
+            j = int(math.floor((he[b] + t * de) / cell))
+            if (i == pi and j == pj) or (i == i_b and j == j_b):
+                continue
+            pi, pj = i, j
+            flips += _bump(keys, vals, lo, blk, near, meta, ipar, i, j, hit, lo_min, lo_max, thr)
+    return flips
+
+
+@nb.njit(cache=True)
+def _seed(keys, vals, lo, blk, near, meta, ipar, ci, cj, value, lo_min, lo_max, thr):  # type: ignore[no-untyped-def]
+    """Add ``value`` to every listed cell (a prior, a loaded map)."""
+    for k in range(ci.size):
+        _bump(keys, vals, lo, blk, near, meta, ipar, ci[k], cj[k], value[k], lo_min, lo_max, thr)
+
+
+# --------------------------------------------------------------------------- planner
+@nb.njit(cache=True)
+def _passable(keys, vals, lo, blk, near, shift, thr, i, j, si, sj, gi, gj, free_start):  # type: ignore[no-untyped-def]
+    v, nblk, _ = _read(keys, vals, lo, blk, near, shift, i, j)
+    if i == gi and j == gj:
+        return True
+    if abs(i - si) <= free_start and abs(j - sj) <= free_start:
+        return v <= thr  # the vehicle may be inside a wall margin; never inside a wall
+    return nblk == 0
+
+
+@nb.njit(cache=True)
+def _astar(keys, vals, lo, blk, near, shift, thr, soft_cost, si, sj, gi, gj, i0, j0, nx, ny, free_start, max_exp):  # type: ignore[no-untyped-def]
+    """Cells (k, 2) of the cheapest path from (si, sj) to (gi, gj) within the window.
+
+    Empty when there is none (or ``max_exp`` expansions did not find it).
+    """
+    size = nx * ny
+    g = np.full(size, np.inf)
+    parent = np.full(size, -1, dtype=np.int64)
+    closed = np.zeros(size, dtype=np.bool_)
+    s = (si - i0) * ny + (sj - j0)
+    goal = (gi - i0) * ny + (gj - j0)
+    g[s] = 0.0
+    heap = [(0.0, s)]
+    sq2 = math.sqrt(2.0)
+    expansions = 0
+    found = False
+    while len(heap) > 0:
+        _, u = heapq.heappop(heap)
+        if closed[u]:
+            continue
+        if u == goal:
+            found = True
+            break
+        closed[u] = True
+        expansions += 1
+        if expansions > max_exp:
+            break
+        ui = u // ny + i0
+        uj = u % ny + j0
+        for di in range(-1, 2):
+            for dj in range(-1, 2):
+                if di == 0 and dj == 0:
+                    continue
+                a = ui + di
+                b = uj + dj
+                if a < i0 or b < j0 or a >= i0 + nx or b >= j0 + ny:
+                    continue
+                v = (a - i0) * ny + (b - j0)
+                if closed[v]:
+                    continue
+                if not _passable(keys, vals, lo, blk, near, shift, thr, a, b, si, sj, gi, gj, free_start):
+                    continue
+                if di != 0 and dj != 0:
+                    if not _passable(keys, vals, lo, blk, near, shift, thr, ui + di, uj, si, sj, gi, gj, free_start):
+                        continue
+                    if not _passable(keys, vals, lo, blk, near, shift, thr, ui, uj + dj, si, sj, gi, gj, free_start):
+                        continue
+                _, _, nnear = _read(keys, vals, lo, blk, near, shift, a, b)
+                step = sq2 if (di != 0 and dj != 0) else 1.0
+                if nnear > 0:
+                    step *= 1.0 + soft_cost
+                cand = g[u] + step
+                if cand < g[v]:
+                    g[v] = cand
+                    parent[v] = u
+                    hi = abs(gi - a)
+                    hj = abs(gj - b)
+                    h = max(hi, hj) + (sq2 - 1.0) * min(hi, hj)
+                    heapq.heappush(heap, (cand + h, v))
+    if not found:
+        return np.empty((0, 2), dtype=np.int64)
+    k = 0
+    u = goal
+    while u != -1:
+        k += 1
+        u = parent[u]
+    out = np.empty((k, 2), dtype=np.int64)
+    u = goal
+    for r in range(k - 1, -1, -1):
+        out[r, 0] = u // ny + i0
+        out[r, 1] = u % ny + j0
+        u = parent[u]
+    return out
+
+
+@nb.njit(cache=True)
+def _path_clear(keys, vals, lo, blk, near, shift, thr, path, k0, si, sj, free_start):  # type: ignore[no-untyped-def]
+    """No cell of ``path[k0:]`` is blocked (the last cell, the goal, always passes)."""
+    n = path.shape[0]
+    for k in range(k0, n - 1):
+        i = path[k, 0]
+        j = path[k, 1]
+        v, nblk, _ = _read(keys, vals, lo, blk, near, shift, i, j)
+        if abs(i - si) <= free_start and abs(j - sj) <= free_start:
+            if v > thr:
+                return False
+        elif nblk > 0:
+            return False
+    return True
+
+
+@nb.njit(cache=True)
+def _cells_window(keys, vals, lo, blk, near, shift, thr, i0, j0, nx, ny):  # type: ignore[no-untyped-def]
+    """(nx, ny) int8 states of a window: -1 unknown, 0 seen free, 1 occupied."""
+    out = np.full((nx, ny), -1, dtype=np.int8)
+    for a in range(nx):
+        for b in range(ny):
+            t = _find(keys, vals, (i0 + a) >> shift, (j0 + b) >> shift)
+            if t < 0:
+                continue
+            m = (1 << shift) - 1
+            v = lo[t, (i0 + a) & m, (j0 + b) & m]
+            if v > thr:
+                out[a, b] = 1
+            elif v < 0.0:
+                out[a, b] = 0
+    return out
+
+
+# --------------------------------------------------------------------------- classes
+class OnboardMap:
+    """The evidence grid of one vehicle (see the module docstring)."""
+
+    def __init__(self, params: MapParams | None = None) -> None:
+        self.params = params or MapParams()
+        p = self.params
+        self._fpar = p.floats()
+        self._ipar = p.ints()
+        self._shift = int(self._ipar[0])
+        t = p.tile_cells
+        self._keys = np.full(64, -1, dtype=np.int64)
+        self._vals = np.zeros(64, dtype=np.int64)
+        self._lo = np.zeros((16, t, t), dtype=np.float32)
+        self._blk = np.zeros((16, t, t), dtype=np.int16)
+        self._near = np.zeros((16, t, t), dtype=np.int16)
+        self._meta = np.zeros(1, dtype=np.int64)
+        self.scans = 0
+
+    # -- storage
+    @property
+    def num_tiles(self) -> int:
+        """Tiles allocated so far."""
+        return int(self._meta[0])
+
+    @property
+    def memory_bytes(self) -> int:
+        """Bytes the grid holds (tile arrays and hash table)."""
+        return sum(a.nbytes for a in (self._keys, self._vals, self._lo, self._blk, self._near))
+
+    def _room(self, tiles: int) -> None:
+        """Make room for ``tiles`` more tiles (grow the arrays, rehash)."""
+        need = self.num_tiles + tiles
+        if need > self._lo.shape[0]:
+            cap = max(2 * self._lo.shape[0], need)
+            for name in ("_lo", "_blk", "_near"):
+                old = getattr(self, name)
+                new = np.zeros((cap,) + old.shape[1:], dtype=old.dtype)
+                new[: old.shape[0]] = old
+                setattr(self, name, new)
+        if 2 * need > self._keys.size:
+            size = self._keys.size
+            while 2 * need > size:
+                size *= 2
+            old_k, old_v = self._keys, self._vals
+            self._keys = np.full(size, -1, dtype=np.int64)
+            self._vals = np.zeros(size, dtype=np.int64)
+            _rehash(old_k, old_v, self._keys, self._vals)
+
+    def _scan_tiles(self, range_max_m: float) -> int:
+        p = self.params
+        reach = range_max_m + (p.soft_cells + 1) * p.cell_m + p.join_m
+        side = int(math.ceil(2.0 * reach / (p.tile_cells * p.cell_m))) + 2
+        return side * side
+
+    # -- updates
+    def update(
+        self,
+        north_m: float,
+        east_m: float,
+        yaw_rad: float,
+        ranges_m: np.ndarray,
+        offsets_rad: np.ndarray,
+        range_max_m: float,
+    ) -> int:
+        """One range-finder scan from the estimated pose. Returns the cells newly occupied.
+
+        ``ranges_m`` (B,) metres at body-frame angles ``offsets_rad`` (B,); a reading of
+        ``range_max_m`` is "no return" (free to the maximum range); NaN, negative or larger
+        readings are no data (the beam is skipped).
+        """
+        if not (math.isfinite(north_m) and math.isfinite(east_m) and math.isfinite(yaw_rad)):
+            return 0
+        self._room(self._scan_tiles(float(range_max_m)))
+        self.scans += 1
+        return int(
+            _update(
+                self._keys, self._vals, self._lo, self._blk, self._near, self._meta,
+                self._fpar, self._ipar, float(north_m), float(east_m), float(yaw_rad),
+                np.ascontiguousarray(ranges_m, dtype=np.float64),
+                np.ascontiguousarray(offsets_rad, dtype=np.float64), float(range_max_m),
+            )
+        )  # fmt: skip
+
+    def add_evidence(self, cells_ij: np.ndarray, logodds: np.ndarray) -> None:
+        """Add log-odds to cells (k, 2) of global indices (a prior or a saved map)."""
+        cells = np.asarray(cells_ij, dtype=np.int64).reshape(-1, 2)
+        if cells.size == 0:
+            return
+        p = self.params
+        t = p.tile_cells
+        lo_t = np.unique(np.stack([(cells[:, 0] >> self._shift), cells[:, 1] >> self._shift], 1), axis=0)
+        self._room(int(lo_t.shape[0]) * 9 + 16 * (1 + (p.soft_cells // t)))
+        _seed(
+            self._keys, self._vals, self._lo, self._blk, self._near, self._meta, self._ipar,
+            np.ascontiguousarray(cells[:, 0]), np.ascontiguousarray(cells[:, 1]),
+            np.broadcast_to(np.asarray(logodds, dtype=np.float64), (cells.shape[0],)).copy(),
+            self._fpar[3], self._fpar[4], self._fpar[5],
+        )  # fmt: skip
+
+    def add_prior(self, world: object, altitude_m: float) -> int:
+        """Mark the cells of ``world``'s buildings taller than ``altitude_m`` as a prior.
+
+        Each gets ``prior_logodds`` (occupied, but cleared by a few beams that see
+        through it). Returns the number of cells marked.
+        """
+        from fdm.geodesic import OccupancyGrid
+        from fdm.geometry import PackedIndex
+
+        p = self.params
+        segs = world.obstacle_segments(altitude_m)  # type: ignore[attr-defined]
+        bounds = world.bounds_m  # type: ignore[attr-defined]
+        n0 = math.floor(bounds[0] / p.cell_m) * p.cell_m
+        e0 = math.floor(bounds[1] / p.cell_m) * p.cell_m
+        grid = OccupancyGrid.build(
+            PackedIndex.build([(segs, bounds)]), (n0, e0, bounds[2], bounds[3]),
+            cell_m=p.cell_m, block_m=0.5 * p.cell_m,
+        )  # fmt: skip
+        ii, jj = np.nonzero(grid.blocked)
+        base_i = int(round(n0 / p.cell_m))
+        base_j = int(round(e0 / p.cell_m))
+        cells = np.stack([ii + base_i, jj + base_j], axis=1)
+        self.add_evidence(cells, np.full(cells.shape[0], p.prior_logodds))
+        return int(cells.shape[0])
+
+    # -- reading
+    def cell_of(self, north_m: float, east_m: float) -> tuple[int, int]:
+        """Global cell indices of a point."""
+        c = self.params.cell_m
+        return int(math.floor(north_m / c)), int(math.floor(east_m / c))
+
+    def logodds(self, north_m: float, east_m: float) -> float:
+        """Log-odds of the cell containing a point (0 where unknown)."""
+        i, j = self.cell_of(north_m, east_m)
+        return float(_read(self._keys, self._vals, self._lo, self._blk, self._near, self._shift, i, j)[0])
+
+    def occupied(self, north_m: float, east_m: float) -> bool:
+        """Whether the cell containing a point is known to be occupied."""
+        return self.logodds(north_m, east_m) > self.params.occupied_logodds
+
+    def blocked(self, north_m: float, east_m: float) -> bool:
+        """Whether the cell containing a point is within the wall margin of an occupied one."""
+        i, j = self.cell_of(north_m, east_m)
+        return int(_read(self._keys, self._vals, self._lo, self._blk, self._near, self._shift, i, j)[1]) > 0
+
+    def tiles(self) -> tuple[np.ndarray, np.ndarray]:
+        """Allocated tiles: their (ti, tj) (k, 2) and log-odds (k, T, T), in allocation order."""
+        used = self._keys >= 0
+        keys, vals = self._keys[used], self._vals[used]
+        order = np.argsort(vals)
+        keys, vals = keys[order], vals[order]
+        ti = (keys >> 31) - _KEY_OFFSET
+        tj = (keys & ((1 << 31) - 1)) - _KEY_OFFSET
+        return np.stack([ti, tj], axis=1), self._lo[vals].copy()
+
+    def window(self, bounds_m: tuple[float, float, float, float]) -> tuple[np.ndarray, float, float]:
+        """Cell states over a box: ((nx, ny) int8: -1 unknown, 0 free, 1 occupied, north0, east0)."""
+        c = self.params.cell_m
+        i0, j0 = self.cell_of(bounds_m[0], bounds_m[1])
+        i1, j1 = self.cell_of(bounds_m[2], bounds_m[3])
+        nx, ny = max(1, i1 - i0 + 1), max(1, j1 - j0 + 1)
+        states = _cells_window(
+            self._keys, self._vals, self._lo, self._blk, self._near, self._shift,
+            self._fpar[5], i0, j0, nx, ny,
+        )  # fmt: skip
+        return states, i0 * c, j0 * c
+
+    def extent_m(self) -> tuple[float, float, float, float] | None:
+        """The box (north_min, east_min, north_max, east_max) of the allocated tiles."""
+        if self.num_tiles == 0:
+            return None
+        tij, _ = self.tiles()
+        span = self.params.tile_cells * self.params.cell_m
+        return (
+            float(tij[:, 0].min() * span), float(tij[:, 1].min() * span),
+            float((tij[:, 0].max() + 1) * span), float((tij[:, 1].max() + 1) * span),
+        )  # fmt: skip
+
+    # -- files
+    def save(self, path: str | Path) -> None:
+        """Write the map (its parameters and the log-odds of every tile) as .npz, atomically."""
+        path = Path(path)
+        tij, lo = self.tiles()
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
+        try:
+            with os.fdopen(fd, "wb") as f:
+                np.savez_compressed(
+                    f, format=np.array("uav-companion onboard map v1"), tiles=tij, logodds=lo,
+                    params=np.array(sorted(asdict(self.params).items()), dtype=object).astype(str),
+                )  # fmt: skip
+            os.replace(tmp, path)
+        except BaseException:
+            Path(tmp).unlink(missing_ok=True)
+            raise
+
+    @classmethod
+    def load(cls, path: str | Path, params: MapParams | None = None) -> OnboardMap:
+        """A map saved by :meth:`save` (one-line ``UsageError`` for a bad file)."""
+        path = Path(path)
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                fmt = str(z["format"])
+                tij = np.asarray(z["tiles"], dtype=np.int64)
+                lo = np.asarray(z["logodds"], dtype=np.float32)
+                saved = {str(k): str(v) for k, v in z["params"]}
+        except FileNotFoundError:
+            raise UsageError(f"map file {path}: no such file") from None
+        except Exception as exc:  # noqa: BLE001 - any unreadable file is the same user error
+            raise UsageError(f"map file {path}: not an onboard map ({type(exc).__name__})") from None
+        params = params or MapParams()
+        t = params.tile_cells
+        if fmt != "uav-companion onboard map v1":
+            raise UsageError(f"map file {path}: unknown format {fmt!r}")
+        if float(saved.get("cell_m", "nan")) != params.cell_m or int(saved.get("tile_cells", -1)) != t:
+            raise UsageError(
+                f"map file {path}: cell {saved.get('cell_m')} m / tile {saved.get('tile_cells')}"
+                f" does not match this map's {params.cell_m} m / {t}"
+            )
+        if tij.ndim != 2 or tij.shape[1:] != (2,) or lo.shape != (tij.shape[0], t, t):
+            raise UsageError(f"map file {path}: tiles and log-odds do not match")
+        if not np.all(np.isfinite(lo)):
+            raise UsageError(f"map file {path}: non-finite log-odds")
+        out = cls(params)
+        a, b = np.nonzero(np.ones((t, t), dtype=bool))
+        cells, vals = [], []
+        for k in range(tij.shape[0]):
+            nz = lo[k][a, b] != 0.0
+            cells.append(np.stack([tij[k, 0] * t + a[nz], tij[k, 1] * t + b[nz]], axis=1))
+            vals.append(lo[k][a, b][nz].astype(np.float64))
+        if cells:
+            out.add_evidence(np.concatenate(cells), np.concatenate(vals))
+        return out
+
+
+@nb.njit(cache=True)
+def _rehash(old_k, old_v, keys, vals):  # type: ignore[no-untyped-def]
+    mask = keys.size - 1
+    for h0 in range(old_k.size):
+        key = old_k[h0]
+        if key == -1:
+            continue
+        ti = (key >> 31) - _KEY_OFFSET
+        tj = (key & ((1 << 31) - 1)) - _KEY_OFFSET
+        h = _slot(ti, tj, mask)
+        while keys[h] != -1:
+            h = (h + 1) & mask
+        keys[h] = key
+        vals[h] = old_v[h0]
+
+
+class ExploreGuide:
+    """Guidance on the onboard map: where the policy should aim, leg by leg.
+
+    Feed every scan to :meth:`observe`, then ask :meth:`aim`. ``bounds_m`` (the mission's
+    area, when known) bounds the planner; ``prior`` an :class:`OnboardMap` to start from
+    (a prior map the sensors correct).
+    """
+
+    def __init__(
+        self,
+        goals_ne_m: list[tuple[float, float]] | tuple[tuple[float, float], ...],
+        *,
+        params: MapParams | None = None,
+        bounds_m: tuple[float, float, float, float] | None = None,
+        prior: OnboardMap | None = None,
+    ) -> None:
+        self.map = prior if prior is not None else OnboardMap(params)
+        self.params = self.map.params
+        self.goals = [(float(n), float(e)) for n, e in goals_ne_m]
+        self.bounds_m = None if bounds_m is None else tuple(float(v) for v in bounds_m)
+        self.path = np.empty((0, 2), dtype=np.int64)  # cells, start .. goal
+        self.replans = 0
+        self._leg = -1
+        self._k = 0
+        self._since = 0
+        self._dirty = True
+
+    def observe(
+        self, north_m: float, east_m: float, yaw_rad: float, ranges_m: np.ndarray,
+        offsets_rad: np.ndarray, range_max_m: float,
+    ) -> int:  # fmt: skip
+        """One scan into the map (see :meth:`OnboardMap.update`)."""
+        return self.map.update(north_m, east_m, yaw_rad, ranges_m, offsets_rad, range_max_m)
+
+    def _window(self, si: int, sj: int, gi: int, gj: int, pad_cells: int) -> tuple[int, int, int, int]:
+        i0, i1 = min(si, gi) - pad_cells, max(si, gi) + pad_cells
+        j0, j1 = min(sj, gj) - pad_cells, max(sj, gj) + pad_cells
+        if self.bounds_m is not None:
+            mg = self.params.bounds_margin_m
+            b0, b1 = self.map.cell_of(self.bounds_m[0] + mg, self.bounds_m[1] + mg)
+            b2, b3 = self.map.cell_of(self.bounds_m[2] - mg, self.bounds_m[3] - mg)
+            i0, j0 = max(i0, min(b0, si, gi)), max(j0, min(b1, sj, gj))
+            i1, j1 = min(i1, max(b2, si, gi)), min(j1, max(b3, sj, gj))
+        return i0, j0, i1 - i0 + 1, j1 - j0 + 1
+
+    def _plan(self, si: int, sj: int, gi: int, gj: int) -> np.ndarray:
+        p, m = self.params, self.map
+        pad = int(math.ceil(p.pad_m / p.cell_m))
+        for pad_cells in (pad, 4 * pad):
+            i0, j0, nx, ny = self._window(si, sj, gi, gj, pad_cells)
+            path = _astar(
+                m._keys, m._vals, m._lo, m._blk, m._near, m._shift, m._fpar[5], p.soft_cost,
+                si, sj, gi, gj, i0, j0, nx, ny, p.start_free_cells, p.max_expansions,
+            )  # fmt: skip
+            if path.shape[0]:
+                return path
+        return path
+
+    def aim(self, leg: int, north_m: float, east_m: float) -> tuple[float, float]:
+        """The point the policy should head for on leg ``leg`` from its estimated position."""
+        p = self.params
+        leg = min(max(int(leg), 0), len(self.goals) - 1)
+        gn, ge = self.goals[leg]
+        si, sj = self.map.cell_of(north_m, east_m)
+        gi, gj = self.map.cell_of(gn, ge)
+        self._since += 1
+        replan = leg != self._leg or self.path.shape[0] == 0
+        if not replan:
+            self._k, dev = self._nearest(north_m, east_m)
+            m = self.map
+            replan = (
+                dev > p.deviate_m
+                or (p.replan_every > 0 and self._since >= p.replan_every)
+                or not _path_clear(
+                    m._keys, m._vals, m._lo, m._blk, m._near, m._shift, m._fpar[5],
+                    self.path, self._k, si, sj, p.start_free_cells,
+                )  # fmt: skip
+            )
+        if replan:
+            self._leg = leg
+            self._since = 0
+            self.replans += 1
+            self.path = self._plan(si, sj, gi, gj)
+            self._k = 0
+        if self.path.shape[0] == 0:
+            return gn, ge  # no way known: aim at the destination itself
+        return self._carrot(north_m, east_m)
+
+    def _centres(self, k0: int, k1: int) -> np.ndarray:
+        return (self.path[k0:k1].astype(np.float64) + 0.5) * self.params.cell_m
+
+    def _nearest(self, north_m: float, east_m: float) -> tuple[int, float]:
+        """Index of the path cell nearest the vehicle (searched ahead of the last one)."""
+        k0 = self._k
+        pts = self._centres(k0, min(self.path.shape[0], k0 + 64))
+        d = np.hypot(pts[:, 0] - north_m, pts[:, 1] - east_m)
+        k = int(np.argmin(d))
+        return k0 + k, float(d[k])
+
+    def _carrot(self, north_m: float, east_m: float) -> tuple[float, float]:
+        p = self.params
+        need = int(math.ceil(p.carrot_m / p.cell_m)) + 2
+        pts = self._centres(self._k, min(self.path.shape[0], self._k + need + 1))
+        pts[0] = (north_m, east_m)
+        seg = np.hypot(np.diff(pts[:, 0]), np.diff(pts[:, 1]))
+        walked = np.concatenate([[0.0], np.cumsum(seg)])
+        if walked[-1] < p.carrot_m:
+            if self._k + need + 1 >= self.path.shape[0]:
+                return self.goals[self._leg]
+            return float(pts[-1, 0]), float(pts[-1, 1])
+        k = int(np.searchsorted(walked, p.carrot_m))
+        t = (p.carrot_m - walked[k - 1]) / max(seg[k - 1], 1e-9)
+        q = pts[k - 1] + t * (pts[k] - pts[k - 1])
+        return float(q[0]), float(q[1])
+
+    def path_m(self) -> np.ndarray:
+        """The last planned path, (k, 2) north/east metres of cell centres."""
+        return self._centres(0, self.path.shape[0])
