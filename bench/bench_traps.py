@@ -23,11 +23,15 @@ from fdm.traps import Trap, all_traps
 GUIDANCE_GOALS = {"direct": "destination", "explore": "explore"}
 
 
-def fly_trap(runner: Any, trap: Trap, obs_goal: str, seed: int = 0, max_steps: int = 800) -> dict[str, Any]:
+def fly_trap(
+    runner: Any, trap: Trap, obs_goal: str, seed: int = 0, max_steps: int = 800
+) -> dict[str, Any]:
     """One flight of ``trap`` by ``runner`` (a PolicyRunner); outcome, steps, metres, map."""
     from fdm.env import CityNavEnv, MissionSpec
 
-    m = MissionSpec(0, "geojson", 0, trap.departure_ne_m, trap.destination_ne_m, trap.initial_yaw_rad)
+    m = MissionSpec(
+        0, "geojson", 0, trap.departure_ne_m, trap.destination_ne_m, trap.initial_yaw_rad
+    )
     env = CityNavEnv(world=trap.world, missions=[m], obs_goal=obs_goal, max_steps=max_steps)
     obs, _ = env.reset(seed=seed)
     runner.reset()
@@ -96,7 +100,10 @@ def main() -> None:
     for name, trap in traps.items():
         for mode in [g.strip() for g in args.guidance.split(",") if g.strip()]:
             t0 = time.perf_counter()
-            runs = [fly_trap(runner, trap, GUIDANCE_GOALS[mode], s, args.max_steps) for s in range(args.seeds)]
+            runs = [
+                fly_trap(runner, trap, GUIDANCE_GOALS[mode], s, args.max_steps)
+                for s in range(args.seeds)
+            ]
             dt = time.perf_counter() - t0
             outs = ",".join(r["outcome"] for r in runs)
             kib = max((r.get("map_kib", math.nan) for r in runs), default=math.nan)

@@ -1,5 +1,6 @@
-"""The onboard map: an evidence grid the vehicle builds from its own range finders, and
-guidance that plans through it (mission ``guidance: explore``).
+"""The onboard map: an evidence grid built from the vehicle's own range finders.
+
+And the guidance that plans through it (mission ``guidance: explore``).
 
 What goes in is only what a real vehicle has: the range readings (metres, beams at fixed
 body-frame angles) and its *estimated* position and heading. Never the world's geometry.
@@ -25,7 +26,8 @@ flips, so reading them costs nothing at planning time.
 :class:`ExploreGuide` plans under the free-space assumption (unknown = free: the classic
 complete strategy for an unknown static world): A* (8-connected, octile heuristic) over the
 cells not blocked, from the vehicle to the current destination, within the box around both
-padded by ``pad_m`` (and the mission's area less ``bounds_margin_m``, when given). It replans when a cell of the
+padded by ``pad_m`` (and the mission's area less ``bounds_margin_m``, when given). It
+replans when a cell of the
 remaining path becomes blocked, when the vehicle is more than ``deviate_m`` from the path,
 every ``replan_every`` decisions, and on a new leg. The policy's goal input points at the
 *carrot*, the point ``carrot_m`` along that path (the destination once it is that close),
@@ -185,7 +187,14 @@ def _bump(keys, vals, lo, blk, near, meta, ipar, i, j, value, lo_min, lo_max, th
 def _update(keys, vals, lo, blk, near, meta, fpar, ipar, pn, pe, yaw, ranges, offsets, range_max):  # type: ignore[no-untyped-def]
     """One scan into the grid (see the module docstring). Returns cells newly occupied."""
     cell, hit, free, lo_min, lo_max, thr, stop, join = (
-        fpar[0], fpar[1], fpar[2], fpar[3], fpar[4], fpar[5], fpar[6], fpar[7]
+        fpar[0],
+        fpar[1],
+        fpar[2],
+        fpar[3],
+        fpar[4],
+        fpar[5],
+        fpar[6],
+        fpar[7],
     )
     nb_ = ranges.size
     hn = np.empty(nb_)
@@ -269,7 +278,26 @@ def _passable(keys, vals, lo, blk, near, shift, thr, i, j, si, sj, gi, gj, free_
 
 
 @nb.njit(cache=True)
-def _astar(keys, vals, lo, blk, near, shift, thr, soft_cost, si, sj, gi, gj, i0, j0, nx, ny, free_start, max_exp):  # type: ignore[no-untyped-def]
+def _astar(
+    keys,
+    vals,
+    lo,
+    blk,
+    near,
+    shift,
+    thr,
+    soft_cost,
+    si,
+    sj,
+    gi,
+    gj,
+    i0,
+    j0,
+    nx,
+    ny,
+    free_start,
+    max_exp,
+):  # type: ignore[no-untyped-def]
     """Cells (k, 2) of the cheapest path from (si, sj) to (gi, gj) within the window.
 
     Empty when there is none (or ``max_exp`` expansions did not find it).
@@ -309,12 +337,44 @@ def _astar(keys, vals, lo, blk, near, shift, thr, soft_cost, si, sj, gi, gj, i0,
                 v = (a - i0) * ny + (b - j0)
                 if closed[v]:
                     continue
-                if not _passable(keys, vals, lo, blk, near, shift, thr, a, b, si, sj, gi, gj, free_start):
+                if not _passable(
+                    keys, vals, lo, blk, near, shift, thr, a, b, si, sj, gi, gj, free_start
+                ):
                     continue
                 if di != 0 and dj != 0:
-                    if not _passable(keys, vals, lo, blk, near, shift, thr, ui + di, uj, si, sj, gi, gj, free_start):
+                    if not _passable(
+                        keys,
+                        vals,
+                        lo,
+                        blk,
+                        near,
+                        shift,
+                        thr,
+                        ui + di,
+                        uj,
+                        si,
+                        sj,
+                        gi,
+                        gj,
+                        free_start,
+                    ):
                         continue
-                    if not _passable(keys, vals, lo, blk, near, shift, thr, ui, uj + dj, si, sj, gi, gj, free_start):
+                    if not _passable(
+                        keys,
+                        vals,
+                        lo,
+                        blk,
+                        near,
+                        shift,
+                        thr,
+                        ui,
+                        uj + dj,
+                        si,
+                        sj,
+                        gi,
+                        gj,
+                        free_start,
+                    ):
                         continue
                 _, _, nnear = _read(keys, vals, lo, blk, near, shift, a, b)
                 step = sq2 if (di != 0 and dj != 0) else 1.0
@@ -469,7 +529,9 @@ class OnboardMap:
             return
         p = self.params
         t = p.tile_cells
-        lo_t = np.unique(np.stack([(cells[:, 0] >> self._shift), cells[:, 1] >> self._shift], 1), axis=0)
+        lo_t = np.unique(
+            np.stack([(cells[:, 0] >> self._shift), cells[:, 1] >> self._shift], 1), axis=0
+        )
         self._room(int(lo_t.shape[0]) * 9 + 16 * (1 + (p.soft_cells // t)))
         _seed(
             self._keys, self._vals, self._lo, self._blk, self._near, self._meta, self._ipar,
@@ -512,7 +574,9 @@ class OnboardMap:
     def logodds(self, north_m: float, east_m: float) -> float:
         """Log-odds of the cell containing a point (0 where unknown)."""
         i, j = self.cell_of(north_m, east_m)
-        return float(_read(self._keys, self._vals, self._lo, self._blk, self._near, self._shift, i, j)[0])
+        return float(
+            _read(self._keys, self._vals, self._lo, self._blk, self._near, self._shift, i, j)[0]
+        )
 
     def occupied(self, north_m: float, east_m: float) -> bool:
         """Whether the cell containing a point is known to be occupied."""
@@ -521,7 +585,12 @@ class OnboardMap:
     def blocked(self, north_m: float, east_m: float) -> bool:
         """Whether the cell containing a point is within the wall margin of an occupied one."""
         i, j = self.cell_of(north_m, east_m)
-        return int(_read(self._keys, self._vals, self._lo, self._blk, self._near, self._shift, i, j)[1]) > 0
+        return (
+            int(
+                _read(self._keys, self._vals, self._lo, self._blk, self._near, self._shift, i, j)[1]
+            )
+            > 0
+        )
 
     def tiles(self) -> tuple[np.ndarray, np.ndarray]:
         """Allocated tiles: their (ti, tj) (k, 2) and log-odds (k, T, T), in allocation order."""
@@ -533,8 +602,10 @@ class OnboardMap:
         tj = (keys & ((1 << 31) - 1)) - _KEY_OFFSET
         return np.stack([ti, tj], axis=1), self._lo[vals].copy()
 
-    def window(self, bounds_m: tuple[float, float, float, float]) -> tuple[np.ndarray, float, float]:
-        """Cell states over a box: ((nx, ny) int8: -1 unknown, 0 free, 1 occupied, north0, east0)."""
+    def window(
+        self, bounds_m: tuple[float, float, float, float]
+    ) -> tuple[np.ndarray, float, float]:
+        """Cell states over a box: ((nx, ny) int8 -1 unknown / 0 free / 1 occupied, n0_m, e0_m)."""
         c = self.params.cell_m
         i0, j0 = self.cell_of(bounds_m[0], bounds_m[1])
         i1, j1 = self.cell_of(bounds_m[2], bounds_m[3])
@@ -586,12 +657,17 @@ class OnboardMap:
         except FileNotFoundError:
             raise UsageError(f"map file {path}: no such file") from None
         except Exception as exc:  # noqa: BLE001 - any unreadable file is the same user error
-            raise UsageError(f"map file {path}: not an onboard map ({type(exc).__name__})") from None
+            raise UsageError(
+                f"map file {path}: not an onboard map ({type(exc).__name__})"
+            ) from None
         params = params or MapParams()
         t = params.tile_cells
         if fmt != "uav-companion onboard map v1":
             raise UsageError(f"map file {path}: unknown format {fmt!r}")
-        if float(saved.get("cell_m", "nan")) != params.cell_m or int(saved.get("tile_cells", -1)) != t:
+        if (
+            float(saved.get("cell_m", "nan")) != params.cell_m
+            or int(saved.get("tile_cells", -1)) != t
+        ):
             raise UsageError(
                 f"map file {path}: cell {saved.get('cell_m')} m / tile {saved.get('tile_cells')}"
                 f" does not match this map's {params.cell_m} m / {t}"
@@ -662,7 +738,9 @@ class ExploreGuide:
         """One scan into the map (see :meth:`OnboardMap.update`)."""
         return self.map.update(north_m, east_m, yaw_rad, ranges_m, offsets_rad, range_max_m)
 
-    def _window(self, si: int, sj: int, gi: int, gj: int, pad_cells: int) -> tuple[int, int, int, int]:
+    def _window(
+        self, si: int, sj: int, gi: int, gj: int, pad_cells: int
+    ) -> tuple[int, int, int, int]:
         i0, i1 = min(si, gi) - pad_cells, max(si, gi) + pad_cells
         j0, j1 = min(sj, gj) - pad_cells, max(sj, gj) + pad_cells
         if self.bounds_m is not None:
@@ -702,8 +780,18 @@ class ExploreGuide:
                 dev > p.deviate_m
                 or (p.replan_every > 0 and self._since >= p.replan_every)
                 or not _path_clear(
-                    m._keys, m._vals, m._lo, m._blk, m._near, m._shift, m._fpar[5],
-                    self.path, self._k, si, sj, p.start_free_cells,
+                    m._keys,
+                    m._vals,
+                    m._lo,
+                    m._blk,
+                    m._near,
+                    m._shift,
+                    m._fpar[5],
+                    self.path,
+                    self._k,
+                    si,
+                    sj,
+                    p.start_free_cells,
                 )  # fmt: skip
             )
         if replan:
