@@ -441,7 +441,10 @@ class NavCore:
         # per-agent field on the guidance grid, when the observation aims at a carrot
         self.carrot_fields: list[np.ndarray | None] = [None] * n
         # per-agent onboard map and its planner, when the carrot comes from exploring
+        # (``map_params``: a ``fdm.mapping.MapParams``, None for its defaults)
         self.explorers: list[Any] = [None] * n
+        self.ended_explorers: list[Any] = [None] * n  # each agent's previous mission's
+        self.map_params: Any = None
         self.time_s = 0.0
         # the fused step (fdm.navstep): parameters packed on first use, scratch arrays
         self.fused = True
@@ -560,8 +563,11 @@ class NavCore:
             from fdm.mapping import ExploreGuide
 
             for i in idx:
+                self.ended_explorers[i] = self.explorers[i]
                 bounds = tuple(float(v) for v in self.pool.bounds_m[int(self.slot[i])])
-                self.explorers[i] = ExploreGuide([tuple(self.goal[i])], bounds_m=bounds)
+                self.explorers[i] = ExploreGuide(
+                    [tuple(self.goal[i])], bounds_m=bounds, params=self.map_params
+                )
         self._sense(idx)
 
     def _reset_fused(self, idx: np.ndarray, dep: np.ndarray, yaw0: np.ndarray) -> None:

@@ -45,6 +45,7 @@ import os
 import tempfile
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import Any
 
 import numba as nb
 import numpy as np
@@ -72,11 +73,13 @@ class MapParams:
     soft_cells: int = 2
     soft_cost: float = 2.0
     pad_m: float = 250.0
-    max_expansions: int = 600_000
+    max_expansions: int = 200_000
     carrot_m: float = 80.0
     deviate_m: float = 15.0
-    replan_every: int = 10
-    start_free_cells: int = 1
+    replan_every: int = 0
+    heuristic_weight: float = 1.5
+    end_free_cells: int = 2
+    retry_decisions: int = 5
     bounds_margin_m: float = 25.0
 
     def __post_init__(self) -> None:
@@ -157,15 +160,27 @@ def _read(keys, vals, lo, blk, near, shift, i, j):  # type: ignore[no-untyped-de
     return lo[t, i & m, j & m], blk[t, i & m, j & m], near[t, i & m, j & m]
 
 
+@nb.njit(cache=True, inline="always")
+def _tile(keys, vals, meta, memo, ti, tj):  # type: ignore[no-untyped-def]
+    """:func:`_add` through a one-entry memo (consecutive cells mostly share a tile)."""
+    if memo[2] >= 0 and memo[0] == ti and memo[1] == tj:
+        return memo[2]
+    t = _add(keys, vals, meta, ti, tj)
+    memo[0] = ti
+    memo[1] = tj
+    memo[2] = t
+    return t
+
+
 @nb.njit(cache=True)
-def _bump(keys, vals, lo, blk, near, meta, ipar, i, j, value, lo_min, lo_max, thr):  # type: ignore[no-untyped-def]
+def _bump(keys, vals, lo, blk, near, meta, memo, ipar, i, j, value, lo_min, lo_max, thr):  # type: ignore[no-untyped-def]
     """Add ``value`` to the log-odds of cell (i, j); keep the counts when it flips.
 
     Returns +1 when the cell became occupied, -1 when it stopped being, else 0.
     """
     shift, rb, rs = ipar[0], ipar[1], ipar[2]
     m = (1 << shift) - 1
-    t = _add(keys, vals, meta, i >> shift, j >> shift)
+    t = _tile(keys, vals, meta, memo, i >> shift, j >> shift)
     old = lo[t, i & m, j & m]
     new = min(max(old + value, lo_min), lo_max)
     lo[t, i & m, j & m] = new
@@ -176,7 +191,7 @@ def _bump(keys, vals, lo, blk, near, meta, ipar, i, j, value, lo_min, lo_max, th
     d = 1 if now else -1
     for a in range(i - rs, i + rs + 1):
         for b in range(j - rs, j + rs + 1):
-            u = _add(keys, vals, meta, a >> shift, b >> shift)
+            u = _tile(keys, vals, meta, memo, a >> shift, b >> shift)
             near[u, a & m, b & m] += d
             if abs(a - i) <= rb and abs(b - j) <= rb:
                 blk[u, a & m, b & m] += d
@@ -197,6 +212,7 @@ def _update(keys, vals, lo, blk, near, meta, fpar, ipar, pn, pe, yaw, ranges, of
         fpar[7],
     )
     nb_ = ranges.size
+    memo = np.full(3, -1, dtype=np.int64)
     hn = np.empty(nb_)
     he = np.empty(nb_)
     ret = np.zeros(nb_, dtype=np.bool_)
@@ -217,7 +233,7 @@ def _update(keys, vals, lo, blk, near, meta, fpar, ipar, pn, pe, yaw, ranges, of
         reach = r - stop if ret[b] else r
         pi, pj = ci0, cj0
         if reach > 0.0:
-            flips += _bump(keys, vals, lo, blk, near, meta, ipar, pi, pj, free, lo_min, lo_max, thr)
+            flips += _bump(keys, vals, lo, blk, near, meta, memo, ipar, pi, pj, free, lo_min, lo_max, thr)
         k = int(reach / (0.5 * cell))
         for s in range(1, k + 1):
             d = s * 0.5 * cell
@@ -226,13 +242,13 @@ def _update(keys, vals, lo, blk, near, meta, fpar, ipar, pn, pe, yaw, ranges, of
             if i == pi and j == pj:
                 continue
             pi, pj = i, j
-            flips += _bump(keys, vals, lo, blk, near, meta, ipar, i, j, free, lo_min, lo_max, thr)
+            flips += _bump(keys, vals, lo, blk, near, meta, memo, ipar, i, j, free, lo_min, lo_max, thr)
     # 2. returns
     for b in range(nb_):
         if ret[b]:
             i = int(math.floor(hn[b] / cell))
             j = int(math.floor(he[b] / cell))
-            flips += _bump(keys, vals, lo, blk, near, meta, ipar, i, j, hit, lo_min, lo_max, thr)
+            flips += _bump(keys, vals, lo, blk, near, meta, memo, ipar, i, j, hit, lo_min, lo_max, thr)
     # 3. neighbouring returns on one wall
     for b in range(nb_ - 1):
         if not (ret[b] and ret[b + 1]):
@@ -255,26 +271,36 @@ def _update(keys, vals, lo, blk, near, meta, fpar, ipar, pn, pe, yaw, ranges, of
             if (i == pi and j == pj) or (i == i_b and j == j_b):
                 continue
             pi, pj = i, j
-            flips += _bump(keys, vals, lo, blk, near, meta, ipar, i, j, hit, lo_min, lo_max, thr)
+            flips += _bump(keys, vals, lo, blk, near, meta, memo, ipar, i, j, hit, lo_min, lo_max, thr)
     return flips
 
 
 @nb.njit(cache=True)
 def _seed(keys, vals, lo, blk, near, meta, ipar, ci, cj, value, lo_min, lo_max, thr):  # type: ignore[no-untyped-def]
     """Add ``value`` to every listed cell (a prior, a loaded map)."""
+    memo = np.full(3, -1, dtype=np.int64)
     for k in range(ci.size):
-        _bump(keys, vals, lo, blk, near, meta, ipar, ci[k], cj[k], value[k], lo_min, lo_max, thr)
+        _bump(keys, vals, lo, blk, near, meta, memo, ipar, ci[k], cj[k], value[k], lo_min, lo_max, thr)
 
 
 # --------------------------------------------------------------------------- planner
 @nb.njit(cache=True)
-def _passable(keys, vals, lo, blk, near, shift, thr, i, j, si, sj, gi, gj, free_start):  # type: ignore[no-untyped-def]
-    v, nblk, _ = _read(keys, vals, lo, blk, near, shift, i, j)
+def _passable(keys, vals, lo, blk, near, shift, thr, i, j, si, sj, gi, gj, free_cells, relaxed):  # type: ignore[no-untyped-def]
+    """Whether the planner may enter cell (i, j).
+
+    Never an occupied cell (but the goal's); outside the wall margin of every occupied cell,
+    except within ``free_cells`` of the start or the goal (the vehicle may be inside a
+    margin, a destination close to a wall) and everywhere when ``relaxed``.
+    """
     if i == gi and j == gj:
         return True
-    if abs(i - si) <= free_start and abs(j - sj) <= free_start:
-        return v <= thr  # the vehicle may be inside a wall margin; never inside a wall
-    return nblk == 0
+    v, nblk, _ = _read(keys, vals, lo, blk, near, shift, i, j)
+    if v > thr:
+        return False
+    if relaxed or nblk == 0:
+        return True
+    near_start = abs(i - si) <= free_cells and abs(j - sj) <= free_cells
+    return near_start or (abs(i - gi) <= free_cells and abs(j - gj) <= free_cells)
 
 
 @nb.njit(cache=True)
@@ -287,6 +313,7 @@ def _astar(
     shift,
     thr,
     soft_cost,
+    hw,
     si,
     sj,
     gi,
@@ -295,7 +322,8 @@ def _astar(
     j0,
     nx,
     ny,
-    free_start,
+    free_cells,
+    relaxed,
     max_exp,
 ):  # type: ignore[no-untyped-def]
     """Cells (k, 2) of the cheapest path from (si, sj) to (gi, gj) within the window.
@@ -337,48 +365,18 @@ def _astar(
                 v = (a - i0) * ny + (b - j0)
                 if closed[v]:
                     continue
-                if not _passable(
-                    keys, vals, lo, blk, near, shift, thr, a, b, si, sj, gi, gj, free_start
+                if not _passable(keys, vals, lo, blk, near, shift, thr, a, b, si, sj, gi, gj, free_cells, relaxed):  # fmt: skip
+                    continue
+                if di != 0 and dj != 0 and not (
+                    _passable(keys, vals, lo, blk, near, shift, thr, ui + di, uj, si, sj, gi, gj, free_cells, relaxed)  # fmt: skip
+                    and _passable(keys, vals, lo, blk, near, shift, thr, ui, uj + dj, si, sj, gi, gj, free_cells, relaxed)  # fmt: skip
                 ):
                     continue
-                if di != 0 and dj != 0:
-                    if not _passable(
-                        keys,
-                        vals,
-                        lo,
-                        blk,
-                        near,
-                        shift,
-                        thr,
-                        ui + di,
-                        uj,
-                        si,
-                        sj,
-                        gi,
-                        gj,
-                        free_start,
-                    ):
-                        continue
-                    if not _passable(
-                        keys,
-                        vals,
-                        lo,
-                        blk,
-                        near,
-                        shift,
-                        thr,
-                        ui,
-                        uj + dj,
-                        si,
-                        sj,
-                        gi,
-                        gj,
-                        free_start,
-                    ):
-                        continue
-                _, _, nnear = _read(keys, vals, lo, blk, near, shift, a, b)
+                _, nblk, nnear = _read(keys, vals, lo, blk, near, shift, a, b)
                 step = sq2 if (di != 0 and dj != 0) else 1.0
                 if nnear > 0:
+                    step *= 1.0 + soft_cost
+                if nblk > 0:  # only where the margin is waived: relaxed, or by the ends
                     step *= 1.0 + soft_cost
                 cand = g[u] + step
                 if cand < g[v]:
@@ -387,7 +385,7 @@ def _astar(
                     hi = abs(gi - a)
                     hj = abs(gj - b)
                     h = max(hi, hj) + (sq2 - 1.0) * min(hi, hj)
-                    heapq.heappush(heap, (cand + h, v))
+                    heapq.heappush(heap, (cand + hw * h, v))
     if not found:
         return np.empty((0, 2), dtype=np.int64)
     k = 0
@@ -405,17 +403,10 @@ def _astar(
 
 
 @nb.njit(cache=True)
-def _path_clear(keys, vals, lo, blk, near, shift, thr, path, k0, si, sj, free_start):  # type: ignore[no-untyped-def]
-    """No cell of ``path[k0:]`` is blocked (the last cell, the goal, always passes)."""
-    n = path.shape[0]
-    for k in range(k0, n - 1):
-        i = path[k, 0]
-        j = path[k, 1]
-        v, nblk, _ = _read(keys, vals, lo, blk, near, shift, i, j)
-        if abs(i - si) <= free_start and abs(j - sj) <= free_start:
-            if v > thr:
-                return False
-        elif nblk > 0:
+def _path_clear(keys, vals, lo, blk, near, shift, thr, path, k0, si, sj, gi, gj, free_cells, relaxed):  # type: ignore[no-untyped-def]
+    """Every cell of ``path[k0:]`` still passable (see :func:`_passable`)."""
+    for k in range(k0, path.shape[0]):
+        if not _passable(keys, vals, lo, blk, near, shift, thr, path[k, 0], path[k, 1], si, sj, gi, gj, free_cells, relaxed):  # fmt: skip
             return False
     return True
 
@@ -729,7 +720,7 @@ class ExploreGuide:
         self._leg = -1
         self._k = 0
         self._since = 0
-        self._dirty = True
+        self._relaxed = False
 
     def observe(
         self, north_m: float, east_m: float, yaw_rad: float, ranges_m: np.ndarray,
@@ -751,54 +742,55 @@ class ExploreGuide:
             i1, j1 = min(i1, max(b2, si, gi)), min(j1, max(b3, sj, gj))
         return i0, j0, i1 - i0 + 1, j1 - j0 + 1
 
-    def _plan(self, si: int, sj: int, gi: int, gj: int) -> np.ndarray:
+    def _astar(self, si: int, sj: int, gi: int, gj: int, pad_m: float, relaxed: bool) -> np.ndarray:
         p, m = self.params, self.map
-        pad = int(math.ceil(p.pad_m / p.cell_m))
-        for pad_cells in (pad, 4 * pad):
-            i0, j0, nx, ny = self._window(si, sj, gi, gj, pad_cells)
-            path = _astar(
-                m._keys, m._vals, m._lo, m._blk, m._near, m._shift, m._fpar[5], p.soft_cost,
-                si, sj, gi, gj, i0, j0, nx, ny, p.start_free_cells, p.max_expansions,
-            )  # fmt: skip
+        i0, j0, nx, ny = self._window(si, sj, gi, gj, int(math.ceil(pad_m / p.cell_m)))
+        return _astar(
+            m._keys, m._vals, m._lo, m._blk, m._near, m._shift, m._fpar[5], p.soft_cost,
+            p.heuristic_weight, si, sj, gi, gj, i0, j0, nx, ny, p.end_free_cells, relaxed,
+            p.max_expansions,
+        )  # fmt: skip
+
+    def _plan(self, si: int, sj: int, gi: int, gj: int) -> tuple[np.ndarray, bool]:
+        """A path and whether it needed the relaxed margin (empty if none was found).
+
+        First with the wall margin; where the map (perhaps a noisy wall) leaves no way, with
+        the margin as a cost only; then in a window four times as wide.
+        """
+        pad = self.params.pad_m
+        for pad_m, relaxed in ((pad, False), (pad, True), (4 * pad, True)):
+            path = self._astar(si, sj, gi, gj, pad_m, relaxed)
             if path.shape[0]:
-                return path
-        return path
+                return path, relaxed
+        return path, True
 
     def aim(self, leg: int, north_m: float, east_m: float) -> tuple[float, float]:
         """The point the policy should head for on leg ``leg`` from its estimated position."""
-        p = self.params
+        p, m = self.params, self.map
         leg = min(max(int(leg), 0), len(self.goals) - 1)
         gn, ge = self.goals[leg]
-        si, sj = self.map.cell_of(north_m, east_m)
-        gi, gj = self.map.cell_of(gn, ge)
+        si, sj = m.cell_of(north_m, east_m)
+        gi, gj = m.cell_of(gn, ge)
         self._since += 1
-        replan = leg != self._leg or self.path.shape[0] == 0
-        if not replan:
+        if leg != self._leg:
+            replan = True
+        elif self.path.shape[0] == 0:
+            replan = self._since >= p.retry_decisions  # none found: retry now and then
+        else:
             self._k, dev = self._nearest(north_m, east_m)
-            m = self.map
             replan = (
                 dev > p.deviate_m
                 or (p.replan_every > 0 and self._since >= p.replan_every)
                 or not _path_clear(
-                    m._keys,
-                    m._vals,
-                    m._lo,
-                    m._blk,
-                    m._near,
-                    m._shift,
-                    m._fpar[5],
-                    self.path,
-                    self._k,
-                    si,
-                    sj,
-                    p.start_free_cells,
+                    m._keys, m._vals, m._lo, m._blk, m._near, m._shift, m._fpar[5], self.path,
+                    self._k, si, sj, gi, gj, p.end_free_cells, self._relaxed,
                 )  # fmt: skip
             )
         if replan:
             self._leg = leg
             self._since = 0
             self.replans += 1
-            self.path = self._plan(si, sj, gi, gj)
+            self.path, self._relaxed = self._plan(si, sj, gi, gj)
             self._k = 0
         if self.path.shape[0] == 0:
             return gn, ge  # no way known: aim at the destination itself
@@ -830,6 +822,14 @@ class ExploreGuide:
         t = (p.carrot_m - walked[k - 1]) / max(seg[k - 1], 1e-9)
         q = pts[k - 1] + t * (pts[k] - pts[k - 1])
         return float(q[0]), float(q[1])
+
+    def snapshot(self, bounds_m: tuple[float, float, float, float]) -> dict[str, Any]:
+        """The map over ``bounds_m`` and the last path, for drawing (see ``plot_onboard_map``)."""
+        cells, n0, e0 = self.map.window(bounds_m)
+        return {
+            "cells": cells, "north0_m": n0, "east0_m": e0, "cell_m": self.params.cell_m,
+            "path_ne_m": self.path_m(),
+        }  # fmt: skip
 
     def path_m(self) -> np.ndarray:
         """The last planned path, (k, 2) north/east metres of cell centres."""

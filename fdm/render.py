@@ -249,3 +249,49 @@ def save_png(fig: Figure, path: str | os.PathLike[str], *, dpi: int | None = Non
             pass
         raise
     return path
+
+
+#: Colours of the onboard map's cells (seen free, occupied) and the planned path.
+MAP_FREE_RGBA = (0.55, 0.80, 0.55, 0.35)
+MAP_OCCUPIED_RGBA = (0.90, 0.35, 0.10, 0.85)
+MAP_PATH_COLOR = "#7b2cbf"
+
+
+def plot_onboard_map(
+    ax: Axes,
+    cells: np.ndarray,
+    north0_m: float,
+    east0_m: float,
+    cell_m: float,
+    path_ne_m: Any = None,
+) -> list[Any]:
+    """Draw an onboard map's cell states under the other artists of ``ax``.
+
+    ``cells`` (nx, ny) int8 as :meth:`fdm.mapping.OnboardMap.window` returns them (-1
+    unknown, 0 seen free, 1 occupied), cell (0, 0) at (north0_m, east0_m); unknown cells
+    stay transparent. ``path_ne_m`` (k, 2): the last planned path, drawn dashed.
+    Returns legend handles.
+    """
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
+
+    rgba = np.zeros(cells.shape + (4,))
+    rgba[cells == 0] = MAP_FREE_RGBA
+    rgba[cells == 1] = MAP_OCCUPIED_RGBA
+    nx, ny = cells.shape
+    ax.imshow(
+        rgba,
+        origin="lower",
+        extent=(east0_m, east0_m + ny * cell_m, north0_m, north0_m + nx * cell_m),
+        interpolation="nearest",
+        zorder=1.5,
+    )
+    handles: list[Any] = [
+        Patch(facecolor=MAP_FREE_RGBA, label="map: seen free"),
+        Patch(facecolor=MAP_OCCUPIED_RGBA, label="map: wall"),
+    ]
+    if path_ne_m is not None and len(path_ne_m):
+        p = np.asarray(path_ne_m, dtype=float)
+        ax.plot(p[:, 1], p[:, 0], ls="--", lw=1.2, color=MAP_PATH_COLOR, zorder=4)
+        handles.append(Line2D([], [], ls="--", color=MAP_PATH_COLOR, label="last planned path"))
+    return handles

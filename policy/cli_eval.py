@@ -199,6 +199,9 @@ def evaluate_world(
             if fl is not None:
                 if done[i]:
                     fl["outcome"] = str(info["outcome"][i])
+                    guide = env.core.ended_explorers[i]  # explore: the map it flew with
+                    if guide is not None:
+                        fl["map"] = guide.snapshot(fl["world"].bounds_m)
                     flights[fl["mission_id"]] = fl
                 else:
                     fl["path"].append((float(s.north_m[i]), float(s.east_m[i])))
@@ -293,7 +296,7 @@ def plot_trajectories(
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from fdm.render import plot_world
+    from fdm.render import plot_onboard_map, plot_world
 
     firsts = {w: [f for f in fl if f.get("first", True)] for w, fl in flights.items()}
     worlds = [w for w in firsts if firsts[w]]
@@ -312,6 +315,8 @@ def plot_trajectories(
             labels=[f"mission {f['mission_id']}: {f['outcome']}" for f in fl],
             title=f"ENV {w}",
         )
+        if "map" in fl[0]:  # the first flight's onboard map (explore)
+            plot_onboard_map(ax, **fl[0]["map"])
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -326,7 +331,7 @@ def plot_failures(flights: dict[str, list[dict[str, Any]]], altitude_m: float, p
     One row per world, the end of each flight marked by its outcome. False if no flight
     failed (no file written).
     """
-    from fdm.render import new_figure, plot_world, save_png
+    from fdm.render import new_figure, plot_onboard_map, plot_world, save_png
 
     rows = [(w, [f for f in fl if f.get("failure")]) for w, fl in flights.items()]
     rows = [(w, fl) for w, fl in rows if fl]
@@ -356,6 +361,8 @@ def plot_failures(flights: dict[str, list[dict[str, Any]]], altitude_m: float, p
                 legend=False,
                 scale_bar=False,
             )
+            if "map" in f:
+                plot_onboard_map(ax, **f["map"])
             span = max(float(np.ptp(tail[:, 0])), float(np.ptp(tail[:, 1])), 60.0) / 2 + 60.0
             mid = (tail.max(axis=0) + tail.min(axis=0)) / 2
             ax.set_xlim(mid[1] - span, mid[1] + span)
