@@ -106,6 +106,11 @@ class MapParams:
 
 
 # --------------------------------------------------------------------------- tile store
+# The kernels take the store as one tuple ``st = (keys, vals, lo, blk, near, meta)``: the
+# hash of tile keys and their indices, the per-tile log-odds and the two counts, and
+# ``meta[0]`` the number of tiles allocated.
+
+
 @nb.njit(cache=True, inline="always")
 def _key(ti, tj):  # type: ignore[no-untyped-def]
     return ((ti + _KEY_OFFSET) << 31) | (tj + _KEY_OFFSET)
@@ -151,8 +156,9 @@ def _add(keys, vals, meta, ti, tj):  # type: ignore[no-untyped-def]
 
 
 @nb.njit(cache=True)
-def _read(keys, vals, lo, blk, near, shift, i, j):  # type: ignore[no-untyped-def]
+def _read(st, shift, i, j):  # type: ignore[no-untyped-def]
     """(log-odds, blocking count, near count) of global cell (i, j); unknown = (0, 0, 0)."""
+    keys, vals, lo, blk, near, _ = st
     t = _find(keys, vals, i >> shift, j >> shift)
     if t < 0:
         return 0.0, 0, 0
@@ -161,11 +167,11 @@ def _read(keys, vals, lo, blk, near, shift, i, j):  # type: ignore[no-untyped-de
 
 
 @nb.njit(cache=True, inline="always")
-def _tile(keys, vals, meta, memo, ti, tj):  # type: ignore[no-untyped-def]
+def _tile(st, memo, ti, tj):  # type: ignore[no-untyped-def]
     """:func:`_add` through a one-entry memo (consecutive cells mostly share a tile)."""
     if memo[2] >= 0 and memo[0] == ti and memo[1] == tj:
         return memo[2]
-    t = _add(keys, vals, meta, ti, tj)
+    t = _add(st[0], st[1], st[5], ti, tj)
     memo[0] = ti
     memo[1] = tj
     memo[2] = t
@@ -173,14 +179,16 @@ def _tile(keys, vals, meta, memo, ti, tj):  # type: ignore[no-untyped-def]
 
 
 @nb.njit(cache=True)
-def _bump(keys, vals, lo, blk, near, meta, memo, ipar, i, j, value, lo_min, lo_max, thr):  # type: ignore[no-untyped-def]
+def _bump(st, memo, ipar, fpar, i, j, value):  # type: ignore[no-untyped-def]
     """Add ``value`` to the log-odds of cell (i, j); keep the counts when it flips.
 
     Returns +1 when the cell became occupied, -1 when it stopped being, else 0.
     """
+    _, _, lo, blk, near, _ = st
     shift, rb, rs = ipar[0], ipar[1], ipar[2]
+    lo_min, lo_max, thr = fpar[3], fpar[4], fpar[5]
     m = (1 << shift) - 1
-    t = _tile(keys, vals, meta, memo, i >> shift, j >> shift)
+    t = _tile(st, memo, i >> shift, j >> shift)
     old = lo[t, i & m, j & m]
     new = min(max(old + value, lo_min), lo_max)
     lo[t, i & m, j & m] = new
@@ -191,7 +199,7 @@ def _bump(keys, vals, lo, blk, near, meta, memo, ipar, i, j, value, lo_min, lo_m
     d = 1 if now else -1
     for a in range(i - rs, i + rs + 1):
         for b in range(j - rs, j + rs + 1):
-            u = _tile(keys, vals, meta, memo, a >> shift, b >> shift)
+            u = _tile(st, memo, a >> shift, b >> shift)
             near[u, a & m, b & m] += d
             if abs(a - i) <= rb and abs(b - j) <= rb:
                 blk[u, a & m, b & m] += d
@@ -199,31 +207,43 @@ def _bump(keys, vals, lo, blk, near, meta, memo, ipar, i, j, value, lo_min, lo_m
 
 
 @nb.njit(cache=True)
-def _update(keys, vals, lo, blk, near, meta, fpar, ipar, pn, pe, yaw, ranges, offsets, range_max):  # type: ignore[no-untyped-def]
-    """One scan into the grid (see the module docstring). Returns cells newly occupied."""
-    cell, hit, free, lo_min, lo_max, thr, stop, join = (
-        fpar[0],
-        fpar[1],
-        fpar[2],
-        fpar[3],
-        fpar[4],
-        fpar[5],
-        fpar[6],
-        fpar[7],
-    )
+def _ray(st, memo, ipar, fpar, an, ae, dn, de, length, value, skip_i, skip_j):  # type: ignore[no-untyped-def]
+    """Add ``value`` to every cell along the segment (an, ae) + t (dn, de), t in [0, length].
+
+    (dn, de) is a unit vector; each cell once (in order of the walk); the cell
+    (skip_i, skip_j) is left out. Returns the flips (see :func:`_bump`).
+    """
+    cell = fpar[0]
+    flips = 0
+    pi = -(1 << 40)
+    pj = -(1 << 40)
+    k = int(length / (0.5 * cell))
+    for s in range(k + 1):
+        d = s * 0.5 * cell
+        i = int(math.floor((an + d * dn) / cell))
+        j = int(math.floor((ae + d * de) / cell))
+        if (i == pi and j == pj) or (i == skip_i and j == skip_j):
+            continue
+        pi, pj = i, j
+        flips += _bump(st, memo, ipar, fpar, i, j, value)
+    return flips
+
+
+@nb.njit(cache=True)
+def _update(st, fpar, ipar, pn, pe, yaw, ranges, offsets, range_max):  # type: ignore[no-untyped-def]
+    """One scan into the grid (see the module docstring). Returns the net flips."""
+    cell, hit, free, stop, join = fpar[0], fpar[1], fpar[2], fpar[6], fpar[7]
     nb_ = ranges.size
     memo = np.full(3, -1, dtype=np.int64)
     hn = np.empty(nb_)
     he = np.empty(nb_)
     ret = np.zeros(nb_, dtype=np.bool_)
     flips = 0
-    ci0 = int(math.floor(pn / cell))
-    cj0 = int(math.floor(pe / cell))
+    none = -(1 << 40)
     # 1. free space along every beam with data
     for b in range(nb_):
         r = ranges[b]
         if not (r >= 0.0) or r > range_max or not math.isfinite(r):
-            hn[b] = math.nan
             continue
         ang = yaw + offsets[b]
         cn, ce = math.cos(ang), math.sin(ang)
@@ -231,25 +251,15 @@ def _update(keys, vals, lo, blk, near, meta, fpar, ipar, pn, pe, yaw, ranges, of
         he[b] = pe + r * ce
         ret[b] = r < range_max
         reach = r - stop if ret[b] else r
-        pi, pj = ci0, cj0
         if reach > 0.0:
-            flips += _bump(keys, vals, lo, blk, near, meta, memo, ipar, pi, pj, free, lo_min, lo_max, thr)
-        k = int(reach / (0.5 * cell))
-        for s in range(1, k + 1):
-            d = s * 0.5 * cell
-            i = int(math.floor((pn + d * cn) / cell))
-            j = int(math.floor((pe + d * ce) / cell))
-            if i == pi and j == pj:
-                continue
-            pi, pj = i, j
-            flips += _bump(keys, vals, lo, blk, near, meta, memo, ipar, i, j, free, lo_min, lo_max, thr)
+            flips += _ray(st, memo, ipar, fpar, pn, pe, cn, ce, reach, free, none, none)
     # 2. returns
     for b in range(nb_):
         if ret[b]:
             i = int(math.floor(hn[b] / cell))
             j = int(math.floor(he[b] / cell))
-            flips += _bump(keys, vals, lo, blk, near, meta, memo, ipar, i, j, hit, lo_min, lo_max, thr)
-    # 3. neighbouring returns on one wall
+            flips += _bump(st, memo, ipar, fpar, i, j, hit)
+    # 3. neighbouring returns on one wall (the far end's cell already has its hit)
     for b in range(nb_ - 1):
         if not (ret[b] and ret[b + 1]):
             continue
@@ -258,43 +268,44 @@ def _update(keys, vals, lo, blk, near, meta, fpar, ipar, pn, pe, yaw, ranges, of
         length = math.hypot(dn, de)
         if length > join or length <= 0.0:
             continue
-        i_a = int(math.floor(hn[b] / cell))
-        j_a = int(math.floor(he[b] / cell))
         i_b = int(math.floor(hn[b + 1] / cell))
         j_b = int(math.floor(he[b + 1] / cell))
-        pi, pj = i_a, j_a
-        k = int(length / (0.5 * cell))
-        for s in range(1, k + 1):
-            t = s * 0.5 * cell / length
-            i = int(math.floor((hn[b] + t * dn) / cell))
-            j = int(math.floor((he[b] + t * de) / cell))
-            if (i == pi and j == pj) or (i == i_b and j == j_b):
-                continue
-            pi, pj = i, j
-            flips += _bump(keys, vals, lo, blk, near, meta, memo, ipar, i, j, hit, lo_min, lo_max, thr)
+        i_a = int(math.floor(hn[b] / cell))
+        j_a = int(math.floor(he[b] / cell))
+        if i_a == i_b and j_a == j_b:
+            continue
+        # the walk starts in the near end's cell, which already has its hit: skip it by
+        # starting half a cell in
+        flips += _ray(st, memo, ipar, fpar, hn[b] + 0.5 * cell * dn / length,
+                      he[b] + 0.5 * cell * de / length, dn / length, de / length,
+                      length - 0.5 * cell, hit, i_b, j_b)  # fmt: skip
     return flips
 
 
 @nb.njit(cache=True)
-def _seed(keys, vals, lo, blk, near, meta, ipar, ci, cj, value, lo_min, lo_max, thr):  # type: ignore[no-untyped-def]
+def _seed(st, fpar, ipar, ci, cj, value):  # type: ignore[no-untyped-def]
     """Add ``value`` to every listed cell (a prior, a loaded map)."""
     memo = np.full(3, -1, dtype=np.int64)
     for k in range(ci.size):
-        _bump(keys, vals, lo, blk, near, meta, memo, ipar, ci[k], cj[k], value[k], lo_min, lo_max, thr)
+        _bump(st, memo, ipar, fpar, ci[k], cj[k], value[k])
 
 
 # --------------------------------------------------------------------------- planner
+# ``ends = (si, sj, gi, gj)``: the start (vehicle) and goal cells of a plan.
+
+
 @nb.njit(cache=True)
-def _passable(keys, vals, lo, blk, near, shift, thr, i, j, si, sj, gi, gj, free_cells, relaxed):  # type: ignore[no-untyped-def]
+def _passable(st, shift, thr, i, j, ends, free_cells, relaxed):  # type: ignore[no-untyped-def]
     """Whether the planner may enter cell (i, j).
 
     Never an occupied cell (but the goal's); outside the wall margin of every occupied cell,
     except within ``free_cells`` of the start or the goal (the vehicle may be inside a
     margin, a destination close to a wall) and everywhere when ``relaxed``.
     """
+    si, sj, gi, gj = ends
     if i == gi and j == gj:
         return True
-    v, nblk, _ = _read(keys, vals, lo, blk, near, shift, i, j)
+    v, nblk, _ = _read(st, shift, i, j)
     if v > thr:
         return False
     if relaxed or nblk == 0:
@@ -304,32 +315,16 @@ def _passable(keys, vals, lo, blk, near, shift, thr, i, j, si, sj, gi, gj, free_
 
 
 @nb.njit(cache=True)
-def _astar(
-    keys,
-    vals,
-    lo,
-    blk,
-    near,
-    shift,
-    thr,
-    soft_cost,
-    hw,
-    si,
-    sj,
-    gi,
-    gj,
-    i0,
-    j0,
-    nx,
-    ny,
-    free_cells,
-    relaxed,
-    max_exp,
-):  # type: ignore[no-untyped-def]
-    """Cells (k, 2) of the cheapest path from (si, sj) to (gi, gj) within the window.
+def _astar(st, shift, thr, soft_cost, hw, ends, window, free_cells, relaxed, max_exp):  # type: ignore[no-untyped-def]
+    """Cells (k, 2) of the cheapest path from the start to the goal of ``ends``.
 
-    Empty when there is none (or ``max_exp`` expansions did not find it).
+    Within ``window = (i0, j0, nx, ny)``; 8-connected (diagonals only between two passable
+    cells), a step costs its length times (1 + soft_cost) near a wall (and again inside a
+    waived margin); the octile heuristic weighted by ``hw`` (1: optimal). Empty when there
+    is no path (or ``max_exp`` expansions did not find it).
     """
+    si, sj, gi, gj = ends
+    i0, j0, nx, ny = window
     size = nx * ny
     g = np.full(size, np.inf)
     parent = np.full(size, -1, dtype=np.int64)
@@ -363,16 +358,14 @@ def _astar(
                 if a < i0 or b < j0 or a >= i0 + nx or b >= j0 + ny:
                     continue
                 v = (a - i0) * ny + (b - j0)
-                if closed[v]:
-                    continue
-                if not _passable(keys, vals, lo, blk, near, shift, thr, a, b, si, sj, gi, gj, free_cells, relaxed):  # fmt: skip
+                if closed[v] or not _passable(st, shift, thr, a, b, ends, free_cells, relaxed):
                     continue
                 if di != 0 and dj != 0 and not (
-                    _passable(keys, vals, lo, blk, near, shift, thr, ui + di, uj, si, sj, gi, gj, free_cells, relaxed)  # fmt: skip
-                    and _passable(keys, vals, lo, blk, near, shift, thr, ui, uj + dj, si, sj, gi, gj, free_cells, relaxed)  # fmt: skip
+                    _passable(st, shift, thr, ui + di, uj, ends, free_cells, relaxed)
+                    and _passable(st, shift, thr, ui, uj + dj, ends, free_cells, relaxed)
                 ):
                     continue
-                _, nblk, nnear = _read(keys, vals, lo, blk, near, shift, a, b)
+                _, nblk, nnear = _read(st, shift, a, b)
                 step = sq2 if (di != 0 and dj != 0) else 1.0
                 if nnear > 0:
                     step *= 1.0 + soft_cost
@@ -403,24 +396,25 @@ def _astar(
 
 
 @nb.njit(cache=True)
-def _path_clear(keys, vals, lo, blk, near, shift, thr, path, k0, si, sj, gi, gj, free_cells, relaxed):  # type: ignore[no-untyped-def]
+def _path_clear(st, shift, thr, path, k0, ends, free_cells, relaxed):  # type: ignore[no-untyped-def]
     """Every cell of ``path[k0:]`` still passable (see :func:`_passable`)."""
     for k in range(k0, path.shape[0]):
-        if not _passable(keys, vals, lo, blk, near, shift, thr, path[k, 0], path[k, 1], si, sj, gi, gj, free_cells, relaxed):  # fmt: skip
+        if not _passable(st, shift, thr, path[k, 0], path[k, 1], ends, free_cells, relaxed):
             return False
     return True
 
 
 @nb.njit(cache=True)
-def _cells_window(keys, vals, lo, blk, near, shift, thr, i0, j0, nx, ny):  # type: ignore[no-untyped-def]
+def _cells_window(st, shift, thr, i0, j0, nx, ny):  # type: ignore[no-untyped-def]
     """(nx, ny) int8 states of a window: -1 unknown, 0 seen free, 1 occupied."""
+    keys, vals, lo, _, _, _ = st
+    m = (1 << shift) - 1
     out = np.full((nx, ny), -1, dtype=np.int8)
     for a in range(nx):
         for b in range(ny):
             t = _find(keys, vals, (i0 + a) >> shift, (j0 + b) >> shift)
             if t < 0:
                 continue
-            m = (1 << shift) - 1
             v = lo[t, (i0 + a) & m, (j0 + b) & m]
             if v > thr:
                 out[a, b] = 1
@@ -447,6 +441,11 @@ class OnboardMap:
         self._near = np.zeros((16, t, t), dtype=np.int16)
         self._meta = np.zeros(1, dtype=np.int64)
         self.scans = 0
+
+    @property
+    def _st(self) -> tuple[np.ndarray, ...]:
+        """The store tuple the kernels take (arrays are replaced when they grow)."""
+        return (self._keys, self._vals, self._lo, self._blk, self._near, self._meta)
 
     # -- storage
     @property
@@ -506,8 +505,7 @@ class OnboardMap:
         self.scans += 1
         return int(
             _update(
-                self._keys, self._vals, self._lo, self._blk, self._near, self._meta,
-                self._fpar, self._ipar, float(north_m), float(east_m), float(yaw_rad),
+                self._st, self._fpar, self._ipar, float(north_m), float(east_m), float(yaw_rad),
                 np.ascontiguousarray(ranges_m, dtype=np.float64),
                 np.ascontiguousarray(offsets_rad, dtype=np.float64), float(range_max_m),
             )
@@ -525,10 +523,9 @@ class OnboardMap:
         )
         self._room(int(lo_t.shape[0]) * 9 + 16 * (1 + (p.soft_cells // t)))
         _seed(
-            self._keys, self._vals, self._lo, self._blk, self._near, self._meta, self._ipar,
+            self._st, self._fpar, self._ipar,
             np.ascontiguousarray(cells[:, 0]), np.ascontiguousarray(cells[:, 1]),
             np.broadcast_to(np.asarray(logodds, dtype=np.float64), (cells.shape[0],)).copy(),
-            self._fpar[3], self._fpar[4], self._fpar[5],
         )  # fmt: skip
 
     def add_prior(self, world: object, altitude_m: float) -> int:
@@ -565,9 +562,7 @@ class OnboardMap:
     def logodds(self, north_m: float, east_m: float) -> float:
         """Log-odds of the cell containing a point (0 where unknown)."""
         i, j = self.cell_of(north_m, east_m)
-        return float(
-            _read(self._keys, self._vals, self._lo, self._blk, self._near, self._shift, i, j)[0]
-        )
+        return float(_read(self._st, self._shift, i, j)[0])
 
     def occupied(self, north_m: float, east_m: float) -> bool:
         """Whether the cell containing a point is known to be occupied."""
@@ -576,12 +571,7 @@ class OnboardMap:
     def blocked(self, north_m: float, east_m: float) -> bool:
         """Whether the cell containing a point is within the wall margin of an occupied one."""
         i, j = self.cell_of(north_m, east_m)
-        return (
-            int(
-                _read(self._keys, self._vals, self._lo, self._blk, self._near, self._shift, i, j)[1]
-            )
-            > 0
-        )
+        return int(_read(self._st, self._shift, i, j)[1]) > 0
 
     def tiles(self) -> tuple[np.ndarray, np.ndarray]:
         """Allocated tiles: their (ti, tj) (k, 2) and log-odds (k, T, T), in allocation order."""
@@ -601,10 +591,7 @@ class OnboardMap:
         i0, j0 = self.cell_of(bounds_m[0], bounds_m[1])
         i1, j1 = self.cell_of(bounds_m[2], bounds_m[3])
         nx, ny = max(1, i1 - i0 + 1), max(1, j1 - j0 + 1)
-        states = _cells_window(
-            self._keys, self._vals, self._lo, self._blk, self._near, self._shift,
-            self._fpar[5], i0, j0, nx, ny,
-        )  # fmt: skip
+        states = _cells_window(self._st, self._shift, self._fpar[5], i0, j0, nx, ny)
         return states, i0 * c, j0 * c
 
     def extent_m(self) -> tuple[float, float, float, float] | None:
@@ -746,9 +733,8 @@ class ExploreGuide:
         p, m = self.params, self.map
         i0, j0, nx, ny = self._window(si, sj, gi, gj, int(math.ceil(pad_m / p.cell_m)))
         return _astar(
-            m._keys, m._vals, m._lo, m._blk, m._near, m._shift, m._fpar[5], p.soft_cost,
-            p.heuristic_weight, si, sj, gi, gj, i0, j0, nx, ny, p.end_free_cells, relaxed,
-            p.max_expansions,
+            m._st, m._shift, m._fpar[5], p.soft_cost, p.heuristic_weight, (si, sj, gi, gj),
+            (i0, j0, nx, ny), p.end_free_cells, relaxed, p.max_expansions,
         )  # fmt: skip
 
     def _plan(self, si: int, sj: int, gi: int, gj: int) -> tuple[np.ndarray, bool]:
@@ -782,8 +768,8 @@ class ExploreGuide:
                 dev > p.deviate_m
                 or (p.replan_every > 0 and self._since >= p.replan_every)
                 or not _path_clear(
-                    m._keys, m._vals, m._lo, m._blk, m._near, m._shift, m._fpar[5], self.path,
-                    self._k, si, sj, gi, gj, p.end_free_cells, self._relaxed,
+                    m._st, m._shift, m._fpar[5], self.path, self._k, (si, sj, gi, gj),
+                    p.end_free_cells, self._relaxed,
                 )  # fmt: skip
             )
         if replan:
