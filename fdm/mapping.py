@@ -72,6 +72,7 @@ class MapParams:
     block_cells: int = 1
     soft_cells: int = 2
     soft_cost: float = 2.0
+    waived_cost: float = 10.0
     pad_m: float = 250.0
     max_expansions: int = 200_000
     carrot_m: float = 80.0
@@ -315,13 +316,13 @@ def _passable(st, shift, thr, i, j, ends, free_cells, relaxed):  # type: ignore[
 
 
 @nb.njit(cache=True)
-def _astar(st, shift, thr, soft_cost, hw, ends, window, free_cells, relaxed, max_exp):  # type: ignore[no-untyped-def]
+def _astar(st, shift, thr, soft_cost, waived_cost, hw, ends, window, free_cells, relaxed, max_exp):  # type: ignore[no-untyped-def]
     """Cells (k, 2) of the cheapest path from the start to the goal of ``ends``.
 
     Within ``window = (i0, j0, nx, ny)``; 8-connected (diagonals only between two passable
-    cells), a step costs its length times (1 + soft_cost) near a wall (and again inside a
-    waived margin); the octile heuristic weighted by ``hw`` (1: optimal). Empty when there
-    is no path (or ``max_exp`` expansions did not find it).
+    cells), a step costs its length times (1 + soft_cost) near a wall (and ``waived_cost``
+    more inside a waived margin); the octile heuristic weighted by ``hw`` (1: optimal).
+    Empty when there is no path (or ``max_exp`` expansions did not find it).
     """
     si, sj, gi, gj = ends
     i0, j0, nx, ny = window
@@ -370,7 +371,7 @@ def _astar(st, shift, thr, soft_cost, hw, ends, window, free_cells, relaxed, max
                 if nnear > 0:
                     step *= 1.0 + soft_cost
                 if nblk > 0:  # only where the margin is waived: relaxed, or by the ends
-                    step *= 1.0 + soft_cost
+                    step *= waived_cost
                 cand = g[u] + step
                 if cand < g[v]:
                     g[v] = cand
@@ -733,18 +734,20 @@ class ExploreGuide:
         p, m = self.params, self.map
         i0, j0, nx, ny = self._window(si, sj, gi, gj, int(math.ceil(pad_m / p.cell_m)))
         return _astar(
-            m._st, m._shift, m._fpar[5], p.soft_cost, p.heuristic_weight, (si, sj, gi, gj),
+            m._st, m._shift, m._fpar[5], p.soft_cost, p.waived_cost, p.heuristic_weight,
+            (si, sj, gi, gj),
             (i0, j0, nx, ny), p.end_free_cells, relaxed, p.max_expansions,
         )  # fmt: skip
 
     def _plan(self, si: int, sj: int, gi: int, gj: int) -> tuple[np.ndarray, bool]:
         """A path and whether it needed the relaxed margin (empty if none was found).
 
-        First with the wall margin; where the map (perhaps a noisy wall) leaves no way, with
-        the margin as a cost only; then in a window four times as wide.
+        With the wall margin, in the window and then in one four times as wide; only where
+        the map (perhaps a noisy wall) leaves no way, with the margin as a cost
+        (``waived_cost``) instead.
         """
         pad = self.params.pad_m
-        for pad_m, relaxed in ((pad, False), (pad, True), (4 * pad, True)):
+        for pad_m, relaxed in ((pad, False), (4 * pad, False), (pad, True), (4 * pad, True)):
             path = self._astar(si, sj, gi, gj, pad_m, relaxed)
             if path.shape[0]:
                 return path, relaxed
