@@ -27,13 +27,12 @@ from typing import Any, TextIO
 
 import numpy as np
 
+from autopilot import FDM_CHOICES
 from autopilot.protocol import Endpoint, EndpointConfig
 from autopilot.snapshot import Clock, GeoOrigin, VehicleSnapshot
 from autopilot.tlog import TlogWriter
 from autopilot.transport import Link, LinkSpec
-from fdm.errors import UsageError
-
-FDM_CHOICES = ("jsbsim", "kinematic")
+from uav_errors import UsageError
 
 
 @dataclass(frozen=True)
@@ -421,7 +420,9 @@ class Sitl:
         self._print(f"READY ports={','.join(str(p) for p in self.status.ports)}")
         if on_ready is not None:
             on_ready(self)
-        while stop_event is None or not stop_event.is_set():
+        # the stop request is checked after each step, so a run stopped as soon as it is
+        # READY has still stepped once (its .tlog holds a HEARTBEAT and the first telemetry)
+        while True:
             if cfg.duration_s is not None and self.status.sim_s >= cfg.duration_s - 1e-9:
                 break
             if cfg.speedup > 0:
@@ -435,6 +436,8 @@ class Sitl:
             if cfg.status_interval_s > 0 and self.status.wall_s >= next_status:
                 next_status = self.status.wall_s + cfg.status_interval_s
                 self._print(self.status_line())
+            if stop_event is not None and stop_event.is_set():
+                break
         return self.status
 
 
