@@ -43,6 +43,10 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, help="world seed (with --world)")
     p.add_argument("--geojson", help="world from a GeoJSON file (for .plan / --from-vehicle)")
     p.add_argument("--policy", help="override the mission's policy (shipped name or checkpoint)")
+    p.add_argument(
+        "--prior-map",
+        help="onboard map to start from (onboard_map.npz of an earlier flight; map/explore)",
+    )
     p.add_argument("--fdm", choices=("jsbsim", "kinematic"), help="flight model of the child sim")
     p.add_argument(
         "--gcs-port", type=int, help="UDP port the child sim sends ground-station data to"

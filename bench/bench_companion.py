@@ -2,7 +2,7 @@
 
     python bench/bench_companion.py latency [--steps 3000] [--policy NAME]
     python bench/bench_companion.py missions [--n 20] [--speedup 20] [--fdm jsbsim]
-                                             [--guidance direct|map]
+                                             [--guidance direct|map|explore]
                                              [--baseline] [--out runs/bench-companion]
 
 ``latency`` times the decision core alone (telemetry snapshot -> observation -> policy ->
@@ -323,7 +323,7 @@ def main() -> None:
     b.add_argument("--fdm", default="jsbsim")
     b.add_argument("--policy", default=None)
     b.add_argument(
-        "--guidance", choices=("direct", "map"), default="direct", help="the missions' guidance"
+        "--guidance", choices=("direct", "map", "explore"), default="direct", help="the missions' guidance"
     )
     b.add_argument("--baseline", action="store_true", help="also fly the Mission-mode baseline")
     b.add_argument("--baseline-only", action="store_true", help="only the baseline")

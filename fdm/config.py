@@ -32,10 +32,9 @@ import numpy as np
 
 from fdm.errors import UsageError
 from fdm.multirotor import JSBSIM_ALIGNED_KINEMATICS
+from fdm.observation import OBS_GOALS
 
 PROGRESS_METRICS = ("euclidean", "geodesic")
-#: What the observation's goal entries point at (``EnvConfig.obs_goal``).
-OBS_GOALS = ("destination", "carrot", "explore")
 
 
 @dataclass(frozen=True)
@@ -272,7 +271,7 @@ def validate_config(cfg: EnvConfig) -> None:
     if not (isinstance(f, int | float) and 0.0 <= f <= 1.0):
         raise UsageError(f"mission_enclosed_fraction must be in [0, 1], got {f!r}")
     if cfg.obs_goal not in OBS_GOALS:
-        raise UsageError(f"obs_goal must be one of {', '.join(OBS_GOALS)}, got {cfg.obs_goal!r}")
+        raise UsageError(f"obs_goal must be one of {', '.join(OBS_GOALS)}; got {cfg.obs_goal!r}")
     if cfg.reward.progress_metric not in PROGRESS_METRICS:
         raise UsageError(
             f"progress_metric must be one of {list(PROGRESS_METRICS)}, "

@@ -18,7 +18,6 @@ from north in [-pi, pi), velocities NED m/s, times in seconds of vehicle (simula
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Literal, Protocol
 
@@ -36,6 +35,26 @@ BEAM_ANGLES_RAD = tuple(float(a) for a in np.deg2rad(np.linspace(-90.0, 90.0, NU
 
 Verdict = Literal["fly", "hold", "leg", "done", "fault"]
 Outcome = Literal["", "success", "crash", "stray", "aborted"]
+
+
+class Guide(Protocol):
+    """Where the policy's goal input points (mission ``guidance: map | explore``).
+
+    :class:`fdm.mapping.ExploreGuide` is one: each fresh range-finder scan goes into its
+    onboard map (:meth:`observe`), and :meth:`aim` returns the carrot on the path planned
+    through it.
+    """
+
+    def observe(
+        self, north_m: float, east_m: float, yaw_rad: float, ranges_m: np.ndarray,
+        offsets_rad: np.ndarray, range_max_m: float,
+    ) -> int:  # fmt: skip
+        """One scan (NaN readings: no data) from the estimated pose."""
+        ...
+
+    def aim(self, leg: int, north_m: float, east_m: float) -> tuple[float, float]:
+        """The point the goal input refers to on leg ``leg``."""
+        ...
 
 
 class PolicyRunner(Protocol):
@@ -107,12 +126,14 @@ class CoreLimits:
     """Thresholds of the core (seconds of vehicle time, metres).
 
     Telemetry older than ``stale_s`` makes the core hold; older than ``link_lost_s`` it
-    gives up with a link-loss fault. Leaving the map by more than ``bounds_margin_m`` is a
-    stray.
+    gives up with a link-loss fault. Range finders silent for ``sensor_loss_s`` while the
+    position still arrives end the mission with the ``sensor_loss`` action. Leaving the map
+    by more than ``bounds_margin_m`` is a stray.
     """
 
     stale_s: float = 2.0
     link_lost_s: float = 10.0
+    sensor_loss_s: float = 3.0
     bounds_margin_m: float = 0.0
     altitude_gain_1_s: float = 0.5
     max_climb_m_s: float = 1.5
@@ -126,9 +147,9 @@ class Companion:
     :class:`~fdm.observation.ObservationContract` (range and distance normalisation,
     maximum turn, control period; nine beams);
     ``bounds_m`` the flyable map (north_min, east_min, north_max, east_max) or None.
-    ``guide`` (map-aided guidance, ``Mission.guidance == "map"``) maps (leg, north_m,
-    east_m) to the point the observation's distance and bearing refer to; None: the
-    destination itself (the paper's observation).
+    ``guide`` (:class:`Guide`; ``Mission.guidance`` ``map`` or ``explore``) is fed every
+    fresh scan and says the point the observation's distance and bearing refer to; None:
+    the destination itself (the paper's observation).
     The vertical setpoint holds the cruise altitude: ``v_down = clip(gain * (alt - cruise))``.
     Call :meth:`start` when navigation begins (vehicle at cruise altitude, offboard), then
     :meth:`step` once per control period.
@@ -139,7 +160,7 @@ class Companion:
     policy: PolicyRunner
     contract: ObservationContract
     bounds_m: tuple[float, float, float, float] | None = None
-    guide: Callable[[int, float, float], tuple[float, float]] | None = None
+    guide: Guide | None = None
     limits: CoreLimits = field(default_factory=CoreLimits)
     time_limit_s: float = 0.0
     leg: int = 0
@@ -156,6 +177,7 @@ class Companion:
                 f"{self.contract.num_beams}"
             )
         self._range_max_m = float(self.contract.range_max_m)
+        self._beam_angles_rad = np.asarray(self.contract.beam_angles_rad, dtype=np.float64)
         self._last_ranges = np.full(NUM_BEAMS, self._range_max_m)
         self._stale_since_s: float | None = None
         self._last_step_s = math.nan
@@ -209,6 +231,16 @@ class Companion:
         faults = self.mission.on_fault
         if tel.crashed:
             return self._end("fault", "crash", "none", "the vehicle reported a crash")
+        if tel.ranges_age_s > self.limits.sensor_loss_s and tel.position_age_s <= (
+            self.limits.stale_s
+        ):
+            return self._end(
+                "fault",
+                "aborted",
+                faults.sensor_loss,
+                f"range finders silent for {tel.ranges_age_s:.1f} s (vehicle time) while the "
+                f"position still arrives: {faults.sensor_loss} rather than fly on blind",
+            )
         age_s = max(tel.position_age_s, tel.ranges_age_s)
         # a gap between two decisions means no telemetry reached us in between (the link
         # was out even if no decision saw it stale): remember when it started
@@ -313,7 +345,10 @@ class Companion:
         try:
             aim_n, aim_e = goal_n, goal_e
             if self.guide is not None:
-                aim_n, aim_e = self.guide(self.leg, tel.north_m, tel.east_m)
+                scan = np.where(ok, self._last_ranges, np.nan)  # what arrived since the last
+                self.guide.observe(tel.north_m, tel.east_m, tel.yaw_rad, scan,
+                                   self._beam_angles_rad, self._range_max_m)  # fmt: skip
+                aim_n, aim_e = self.guide.aim(self.leg, tel.north_m, tel.east_m)
             obs = self.contract.observe(
                 np.array([tel.yaw_rad]),
                 self._last_ranges[None, :],

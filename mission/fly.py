@@ -88,17 +88,30 @@ def load_world_for(spec: WorldSpec) -> Any:
     return load_world(spec.type, np.random.default_rng(spec.seed))
 
 
-def make_guide(mission: Mission, world: Any, route: Route) -> Any:
-    """The companion's goal-input guide for ``mission.guidance`` (None for ``direct``).
+def make_guide(
+    mission: Mission, world: Any, route: Route, prior_map: str | None = None
+) -> Any:
+    """The companion's :class:`~mission.companion.Guide` for ``mission.guidance``.
 
-    ``map``: :meth:`fdm.geodesic.RouteGuide.aim` on ``world`` at the cruise altitude, one
-    shortest-path field per destination of ``route``.
+    None for ``direct``. ``explore``: an :class:`fdm.mapping.ExploreGuide` on an empty
+    onboard map, or on the map saved in ``prior_map`` (else ``mission.prior_map``);
+    ``map``: the same on a prior map made from ``world``'s buildings at the cruise
+    altitude, which the range finders correct. The planner stays inside ``world``'s map
+    area.
     """
-    if mission.guidance != "map":
+    if mission.guidance == "direct":
         return None
-    from fdm.geodesic import RouteGuide
+    from fdm.mapping import ExploreGuide, OnboardMap
 
-    return RouteGuide(world, mission.cruise.altitude_m, list(route.goals_m)).aim
+    prior = None
+    path = prior_map or mission.prior_map
+    if path:
+        prior = OnboardMap.load(path)
+    if mission.guidance == "map":
+        prior = prior or OnboardMap()
+        prior.add_prior(world, mission.cruise.altitude_m)
+    bounds = tuple(float(v) for v in world.bounds_m)
+    return ExploreGuide(list(route.goals_m), bounds_m=bounds, prior=prior)  # type: ignore[arg-type]
 
 
 def check_route(world: Any, route: Route, altitude_m: float, source: str) -> None:
@@ -198,9 +211,16 @@ def write_outputs(
     route: Route,
     result: FlightResult,
     extra: dict[str, Any],
+    guide: Any = None,
 ) -> dict[str, Any]:
-    """trajectory.csv, flight.png and summary.json; returns the summary."""
+    """trajectory.csv, flight.png, summary.json (and onboard_map.npz); returns the summary.
+
+    ``guide`` (an ``ExploreGuide``, for ``map`` / ``explore`` guidance): its onboard map is
+    saved (a later flight can start from it: ``--prior-map``) and drawn under the flight.
+    """
     _write_csv(out / "trajectory.csv", result.trajectory)
+    if guide is not None:
+        guide.map.save(out / "onboard_map.npz")
     nav = _track(result.trajectory, ("navigating",))
     full = _track(result.trajectory)
     dist = float(np.sum(np.hypot(*np.diff(nav, axis=0).T))) if len(nav) > 1 else 0.0
@@ -240,6 +260,10 @@ def write_outputs(
             outcome=[result.outcome] if len(full) else None,
             title=f"{mission.name}: {result.outcome}, {dist:.0f} m flown",
         )
+        if guide is not None:
+            from fdm.render import plot_onboard_map
+
+            plot_onboard_map(fig.axes[0], **guide.snapshot(world.bounds_m))
         fig.savefig(out / "flight.png", dpi=110, bbox_inches="tight")
         import matplotlib.pyplot as plt
 
@@ -338,15 +362,15 @@ async def fly_async(
         runner, contract = load_runner(mission.policy, mission)
         limits = default_limits(opt.speedup)
 
+        # one guide (and onboard map) for the whole flight, kept across resumed legs
+        guide = make_guide(mission, world, route, getattr(args, "prior_map", None))
+        holder["guide"] = guide
+
         def make_core(r: Route) -> Companion:
+            if guide is not None:
+                guide.goals = [(float(n), float(e)) for n, e in r.goals_m]
             return Companion(
-                mission,
-                r,
-                runner,
-                contract,
-                bounds_m=world.bounds_m,
-                guide=make_guide(mission, world, r),
-                limits=limits,
+                mission, r, runner, contract, bounds_m=world.bounds_m, guide=guide, limits=limits
             )
 
         return await Flight(session, make_core, route, opt).run()
@@ -399,6 +423,11 @@ def prepare(args: argparse.Namespace) -> FlightSetup:
         route = resolve_route(mission, world.origin_lat_deg, world.origin_lon_deg)
         check_route(world, route, mission.cruise.altitude_m, mission.source or mission.name)
         load_runner(mission.policy, mission)  # fail early: loads, agrees with the mission
+    prior = getattr(args, "prior_map", None) or (mission.prior_map if mission else None)
+    if prior:
+        from fdm.mapping import OnboardMap
+
+        OnboardMap.load(prior)  # fail early: a missing or corrupt map file is one line
     name = mission.name if mission else "vehicle-mission"
     stamp = dt.datetime.now(dt.UTC).strftime("%Y%m%d-%H%M%S")
     out = Path(args.out) if args.out else Path("runs") / f"{name}-{stamp}"
@@ -477,7 +506,15 @@ def fly(
     route_used = holder.get("route") or resolve_route(
         used, world.origin_lat_deg, world.origin_lon_deg
     )
-    summary = write_outputs(out, used, world, route_used, result, extra)
+    guide = holder.get("guide")
+    if guide is not None:
+        extra["onboard_map"] = {
+            "tiles": guide.map.num_tiles,
+            "memory_bytes": guide.map.memory_bytes,
+            "scans": guide.map.scans,
+            "replans": guide.replans,
+        }
+    summary = write_outputs(out, used, world, route_used, result, extra, guide)
     lat = summary["decision_latency"]
     print(
         f"{used.name}: {result.outcome.upper()} - {result.message}\n"

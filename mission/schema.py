@@ -101,12 +101,14 @@ class Faults(_Strict):
     ``link_loss`` is set on the vehicle before take-off as its offboard-loss failsafe
     (PX4 ``COM_OBL_RC_ACT``); the vehicle performs it by itself when the companion link
     goes silent. ``policy_failure`` and ``stray`` (time limit exceeded or map left) are
-    commanded by the companion.
+    commanded by the companion, and so is ``sensor_loss`` (the range finders fell silent
+    while the position still arrives: the companion never flies on blind).
     """
 
     link_loss: SafeAction = "rtl"
     policy_failure: SafeAction = "hold"
     stray: SafeAction = "hold"
+    sensor_loss: SafeAction = "hold"
 
 
 class Mission(_Strict):
@@ -117,9 +119,13 @@ class Mission(_Strict):
     vehicle time, excluding take-off and landing); 0 means "derive it from the route
     length" (see :meth:`effective_time_limit_s`). ``control_period_s`` is the policy's
     decision period. ``guidance`` is what the policy's goal input points at: ``direct``
-    (the paper's: the destination itself) or ``map`` (a point 80 m ahead on the shortest
-    path around the buildings of the mission's world, which the companion then needs; the
-    policy still makes every heading decision, and arrival is judged at the destination).
+    (the paper's: the destination itself), ``explore`` (a point 80 m ahead on the path
+    planned through the onboard map the vehicle builds from its own range finders, unknown
+    space taken as free; ``fdm.mapping``) or ``map`` (the same, starting from the mission's
+    world as a prior map that the range finders correct). The policy still makes every
+    heading decision, and arrival is judged at the destination. ``prior_map`` is an
+    onboard map saved by an earlier flight (``onboard_map.npz`` of its run folder) to
+    start from (``explore``).
     """
 
     name: str = Field(min_length=1, max_length=80, pattern=r"^[A-Za-z0-9_.\-]+$")
@@ -133,7 +139,8 @@ class Mission(_Strict):
     on_fault: Faults = Faults()
     time_limit_s: float = Field(default=0.0, ge=0.0, le=36000.0)
     control_period_s: float = Field(default=1.0, gt=0.0, le=5.0)
-    guidance: Literal["direct", "map"] = "direct"
+    guidance: Literal["direct", "map", "explore"] = "direct"
+    prior_map: str | None = None
     _source: str = PrivateAttr(default="")
 
     @property

@@ -5,6 +5,7 @@ import pytest
 
 from fdm.config import make_config
 from fdm.env import build_observation
+from fdm.errors import UsageError
 from fdm.observation import ObservationContract
 from mission.companion import Companion, CoreLimits, Telemetry
 from mission.fallback import ReactivePolicy
@@ -352,18 +353,32 @@ def test_fallback_policies_fly_the_mission_speed_and_period():
     assert contract == ObservationContract.from_env_config(make_config(control_period_s=0.5))
 
 
-def test_map_guidance_moves_only_the_goal_input():
-    calls = []
+class FixedGuide:
+    """A Guide that records its scans and always aims at one point."""
 
-    def guide(leg, n, e):
-        calls.append((leg, n, e))
-        return (10.0, 60.0)  # a carrot east of the vehicle
+    def __init__(self, aim_ne):
+        self.scans, self.calls, self.aim_ne = [], [], aim_ne
 
+    def observe(self, n, e, yaw, ranges, offsets, range_max):
+        self.scans.append((n, e, yaw, np.array(ranges), np.array(offsets), range_max))
+        return 0
+
+    def aim(self, leg, n, e):
+        self.calls.append((leg, n, e))
+        return self.aim_ne
+
+
+def test_guidance_moves_only_the_goal_input_and_gets_every_scan():
+    guide = FixedGuide((10.0, 60.0))  # a carrot east of the vehicle
     pol = Recorder()
     c = core(pol, guide=guide)
     c.start(0.0)
     d = c.step(tel(n=10.0, e=0.0, yaw=0.0))
-    assert d.verdict == "fly" and calls == [(0, 10.0, 0.0)]
+    assert d.verdict == "fly" and guide.calls == [(0, 10.0, 0.0)]
+    n, e, yaw, ranges, offsets, rmax = guide.scans[0]
+    assert (n, e, yaw, rmax) == (10.0, 0.0, 0.0, CFG.range_max_m)
+    np.testing.assert_array_equal(ranges, FREE)
+    np.testing.assert_allclose(offsets, CFG.range_finder_offsets_rad)
     want = build_observation(
         np.array([0.0]), FREE[None], np.array([10.0]), np.array([0.0]),
         np.array([10.0]), np.array([60.0]), CFG,
@@ -373,18 +388,34 @@ def test_map_guidance_moves_only_the_goal_input():
     # arrival is judged at the destination, not at the carrot
     assert c.step(tel(t=1.0, n=10.0, e=60.0)).verdict == "fly"
     d = c.step(tel(t=2.0, n=100.0, e=0.0))
-    assert d.verdict == "leg" and calls[-1][0] == 1
+    assert d.verdict == "leg" and guide.calls[-1][0] == 1
 
 
-def test_fly_builds_the_map_guide_only_when_asked():
+def test_silent_range_finders_end_the_mission_with_the_sensor_loss_action():
+    c = core(Recorder(), guide=FixedGuide((10.0, 60.0)))
+    c.start(0.0)
+    assert c.step(tel(n=0.0, e=0.0)).verdict == "fly"
+    d = c.step(tel(t=4.0, n=5.0, e=0.0, ranges_age_s=3.5))
+    assert d.verdict == "fault" and d.safe_action == "hold"
+    assert "range finders silent for 3.5 s" in d.message
+
+
+def test_fly_builds_the_guides_only_when_asked(tmp_path):
     from mission.fly import load_world_for, make_guide
 
     m = mission(guidance="map")
     world = load_world_for(m.world)
     route = resolve_route(m, world.origin_lat_deg, world.origin_lon_deg)
-    aim = make_guide(m, world, route)
-    assert aim is not None
-    n, e = aim(0, 0.0, 0.0)
-    assert math.hypot(n - 100.0, e) < math.hypot(100.0, 0.0)  # ahead on the way to leg 0
-    assert aim(1, 100.0, 90.0) == (100.0, 100.0)  # leg 1 within the carrot: itself
     assert make_guide(mission(), world, route) is None
+    guide = make_guide(m, world, route)  # the world as a prior the sensors correct
+    assert guide.map.num_tiles > 0
+    n, e = guide.aim(0, 0.0, 0.0)
+    assert math.hypot(n - 100.0, e) < math.hypot(100.0, 0.0)  # ahead on the way to leg 0
+    explore = make_guide(mission(guidance="explore"), world, route)
+    assert explore.map.num_tiles == 0  # nothing known before the flight
+    guide.map.save(tmp_path / "m.npz")
+    again = make_guide(mission(guidance="explore"), world, route, str(tmp_path / "m.npz"))
+    assert again.map.num_tiles == guide.map.num_tiles
+    (tmp_path / "bad.npz").write_text("junk")
+    with pytest.raises(UsageError, match="bad.npz"):
+        make_guide(mission(guidance="explore"), world, route, str(tmp_path / "bad.npz"))

@@ -202,3 +202,33 @@ def test_explore_escapes_a_u_trap_in_the_env():
     out = fly_trap(load_policy("fast-rdpg-city"), u_trap(200.0), "explore", seed=0)
     assert out["outcome"] == "success", out["outcome"]
     assert out["replans"] >= 2  # the base wall was discovered and planned around
+
+
+def test_companion_builds_the_same_map_as_the_env_from_the_same_beams():
+    from fdm.env import CityNavEnv, MissionSpec
+    from mission.companion import Telemetry
+    from tests.test_companion_core import Recorder, core, mission
+    from tests.test_env import corridor_world
+
+    spec = MissionSpec(0, "geojson", 0, (0.0, 0.0), (450.0, 0.0), 0.0)
+    env = CityNavEnv(world=corridor_world(), missions=[spec], obs_goal="explore")
+    env.reset(seed=5)
+    guide = ExploreGuide([(5000.0, 0.0)])
+    comp = core(Recorder(), m=mission(destinations=[{"north_m": 5000.0, "east_m": 0.0}]),
+                guide=guide)  # fmt: skip
+    comp.start(0.0)
+    c, est = env.core, env.core.sensors.estimate
+    for k in range(56):  # the scan at reset and after each of 55 steps
+        if k:
+            env.step(np.zeros(1, dtype=np.float32))
+        tel = Telemetry(
+            time_s=float(k), north_m=float(est.north_m[0]), east_m=float(est.east_m[0]),
+            altitude_m=90.0, yaw_rad=float(est.yaw_rad[0]), ranges_m=c.ranges_m[0].copy(),
+        )  # fmt: skip
+        assert comp.step(tel).verdict == "fly"
+    theirs = c.explorers[0].map
+    assert guide.map.scans == theirs.scans == 56
+    a, b = theirs.tiles(), guide.map.tiles()
+    assert np.array_equal(a[0], b[0]) and np.array_equal(a[1], b[1])
+    states, _, _ = guide.map.window((-500.0, -500.0, 500.0, 500.0))
+    assert (states == 1).sum() > 10  # the wall ahead was seen
