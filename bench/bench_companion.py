@@ -323,7 +323,10 @@ def main() -> None:
     b.add_argument("--fdm", default="jsbsim")
     b.add_argument("--policy", default=None)
     b.add_argument(
-        "--guidance", choices=("direct", "map", "explore"), default="direct", help="the missions' guidance"
+        "--guidance",
+        choices=("direct", "map", "explore"),
+        default="direct",
+        help="the missions' guidance",
     )
     b.add_argument("--baseline", action="store_true", help="also fly the Mission-mode baseline")
     b.add_argument("--baseline-only", action="store_true", help="only the baseline")
