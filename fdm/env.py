@@ -404,10 +404,12 @@ class NavCore:
         # per-agent field on the guidance grid, when the observation aims at a carrot
         self.carrot_fields: list[np.ndarray | None] = [None] * n
         # per-agent onboard map and its planner, when the carrot comes from exploring
-        # (``map_params``: a ``fdm.mapping.MapParams``, None for its defaults)
+        # (``map_params``: a ``fdm.mapping.MapParams``, None for its defaults;
+        # ``map_prior(world)``: a fresh OnboardMap to start each mission from, or None)
         self.explorers: list[Any] = [None] * n
         self.ended_explorers: list[Any] = [None] * n  # each agent's previous mission's
         self.map_params: Any = None
+        self.map_prior: Any = None
         self.time_s = 0.0
         # the fused step (fdm.navstep): parameters packed on first use, scratch arrays
         self.fused = True
@@ -528,8 +530,9 @@ class NavCore:
             for i in idx:
                 self.ended_explorers[i] = self.explorers[i]
                 bounds = tuple(float(v) for v in self.pool.bounds_m[int(self.slot[i])])
+                prior = None if self.map_prior is None else self.map_prior(self.world_of(int(i)))
                 self.explorers[i] = ExploreGuide(
-                    [tuple(self.goal[i])], bounds_m=bounds, params=self.map_params
+                    [tuple(self.goal[i])], bounds_m=bounds, params=self.map_params, prior=prior
                 )
         self._sense(idx)
 

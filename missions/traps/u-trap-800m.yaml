@@ -1,0 +1,12 @@
+# u-trap-800m: a trap of fdm.traps (written by bench/bench_traps.py --write)
+name: u-trap-800m
+world: {geojson: u-trap-800m.geojson}
+departure: {lat_deg: 47.3786989, lon_deg: 8.5417}
+destinations:
+  - {lat_deg: 47.3820269, lon_deg: 8.5417}
+cruise: {altitude_m: 90.0, speed_m_s: 5.0}
+acceptance_radius_m: 15.0
+policy: fast-rdpg-city
+guidance: explore
+on_arrival: land
+on_fault: {link_loss: rtl, policy_failure: hold, stray: hold}
