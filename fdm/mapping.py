@@ -81,7 +81,7 @@ class MapParams:
     heuristic_weight: float = 1.5
     end_free_cells: int = 2
     retry_decisions: int = 5
-    bounds_margin_m: float = 25.0
+    bounds_margin_m: float = 40.0
 
     def __post_init__(self) -> None:
         t = self.tile_cells
