@@ -116,12 +116,14 @@ class Faults(_Strict):
     ``link_loss`` is set on the vehicle before take-off as its offboard-loss failsafe
     (PX4 ``COM_OBL_RC_ACT``); the vehicle performs it by itself when the companion link
     goes silent. ``policy_failure`` and ``stray`` (time limit exceeded or map left) are
-    commanded by the companion.
+    commanded by the companion, and so is ``sensor_loss`` (the range finders fell silent
+    while the position still arrives: the companion never flies on blind).
     """
 
     link_loss: SafeAction = "rtl"
     policy_failure: SafeAction = "hold"
     stray: SafeAction = "hold"
+    sensor_loss: SafeAction = "hold"
 
 
 class Mission(_Strict):
@@ -132,9 +134,13 @@ class Mission(_Strict):
     vehicle time, excluding take-off and landing); 0 means "derive it from the route
     length" (see :meth:`effective_time_limit_s`). ``control_period_s`` is the policy's
     decision period. ``guidance`` is what the policy's goal input points at: ``direct``
-    (the paper's: the destination itself) or ``map`` (a point 80 m ahead on the shortest
-    path around the buildings of the mission's world, which the companion then needs; the
-    policy still makes every heading decision, and arrival is judged at the destination).
+    (the paper's: the destination itself), ``explore`` (a point 80 m ahead on the path
+    planned through the onboard map the vehicle builds from its own range finders, unknown
+    space taken as free; ``fdm.mapping``) or ``map`` (the same, starting from the mission's
+    world as a prior map that the range finders correct). The policy still makes every
+    heading decision, and arrival is judged at the destination. ``prior_map`` is an
+    onboard map saved by an earlier flight (``onboard_map.npz`` of its run folder) to
+    start from (``explore``).
     """
 
     name: str = Field(min_length=1, max_length=80, pattern=r"^[A-Za-z0-9_.\-]+$")
@@ -148,7 +154,8 @@ class Mission(_Strict):
     on_fault: Faults = Faults()
     time_limit_s: StrictFloat = Field(default=0.0, ge=0.0, le=36000.0)
     control_period_s: StrictFloat = Field(default=1.0, gt=0.0, le=5.0)
-    guidance: Literal["direct", "map"] = "direct"
+    guidance: Literal["direct", "map", "explore"] = "direct"
+    prior_map: str | None = None
     _source: str = PrivateAttr(default="")
 
     @property
@@ -291,7 +298,7 @@ POLICY_FILE_SUFFIXES = (".npz", ".pt", ".onnx")
 
 
 def resolve_paths(mission: Mission, base: Path) -> Mission:
-    """The mission with its relative file paths (world GeoJSON, policy file) under ``base``.
+    """The mission with its relative file paths (world GeoJSON, policy, prior map) under ``base``.
 
     Paths inside a mission file are relative to the file's folder, as in other config
     files; absolute paths and shipped policy names are kept.
@@ -303,6 +310,8 @@ def resolve_paths(mission: Mission, base: Path) -> Mission:
     pol = mission.policy
     if ("/" in pol or pol.lower().endswith(POLICY_FILE_SUFFIXES)) and not Path(pol).is_absolute():
         update["policy"] = str(base / pol)
+    if mission.prior_map is not None and not Path(mission.prior_map).is_absolute():
+        update["prior_map"] = str(base / mission.prior_map)
     if not update:
         return mission
     out = mission.model_copy(update=update)

@@ -34,6 +34,8 @@ WORLDS = ("I", "II", "III", "IV")
 ORBIT_STEPS = 100
 ORBIT_RADIUS_M = 60.0
 STRAY_KINDS = ("left_map", "orbiting", "other")
+#: ``--guidance`` (the mission's names) -> ``EnvConfig.obs_goal``.
+GUIDANCE_GOALS = {"direct": "destination", "map": "carrot", "explore": "explore"}
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -77,6 +79,14 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--trajectories", type=int, default=4, help="missions drawn per world")
     p.add_argument(
         "--failures", type=int, default=4, help="failed flights drawn per world (failures.png)"
+    )
+    p.add_argument(
+        "--guidance",
+        choices=list(GUIDANCE_GOALS),
+        default=None,
+        help="what the policy's goal input points at: direct (the destination, the paper), "
+        "map (a carrot on the shortest path in the known city), explore (a carrot on the path "
+        "planned through the onboard map built in flight); default: the policy's own",
     )
     p.add_argument(
         "--set", action="append", default=[], metavar="FIELD=VALUE", help="env option override"
@@ -196,6 +206,9 @@ def evaluate_world(
             if fl is not None:
                 if done[i]:
                     fl["outcome"] = str(info["outcome"][i])
+                    guide = env.core.ended_explorers[i]  # explore: the map it flew with
+                    if guide is not None:
+                        fl["map"] = guide.snapshot(fl["world"].bounds_m)
                     flights[fl["mission_id"]] = fl
                 else:
                     fl["path"].append((float(s.north_m[i]), float(s.east_m[i])))
@@ -290,7 +303,7 @@ def plot_trajectories(
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from fdm.render import plot_world
+    from fdm.render import plot_onboard_map, plot_world
 
     firsts = {w: [f for f in fl if f.get("first", True)] for w, fl in flights.items()}
     worlds = [w for w in firsts if firsts[w]]
@@ -309,6 +322,8 @@ def plot_trajectories(
             labels=[f"mission {f['mission_id']}: {f['outcome']}" for f in fl],
             title=f"ENV {w}",
         )
+        if "map" in fl[0]:  # the first flight's onboard map (explore)
+            plot_onboard_map(ax, **fl[0]["map"])
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -323,7 +338,7 @@ def plot_failures(flights: dict[str, list[dict[str, Any]]], altitude_m: float, p
     One row per world, the end of each flight marked by its outcome. False if no flight
     failed (no file written).
     """
-    from fdm.render import new_figure, plot_world, save_png
+    from fdm.render import new_figure, plot_onboard_map, plot_world, save_png
 
     rows = [(w, [f for f in fl if f.get("failure")]) for w, fl in flights.items()]
     rows = [(w, fl) for w, fl in rows if fl]
@@ -353,6 +368,8 @@ def plot_failures(flights: dict[str, list[dict[str, Any]]], altitude_m: float, p
                 legend=False,
                 scale_bar=False,
             )
+            if "map" in f:
+                plot_onboard_map(ax, **f["map"])
             span = max(float(np.ptp(tail[:, 0])), float(np.ptp(tail[:, 1])), 60.0) / 2 + 60.0
             mid = (tail.max(axis=0) + tail.min(axis=0)) / 2
             ax.set_xlim(mid[1] - span, mid[1] + span)
@@ -536,6 +553,8 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     env_kw = {"preset": args.preset, "fdm": args.fdm, **_env_overrides(args.set)}
+    if args.guidance is not None:
+        env_kw["obs_goal"] = GUIDANCE_GOALS[args.guidance]
     per_world: dict[str, dict[str, Any]] = {}
     flights: dict[str, list[dict[str, Any]]] = {}
     for w in worlds:

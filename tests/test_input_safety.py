@@ -8,8 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from app.cli import main
 
+from app.cli import main
 from fdm.errors import UsageError
 from mission.policies import load_runner
 from policy.checkpoint import export_policy, load_checkpoint, load_policy, save_checkpoint
