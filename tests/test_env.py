@@ -457,8 +457,15 @@ def test_fused_step_flies_exactly_the_reference_step(options):
         env.close()
     ended = 0
     for t, (a, b) in enumerate(zip(*runs, strict=True)):
+        # the reward and the return it sums take numpy's SIMD exp in the reference path and
+        # libm's in the kernel: equal on some CPUs, a last-bit apart on others (AVX-512
+        # numpy); it never feeds back into the flight, which must agree bit for bit
+        rewards = (1, len(a) - 4)  # the step's reward, the core's ep_return
         for k, (x, y) in enumerate(zip(a, b, strict=True)):
             nan = x.dtype.kind == "f"
+            if k in rewards:
+                np.testing.assert_allclose(x, y, rtol=1e-12, atol=1e-12, err_msg=f"step {t}")
+                continue
             assert np.array_equal(x, y, equal_nan=nan), f"step {t} differs in item {k}"
         ended += int((a[2] | a[3]).sum())
     assert ended >= 6  # resets in between were compared too
