@@ -6,12 +6,13 @@ semantics (``CP_DIST``, ``CP_DELAY``, ``CP_GUIDE_ANG``, ``CP_GO_NO_DATA``) on ou
 - **Per beam**, the largest speed ``v_b`` towards the beam's direction from which the
   vehicle can still stop ``distance_m`` short of the reading ``r``:
   ``v_b * delay_s + v_b**2 / (2 * brake_accel_m_s2) <= max(r - distance_m, 0)``.
-  When the caller passes the vehicle's current velocity, the delay term uses it instead
-  (``u * delay_s + v_b**2 / (2 a) <= r - distance_m``, ``u`` the current speed towards
-  the beam, as PX4 does): the vehicle flies its current velocity until the new setpoint
-  takes hold, so this keeps the distance even when the setpoint is tracked with a real
-  delay, where the self-consistent form overshoots by about ``delay * v`` times a few
-  tenths (``tests/test_collision.py`` flies both).
+  When the caller passes the vehicle's current velocity, ``v_b`` must also satisfy
+  ``u * delay_s + v_b**2 / (2 a) <= r - distance_m``, ``u`` the current speed towards the
+  beam (PX4 takes the delay distance from the current velocity): the vehicle flies its
+  current velocity until the new setpoint takes hold. Both together bound the distance
+  flown during the delay by ``max(u, v_b) * delay_s``, which keeps the distance when the
+  setpoint is tracked with a real delay or held for a control period, where the first
+  form alone overshoots by a good part of ``delay * v`` (``tests/test_collision.py``).
 - **The setpoint keeps its direction and is scaled** so that its component towards every
   beam ``j`` it points towards (``cos(angle to beam j) > 0``) is at most ``v_b``; components
   away from a beam are never limited (the vehicle may always back off). As PX4.
@@ -209,11 +210,10 @@ def _limit_agent(i, ranges, yaw, sp, cur, out, active, geo, par, flags, valid, v
         rj = ranges[i, j]
         valid[j] = rj >= 0.0 and rj <= rmax  # False for NaN
         free = rj - dist if valid[j] else 0.0
-        if use_current:
+        vb[j] = math.sqrt(ad * ad + 2.0 * accel * max(free, 0.0)) - ad
+        if use_current:  # and no faster than the current velocity allows
             free -= delay * max(un * cos_off[j] + ue * sin_off[j], 0.0)
-            vb[j] = math.sqrt(2.0 * accel * max(free, 0.0))
-        else:
-            vb[j] = math.sqrt(ad * ad + 2.0 * accel * max(free, 0.0)) - ad
+            vb[j] = min(vb[j], math.sqrt(2.0 * accel * max(free, 0.0)))
         proj[j] = c0 * cos_off[j] + s0 * sin_off[j]
         if proj[j] >= best:
             nearest, best = j, proj[j]
@@ -276,7 +276,7 @@ def limit_velocity(
     commanded (north, east) velocity in m/s. Returns the limited setpoints and where the
     limiter acted (:class:`CollisionLimit`); see the module docstring for the semantics.
     ``current_velocity_ne_m_s`` (N, 2), when given, is the vehicle's velocity now: the
-    distance flown during ``delay_s`` is then taken from it rather than from the setpoint.
+    distance flown during ``delay_s`` is then bounded with it as well as with the setpoint.
     Rows are independent: a batch gives what each row alone gives. The inputs are not
     modified; with ``params.distance_m < 0`` the output is a copy of the input.
     """
