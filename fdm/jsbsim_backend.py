@@ -703,11 +703,20 @@ class JSBSimFleet:
             self._store(i, st)
         return self._s
 
-    def step(self, yaw_cmd_rad: np.ndarray, duration_s: float) -> FleetState:
-        """Fly every vehicle ``duration_s`` toward its heading command ``yaw_cmd_rad`` (N,)."""
+    def step(
+        self, yaw_cmd_rad: np.ndarray, duration_s: float, speed_cmd_m_s: np.ndarray | None = None
+    ) -> FleetState:
+        """Fly every vehicle ``duration_s`` toward its heading command ``yaw_cmd_rad`` (N,).
+
+        ``speed_cmd_m_s`` (N,) replaces the cruise speed when given (collision prevention).
+        """
         cmd = np.asarray(yaw_cmd_rad, dtype=float)
+        speed = np.broadcast_to(
+            self.speed_m_s if speed_cmd_m_s is None else np.asarray(speed_cmd_m_s, float),
+            cmd.shape,
+        )
         for i, v in enumerate(self.vehicles):
-            v.set_cruise(float(cmd[i]), self.speed_m_s, self.altitude_m)
+            v.set_cruise(float(cmd[i]), float(speed[i]), self.altitude_m)
             self._store(i, v.step(duration_s))
         return self._s
 

@@ -67,7 +67,9 @@ class FlightBackend(Protocol):
     ``reset`` places the vehicles selected by ``mask`` (N,) bool at the given positions
     and headings, in level flight at the cruise altitude and speed. ``step`` flies every
     vehicle for ``duration_s`` seconds toward its commanded heading ``yaw_cmd_rad`` (N,)
-    and returns the new ground truth. ``state`` is the current ground truth.
+    and returns the new ground truth; ``speed_cmd_m_s`` (N,), when given, is the ground
+    speed to fly instead of the cruise speed (collision prevention braking), reached as
+    fast as the vehicle can. ``state`` is the current ground truth.
     """
 
     num_agents: int
@@ -82,7 +84,9 @@ class FlightBackend(Protocol):
         yaw_rad: np.ndarray,
     ) -> FleetState: ...
 
-    def step(self, yaw_cmd_rad: np.ndarray, duration_s: float) -> FleetState: ...
+    def step(
+        self, yaw_cmd_rad: np.ndarray, duration_s: float, speed_cmd_m_s: np.ndarray | None = None
+    ) -> FleetState: ...
 
     @property
     def state(self) -> FleetState: ...
@@ -100,6 +104,15 @@ class KinematicParams:
     first-order lag, and the rate is clipped to ``max_yaw_rate_rad_s``; with tau = 0 and
     an infinite rate limit the heading jumps to the command, exactly as eq. 8.
     ``substeps`` is the number of Euler substeps per control step when a lag is used.
+
+    Speed changes (``step(..., speed_cmd_m_s=...)``, e.g. collision prevention braking):
+    the ground speed is a state that moves towards the command by at most
+    ``accel_max_m_s2`` (m/s^2); the yaw rate is then also limited by the lateral
+    acceleration, ``|rate| <= lateral_accel_max_m_s2 / speed``, so that the vehicle turns
+    tighter when slow (the turn radius is ``speed**2 / lateral_accel_max_m_s2`` where the
+    yaw-rate limit does not bind), as a multirotor does. The defaults (both infinite)
+    leave eq. 8 and the lag model unchanged; without a speed command the model flies at
+    ``speed_m_s`` exactly as before.
     """
 
     speed_m_s: float = 5.0
@@ -107,6 +120,8 @@ class KinematicParams:
     turn_time_constant_s: float = 0.0
     max_yaw_rate_rad_s: float = float("inf")
     substeps: int = 10
+    accel_max_m_s2: float = float("inf")
+    lateral_accel_max_m_s2: float = float("inf")
 
 
 class KinematicFleet:
@@ -127,6 +142,8 @@ class KinematicFleet:
         self.speed_m_s = self.params.speed_m_s
         self._s = FleetState.zeros(self.num_agents)
         self._s.altitude_m[:] = self.altitude_m
+        #: ground speed of every vehicle (N,) m/s; ``speed_m_s`` unless a speed is commanded
+        self.ground_speed_m_s = np.full(self.num_agents, float(self.speed_m_s))
 
     @property
     def state(self) -> FleetState:
@@ -147,14 +164,27 @@ class KinematicFleet:
         s.yaw_rad[mask] = wrap_pi(yaw_rad[mask])
         s.altitude_m[mask] = self.altitude_m
         s.yaw_rate_rad_s[mask] = 0.0
+        self.ground_speed_m_s[mask] = self.speed_m_s
         s.velocity_north_m_s[mask] = self.speed_m_s * np.cos(s.yaw_rad[mask])
         s.velocity_east_m_s[mask] = self.speed_m_s * np.sin(s.yaw_rad[mask])
         s.velocity_down_m_s[mask] = 0.0
         return s
 
-    def step(self, yaw_cmd_rad: np.ndarray, duration_s: float) -> FleetState:
-        """Fly ``duration_s`` toward ``yaw_cmd_rad`` (N,)."""
+    def step(
+        self,
+        yaw_cmd_rad: np.ndarray,
+        duration_s: float,
+        speed_cmd_m_s: np.ndarray | None = None,
+    ) -> FleetState:
+        """Fly ``duration_s`` toward ``yaw_cmd_rad`` (N,), at ``speed_cmd_m_s`` (N,) if given.
+
+        Without a speed command every vehicle flies at ``speed_m_s`` (the paper's model);
+        with one, the speed state and the speed-dependent turn limit of
+        :class:`KinematicParams` apply (always integrated over ``substeps``).
+        """
         p, s = self.params, self._s
+        if speed_cmd_m_s is not None:
+            return self._step_speed(yaw_cmd_rad, duration_s, speed_cmd_m_s)
         v = self.speed_m_s
         if p.turn_time_constant_s <= 0.0 and not np.isfinite(p.max_yaw_rate_rad_s):
             err = wrap_pi(yaw_cmd_rad - s.yaw_rad)
@@ -179,8 +209,85 @@ class KinematicFleet:
         s.velocity_east_m_s[:] = v * np.sin(s.yaw_rad)
         return s
 
+    def _step_speed(
+        self, yaw_cmd_rad: np.ndarray, duration_s: float, speed_cmd_m_s: np.ndarray
+    ) -> FleetState:
+        p, s = self.params, self._s
+        h = duration_s / p.substeps
+        cmd_v = np.ascontiguousarray(
+            np.broadcast_to(np.asarray(speed_cmd_m_s, dtype=np.float64), (self.num_agents,))
+        )
+        if not np.all(np.isfinite(cmd_v) & (cmd_v >= 0.0)):
+            raise ValueError("speed commands must be finite and >= 0")
+        kernel = (
+            _speed_turn_parallel if self.num_agents >= PARALLEL_MIN_AGENTS else _speed_turn_serial
+        )
+        kernel(
+            s.north_m,
+            s.east_m,
+            s.yaw_rad,
+            s.yaw_rate_rad_s,
+            self.ground_speed_m_s,
+            np.ascontiguousarray(yaw_cmd_rad, dtype=np.float64),
+            cmd_v,
+            np.array(
+                [
+                    h,
+                    max(p.turn_time_constant_s, h),
+                    p.max_yaw_rate_rad_s,
+                    p.accel_max_m_s2,
+                    p.lateral_accel_max_m_s2,
+                ]
+            ),  # fmt: skip
+            p.substeps,
+        )
+        v = self.ground_speed_m_s
+        s.velocity_north_m_s[:] = v * np.cos(s.yaw_rad)
+        s.velocity_east_m_s[:] = v * np.sin(s.yaw_rad)
+        return s
+
     def close(self) -> None:
         """Nothing to release."""
+
+
+@numba.njit(cache=True, inline="always")
+def _speed_turn_agent(north, east, yaw, rate_out, speed, cmd, cmd_v, par, substeps, i):  # type: ignore[no-untyped-def]
+    """One agent's speed, heading and motion over one control period, in place.
+
+    The speed moves towards its command (acceleration-limited), the heading lags its
+    command with a yaw-rate limit of min(max_yaw_rate, lateral_accel / speed).
+    """
+    h, tau, rmax, amax, alat = par[0], par[1], par[2], par[3], par[4]
+    psi, v = yaw[i], speed[i]
+    err = (cmd[i] - psi + np.pi) % (2.0 * np.pi) - np.pi
+    rate = 0.0
+    for _ in range(substeps):
+        dv = min(max(cmd_v[i] - v, -amax * h), amax * h)
+        v_mid = v + 0.5 * dv  # the mean speed over the substep
+        v += dv
+        r = rmax
+        if alat < r * v_mid:  # False at v_mid = 0 (and for inf * 0 = nan)
+            r = alat / v_mid
+        rate = min(max(err / tau, -r), r)
+        psi += rate * h
+        err -= rate * h
+        north[i] += v_mid * h * np.cos(psi)
+        east[i] += v_mid * h * np.sin(psi)
+    yaw[i] = (psi + np.pi) % (2.0 * np.pi) - np.pi
+    rate_out[i] = rate
+    speed[i] = v
+
+
+@numba.njit(cache=True)
+def _speed_turn_serial(north, east, yaw, rate_out, speed, cmd, cmd_v, par, substeps):  # type: ignore[no-untyped-def]
+    for i in range(north.shape[0]):
+        _speed_turn_agent(north, east, yaw, rate_out, speed, cmd, cmd_v, par, substeps, i)
+
+
+@numba.njit(cache=True, parallel=True)
+def _speed_turn_parallel(north, east, yaw, rate_out, speed, cmd, cmd_v, par, substeps):  # type: ignore[no-untyped-def]
+    for i in numba.prange(north.shape[0]):
+        _speed_turn_agent(north, east, yaw, rate_out, speed, cmd, cmd_v, par, substeps, i)
 
 
 def _lagged_turn_body(north, east, yaw, rate_out, cmd, v, rmax, h, substeps, tau, i):  # type: ignore[no-untyped-def]
@@ -215,9 +322,7 @@ def _lagged_turn_parallel(north, east, yaw, rate_out, cmd, v, rmax, h, substeps,
 
 def _lagged_turn(north, east, yaw, rate_out, cmd, speed, h, substeps, tau, rate_max):  # type: ignore[no-untyped-def]
     """Heading lag + rate limit and the motion over one control period, in place."""
-    kernel = (
-        _lagged_turn_parallel if north.shape[0] >= PARALLEL_MIN_AGENTS else _lagged_turn_serial
-    )
+    kernel = _lagged_turn_parallel if north.shape[0] >= PARALLEL_MIN_AGENTS else _lagged_turn_serial
     kernel(north, east, yaw, rate_out, cmd, speed, rate_max, h, substeps, max(tau, h))
 
 
@@ -238,6 +343,8 @@ def _make_kinematic(
     speed_m_s: float = 5.0,
     turn_time_constant_s: float = 0.0,
     max_yaw_rate_rad_s: float = float("inf"),
+    accel_max_m_s2: float = float("inf"),
+    lateral_accel_max_m_s2: float = float("inf"),
     **_: object,
 ) -> FlightBackend:
     return KinematicFleet(
@@ -247,6 +354,8 @@ def _make_kinematic(
             altitude_m=altitude_m,
             turn_time_constant_s=turn_time_constant_s,
             max_yaw_rate_rad_s=max_yaw_rate_rad_s,
+            accel_max_m_s2=accel_max_m_s2,
+            lateral_accel_max_m_s2=lateral_accel_max_m_s2,
         ),
     )
 
