@@ -26,14 +26,95 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from fdm.errors import UsageError
 from fdm.multirotor import JSBSIM_ALIGNED_KINEMATICS
 
+if TYPE_CHECKING:
+    from fdm.collision import CollisionParams
+
 PROGRESS_METRICS = ("euclidean", "geodesic")
+
+
+@dataclass(frozen=True)
+class CollisionConfig:
+    """Collision prevention in the loop (``fdm.collision``, PX4's ``CP_*`` semantics).
+
+    When ``enabled``, the speed command of every control step is the cruise speed along the
+    commanded heading, limited from the current range readings so that the vehicle can stop
+    ``distance_m`` (``CP_DIST``) short of what its beams see, braking at
+    ``brake_accel_m_s2``; ``delay_s`` (``CP_DELAY``) is the sensor and tracking delay, to
+    which the env adds one control period (a command holds that long); the direction may be
+    bent by up to ``guide_angle_deg`` (``CP_GUIDE_ANG``) towards a freer beam;
+    ``go_no_data`` (``CP_GO_NO_DATA``) allows motion where no beam looks (behind). Off in
+    every preset for now; in YAML a ``collision:`` block, on the command line
+    ``--set collision.enabled=true``.
+    """
+
+    enabled: bool = False
+    distance_m: float = 4.0
+    delay_s: float = 0.4
+    guide_angle_deg: float = 30.0
+    brake_accel_m_s2: float = 3.0
+    go_no_data: bool = False
+
+    def params(self, range_max_m: float, control_period_s: float) -> CollisionParams:
+        """The limiter's parameters for beams of ``range_max_m`` and this control period."""
+        from fdm.collision import CollisionParams
+
+        return CollisionParams(
+            distance_m=self.distance_m if self.enabled else -1.0,
+            delay_s=self.delay_s + control_period_s,
+            guide_angle_rad=math.radians(self.guide_angle_deg),
+            go_no_data=self.go_no_data,
+            brake_accel_m_s2=self.brake_accel_m_s2,
+            range_max_m=range_max_m,
+        )
+
+
+_COLLISION_FIELDS = {f.name for f in dataclasses.fields(CollisionConfig)}
+
+
+def _collision_config(base: CollisionConfig, given: Any, dotted: dict[str, Any]) -> CollisionConfig:
+    """``base`` with a ``collision`` block (dict or CollisionConfig) and ``collision.*`` keys."""
+    values: dict[str, Any] = {}
+    if isinstance(given, CollisionConfig):
+        values = dataclasses.asdict(given)
+    elif isinstance(given, dict):
+        values = dict(given)
+    elif given is not None:
+        raise UsageError(
+            f"collision must be a mapping of {sorted(_COLLISION_FIELDS)}, got {given!r}"
+        )
+    values.update(dotted)
+    unknown = sorted(set(values) - _COLLISION_FIELDS)
+    if unknown:
+        raise UsageError(
+            f"unknown collision option(s) {unknown}; allowed: {sorted(_COLLISION_FIELDS)}"
+        )
+    cc = dataclasses.replace(base, **values)
+    for name in ("enabled", "go_no_data"):
+        if not isinstance(getattr(cc, name), bool):
+            raise UsageError(f"collision.{name} must be true or false, got {getattr(cc, name)!r}")
+    checks = (
+        ("distance_m", lambda v: v >= 0, ">= 0"),
+        ("delay_s", lambda v: v >= 0, ">= 0"),
+        ("guide_angle_deg", lambda v: 0 <= v <= 90, "in [0, 90]"),
+        ("brake_accel_m_s2", lambda v: v > 0, "> 0"),
+    )
+    for name, ok, allowed in checks:
+        v = getattr(cc, name)
+        if (
+            isinstance(v, bool)
+            or not isinstance(v, int | float)
+            or not math.isfinite(v)
+            or not ok(v)
+        ):
+            raise UsageError(f"collision.{name} must be a number {allowed}, got {v!r}")
+    return cc
 
 
 @dataclass(frozen=True)
@@ -147,6 +228,9 @@ class EnvConfig:
     gyro_sigma_rad_s: float = math.radians(0.5)
     kinematic_turn_time_constant_s: float = 0.0
     kinematic_max_yaw_rate_rad_s: float = math.inf
+    kinematic_accel_max_m_s2: float = 3.0
+    kinematic_lateral_accel_max_m_s2: float = 3.0
+    collision: CollisionConfig = field(default_factory=CollisionConfig)
     reward: RewardParams = field(default_factory=RewardParams)
     fdm_options: tuple[tuple[str, Any], ...] = ()
 
@@ -219,6 +303,12 @@ def make_config(preset: str = "default", **overrides: Any) -> EnvConfig:
         if isinstance(reward, dict):
             reward = RewardParams(**reward)
     reward = dataclasses.replace(reward, **reward_over)
+    dotted = {
+        k.split(".", 1)[1]: overrides.pop(k) for k in list(overrides) if k.startswith("collision.")
+    }
+    collision = _collision_config(
+        values.pop("collision", CollisionConfig()), overrides.pop("collision", None), dotted
+    )
     unknown = set(overrides) - _CONFIG_FIELDS
     if unknown:
         raise UsageError(
@@ -226,6 +316,7 @@ def make_config(preset: str = "default", **overrides: Any) -> EnvConfig:
             f"{sorted((_CONFIG_FIELDS | _REWARD_FIELDS) - {'preset', 'reward'})}"
         )
     values.update(overrides)
+    values["collision"] = collision
     if isinstance(values.get("fdm_options"), dict):
         values["fdm_options"] = tuple(sorted(values["fdm_options"].items()))
     if "world" in values:
@@ -295,5 +386,9 @@ def validate_config(cfg: EnvConfig) -> None:
         v = getattr(cfg, name)
         if not (math.isfinite(v) and v >= 0):
             raise UsageError(f"environment option {name} must be >= 0, got {v!r}")
+    for name in ("kinematic_accel_max_m_s2", "kinematic_lateral_accel_max_m_s2"):
+        v = getattr(cfg, name)
+        if not (isinstance(v, int | float) and v > 0):  # inf: no limit
+            raise UsageError(f"environment option {name} must be > 0 (inf: no limit), got {v!r}")
     if cfg.gps_rate_hz <= 0:
         raise UsageError(f"gps_rate_hz must be > 0, got {cfg.gps_rate_hz}")

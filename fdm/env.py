@@ -414,6 +414,8 @@ class NavCore:
         if cfg.fdm == "kinematic":
             options.setdefault("turn_time_constant_s", cfg.kinematic_turn_time_constant_s)
             options.setdefault("max_yaw_rate_rad_s", cfg.kinematic_max_yaw_rate_rad_s)
+            options.setdefault("accel_max_m_s2", cfg.kinematic_accel_max_m_s2)
+            options.setdefault("lateral_accel_max_m_s2", cfg.kinematic_lateral_accel_max_m_s2)
         self.backend: FlightBackend = make_backend(
             cfg.fdm, self.n, altitude_m=cfg.altitude_m, speed_m_s=cfg.speed_m_s, **options
         )
@@ -441,6 +443,11 @@ class NavCore:
         # per-agent field on the guidance grid, when the observation aims at a carrot
         self.carrot_fields: list[np.ndarray | None] = [None] * n
         self.time_s = 0.0
+        # collision prevention (fdm.collision): where it acted at the last step, and on how
+        # many steps of the current episode
+        self.collision = cfg.collision.params(cfg.range_max_m, cfg.control_period_s)
+        self.limiter_active = np.zeros(n, dtype=bool)
+        self.limiter_steps = np.zeros(n, dtype=np.int64)
         # the fused step (fdm.navstep): parameters packed on first use, scratch arrays
         self.fused = True
         self._fused_par: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
@@ -491,6 +498,7 @@ class NavCore:
         idx = np.flatnonzero(mask)
         if idx.size == 0:
             return
+        self.limiter_steps[idx] = 0
         for i in idx:
             if self.slot[i] >= 0:
                 self.pool.refcount[int(self.slot[i])] -= 1
@@ -733,6 +741,7 @@ class NavCore:
                 and cfg.obs_goal == "destination"
                 and self.track is None
                 and cfg.observation_size == 3 + len(self.offsets_rad)
+                and not self.collision.enabled
             )
         return self._fused_config and not self.sensors.gps._forced
 
@@ -772,7 +781,11 @@ class NavCore:
         n0, e0 = truth.north_m.copy(), truth.east_m.copy()
         a = np.asarray(actions, dtype=np.float64).reshape(self.n)
         cmd = heading_command(self.sensors.estimate.yaw_rad, a, cfg.max_turn_rad)
-        truth = self.backend.step(cmd, cfg.control_period_s)
+        if self.collision.enabled:
+            cmd, speed_cmd = self._limit_speed(cmd)
+            truth = self.backend.step(cmd, cfg.control_period_s, speed_cmd)
+        else:
+            truth = self.backend.step(cmd, cfg.control_period_s)
         self.time_s += cfg.control_period_s
         self.sensors.step(truth, cfg.control_period_s, self.time_s, self.rng)
         pack = self.pool.index()
@@ -811,6 +824,28 @@ class NavCore:
         outcome[crashed] = _CRASH
         outcome[stray] = _STRAY
         return reward.astype(np.float64), outcome, clearance
+
+    def _limit_speed(self, yaw_cmd_rad: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(heading, speed) commands (N,): cruise along ``yaw_cmd_rad``, collision-limited.
+
+        The limiter (``fdm.collision.limit_velocity``) sees the current range readings, the
+        estimated heading and velocity. A stopped vehicle keeps turning to the commanded
+        heading (a multirotor yaws on the spot); a bent setpoint turns it the bent way.
+        """
+        from fdm.collision import limit_velocity
+
+        est = self.sensors.estimate
+        v = self.cfg.speed_m_s
+        sp = np.column_stack([v * np.cos(yaw_cmd_rad), v * np.sin(yaw_cmd_rad)])
+        now = np.column_stack([est.velocity_north_m_s, est.velocity_east_m_s])
+        out, active = limit_velocity(
+            self.ranges_m, self.offsets_rad, est.yaw_rad, sp, self.collision, now
+        )
+        speed = np.hypot(out[:, 0], out[:, 1])
+        yaw = np.where(active & (speed > 0.0), np.arctan2(out[:, 1], out[:, 0]), yaw_cmd_rad)
+        self.limiter_active = active
+        self.limiter_steps += active
+        return yaw, speed
 
     def episode_end(self, outcome: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(terminated, truncated) for the outcome codes of ``step``.
@@ -1051,6 +1086,7 @@ class CityNavVecEnv(gym.vector.VectorEnv):
                 "episode_length": np.where(done, c.steps, 0),
                 "distance_flown_m": np.where(done, c.flown_m, 0.0),
                 "min_clearance_m": np.where(done, c.min_clearance_m, 0.0),
+                "limiter_active_steps": np.where(done, c.limiter_steps, 0),
                 "mission_id": np.where(done, c.mission_id, -1),
                 "world_slot": c.slot.copy(),
             }

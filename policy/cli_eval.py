@@ -33,7 +33,12 @@ WORLDS = ("I", "II", "III", "IV")
 #: within ORBIT_RADIUS_M of their mean (circling in a courtyard), else "other".
 ORBIT_STEPS = 100
 ORBIT_RADIUS_M = 60.0
-STRAY_KINDS = ("left_map", "orbiting", "other")
+#: ... and "stalled" (hovering: collision prevention holding it in front of a wall) when
+#: those positions lie within STALL_RADIUS_M of their mean.
+STALL_RADIUS_M = 5.0
+STRAY_KINDS = ("left_map", "stalled", "orbiting", "other")
+#: Quantiles of the per-mission minimum clearance reported in the summary.
+CLEARANCE_QUANTILES = (0.0, 0.05, 0.25, 0.5)
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -159,8 +164,11 @@ def evaluate_world(
             return
         pts = ring[i, : min(int(count[i]), ORBIT_STEPS)]
         spread = float(np.max(np.hypot(*(pts - pts.mean(axis=0)).T)))
-        orbit = count[i] >= ORBIT_STEPS and spread < ORBIT_RADIUS_M
-        strays[mid] = "orbiting" if orbit else "other"
+        full = count[i] >= ORBIT_STEPS
+        if full and spread < STALL_RADIUS_M:
+            strays[mid] = "stalled"
+        else:
+            strays[mid] = "orbiting" if full and spread < ORBIT_RADIUS_M else "other"
 
     def start(i: int) -> None:
         c = env.core
@@ -178,10 +186,22 @@ def evaluate_world(
 
     started = [False]
 
+    clearance: dict[int, float] = {}
+    limiter: dict[int, tuple[int, int]] = {}  # mission -> (limited steps, steps)
+
+    def tally(i: int, info: dict[str, Any]) -> None:
+        mid = int(info["mission_id"][i])
+        if 0 <= mid < episodes and mid not in clearance:
+            clearance[mid] = float(info["min_clearance_m"][i])
+            active = info.get("limiter_active_steps")
+            limited = int(active[i]) if active is not None else 0
+            limiter[mid] = (limited, int(info["episode_length"][i]))
+
     def on_step(done: np.ndarray, info: dict[str, Any]) -> None:
         s = env.core.backend.state
         for j in np.flatnonzero(done):
             classify(int(j), info)
+            tally(int(j), info)
         count[done] = 0
         remember()
         for i in range(n):
@@ -211,6 +231,16 @@ def evaluate_world(
     summary["world"] = world
     kinds = list(strays.values())
     summary["strays"] = {k: kinds.count(k) for k in STRAY_KINDS}
+    summary["collision_prevention"] = cfg.collision.enabled
+    steps = sum(t for _, t in limiter.values())
+    summary["limiter_active_steps"] = sum(a for a, _ in limiter.values())
+    summary["steps"] = steps
+    summary["limiter_active_share"] = summary["limiter_active_steps"] / steps if steps else 0.0
+    clear = np.array(sorted(clearance.values()))
+    summary["min_clearance_m"] = {
+        f"q{round(100 * q):02d}": float(np.quantile(clear, q)) if clear.size else float("nan")
+        for q in CLEARANCE_QUANTILES
+    }
     failed = [k for k in sorted(flights) if flights[k]["outcome"] != "success"][:failures]
     for k in failed:
         flights[k]["failure"] = True
@@ -246,15 +276,33 @@ def table_markdown(per_world: dict[str, dict[str, Any]], title: str) -> str:
             f"Strays: left the map; out of steps while orbiting (the last {ORBIT_STEPS} "
             f"positions within {ORBIT_RADIUS_M:g} m of their mean); out of steps otherwise.",
             "",
-            "| world | strays | left the map | orbiting | other |",
-            "|---|---|---|---|---|",
+            f"Stalled: out of steps hovering (the last {ORBIT_STEPS} positions within "
+            f"{STALL_RADIUS_M:g} m).",
+            "",
+            "| world | strays | left the map | stalled | orbiting | other |",
+            "|---|---|---|---|---|---|",
         ]
         for w, s in per_world.items():
             k = s["strays"]
             lines.append(
-                f"| {w} | {s['stray']['count']} | {k['left_map']} | {k['orbiting']} | "
-                f"{k['other']} |"
+                f"| {w} | {s['stray']['count']} | {k['left_map']} | {k.get('stalled', 0)} | "
+                f"{k['orbiting']} | {k['other']} |"
             )
+    limited = {w: s for w, s in per_world.items() if "min_clearance_m" in s}
+    if limited:
+        qs = list(next(iter(limited.values()))["min_clearance_m"])
+        lines += [
+            "",
+            "Collision prevention (fdm.collision): share of steps the limiter changed the "
+            "setpoint; quantiles of the per-mission minimum clearance to a wall (m).",
+            "",
+            "| world | limiter | active share | " + " | ".join(f"clearance {q}" for q in qs) + " |",
+            "|---|---|---|" + "---|" * len(qs),
+        ]
+        for w, s in limited.items():
+            on = "on" if s.get("collision_prevention") else "off"
+            cells = " | ".join(f"{s['min_clearance_m'][q]:.1f}" for q in qs)
+            lines.append(f"| {w} | {on} | {100 * s['limiter_active_share']:.1f} % | {cells} |")
     return "\n".join(lines) + "\n"
 
 
@@ -268,7 +316,13 @@ def _average(per_world: dict[str, dict[str, Any]]) -> dict[str, Any]:
         lo, hi = wilson_interval(count, n)
         avg[k] = {"rate": count / n if n else 0.0, "count": count, "ci95": [lo, hi]}
     if all("strays" in s for s in per_world.values()):
-        avg["strays"] = {k: sum(s["strays"][k] for s in per_world.values()) for k in STRAY_KINDS}
+        avg["strays"] = {
+            k: sum(s["strays"].get(k, 0) for s in per_world.values()) for k in STRAY_KINDS
+        }
+    if all("steps" in s for s in per_world.values()):
+        steps = sum(s["steps"] for s in per_world.values())
+        active = sum(s["limiter_active_steps"] for s in per_world.values())
+        avg["limiter_active_share"] = active / steps if steps else 0.0
     dists = [d for s in per_world.values() if np.isfinite(d := s["mean_success_distance_m"])]
     avg["mean_success_distance_m"] = float(np.mean(dists)) if dists else float("nan")
     return avg

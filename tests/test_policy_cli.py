@@ -84,7 +84,8 @@ def test_eval_writes_table_ii_and_figures(tmp_path: Path) -> None:
     for s in table.values():  # every stray is one of the three kinds
         assert sum(s["strays"].values()) == s["stray"]["count"]
     assert "| average |" in (out / "table2.md").read_text()
-    assert "| world | strays | left the map | orbiting | other |" in (out / "table2.md").read_text()
+    md = (out / "table2.md").read_text()
+    assert "| world | strays | left the map | stalled | orbiting | other |" in md
     assert (out / "trajectories.png").stat().st_size > 1000
     # the failed flights (an untrained actor has some) get their own zoomed panels
     failed = table["average"]["crash"]["count"] + table["average"]["stray"]["count"]
@@ -139,3 +140,29 @@ def test_strays_of_a_circling_policy_are_orbits(tmp_path: Path) -> None:
     s = json.loads((out / "table2.json").read_text())["table"]["I"]
     assert s["strays"]["orbiting"] >= 1
     assert sum(s["strays"].values()) == s["stray"]["count"]
+
+
+def test_a_straight_flyer_with_collision_prevention_stalls_at_walls(tmp_path: Path) -> None:
+    # an actor that never turns flies straight until a wall: off, it crashes there; with the
+    # limiter on (and no guidance to bend it along the wall) it hovers in front of the wall,
+    # a "stalled" stray, and never crashes
+    cfg = NetConfig(fc1=4, fc2=4, rnn=4)
+    sd = {k: torch.zeros_like(v) for k, v in Actor(cfg).state_dict().items()}
+    export_policy(tmp_path / "straight.npz", sd, cfg)
+    tables = {}
+    for mode in ("false", "true"):
+        out = tmp_path / mode
+        code = main(
+            ["eval", "--policy", str(tmp_path / "straight.npz"), "--world", "IV", "--episodes",
+             "6", "--num-envs", "6", "--out", str(out), "--trajectories", "0", "--failures",
+             "0", "--set", "max_steps=200", "--set", f"collision.enabled={mode}", "--set",
+             "collision.guide_angle_deg=0"]
+        )  # fmt: skip
+        assert code == 0
+        tables[mode] = json.loads((out / "table2.json").read_text())["table"]["IV"]
+    off, on = tables["false"], tables["true"]
+    assert off["crash"]["count"] >= 1 and off["limiter_active_share"] == 0.0
+    assert on["crash"]["count"] == 0 and on["strays"]["stalled"] >= 1
+    assert 0.0 < on["limiter_active_share"] < 1.0
+    assert on["min_clearance_m"]["q00"] > 1.5  # never within the crash distance
+    assert "| IV | on |" in (tmp_path / "true" / "table2.md").read_text()
