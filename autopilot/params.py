@@ -1,8 +1,9 @@
 """The parameter table: every parameter with its unit, default, minimum and maximum.
 
 Names follow PX4 where PX4 has the parameter (``MIS_TAKEOFF_ALT``, ``RTL_RETURN_ALT``,
-``COM_OF_LOSS_T``, ``COM_OBL_RC_ACT``, ``GF_ACTION``, ...) so ground stations and MAVSDK
-find them; simulator-only ones start with ``SIM_``. Integer parameters travel as
+``COM_OF_LOSS_T``, ``COM_OBL_RC_ACT``, ``GF_ACTION``, ``CP_DIST``, ...) so ground stations
+and MAVSDK find them, with PX4's units, defaults and ranges (``CP_GUIDE_ANG`` in degrees,
+as PX4); simulator-only ones start with ``SIM_``. Integer parameters travel as
 ``MAV_PARAM_TYPE_INT32`` in PX4's byte-wise encoding (the int's four bytes in the float
 field), reals as ``MAV_PARAM_TYPE_REAL32``.
 """
@@ -64,6 +65,10 @@ PARAM_SPECS: tuple[ParamSpec, ...] = (
     _f("GF_MAX_VER_DIST", 0.0, 0.0, 1000.0, "m", "max altitude above home (0 off)"),
     _i("NAV_DLL_ACT", 0, 0, 5, "ground-station link loss action: 0 off, 2 Hold, 3 RTL, 5 Land"),
     _f("COM_DL_LOSS_T", 10.0, 5.0, 300.0, "s", "ground-station heartbeat loss timeout (wall)"),
+    _f("CP_DIST", -1.0, -1.0, 15.0, "m", "collision prevention distance (negative: off)"),
+    _f("CP_DELAY", 0.4, 0.0, 1.0, "s", "collision prevention sensor + tracking delay"),
+    _f("CP_GUIDE_ANG", 30.0, 0.0, 90.0, "deg", "collision prevention guidance angle"),
+    _i("CP_GO_NO_DATA", 0, 0, 1, "collision prevention: 1 moves where no sensor looks"),
     _f("SIM_RNG_RATE", 20.0, 0.0, 50.0, "Hz", "DISTANCE_SENSOR rate (each of the nine)"),
     _f("SIM_POS_RATE", 50.0, 0.0, 100.0, "Hz", "position/attitude telemetry rate"),
     _i("MAV_SYS_ID", 1, 1, 1, "system id (read-only here)"),

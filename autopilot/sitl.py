@@ -26,7 +26,10 @@ from dataclasses import dataclass, field
 from typing import Any, TextIO
 
 import numpy as np
+from pymavlink.dialects.v20 import common as mavlink
 
+from autopilot.modes import FlightMode
+from autopilot.params import ParamTable
 from autopilot.protocol import Endpoint, EndpointConfig
 from autopilot.snapshot import Clock, GeoOrigin, VehicleSnapshot
 from autopilot.tlog import TlogWriter
@@ -217,6 +220,131 @@ class WorldSensors:
         )
 
 
+class CollisionGuard:
+    """PX4 collision prevention between the endpoint and the vehicle (``CP_*`` parameters).
+
+    The endpoint commands this object as it would the vehicle (every other attribute is
+    the vehicle's). While ``CP_DIST`` >= 0 and the endpoint is in Offboard, its velocity
+    setpoints pass through :func:`fdm.collision.limit_velocity` with the vehicle's own range
+    finders, its estimated heading and velocity, ``CP_DELAY`` (plus one control period),
+    ``CP_GUIDE_ANG`` and ``CP_GO_NO_DATA``, braking at the vehicle's horizontal
+    acceleration limit; :meth:`update` re-limits the standing setpoint every control
+    period as the readings change. (PX4 applies it in Position mode only; this endpoint
+    has no Position mode, and limits the companion's offboard setpoints instead.) A
+    reading above the sensor's range is "nothing within range", as PX4 clamps it; NaN is
+    no data. Other commands (hold, land, position setpoints, ...) pass through unchanged.
+    """
+
+    def __init__(
+        self,
+        vehicle: Any,
+        params: Any,
+        offboard: Callable[[], bool],
+        control_period_s: float,
+    ) -> None:
+        self._vehicle = vehicle
+        self._params = params
+        self._offboard = offboard
+        self._period_s = float(control_period_s)
+        self._command: tuple[float, float, float, float | None, float | None] | None = None
+        self._snapshot: VehicleSnapshot | None = None
+        limits = getattr(vehicle, "limits", None)
+        self.brake_accel_m_s2 = float(getattr(limits, "max_horizontal_accel_m_s2", 3.0))
+        #: whether the last limited setpoint differed from the commanded one
+        self.active = False
+        #: how many times the limiter engaged (went from idle to active)
+        self.engagements = 0
+        self._pending_text: str | None = None
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._vehicle, name)
+
+    def params(self) -> Any:
+        """The limiter's parameters from the table now (``enabled`` is False when off)."""
+        from fdm.collision import CollisionParams
+
+        p = self._params
+        snap = self._snapshot
+        return CollisionParams(
+            distance_m=p["CP_DIST"],
+            delay_s=p["CP_DELAY"] + self._period_s,
+            guide_angle_rad=math.radians(p["CP_GUIDE_ANG"]),
+            go_no_data=bool(int(p["CP_GO_NO_DATA"])),
+            brake_accel_m_s2=self.brake_accel_m_s2,
+            range_max_m=snap.range_max_m if snap is not None else 100.0,
+        )
+
+    def set_velocity_ned(
+        self,
+        north_m_s: float,
+        east_m_s: float,
+        down_m_s: float,
+        yaw_rad: float | None,
+        yaw_rate_rad_s: float | None = None,
+    ) -> None:
+        """Command a velocity-NED setpoint, collision-limited while CP_DIST >= 0 in Offboard."""
+        self._command = (north_m_s, east_m_s, down_m_s, yaw_rad, yaw_rate_rad_s)
+        self._apply()
+
+    def set_position_ned(self, *args: Any, **kwargs: Any) -> Any:
+        """Position setpoint, unlimited (it ends any velocity setpoint)."""
+        self._command = None
+        return self._vehicle.set_position_ned(*args, **kwargs)
+
+    def hold(self, *args: Any, **kwargs: Any) -> Any:
+        """Hold (ends any velocity setpoint)."""
+        self._command = None
+        return self._vehicle.hold(*args, **kwargs)
+
+    def land(self, *args: Any, **kwargs: Any) -> Any:
+        """Land (ends any velocity setpoint)."""
+        self._command = None
+        return self._vehicle.land(*args, **kwargs)
+
+    def takeoff(self, *args: Any, **kwargs: Any) -> Any:
+        """Take off (ends any velocity setpoint)."""
+        self._command = None
+        return self._vehicle.takeoff(*args, **kwargs)
+
+    def reset(self, *args: Any, **kwargs: Any) -> Any:
+        """Reset the vehicle (ends any velocity setpoint)."""
+        self._command = None
+        self.active = False
+        return self._vehicle.reset(*args, **kwargs)
+
+    def update(self, snapshot: VehicleSnapshot) -> str | None:
+        """Re-limit the standing velocity setpoint from ``snapshot``'s readings.
+
+        Returns the STATUSTEXT to send when the limiter has just engaged, else None.
+        """
+        self._snapshot = snapshot
+        if self._command is not None and (self.active or self.params().enabled):
+            self._apply()  # (with CP_DIST < 0 the vehicle keeps the setpoint as sent)
+        text, self._pending_text = self._pending_text, None
+        return text
+
+    def _apply(self) -> None:
+        from fdm.collision import limit_velocity
+
+        assert self._command is not None
+        vn, ve, vd, yaw, rate = self._command
+        snap, p = self._snapshot, self.params()
+        active = False
+        if p.enabled and snap is not None and self._offboard():
+            ranges = np.minimum(np.asarray(snap.ranges_m, dtype=float), snap.range_max_m)
+            now = np.array([snap.est_velocity_ned_m_s[:2]], dtype=float)
+            out, act = limit_velocity(
+                ranges[None, :], snap.beam_offsets_rad, snap.est_yaw_rad, np.array([[vn, ve]]),
+                p, now,
+            )  # fmt: skip
+            vn, ve, active = float(out[0, 0]), float(out[0, 1]), bool(act[0])
+        if active and not self.active:
+            self.engagements += 1
+            self._pending_text = f"Collision prevention: slowing, CP_DIST {p.distance_m:g} m"
+        self.active = active
+        self._vehicle.set_velocity_ned(vn, ve, vd, yaw, rate)
+
+
 def make_vehicle(fdm_name: str) -> Any:
     """A ``Multirotor`` by backend name."""
     if fdm_name == "kinematic":
@@ -268,6 +396,7 @@ class Sitl:
         self.links: list[Link] = []
         self.endpoint: Endpoint | None = None
         self.vehicle: Any = None
+        self.guard: CollisionGuard | None = None
         self.sensors: WorldSensors | None = None
         self.world: Any = None
         self._tlog: TlogWriter | None = None
@@ -290,8 +419,15 @@ class Sitl:
             self.world, np.random.default_rng([cfg.seed, 0x53454E53]), noise=cfg.sensor_noise
         )
         self.sensors.reset(truth)
-        self.endpoint = Endpoint(
+        params = ParamTable()
+        self.guard = CollisionGuard(
             self.vehicle,
+            params,
+            lambda: self.endpoint is not None and self.endpoint.mode is FlightMode.OFFBOARD,
+            cfg.control_period_s,
+        )
+        self.endpoint = Endpoint(
+            self.guard,
             EndpointConfig(
                 GeoOrigin(self.world.origin_lat_deg, self.world.origin_lon_deg),
                 tuple(self.world.bounds_m),
@@ -299,6 +435,7 @@ class Sitl:
                 home[1],
                 streams_on_sim_clock=cfg.speedup > 0,
             ),
+            params,
         )
         if cfg.tlog:
             self._tlog = TlogWriter(cfg.tlog).open()
@@ -391,6 +528,10 @@ class Sitl:
         sim_s = self._steps_since_open * self.config.control_period_s
         self._snapshot = sensors.snapshot(truth, self.config.control_period_s, sim_s)
         wall = self._wall()
+        engaged = self.guard.update(self._snapshot) if self.guard is not None else None
+        if engaged is not None:
+            self._send([(None, ep.mav.statustext_encode(mavlink.MAV_SEVERITY_WARNING,
+                                                        engaged.encode()[:50]))])  # fmt: skip
         self._send(ep.tick(self._snapshot, Clock(sim_s, wall)))
         self.status.sim_s, self.status.wall_s = sim_s, wall
         self.status.steps += 1
