@@ -43,7 +43,8 @@ def test_the_collision_block_from_dicts_and_dotted_keys() -> None:
     assert not CollisionConfig().enabled
     for preset in PRESETS:  # off everywhere for now (one line in PRESETS turns it on)
         assert not make_config(preset).collision.enabled
-    cfg = make_config(**{"collision.enabled": True, "collision.distance_m": 6})
+    dotted: dict[str, object] = {"collision.enabled": True, "collision.distance_m": 6}
+    cfg = make_config("default", **dotted)
     assert cfg.collision.enabled and cfg.collision.distance_m == 6
     cfg = make_config(collision={"enabled": True, "guide_angle_deg": 10.0})
     assert cfg.collision.guide_angle_deg == 10.0 and cfg.collision.delay_s == 0.4

@@ -17,8 +17,8 @@ def _fleet(n: int = 3, **kw: float) -> KinematicFleet:
 
 
 def test_a_cruise_speed_command_flies_the_lag_model_unchanged() -> None:
-    kw = {"turn_time_constant_s": 0.8, "max_yaw_rate_rad_s": 0.56}
-    a, b = _fleet(**kw), _fleet(**kw)
+    a = _fleet(turn_time_constant_s=0.8, max_yaw_rate_rad_s=0.56)
+    b = _fleet(turn_time_constant_s=0.8, max_yaw_rate_rad_s=0.56)
     cmd = np.array([0.5, -2.0, 3.0])
     for _ in range(5):
         sa = a.step(cmd, 1.0)
