@@ -54,7 +54,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--num-envs", type=int, default=None)
     p.add_argument("--threads", type=int, default=None, help="torch and numba threads (default 1)")
     p.add_argument("--out", required=True, help="run folder, e.g. runs/NAME")
-    p.add_argument("--config", default=None, help="YAML config (see configs/)")
+    p.add_argument("--config", default=None, help="YAML config (see configs/; base: FILE inherits)")
     p.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint.pt")
     p.add_argument("--init-from", default=None, help="start from this checkpoint's networks")
     p.add_argument(
@@ -70,12 +70,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 def resolve(args: argparse.Namespace) -> tuple[TrainConfig, dict[str, Any], int, dict[str, Any]]:
     """(train config, env kwargs, threads, raw resolved mapping) from file, flags, --set."""
-    from policy.config_file import apply_set, build_train_config, load_yaml, parse_run
+    from policy.config_file import apply_set, build_train_config, load_config, parse_run
 
     config = args.config
     if config is None and args.resume and (Path(args.out) / "config.yaml").is_file():
         config = str(Path(args.out) / "config.yaml")  # a resumed run keeps its settings
-    data: dict[str, Any] = load_yaml(config) if config else {}
+    data: dict[str, Any] = load_config(config) if config else {}
     source = config or "command line"
     for flag, key in (
         ("algo", "algo"),

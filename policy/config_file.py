@@ -10,12 +10,23 @@ A config file (``configs/*.yaml``) names a preset algorithm and overrides any fi
     learner: {window_steps: 8, batch_size: 64, tau: 0.005}
     env: {preset: default, world: mixed, fdm: kinematic}   # plus any EnvConfig field
 
-Precedence: preset < file < command-line flags < ``--set section.field=value``.
+A file may start from another one and state only its difference::
+
+    base: ../shipped-fast-rdpg-city.yaml   # a path relative to this file
+    episodes: 2500
+    env: {r_crash: -150.0}                 # merged into the base's env key by key
+
+:func:`load_config` resolves the ``base:`` chain (recursively; a cycle is an error naming
+the files): mappings merge key by key, scalars and lists replace. The resolved mapping has
+no ``base`` key, so a run's ``config.yaml`` stands alone.
+
+Precedence: preset < base files < file < command-line flags < ``--set section.field=value``.
 Every error names the file (or ``--set``) and the field.
 """
 
 from __future__ import annotations
 
+import os
 from dataclasses import fields, replace
 from pathlib import Path
 from typing import Any, Literal
@@ -121,6 +132,51 @@ def load_yaml(path: str | Path) -> dict[str, Any]:
     if not isinstance(data, dict):
         raise UsageError(f"config {p} must be a mapping of fields")
     return data
+
+
+BASE_KEY = "base"
+
+
+def merge_config(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
+    """``over`` on top of ``base`` (new dict): mappings merge key by key, anything else replaces."""
+    merged = dict(base)
+    for key, value in over.items():
+        below = merged.get(key)
+        if isinstance(value, dict) and isinstance(below, dict):
+            merged[key] = merge_config(below, value)
+        else:
+            merged[key] = value
+    return merged
+
+
+def load_config(path: str | Path) -> dict[str, Any]:
+    """Read a training config with its ``base:`` chain resolved (see the module docstring).
+
+    UsageError (one line) for a file :func:`load_yaml` refuses, a ``base`` that is not a
+    path to a readable file, or a cycle (naming every file in it).
+    """
+    return _load_chain(Path(path), ())
+
+
+def _load_chain(path: Path, below: tuple[Path, ...]) -> dict[str, Any]:
+    """``path`` merged over its bases; ``below`` are the files that named it, outermost first."""
+    data = load_yaml(path)
+    base = data.pop(BASE_KEY, None)
+    if base is None:
+        return data
+    if not isinstance(base, str) or not base.strip():
+        raise UsageError(
+            f"config {path}: base must be the path of another config file, relative to "
+            f"this one, not {base!r}"
+        )
+    target = Path(os.path.normpath(path.parent / base))
+    chain = (*below, path)
+    if any(target.resolve() == p.resolve() for p in chain):
+        names = " -> ".join(str(p) for p in (*chain, target))
+        raise UsageError(f"config {path}: base files form a cycle: {names}")
+    if not target.is_file():
+        raise UsageError(f"config {path}: base {base} ({target}) is not a file")
+    return merge_config(_load_chain(target, chain), data)
 
 
 def apply_set(data: dict[str, Any], assignment: str) -> None:
