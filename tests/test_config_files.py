@@ -21,7 +21,7 @@ from policy.cli_train import resolve
 
 ROOT = Path(__file__).resolve().parents[1]
 DIGESTS = json.loads((ROOT / "tests" / "data" / "config_digests.json").read_text())
-SHIPPED = "configs/fast-rdpg-city-crashpen.yaml"  # the shipped policy's config
+SHIPPED = "configs/shipped-fast-rdpg-city.yaml"  # the shipped policy's config
 
 
 def _resolved(path: Path) -> dict[str, Any]:
