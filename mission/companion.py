@@ -182,6 +182,10 @@ class Companion:
             )
         self._range_max_m = float(self.contract.range_max_m)
         self._beam_angles_rad = np.asarray(self.contract.beam_angles_rad, dtype=np.float64)
+        self._collision = self.mission.collision.params(self._range_max_m)
+        #: decisions taken, and those whose setpoint collision prevention limited
+        self.decisions = 0
+        self.limited_decisions = 0
         self._last_ranges = np.full(NUM_BEAMS, self._range_max_m)
         self._stale_since_s: float | None = None
         self._last_step_s = math.nan
@@ -206,7 +210,9 @@ class Companion:
         self.finished = True
         return Decision(verdict, self.leg, outcome=outcome, safe_action=safe, message=msg, **kw)
 
-    def cruise_velocity(self, yaw_now_rad: float, yaw_cmd_rad: float) -> tuple[float, float]:
+    def cruise_velocity(
+        self, yaw_now_rad: float, yaw_cmd_rad: float, ranges_m: np.ndarray | None = None
+    ) -> tuple[float, float]:
         """Horizontal velocity (north, east) m/s of the cruise setpoint.
 
         ``nose_first`` (the default, as the policy was trained: the env's vehicles fly
@@ -214,11 +220,29 @@ class Companion:
         ``fdm.multirotor.set_cruise``) moves along the *current* heading; the driver calls
         this again on every position message so the velocity follows the nose as it turns.
         Otherwise the vehicle moves along the commanded heading at once (sideways while
-        its nose and range finders still turn).
+        its nose and range finders still turn). The result is limited by collision
+        prevention (``Mission.collision``) from ``ranges_m`` (9,) (NaN: no data), or from
+        the last decision's readings when None.
         """
+        return self._limited(yaw_now_rad, yaw_cmd_rad, ranges_m)[:2]
+
+    def _limited(
+        self, yaw_now_rad: float, yaw_cmd_rad: float, ranges_m: np.ndarray | None
+    ) -> tuple[float, float, bool]:
         speed = self.mission.cruise.speed_m_s
         yaw = yaw_now_rad if self.nose_first else yaw_cmd_rad
-        return speed * math.cos(yaw), speed * math.sin(yaw)
+        vn, ve = speed * math.cos(yaw), speed * math.sin(yaw)
+        if not self._collision.enabled:
+            return vn, ve, False
+        from fdm.collision import limit_velocity
+
+        ranges = self._last_ranges if ranges_m is None else np.asarray(ranges_m, np.float64)
+        lim = limit_velocity(
+            ranges.reshape(1, -1), self._beam_angles_rad, float(yaw_now_rad),
+            np.array([[vn, ve]]), self._collision,
+        )  # fmt: skip
+        out = lim.velocity_ne_m_s[0]
+        return float(out[0]), float(out[1]), bool(lim.active[0])
 
     def altitude_rate(self, altitude_m: float) -> float:
         """Down velocity (m/s) that holds the cruise altitude."""
@@ -375,7 +399,9 @@ class Companion:
             )
         yaw_cmd_arr = self.contract.heading(tel.yaw_rad, action)
         yaw_cmd = float(np.asarray(yaw_cmd_arr).reshape(-1)[0])
-        vn, ve = self.cruise_velocity(tel.yaw_rad, yaw_cmd)
+        vn, ve, limited = self._limited(tel.yaw_rad, yaw_cmd, None)
+        self.decisions += 1
+        self.limited_decisions += int(limited)
         return Decision(
             verdict,
             self.leg,

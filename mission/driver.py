@@ -738,7 +738,8 @@ class Flight:
                     ):
                         if fresh:
                             nose_t = t_vehicle
-                        vn, ve = core.cruise_velocity(c.heading_rad, last.yaw_cmd_rad)
+                        seen = np.where(np.isfinite(c.range_rx_s), c.ranges_m, np.nan)
+                        vn, ve = core.cruise_velocity(c.heading_rad, last.yaw_cmd_rad, seen)
                         vd = core.altitude_rate(c.relative_alt_m)
                         await self._setpoint(vn, ve, vd, last.yaw_cmd_rad)
                 continue

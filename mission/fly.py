@@ -377,9 +377,11 @@ async def fly_async(
         def make_core(r: Route) -> Companion:
             if guide is not None:
                 guide.goals = [(float(n), float(e)) for n, e in r.goals_m]
-            return Companion(
+            core = Companion(
                 mission, r, runner, contract, bounds_m=world.bounds_m, guide=guide, limits=limits
             )
+            holder.setdefault("cores", []).append(core)
+            return core
 
         return await Flight(session, make_core, route, opt).run()
 
@@ -515,6 +517,16 @@ def fly(
     route_used = holder.get("route") or resolve_route(
         used, world.origin_lat_deg, world.origin_lon_deg
     )
+    cores = holder.get("cores", [])
+    decided = sum(c.decisions for c in cores)
+    extra["collision_prevention"] = {
+        "enabled": used.collision.enabled,
+        "distance_m": used.collision.distance_m,
+        "decisions_limited": sum(c.limited_decisions for c in cores),
+        "active_share": round(sum(c.limited_decisions for c in cores) / decided, 4)
+        if decided
+        else None,
+    }
     guide = holder.get("guide")
     if guide is not None:
         extra["onboard_map"] = {

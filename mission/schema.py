@@ -110,6 +110,40 @@ class Cruise(_Strict):
     speed_m_s: StrictFloat = Field(default=5.0, gt=0.0, le=20.0)
 
 
+class Collision(_Strict):
+    """Collision prevention of every setpoint the companion sends (PX4's ``CP_*``).
+
+    The velocity setpoint is limited from the vehicle's range finders
+    (:func:`fdm.collision.limit_velocity`) so that it can stop ``distance_m`` (``CP_DIST``)
+    short of what a beam sees, braking at ``brake_accel_m_s2`` after ``delay_s``
+    (``CP_DELAY``); it may be bent by up to ``guide_angle_deg`` (``CP_GUIDE_ANG``) towards a
+    freer beam; ``go_no_data`` (``CP_GO_NO_DATA``) allows motion where no beam looks.
+    On by default: PX4 does not apply its own to offboard setpoints.
+    """
+
+    enabled: bool = True
+    distance_m: StrictFloat = Field(default=4.0, ge=0.0, le=50.0)
+    delay_s: StrictFloat = Field(default=0.4, ge=0.0, le=5.0)
+    guide_angle_deg: StrictFloat = Field(default=30.0, ge=0.0, le=180.0)
+    brake_accel_m_s2: StrictFloat = Field(default=3.0, gt=0.0, le=20.0)
+    go_no_data: bool = False
+
+    def params(self, range_max_m: float) -> Any:
+        """The limiter's :class:`fdm.collision.CollisionParams` (off: ``distance_m`` -1)."""
+        import math
+
+        from fdm.collision import CollisionParams
+
+        return CollisionParams(
+            distance_m=self.distance_m if self.enabled else -1.0,
+            delay_s=self.delay_s,
+            guide_angle_rad=math.radians(self.guide_angle_deg),
+            go_no_data=self.go_no_data,
+            brake_accel_m_s2=self.brake_accel_m_s2,
+            range_max_m=range_max_m,
+        )
+
+
 class Faults(_Strict):
     """Safe actions on faults.
 
@@ -156,6 +190,7 @@ class Mission(_Strict):
     control_period_s: StrictFloat = Field(default=1.0, gt=0.0, le=5.0)
     guidance: Literal["direct", "map", "explore"] = "direct"
     prior_map: str | None = None
+    collision: Collision = Collision()
     _source: str = PrivateAttr(default="")
 
     @property

@@ -419,3 +419,27 @@ def test_fly_builds_the_guides_only_when_asked(tmp_path):
     (tmp_path / "bad.npz").write_text("junk")
     with pytest.raises(UsageError, match="bad.npz"):
         make_guide(mission(guidance="explore"), world, route, str(tmp_path / "bad.npz"))
+
+
+def test_collision_prevention_limits_every_setpoint_it_sends():
+    wall = FREE.copy()
+    wall[3:6] = 8.0  # a wall 8 m ahead: too close to keep 4 m at 5 m/s
+    c = core(Recorder())
+    c.start(0.0)
+    d = c.step(tel(ranges=wall))
+    assert d.verdict == "fly"
+    from fdm.collision import stopping_speed_m_s
+
+    want = float(stopping_speed_m_s(8.0 - 4.0, 0.4, 3.0))  # the mission's CP_* defaults
+    assert want < 4.0
+    assert math.hypot(d.velocity_north_m_s, d.velocity_east_m_s) == pytest.approx(want)
+    assert c.limited_decisions == c.decisions == 1
+    # between decisions the driver passes the newest readings: free again, full speed
+    vn, ve = c.cruise_velocity(0.0, 0.0, FREE)
+    assert math.hypot(vn, ve) == pytest.approx(5.0)
+    # switched off in the mission: the setpoint is the cruise speed whatever the beams see
+    off = core(Recorder(), m=mission(collision={"enabled": False}))
+    off.start(0.0)
+    d = off.step(tel(ranges=wall))
+    assert math.hypot(d.velocity_north_m_s, d.velocity_east_m_s) == pytest.approx(5.0)
+    assert off.limited_decisions == 0
