@@ -41,8 +41,6 @@ from __future__ import annotations
 
 import heapq
 import math
-import os
-import tempfile
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -609,19 +607,15 @@ class OnboardMap:
     # -- files
     def save(self, path: str | Path) -> None:
         """Write the map (its parameters and the log-odds of every tile) as .npz, atomically."""
-        path = Path(path)
+        from fdm.atomic import atomic_write
+
         tij, lo = self.tiles()
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-        try:
-            with os.fdopen(fd, "wb") as f:
-                np.savez_compressed(
-                    f, format=np.array("uav-companion onboard map v1"), tiles=tij, logodds=lo,
-                    params=np.array(sorted(asdict(self.params).items()), dtype=object).astype(str),
-                )  # fmt: skip
-            os.replace(tmp, path)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
+        params = np.array(sorted(asdict(self.params).items()), dtype=object).astype(str)
+        fmt = np.array("uav-companion onboard map v1")
+        atomic_write(
+            path,
+            lambda fh: np.savez_compressed(fh, format=fmt, tiles=tij, logodds=lo, params=params),
+        )
 
     @classmethod
     def load(cls, path: str | Path, params: MapParams | None = None) -> OnboardMap:

@@ -28,6 +28,8 @@ from fdm.vehicle import wrap_pi
 from mission.geo import Route
 from mission.schema import Mission
 
+#: Control periods after a telemetry gap within which a mode change is the failsafe's.
+GAP_MODE_PERIODS = 12.0
 #: Number of horizontal range finders (DISTANCE_SENSOR ids 0..8, -90..+90 deg).
 NUM_BEAMS = 9
 #: Their directions from the nose, radians (negative = left), in DISTANCE_SENSOR id order.
@@ -130,14 +132,14 @@ class CoreLimits:
     """Thresholds of the core (seconds of vehicle time, metres).
 
     Telemetry older than ``stale_s`` makes the core hold; older than ``link_lost_s`` it
-    gives up with a link-loss fault. Range finders silent for ``sensor_loss_s`` while the
-    position still arrives end the mission with the ``sensor_loss`` action. Leaving the map
+    gives up with a link-loss fault. Range finders silent for ``sensor_loss_s`` longer than
+    the position (which still arrives) end the mission with the ``sensor_loss`` action. Leaving the map
     by more than ``bounds_margin_m`` is a stray.
     """
 
     stale_s: float = 2.0
     link_lost_s: float = 10.0
-    sensor_loss_s: float = 3.0
+    sensor_loss_s: float = 5.0
     bounds_margin_m: float = 0.0
     altitude_gain_1_s: float = 0.5
     max_climb_m_s: float = 1.5
@@ -188,6 +190,7 @@ class Companion:
         self.limited_decisions = 0
         self._last_ranges = np.full(NUM_BEAMS, self._range_max_m)
         self._stale_since_s: float | None = None
+        self._pos_fresh_since_s: float | None = None
         self._last_step_s = math.nan
         #: (start, end) vehicle time of the last telemetry gap the core recovered from
         self._last_gap_s: tuple[float, float] | None = None
@@ -259,16 +262,16 @@ class Companion:
         faults = self.mission.on_fault
         if tel.crashed:
             return self._end("fault", "crash", "none", "the vehicle reported a crash")
-        if tel.ranges_age_s > self.limits.sensor_loss_s and tel.position_age_s <= (
-            self.limits.stale_s
-        ):
-            return self._end(
-                "fault",
-                "aborted",
-                faults.sensor_loss,
-                f"range finders silent for {tel.ranges_age_s:.1f} s (vehicle time) while the "
-                f"position still arrives: {faults.sensor_loss} rather than fly on blind",
-            )
+        # positions fresh since when (vehicle time): range finders that fell silent while
+        # positions kept arriving are a sensor loss, not a link loss (a gap between two
+        # decisions, or stale positions, restart the count)
+        skipped = math.isfinite(self._last_step_s) and tel.time_s - self._last_step_s > (
+            self.limits.stale_s + float(self.contract.control_period_s)
+        )
+        if skipped or tel.position_age_s > self.limits.stale_s or not tel.connected:
+            self._pos_fresh_since_s = None
+        if self._pos_fresh_since_s is None and tel.position_age_s <= self.limits.stale_s:
+            self._pos_fresh_since_s = tel.time_s - tel.position_age_s
         age_s = max(tel.position_age_s, tel.ranges_age_s)
         # a gap between two decisions means no telemetry reached us in between (the link
         # was out even if no decision saw it stale): remember when it started
@@ -284,9 +287,10 @@ class Companion:
                 f"link lost: no telemetry for {age_s:.1f} s; the vehicle's failsafe "
                 f"({faults.link_loss}) is in charge",
             )
-        # a mode change during a gap, or just after one (the first fresh position can
-        # arrive before the heartbeat that shows the failsafe's mode), is the link's doing
-        window_s = self.limits.stale_s + 2.0 * float(self.contract.control_period_s)
+        # a mode change during a gap, or just after one (fresh positions can arrive for
+        # seconds before MAVSDK reports the failsafe's mode: 8 s of vehicle time seen at
+        # --speedup 20 while PX4-style RTL climbed), is the link's doing
+        window_s = self.limits.stale_s + GAP_MODE_PERIODS * float(self.contract.control_period_s)
         gap = self._last_gap_s
         if self._stale_since_s is not None:
             gap = (self._stale_since_s, tel.time_s)  # in a gap now
@@ -311,6 +315,20 @@ class Companion:
             )
         if not tel.armed or not tel.in_air:
             return self._end("fault", "crash", "none", "the vehicle is no longer flying")
+        since = self._pos_fresh_since_s
+        silent_s = tel.ranges_age_s - tel.position_age_s  # beams older than positions
+        if (
+            silent_s > self.limits.sensor_loss_s
+            and since is not None
+            and tel.time_s - since >= tel.ranges_age_s
+        ):
+            return self._end(
+                "fault",
+                "aborted",
+                faults.sensor_loss,
+                f"range finders silent for {tel.ranges_age_s:.1f} s (vehicle time) while the "
+                f"position still arrives: {faults.sensor_loss} rather than fly on blind",
+            )
         ranges = np.asarray(tel.ranges_m, dtype=np.float64).reshape(NUM_BEAMS)
         ok = np.isfinite(ranges)
         self._last_ranges = np.where(ok, np.clip(ranges, 0.0, self._range_max_m), self._last_ranges)

@@ -395,9 +395,18 @@ def test_silent_range_finders_end_the_mission_with_the_sensor_loss_action():
     c = core(Recorder(), guide=FixedGuide((10.0, 60.0)))
     c.start(0.0)
     assert c.step(tel(n=0.0, e=0.0)).verdict == "fly"
-    d = c.step(tel(t=4.0, n=5.0, e=0.0, ranges_age_s=3.5))
+    for t in range(1, 6):  # positions every second, the beams silent since t = 0.5
+        assert c.step(tel(t=t, n=5.0 * t, ranges_age_s=t - 0.5)).verdict in ("fly", "hold")
+    d = c.step(tel(t=6.0, n=30.0, e=0.0, ranges_age_s=5.5))
     assert d.verdict == "fault" and d.safe_action == "hold"
-    assert "range finders silent for 3.5 s" in d.message
+    assert "range finders silent for 5.5 s" in d.message
+    # after a link gap the positions come back before the beams: not a sensor loss
+    c = core(Recorder(), guide=FixedGuide((10.0, 60.0)))
+    c.start(0.0)
+    c.step(tel(n=0.0, e=0.0))
+    assert c.step(tel(t=3.0, position_age_s=3.0, ranges_age_s=5.5)).verdict == "hold"
+    d = c.step(tel(t=8.0, n=5.0, ranges_age_s=6.0))
+    assert d.verdict != "fault", d.message
 
 
 def test_fly_builds_the_guides_only_when_asked(tmp_path):
