@@ -133,8 +133,8 @@ class CoreLimits:
 
     Telemetry older than ``stale_s`` makes the core hold; older than ``link_lost_s`` it
     gives up with a link-loss fault. Range finders silent for ``sensor_loss_s`` longer than
-    the position (which still arrives) end the mission with the ``sensor_loss`` action. Leaving the map
-    by more than ``bounds_margin_m`` is a stray.
+    the position (which still arrives) end the mission with the ``sensor_loss`` action.
+    Leaving the map by more than ``bounds_margin_m`` is a stray.
     """
 
     stale_s: float = 2.0
