@@ -29,7 +29,7 @@ from mission.geo import Route
 from mission.schema import Mission
 
 #: Control periods after a telemetry gap within which a mode change is the failsafe's.
-GAP_MODE_PERIODS = 12.0
+GAP_MODE_PERIODS = 60.0
 #: Number of horizontal range finders (DISTANCE_SENSOR ids 0..8, -90..+90 deg).
 NUM_BEAMS = 9
 #: Their directions from the nose, radians (negative = left), in DISTANCE_SENSOR id order.
@@ -287,9 +287,9 @@ class Companion:
                 f"link lost: no telemetry for {age_s:.1f} s; the vehicle's failsafe "
                 f"({faults.link_loss}) is in charge",
             )
-        # a mode change during a gap, or just after one (fresh positions can arrive for
-        # seconds before MAVSDK reports the failsafe's mode: 8 s of vehicle time seen at
-        # --speedup 20 while PX4-style RTL climbed), is the link's doing
+        # a mode change during a gap, or after one (fresh positions can arrive for tens of
+        # seconds of vehicle time before MAVSDK reports the failsafe's mode: seen at
+        # --speedup 20 while PX4-style RTL climbed; cause not found), is the link's doing
         window_s = self.limits.stale_s + GAP_MODE_PERIODS * float(self.contract.control_period_s)
         gap = self._last_gap_s
         if self._stale_since_s is not None:

@@ -286,9 +286,9 @@ def test_mode_change_just_after_a_gap_is_still_link_loss():
     c.start(0.0)
     c.step(tel(t=1.0))
     c.step(tel(t=1.0, position_age_s=5.0))
-    for t in range(9, 25):  # beyond stale_s + GAP_MODE_PERIODS control periods
+    for t in range(9, 75):  # beyond stale_s + GAP_MODE_PERIODS control periods
         assert c.step(tel(t=float(t))).verdict == "fly"
-    d = c.step(tel(t=25.0, flight_mode="RETURN_TO_LAUNCH"))
+    d = c.step(tel(t=75.0, flight_mode="RETURN_TO_LAUNCH"))
     assert d.message.startswith("flight mode changed"), d.message
 
 

@@ -25,6 +25,7 @@ INTO_A_WALL = {
     "departure": {"north_m": -404.9, "east_m": 149.4},
     "destinations": [{"north_m": 936.0, "east_m": 159.8}],
     "policy": "direct",
+    "collision": {"enabled": False},  # no brake, or it stops short of the wall
 }
 
 
