@@ -537,7 +537,8 @@ class NavCore:
 
             for i in idx:
                 self.ended_explorers[i] = self.explorers[i]
-                bounds = tuple(float(v) for v in self.pool.bounds_m[int(self.slot[i])])
+                n0, e0, n1, e1 = (float(v) for v in self.pool.bounds_m[int(self.slot[i])])
+                bounds = (n0, e0, n1, e1)
                 prior = None if self.map_prior is None else self.map_prior(self.world_of(int(i)))
                 self.explorers[i] = ExploreGuide(
                     [tuple(self.goal[i])], bounds_m=bounds, params=self.map_params, prior=prior

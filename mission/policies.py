@@ -38,13 +38,14 @@ def load_runner(name_or_path: str, mission: Mission) -> tuple[SteeringPolicy, Ob
         contract = fallback_contract(mission)
         cls = ReactivePolicy if name_or_path == REACTIVE else DirectPolicy
         return cls(max_turn_rad=contract.max_turn_rad), contract
+    load: Any
     if name_or_path.lower().endswith(".onnx"):  # an exported actor, run by onnxruntime
-        from policy.onnx_export import load_onnx_policy as load_policy
+        from policy.onnx_export import load_onnx_policy as load
     else:
-        from policy import load_policy
+        from policy import load_policy as load
 
     try:
-        runner: Any = load_policy(name_or_path)
+        runner: Any = load(name_or_path)
     except UsageError:
         raise
     except (OSError, ValueError, KeyError, RuntimeError) as exc:
