@@ -120,38 +120,33 @@ def _slot(ti, tj, mask):  # type: ignore[no-untyped-def]
     return ((ti * 73856093) ^ (tj * 19349663)) & mask
 
 
-@nb.njit(cache=True)
-def _find(keys, vals, ti, tj):  # type: ignore[no-untyped-def]
-    """Tile index of tile (ti, tj), -1 when never allocated."""
+@nb.njit(cache=True, inline="always")
+def _probe(keys, ti, tj):  # type: ignore[no-untyped-def]
+    """Hash slot of tile (ti, tj): where its key is, or the empty slot it would take."""
     mask = keys.size - 1
     key = _key(ti, tj)
     h = _slot(ti, tj, mask)
-    while True:
-        k = keys[h]
-        if k == key:
-            return vals[h]
-        if k == -1:
-            return -1
+    while keys[h] != key and keys[h] != -1:
         h = (h + 1) & mask
+    return h
+
+
+@nb.njit(cache=True)
+def _find(keys, vals, ti, tj):  # type: ignore[no-untyped-def]
+    """Tile index of tile (ti, tj), -1 when never allocated."""
+    h = _probe(keys, ti, tj)
+    return vals[h] if keys[h] != -1 else -1
 
 
 @nb.njit(cache=True)
 def _add(keys, vals, meta, ti, tj):  # type: ignore[no-untyped-def]
     """Tile index of (ti, tj), allocating it (the caller guarantees the room)."""
-    mask = keys.size - 1
-    key = _key(ti, tj)
-    h = _slot(ti, tj, mask)
-    while True:
-        k = keys[h]
-        if k == key:
-            return vals[h]
-        if k == -1:
-            idx = meta[0]
-            meta[0] += 1
-            keys[h] = key
-            vals[h] = idx
-            return idx
-        h = (h + 1) & mask
+    h = _probe(keys, ti, tj)
+    if keys[h] == -1:
+        keys[h] = _key(ti, tj)
+        vals[h] = meta[0]
+        meta[0] += 1
+    return vals[h]
 
 
 @nb.njit(cache=True)
