@@ -218,7 +218,9 @@ def test_offboard_loss_on_loopback_within_com_of_loss_t():
         elapsed = time.monotonic() - last_sent[0]  # since the last setpoint
         loss_t = sitl.endpoint.params["COM_OF_LOSS_T"]
         assert mode_from_custom(hb.custom_mode) is FlightMode.HOLD  # COM_OBL_RC_ACT 0
-        assert loss_t - 0.01 < elapsed <= loss_t + 0.2
+        # the exact timing is checked on a synthetic clock (test_autopilot_protocol); over
+        # loopback a shared 2-core machine adds up to a few hundred ms of scheduling
+        assert loss_t - 0.01 < elapsed <= loss_t + 0.5
     finally:
         stop.set()
         th.join(10.0)
