@@ -76,6 +76,7 @@ def write_missions(out_dir: Path, traps: dict[str, Trap], altitude_m: float = 90
             f"departure: {{lat_deg: {pts[0][0]}, lon_deg: {pts[0][1]}}}\n"
             f"destinations:\n  - {{lat_deg: {pts[1][0]}, lon_deg: {pts[1][1]}}}\n"
             f"cruise: {{altitude_m: {altitude_m}, speed_m_s: 5.0}}\n"
+            "time_limit_s: 900.0   # the way out of a trap is far longer than the straight line\n"
             "acceptance_radius_m: 15.0\npolicy: fast-rdpg-city\nguidance: explore\n"
             "on_arrival: land\non_fault: {link_loss: rtl, policy_failure: hold, stray: hold}\n"
         )

@@ -5,6 +5,7 @@ departure: {lat_deg: 47.3773497, lon_deg: 8.5417}
 destinations:
   - {lat_deg: 47.3831962, lon_deg: 8.5417}
 cruise: {altitude_m: 90.0, speed_m_s: 5.0}
+time_limit_s: 900.0   # the way out of a trap is far longer than the straight line
 acceptance_radius_m: 15.0
 policy: fast-rdpg-city
 guidance: explore
