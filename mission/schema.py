@@ -129,19 +129,14 @@ class Collision(_Strict):
     go_no_data: bool = False
 
     def params(self, range_max_m: float) -> Any:
-        """The limiter's :class:`fdm.collision.CollisionParams` (off: ``distance_m`` -1)."""
-        import math
+        """The limiter's :class:`fdm.collision.CollisionParams` (off: ``distance_m`` -1).
 
-        from fdm.collision import CollisionParams
+        The env's conversion (:class:`fdm.config.CollisionConfig`) with no control period
+        added to the delay: the companion re-limits its setpoint on every newer message.
+        """
+        from fdm.config import CollisionConfig
 
-        return CollisionParams(
-            distance_m=self.distance_m if self.enabled else -1.0,
-            delay_s=self.delay_s,
-            guide_angle_rad=math.radians(self.guide_angle_deg),
-            go_no_data=self.go_no_data,
-            brake_accel_m_s2=self.brake_accel_m_s2,
-            range_max_m=range_max_m,
-        )
+        return CollisionConfig(**self.model_dump()).params(range_max_m, control_period_s=0.0)
 
 
 class Faults(_Strict):
