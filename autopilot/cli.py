@@ -26,6 +26,17 @@ def _home(text: str) -> tuple[float, float]:
         raise UsageError(f"--home {text!r}: expected LAT,LON in degrees") from None
 
 
+def _param(text: str) -> tuple[str, float]:
+    """``NAME=VALUE`` of ``--param`` (the value is checked against the table by SitlConfig)."""
+    name, sep, value = text.partition("=")
+    try:
+        if not sep or not name.strip():
+            raise ValueError
+        return name.strip().upper(), float(value)
+    except ValueError:
+        raise UsageError(f"--param {text!r}: expected NAME=VALUE, e.g. SIM_RNG_RATE=5") from None
+
+
 def _key(path: str) -> bytes:
     """A signing key file: 32 raw bytes, or 64 hex characters."""
     try:
@@ -64,6 +75,13 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     p.add_argument("--no-tlog", action="store_true", help="do not write a telemetry log")
     p.add_argument("--signing-key", default=None, help="MAVLink 2 signing key file")
     p.add_argument("--duration", type=float, default=None, help="stop after this sim time (s)")
+    p.add_argument(
+        "--param",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="set a parameter at start (repeatable), e.g. --param SIM_RNG_RATE=5",
+    )
     p.set_defaults(func=run)
     return p
 
@@ -85,6 +103,7 @@ def run(args: argparse.Namespace) -> int:
         tlog=tlog,
         signing_key=_key(args.signing_key) if args.signing_key else None,
         duration_s=args.duration,
+        params=tuple(_param(text) for text in args.param),
     )
     stop = threading.Event()
 

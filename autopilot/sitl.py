@@ -47,7 +47,9 @@ class SitlConfig:
     vehicle (must be inside the world and in free space); None picks a free point from the
     seed. ``links`` are link specs (``udpout:127.0.0.1:14550`` ...); ``speedup`` 0 runs
     as fast as possible. ``duration_s`` stops after that much simulated time (None: run
-    until stopped). ``signing_key`` (32 bytes) turns MAVLink 2 signing on.
+    until stopped). ``signing_key`` (32 bytes) turns MAVLink 2 signing on. ``params`` are
+    ``(NAME, value)`` pairs written over the defaults at start, as a PX4 SITL startup script's
+    ``param set`` lines are (an unknown name or out-of-range value is refused here).
     """
 
     world: str = "IV"
@@ -63,6 +65,7 @@ class SitlConfig:
     status_interval_s: float = 1.0
     duration_s: float | None = None
     sensor_noise: bool = True
+    params: tuple[tuple[str, float], ...] = ()
 
     def __post_init__(self) -> None:
         if self.fdm not in FDM_CHOICES:
@@ -73,6 +76,11 @@ class SitlConfig:
             raise UsageError("control_period_s must be in [0.001, 0.1] s")
         if self.signing_key is not None and len(self.signing_key) != 32:
             raise UsageError("--signing-key: the key must be exactly 32 bytes")
+        table = ParamTable()
+        for name, value in self.params:
+            why = table.check(name, value)
+            if why is not None:
+                raise UsageError(f"--param {name}={value:g}: {why}")
 
 
 @dataclass
@@ -420,6 +428,10 @@ class Sitl:
         self.sensors.reset(truth)
         tallest_m = max((b.height_m for b in self.world.buildings), default=0)
         params = ParamTable(specs_for_world(tallest_m))
+        for name, value in cfg.params:
+            why = params.set(name, value)
+            if why is not None:  # a world default can narrow nothing, but never start silently
+                raise UsageError(f"--param {name}={value:g}: {why}")
         self.guard = CollisionGuard(
             self.vehicle,
             params,

@@ -17,6 +17,9 @@ def test_bad_options_exit_2_with_one_line(capsys):
         ["sim", "--gcs", "udpout:8.8.8.8:14550", "--fdm", "kinematic", "--no-tlog"],
         ["sim", "--speedup", "-2", "--no-tlog"],
         ["sim", "--signing-key", "/nonexistent/key", "--no-tlog"],
+        ["sim", "--param", "NO_SUCH_PARAM=1", "--no-tlog"],
+        ["sim", "--param", "SIM_RNG_RATE=500", "--no-tlog"],
+        ["sim", "--param", "SIM_RNG_RATE", "--no-tlog"],
     ):
         assert main(argv) == 2
         err = capsys.readouterr().err.strip().splitlines()
@@ -27,7 +30,7 @@ def test_sim_prints_ready_and_status_and_writes_a_tlog(tmp_path):
     tlog = tmp_path / "s.tlog"
     cmd = [sys.executable, "-m", "app.cli", "sim", "--fdm", "kinematic", "--speedup", "4",
            "--duration", "6", "--companion", "udpout:127.0.0.1:9", "--gcs", "none",
-           "--tlog", str(tlog)]  # fmt: skip
+           "--tlog", str(tlog), "--param", "sim_rng_rate=0"]  # fmt: skip
     done = subprocess.run(cmd, capture_output=True, text=True, timeout=60)
     assert done.returncode == 0, done.stderr
     lines = [ln for ln in done.stdout.splitlines() if ln.startswith(("READY", "t="))]
@@ -36,6 +39,10 @@ def test_sim_prints_ready_and_status_and_writes_a_tlog(tmp_path):
     log = mavutil.mavlink_connection(str(tlog))
     hb = log.recv_match(type="HEARTBEAT")
     assert hb is not None and hb.autopilot == 12
+    # --param SIM_RNG_RATE=0 held from the start: attitude streams, the range finders do not
+    assert log.recv_match(type="ATTITUDE") is not None
+    log = mavutil.mavlink_connection(str(tlog))
+    assert log.recv_match(type="DISTANCE_SENSOR") is None
 
 
 def test_sigint_and_sigterm_stop_the_sim_cleanly(tmp_path):

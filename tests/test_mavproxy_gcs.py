@@ -55,8 +55,12 @@ pytestmark = [
 ]
 
 SPEEDUP = 5.0
-#: DISTANCE_SENSOR rate set in the fixture (see there), Hz of simulated time.
-RANGE_RATE_HZ = 2.0
+#: Telemetry rates the SITL starts with (``sim --param``), Hz of simulated time. At the
+#: defaults (nine DISTANCE_SENSOR at 20 Hz, three position messages at 50 Hz) SPEEDUP 5 sends
+#: ~1700 datagrams/s; MAVProxy's Python loop reads ~400/s on a 2-core machine, its UDP
+#: receive buffer overflows, and replies drown at random (a whole PARAM_VALUE burst, a
+#: MISSION_ACK, which MAVProxy never asks for again). The streams are not under test here.
+START_PARAMS = (("SIM_RNG_RATE", 2.0), ("SIM_POS_RATE", 10.0))
 #: Wall-clock budget of the whole module (SITL + MAVProxy start, all tests, teardown).
 MODULE_BUDGET_S = 55.0
 #: MAVProxy's prompt is the flight-mode name + "> ", written without a newline whenever it
@@ -208,7 +212,13 @@ def gcs(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory
     deadline = time.monotonic() + MODULE_BUDGET_S
     workdir = tmp_path_factory.mktemp("mavproxy")
     port = free_udp_port()
-    cfg = SitlConfig(fdm="kinematic", speedup=SPEEDUP, seed=11, links=(f"udpout:127.0.0.1:{port}",))
+    cfg = SitlConfig(
+        fdm="kinematic",
+        speedup=SPEEDUP,
+        seed=11,
+        links=(f"udpout:127.0.0.1:{port}",),
+        params=START_PARAMS,
+    )
     th, stop, sitl = start_sitl_thread(cfg, ready_timeout_s=20.0)
     mp: MavProxy | None = None
     failed_before = request.session.testsfailed
@@ -221,14 +231,7 @@ def gcs(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory
         _m, i = mp.expect_at(r"Received \d+ parameters", 0, 10.0)
         mp.expect(r"Saved \d+ parameters to", i, 5.0)
         session = Session(sitl, mp, workdir, deadline)
-        # Nine DISTANCE_SENSOR at 20 Hz of simulated time are 900 datagrams/s at SPEEDUP 5:
-        # when MAVProxy stalls for ~0.2 s on a busy machine its UDP receive buffer overflows,
-        # and a dropped MISSION_ACK is lost for good (MAVProxy does not send the last item
-        # again). The range finders are not under test here: 2 Hz.
-        mp.send(f"param set SIM_RNG_RATE {RANGE_RATE_HZ}")
-        session.wait_for(
-            "SIM_RNG_RATE set", lambda: session.ep.params["SIM_RNG_RATE"] == RANGE_RATE_HZ, 5.0
-        )
+        assert [session.ep.params[n] for n, _v in START_PARAMS] == [v for _n, v in START_PARAMS]
         yield session
         ok = request.session.testsfailed == failed_before
     finally:
