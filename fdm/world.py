@@ -301,6 +301,24 @@ class World:
         )
         return replace(self, bounds_m=grown, bounds_given=True)
 
+    def within(self, area_m: Sequence[float]) -> World:
+        """The world with the map area ``area_m`` (north_min, east_min, north_max, east_max).
+
+        A derived map area is replaced by ``area_m``; a given one is clipped to it (the
+        overlap; an empty overlap is a ValueError). Buildings are kept as they are: the map
+        area bounds where the vehicle may fly, not what stands there. The result's area
+        counts as given.
+        """
+        n0, e0, n1, e1 = (float(v) for v in area_m)
+        if not (n0 < n1 and e0 < e1):
+            raise ValueError(f"map area {tuple(area_m)} is empty")
+        if self.bounds_given:
+            b = self.bounds_m
+            n0, e0, n1, e1 = max(n0, b[0]), max(e0, b[1]), min(n1, b[2]), min(e1, b[3])
+            if not (n0 < n1 and e0 < e1):
+                raise ValueError(f"map area {tuple(area_m)} does not overlap {tuple(b)}")
+        return replace(self, bounds_m=(n0, e0, n1, e1), bounds_given=True)
+
     def same_as(self, other: World, tol_m: float = 1e-6) -> bool:
         """Geometric equality of buildings and bounds within ``tol_m``."""
         if len(self.buildings) != len(other.buildings):

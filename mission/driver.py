@@ -39,6 +39,7 @@ from mission.companion import (
     Telemetry,
 )
 from mission.geo import Route, geodetic_to_local
+from mission.schema import GEOFENCE_ACTION
 
 T = TypeVar("T")
 
@@ -633,6 +634,34 @@ class Flight:
             await self._takeoff(alt)
         await self._navigate()
 
+    async def _set_geofence(self) -> None:
+        """The mission's geofence onto the vehicle (PX4 ``GF_*``); a fence not set aborts.
+
+        A mission without one turns the vehicle's circle and ceiling off, so no fence of an
+        earlier flight is left behind.
+        """
+        s, opt, fence = self.s, self.opt, self.mission.geofence
+        hor, ver = (0.0, 0.0)
+        if fence is not None:
+            hor, ver = fence.max_distance_m, fence.max_altitude_m or 0.0
+        try:
+            await _command(s.param.set_param_float("GF_MAX_HOR_DIST", hor), opt.command_timeout_s,
+                           "set GF_MAX_HOR_DIST")  # fmt: skip
+            await _command(s.param.set_param_float("GF_MAX_VER_DIST", ver), opt.command_timeout_s,
+                           "set GF_MAX_VER_DIST")  # fmt: skip
+            if fence is not None:
+                await _command(s.param.set_param_int("GF_ACTION", GEOFENCE_ACTION[fence.action]),
+                               opt.command_timeout_s, "set GF_ACTION")  # fmt: skip
+        except FlightAbort as exc:
+            if fence is not None:
+                raise FlightAbort(f"the mission's geofence could not be set ({exc})") from None
+            self._event(f"warning: the vehicle's geofence not cleared ({exc})")
+            return
+        if fence is not None:
+            top = f", ceiling {fence.max_altitude_m:g} m" if fence.max_altitude_m else ""
+            self._event(f"geofence set: {fence.max_distance_m:g} m from home{top}, "
+                        f"breach -> {fence.action}")  # fmt: skip
+
     async def _takeoff(self, alt: float) -> None:
         s, opt = self.s, self.opt
         mission = self.mission
@@ -642,6 +671,7 @@ class Flight:
                            "set COM_OBL_RC_ACT")  # fmt: skip
         except FlightAbort as exc:
             self._event(f"warning: link-loss action not set on the vehicle ({exc})")
+        await self._set_geofence()
         self._hook("takeoff")
         takeoff_alt = min(alt, TAKEOFF_ALT_MAX_M)
         try:

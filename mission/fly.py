@@ -117,6 +117,33 @@ def make_guide(
     return ExploreGuide(list(route.goals_m), bounds_m=bounds, prior=prior)  # type: ignore[arg-type]
 
 
+def fence_world(world: Any, mission: Mission, route: Route) -> Any:
+    """``world`` with the mission's map area: its geofence, else grown to hold the route.
+
+    Without a geofence a derived map area grows to hold the mission's points (with
+    ``MAP_MARGIN_M``). With one, every point must lie inside its circle around the
+    departure, and the square holding the circle becomes the map area
+    (:meth:`fdm.world.World.within`).
+    """
+    points = (route.departure_m, *route.goals_m)
+    fence = mission.geofence
+    if fence is None:
+        return world.including(points, MAP_MARGIN_M)
+    source = mission.source or mission.name
+    dn, de = route.departure_m
+    for i, (n, e) in enumerate(route.goals_m):
+        d = math.hypot(n - dn, e - de)
+        if d > fence.max_distance_m:
+            raise UsageError(
+                f"{source}: destinations[{i}] is {d:.0f} m from the departure, outside "
+                f"geofence.max_distance_m {fence.max_distance_m:g}"
+            )
+    try:
+        return world.within(fence.bounds_m(route.departure_m))
+    except ValueError as exc:
+        raise UsageError(f"{source}: geofence: {exc}") from None
+
+
 def check_route(world: Any, route: Route, altitude_m: float, source: str) -> None:
     """Departure and destinations must lie in the map and in free space at the altitude."""
     from fdm.cities import clearance_at, free_mask
@@ -431,7 +458,7 @@ def prepare(args: argparse.Namespace) -> FlightSetup:
     route: Route | None = None
     if mission is not None and not args.from_vehicle:
         route = resolve_route(mission, world.origin_lat_deg, world.origin_lon_deg)
-        world = world.including((route.departure_m, *route.goals_m), MAP_MARGIN_M)
+        world = fence_world(world, mission, route)
         check_route(world, route, mission.cruise.altitude_m, mission.source or mission.name)
         load_runner(mission.policy, mission)  # fail early: loads, agrees with the mission
     prior = getattr(args, "prior_map", None) or (mission.prior_map if mission else None)

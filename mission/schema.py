@@ -139,6 +139,32 @@ class Collision(_Strict):
         return CollisionConfig(**self.model_dump()).params(range_max_m, control_period_s=0.0)
 
 
+class Geofence(_Strict):
+    """The mission's fence, as PX4 keeps it: a circle around home and a ceiling.
+
+    Set on the vehicle before take-off as ``GF_MAX_HOR_DIST`` / ``GF_MAX_VER_DIST`` with
+    ``GF_ACTION`` (``action``: what the vehicle does on a breach), so the vehicle enforces
+    it by itself. It is also the map area: the square around the departure that holds the
+    circle bounds the onboard map's planner and the companion's stray check, and replaces a
+    world's derived area (buildings + margin); a world whose area is given is clipped to it.
+    Every point of the mission must lie inside.
+    """
+
+    max_distance_m: StrictFloat = Field(gt=0.0, le=10000.0)
+    max_altitude_m: StrictFloat | None = Field(default=None, gt=0.0, le=1000.0)
+    action: Literal["warn", "hold", "rtl", "land"] = "hold"
+
+    def bounds_m(self, center_m: tuple[float, float]) -> tuple[float, float, float, float]:
+        """(north_min, east_min, north_max, east_max) of the square holding the circle."""
+        n, e = center_m
+        r = self.max_distance_m
+        return (n - r, e - r, n + r, e + r)
+
+
+#: ``Geofence.action`` -> PX4 ``GF_ACTION`` (1 warning, 2 Hold, 3 Return, 5 Land).
+GEOFENCE_ACTION = {"warn": 1, "hold": 2, "rtl": 3, "land": 5}
+
+
 class Faults(_Strict):
     """Safe actions on faults.
 
@@ -169,7 +195,8 @@ class Mission(_Strict):
     world as a prior map that the range finders correct). The policy still makes every
     heading decision, and arrival is judged at the destination. ``prior_map`` is an
     onboard map saved by an earlier flight (``onboard_map.npz`` of its run folder) to
-    start from (``explore``).
+    start from (``explore``). ``geofence`` (optional) is the vehicle's fence and the
+    map area (:class:`Geofence`).
     """
 
     name: str = Field(min_length=1, max_length=80, pattern=r"^[A-Za-z0-9_.\-]+$")
@@ -186,7 +213,19 @@ class Mission(_Strict):
     guidance: Literal["direct", "map", "explore"] = "direct"
     prior_map: str | None = None
     collision: Collision = Collision()
+    geofence: Geofence | None = None
     _source: str = PrivateAttr(default="")
+
+    @model_validator(mode="after")
+    def _cruise_under_the_fence(self) -> Mission:
+        fence = self.geofence
+        if fence is not None and fence.max_altitude_m is not None:
+            if self.cruise.altitude_m >= fence.max_altitude_m:
+                raise ValueError(
+                    f"cruise.altitude_m {self.cruise.altitude_m:g} must be below "
+                    f"geofence.max_altitude_m {fence.max_altitude_m:g}"
+                )
+        return self
 
     @property
     def source(self) -> str:

@@ -17,6 +17,6 @@ destinations:
 cruise: {altitude_m: 20.0, speed_m_s: 5.0}
 acceptance_radius_m: 15.0
 policy: fast-rdpg-city
-guidance: direct
+guidance: explore
 on_arrival: land
 on_fault: {link_loss: rtl, policy_failure: hold, stray: hold}

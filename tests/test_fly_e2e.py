@@ -78,8 +78,28 @@ def _tlog_types(path: Path) -> set[str]:
     return types
 
 
+def _param_sets(path: Path) -> set[tuple[str, float]]:
+    """(name, value) of every PARAM_SET in a tlog (int parameters as PX4 encodes them)."""
+    os.environ.setdefault("MAVLINK20", "1")
+    import struct
+
+    from pymavlink import mavutil
+
+    mlog = mavutil.mavlink_connection(str(path), dialect="common")
+    out = set()
+    while True:
+        m = mlog.recv_match(type="PARAM_SET")
+        if m is None:
+            return out
+        value = m.param_value
+        if m.param_type == mavutil.mavlink.MAV_PARAM_TYPE_INT32:  # the bytes of an int32
+            value = float(struct.unpack("<i", struct.pack("<f", value))[0])
+        out.add((m.param_id, value))
+
+
 def test_short_flight_end_to_end(tmp_path):
-    r, out, s = _fly(tmp_path)
+    fence = {"max_distance_m": 400.0, "max_altitude_m": 120.0, "action": "rtl"}
+    r, out, s = _fly(tmp_path, mission=dict(SHORT, geofence=fence))
     assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
     assert s["outcome"] == "success" and s["landed"] is True
     assert s["destinations_reached"] == 1
@@ -96,6 +116,11 @@ def test_short_flight_end_to_end(tmp_path):
     rows = (out / "trajectory.csv").read_text().splitlines()
     assert rows[0].startswith("time_s,phase,north_m") and len(rows) > 30
     assert "leg 1/1" in r.stdout and "to go" in r.stdout  # live progress
+    # the mission's geofence went onto the vehicle as PX4's GF_* parameters
+    assert "geofence set: 400 m from home, ceiling 120 m, breach -> rtl" in r.stdout
+    assert _param_sets(out / "companion.tlog") >= {
+        ("GF_MAX_HOR_DIST", 400.0), ("GF_MAX_VER_DIST", 120.0), ("GF_ACTION", 3.0)
+    }
 
 
 @pytest.mark.slow

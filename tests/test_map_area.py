@@ -128,3 +128,53 @@ def test_mission_paths_relative_to_the_mission_file(tmp_path: Path) -> None:
     b = load_mission(sub / "b.yaml")
     assert b.world.geojson == str(tmp_path / "abs.geojson")  # type: ignore[union-attr]
     assert b.policy == "fast-rdpg-city"
+
+
+def _fenced(tmp_path: Path, world: str, fence: dict, dest_m: tuple[float, float]):
+    from mission.fly import fence_world
+
+    (tmp_path / "m.yaml").write_text(
+        f"name: f\nworld: {world}\npolicy: reactive\ngeofence: {json.dumps(fence)}\n"
+        "departure: {north_m: 0, east_m: 0}\n"
+        f"destinations: [{{north_m: {dest_m[0]}, east_m: {dest_m[1]}}}]\n"
+    )
+    mission = load_mission(tmp_path / "m.yaml")
+    w = load_world_for(mission.world)  # type: ignore[arg-type]
+    route = resolve_route(mission, w.origin_lat_deg, w.origin_lon_deg)
+    return w, fence_world(w, mission, route), route
+
+
+def test_geofence_is_the_map_area(tmp_path: Path) -> None:
+    geo = _write(tmp_path / "w.geojson", [{"height": 9}])
+    # a derived area (buildings + 100 m) is replaced by the square around the fence circle
+    w, fenced, route = _fenced(tmp_path, f"{{geojson: {geo}}}", {"max_distance_m": 700}, (500, 0))
+    assert not w.bounds_given and fenced.bounds_given
+    n, e = route.departure_m
+    assert fenced.bounds_m == pytest.approx((n - 700, e - 700, n + 700, e + 700))
+    assert fenced.buildings == w.buildings
+    # a given area (a procedural city) is clipped to the square: never grown by it
+    w, fenced, route = _fenced(tmp_path, "{type: IV, seed: 3}", {"max_distance_m": 9000}, (300, 0))
+    assert fenced.bounds_m == pytest.approx(w.bounds_m)
+    w, fenced, route = _fenced(tmp_path, "{type: IV, seed: 3}", {"max_distance_m": 400}, (300, 0))
+    n, e = route.departure_m
+    assert fenced.bounds_m == pytest.approx((n - 400, e - 400, n + 400, e + 400))
+    # every destination must lie inside the circle
+    with pytest.raises(UsageError, match=r"destinations\[0\] is 500 m from the departure, outside "
+                       r"geofence.max_distance_m 400"):  # fmt: skip
+        _fenced(tmp_path, "{type: IV, seed: 3}", {"max_distance_m": 400}, (300, 400))
+
+
+def test_geofence_fields_are_checked(tmp_path: Path) -> None:
+    base = "name: f\npolicy: reactive\ndestinations: [{north_m: 100, east_m: 0}]\n"
+    for extra, why in (
+        ("geofence: {max_distance_m: 0}", r"geofence.max_distance_m: input should be greater"),
+        ("geofence: {max_distance_m: 500, action: fly}", r"geofence.action: must be one of"),
+        ("geofence: {radius: 5}", r"geofence.max_distance_m: required field is missing"),
+        (
+            "cruise: {altitude_m: 90}\ngeofence: {max_distance_m: 500, max_altitude_m: 60}",
+            r"cruise.altitude_m 90 must be below geofence.max_altitude_m 60",
+        ),
+    ):
+        (tmp_path / "m.yaml").write_text(base + extra + "\n")
+        with pytest.raises(UsageError, match=why):
+            load_mission(tmp_path / "m.yaml")
