@@ -4,10 +4,13 @@
 # are obstacles and the low houses and garages are not: 8 buildings taller than the cruise
 # altitude lie on the straight line. The depot is 60 m south of the world's derived map area
 # (buildings + 100 m): the map grows to hold the mission's own points. 911 m straight.
-# In the kinematic env the shipped policy flies it 3/3 (noise seeds of run_missions, seed 3).
-# Full loop (uav-companion fly --fdm kinematic --speedup 10, 2026-12-17, load average ~7 on
-# 2 cores): success, 1099 m flown, min clearance 1.8 m; with --policy actor.onnx (exported,
-# onnxruntime) success, 1100 m, 3.8 m, after one ONNX run aborted on a 5.7 s telemetry gap.
+# It flies guidance explore: the onboard map, nothing known of the city beforehand.
+# Full loop (uav-companion fly --speedup 4, JSBSim, 2026-12-17 06:54 UTC, load average ~9 on
+# 2 cores): success, 1088 m flown, min clearance 9.7 m. At --speedup 10 under the same load
+# the companion aborted on a 1.4 s telemetry gap 62 m before the destination (decision p99
+# 265 ms): on a loaded machine, fly slower. With guidance direct (2026-12-17, --fdm
+# kinematic --speedup 10): success, 1099 m; with --policy actor.onnx (exported, onnxruntime)
+# success, 1100 m, after one ONNX run aborted on a 5.7 s telemetry gap.
 # Paths below are relative to this file.
 name: kreis5-low
 world: {geojson: worlds/kreis5_city.geojson}
