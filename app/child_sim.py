@@ -4,10 +4,14 @@
 local UDP ports (companion, ground station); :class:`ChildSim` starts it, waits for its
 ``READY`` line, pumps its output into a log file and stops it (interrupt, terminate,
 kill, each with a deadline). The companion only ever talks to it over MAVLink.
+:meth:`ChildSim.exit_reason` says when it has died (the flight then reports that, not a
+link loss). On Linux the child is sent SIGTERM when ``fly`` dies (even by SIGKILL), so no
+simulator is left flying an orphaned vehicle.
 """
 
 from __future__ import annotations
 
+import ctypes
 import os
 import signal
 import subprocess
@@ -64,6 +68,17 @@ class ChildSim:
         self._ready = threading.Event()
         self._lines: list[str] = []
         self._thread: threading.Thread | None = None
+        self._stopping = False
+
+    def exit_reason(self) -> str | None:
+        """None while the simulator runs (or was stopped by us); else why it ended."""
+        p = self.proc
+        if p is None or self._stopping or p.poll() is None:
+            return None
+        code = p.returncode
+        how = f"was killed by {signal.Signals(-code).name}" if code < 0 else f"exited ({code})"
+        tail = " | ".join(self._lines[-2:])
+        return f"the simulator {how}" + (f" (last output: {tail})" if tail else "")
 
     def start(self, timeout_s: float = 90.0) -> None:
         """Start the process and wait for READY (raises FlightAbort on failure)."""
@@ -75,6 +90,7 @@ class ChildSim:
             stdin=subprocess.DEVNULL,
             text=True,
             env=env,
+            preexec_fn=_die_with_parent if _PRCTL is not None else None,  # noqa: PLW1509
         )
         self._thread = threading.Thread(target=self._pump, daemon=True)
         self._thread.start()
@@ -101,6 +117,7 @@ class ChildSim:
     def stop(self) -> None:
         """Interrupt, then terminate, then kill (each with a deadline)."""
         p = self.proc
+        self._stopping = True
         if p is None or p.poll() is not None:
             return
         for sig, wait_s in ((signal.SIGINT, 5.0), (signal.SIGTERM, 3.0), (signal.SIGKILL, 3.0)):
@@ -112,3 +129,21 @@ class ChildSim:
                 continue
         if self._thread is not None:
             self._thread.join(timeout=2.0)
+
+
+def _load_prctl() -> object | None:
+    try:
+        return ctypes.CDLL("libc.so.6", use_errno=True).prctl
+    except (OSError, AttributeError):
+        return None  # no prctl: the child outlives a killed parent, as before
+
+
+#: libc's prctl, loaded in the parent (the child between fork and exec only calls it).
+_PRCTL = _load_prctl() if sys.platform.startswith("linux") else None
+_PR_SET_PDEATHSIG = 1
+
+
+def _die_with_parent() -> None:
+    """In the child, before exec: ask Linux for SIGTERM when the parent dies."""
+    if _PRCTL is not None:
+        _PRCTL(_PR_SET_PDEATHSIG, int(signal.SIGTERM))  # type: ignore[operator]

@@ -84,7 +84,8 @@ class Telemetry:
     ``ranges_m`` is (9,) metres for beams -90..+90 deg, NaN where never received.
     ``flight_mode`` is the PX4 mode name as MAVSDK reports it (``"OFFBOARD"``, ``"HOLD"``,
     ...). ``crashed`` is set when the vehicle reported a crash (status EMERGENCY or a crash
-    STATUSTEXT, or it disarmed in the air).
+    STATUSTEXT, or it disarmed in the air). ``speedup`` is vehicle seconds per wall second
+    (a simulator's speed-up; 1 for a real vehicle): messages give a person wall seconds.
     """
 
     time_s: float
@@ -100,6 +101,14 @@ class Telemetry:
     in_air: bool = True
     connected: bool = True
     crashed: bool = False
+    speedup: float = 1.0
+
+
+def span_text(vehicle_s: float, speedup: float) -> str:
+    """A duration for a person: wall seconds, and the vehicle's when they differ."""
+    if not math.isfinite(speedup) or speedup <= 0 or abs(speedup - 1.0) < 1e-9:
+        return f"{vehicle_s:.1f} s"
+    return f"{vehicle_s / speedup:.1f} s ({vehicle_s:.1f} s of vehicle time)"
 
 
 @dataclass(frozen=True)
@@ -284,7 +293,8 @@ class Companion:
                 "fault",
                 "aborted",
                 "none",
-                f"link lost: no telemetry for {age_s:.1f} s; the vehicle's failsafe "
+                f"link lost: no telemetry for {span_text(age_s, tel.speedup)}; the vehicle's "
+                f"failsafe "
                 f"({faults.link_loss}) is in charge",
             )
         # a mode change during a gap, or after one (fresh positions can arrive for tens of
@@ -302,7 +312,8 @@ class Companion:
                 "fault",
                 "aborted",
                 "none",
-                f"link lost: telemetry gap of {gap_s:.1f} s; the vehicle's offboard-loss "
+                f"link lost: telemetry gap of {span_text(gap_s, tel.speedup)}; the vehicle's "
+                "offboard-loss "
                 f"failsafe switched it to {tel.flight_mode}",
             )
         if tel.flight_mode != "OFFBOARD":
@@ -326,7 +337,7 @@ class Companion:
                 "fault",
                 "aborted",
                 faults.sensor_loss,
-                f"range finders silent for {tel.ranges_age_s:.1f} s (vehicle time) while the "
+                f"range finders silent for {span_text(tel.ranges_age_s, tel.speedup)} while the "
                 f"position still arrives: {faults.sensor_loss} rather than fly on blind",
             )
         ranges = np.asarray(tel.ranges_m, dtype=np.float64).reshape(NUM_BEAMS)
@@ -342,8 +353,10 @@ class Companion:
                 self.leg,
                 yaw_cmd_rad=float(wrap_pi(tel.yaw_rad)),
                 velocity_down_m_s=v_down,
+                distance_to_goal_m=math.hypot(self.goal_m[0] - tel.north_m,
+                                              self.goal_m[1] - tel.east_m),  # fmt: skip
                 nearest_obstacle_m=nearest,
-                message=f"telemetry stale ({age_s:.1f} s): holding",
+                message=f"telemetry stale ({span_text(age_s, tel.speedup)}): holding",
             )
         if self._stale_since_s is not None:
             self._last_gap_s = (self._stale_since_s, tel.time_s)
@@ -372,7 +385,8 @@ class Companion:
                 "fault",
                 "stray",
                 faults.stray,
-                f"time limit {self.time_limit_s:.0f} s exceeded, {dist:.0f} m from the destination",
+                f"time limit {self.time_limit_s:.0f} s (vehicle time) exceeded, {dist:.0f} m "
+                "from the destination",
                 distance_to_goal_m=dist,
                 nearest_obstacle_m=nearest,
             )

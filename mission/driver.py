@@ -70,6 +70,11 @@ class DriverOptions:
     deadlines and the control period are divided by it. ``progress`` receives one-line
     status strings. ``hooks`` maps a phase name (``"connected"``, ``"offboard"``,
     ``"navigating"``) to a callback run when it is reached (tests inject faults there).
+    ``vehicle_label`` is the address the user gave (messages name it, not an internal
+    relay port). The flight's record streams out through ``on_row`` (each trajectory
+    row) and ``on_event`` (each flight event: take-off, a leg, ...). ``vehicle_status``
+    (a vehicle process this run started: the child simulator) returns None while it
+    lives and a one-line reason once it has died; the flight then ends at once with it.
     """
 
     connect_url: str
@@ -84,6 +89,14 @@ class DriverOptions:
     progress_interval_s: float = 1.0
     progress: Callable[[str], None] = print
     hooks: dict[str, Callable[[], None]] = field(default_factory=dict)
+    on_row: Callable[[dict[str, Any]], None] | None = None
+    on_event: Callable[[str], None] | None = None
+    vehicle_status: Callable[[], str | None] | None = None
+
+    @property
+    def label(self) -> str:
+        """The vehicle's address as the user gave it."""
+        return self.vehicle_label or self.connect_url
 
 
 @dataclass
@@ -193,12 +206,11 @@ class VehicleSession:
         except FlightAbort:
             raise
         except Exception as exc:  # noqa: BLE001 - MAVSDK raises its own types
-            raise FlightAbort(f"cannot open {self.url}: {exc}") from None
+            raise FlightAbort(f"cannot open {self.opt.label or self.url}: {exc}") from None
         system = await self.mavsdk.first_autopilot(timeout_s=self.opt.connect_timeout_s)
         if system is None:
-            raise FlightAbort(
-                f"no autopilot heartbeat on {self.url} within {self.opt.connect_timeout_s:.0f} s"
-            )
+            raise FlightAbort(no_vehicle_message(self.opt.label or self.url,
+                                                 self.opt.connect_timeout_s))  # fmt: skip
         self.system = system
         self.action = ActionAsync(system)
         self.offboard = OffboardAsync(system)
@@ -356,6 +368,7 @@ class VehicleSession:
             armed=c.armed,
             in_air=c.in_air,
             connected=self.link_up(now),
+            speedup=speedup,
             crashed=c.crashed,
         )
 
@@ -389,6 +402,16 @@ class VehicleSession:
             self.mavsdk = None
 
 
+def no_vehicle_message(url: str, timeout_s: float) -> str:
+    """What to say when no autopilot answered at ``url`` (the address the user gave)."""
+    hint = ""
+    if url.startswith("udpin://"):
+        hint = f" (is a vehicle sending MAVLink to {url.removeprefix('udpin://')}?)"
+    elif url.startswith(("udpout://", "tcpout://", "tcp://")):
+        hint = " (is a vehicle listening there?)"
+    return f"no autopilot heartbeat on {url} within {timeout_s:.0f} s{hint}"
+
+
 async def _deadline(aw: Awaitable[T], timeout_s: float, what: str) -> T:
     """Await with a deadline; a timeout becomes a :class:`FlightAbort` naming ``what``."""
     try:
@@ -415,11 +438,20 @@ async def wait_until(
     *,
     watch_crash: bool = True,
     watch_link: bool = True,
+    report: Callable[[TelemetryCache], str] | None = None,
 ) -> None:
-    """Poll the cache until ``cond`` holds; deadline, crash and link loss end it."""
+    """Poll the cache until ``cond`` holds; deadline, crash and link loss end it.
+
+    ``report`` (e.g. the altitude during take-off and landing) gives a progress line,
+    printed through ``session.opt.progress`` every ``progress_interval_s`` wall seconds.
+    """
     end = time.perf_counter() + timeout_s
     c = session.cache
+    next_report = time.perf_counter() + session.opt.progress_interval_s
     while not cond(c):
+        if report is not None and time.perf_counter() >= next_report:
+            next_report = time.perf_counter() + session.opt.progress_interval_s
+            session.opt.progress(report(c))
         if watch_crash and c.crashed:
             raise FlightAbort(f"crash while waiting to {what}: {c.crash_text}", "crash")
         if watch_link and not session.link_up():
@@ -461,28 +493,31 @@ class Flight:
     def _event(self, text: str) -> None:
         self.result.events.append(text)
         self.opt.progress(text)
+        if self.opt.on_event is not None:
+            self.opt.on_event(text)
 
     def _flight_s(self, v: float) -> float:
         """Wall deadline for ``v`` vehicle seconds (plus a margin for the link)."""
         return v / max(self.opt.speedup, 1e-6) + 5.0
 
     def _record(self, tel: Telemetry, d: Decision | None) -> None:
-        self.result.trajectory.append(
-            {
-                "time_s": round(tel.time_s, 3),
-                "phase": self._phase,
-                "north_m": round(tel.north_m, 3),
-                "east_m": round(tel.east_m, 3),
-                "altitude_m": round(tel.altitude_m, 3),
-                "yaw_deg": round(math.degrees(tel.yaw_rad), 2),
-                "mode": tel.flight_mode,
-                "leg": d.leg if d else "",
-                "distance_to_goal_m": round(d.distance_to_goal_m, 2) if d else "",
-                "nearest_obstacle_m": round(d.nearest_obstacle_m, 2) if d else "",
-                "action": round(d.action, 4) if d and math.isfinite(d.action) else "",
-                "yaw_cmd_deg": round(math.degrees(d.yaw_cmd_rad), 2) if d else "",
-            }
-        )
+        row: dict[str, Any] = {
+            "time_s": round(tel.time_s, 3),
+            "phase": self._phase,
+            "north_m": round(tel.north_m, 3),
+            "east_m": round(tel.east_m, 3),
+            "altitude_m": round(tel.altitude_m, 3),
+            "yaw_deg": round(math.degrees(tel.yaw_rad), 2),
+            "mode": tel.flight_mode,
+            "leg": d.leg if d else "",
+            "distance_to_goal_m": round(d.distance_to_goal_m, 2) if d else "",
+            "nearest_obstacle_m": round(d.nearest_obstacle_m, 2) if d else "",
+            "action": round(d.action, 4) if d and math.isfinite(d.action) else "",
+            "yaw_cmd_deg": round(math.degrees(d.yaw_cmd_rad), 2) if d else "",
+        }
+        self.result.trajectory.append(row)
+        if self.opt.on_row is not None:
+            self.opt.on_row(row)
 
     async def _recorder(self) -> None:
         """Log the position every 0.5 vehicle seconds outside navigation."""
@@ -509,25 +544,67 @@ class Flight:
 
     # ------------------------------------------------------------------ phases
     async def run(self) -> FlightResult:
-        """Fly: returns a result whatever happens (never raises FlightAbort)."""
+        """Fly: returns a result whatever happens (never raises FlightAbort).
+
+        A vehicle process that dies (``DriverOptions.vehicle_status``) ends the flight at
+        once with its own message, not as a link loss.
+        """
         rec = asyncio.create_task(self._recorder())
+        flight = asyncio.create_task(self._fly())
+        watch = asyncio.create_task(self._watch_vehicle(flight))
         try:
-            await self._fly()
+            await flight
         except FlightAbort as exc:
             self.result.outcome = exc.outcome
             self.result.message = str(exc)
-            await self._after_fault(exc)
+            gone = self._vehicle_gone()
+            if gone:
+                self._vehicle_died(gone)
+            else:
+                await self._after_fault(exc)
+        except asyncio.CancelledError:
+            gone = self._vehicle_gone()
+            if not gone or not flight.cancelled() or self._cancelled_from_outside():
+                raise  # SIGTERM / Ctrl-C / a --timeout: the caller handles it
+            self._vehicle_died(gone)
         finally:
-            rec.cancel()
-            try:
-                await rec
-            except asyncio.CancelledError:
-                pass
+            for task in (rec, watch):
+                task.cancel()
+                try:
+                    await task
+                except asyncio.CancelledError:
+                    pass
         self.result.final_mode = self.s.cache.flight_mode
         c = self.s.cache
         if math.isfinite(self._t0_vehicle) and math.isfinite(c.vehicle_time_s):
             self.result.flight_time_s = c.vehicle_time_s - self._t0_vehicle
         return self.result
+
+    def _vehicle_gone(self) -> str | None:
+        fn = self.opt.vehicle_status
+        return fn() if fn is not None else None
+
+    @staticmethod
+    def _cancelled_from_outside() -> bool:
+        task = asyncio.current_task()
+        return task is not None and task.cancelling() > 0
+
+    def _vehicle_died(self, reason: str) -> None:
+        self.result.outcome = "aborted"
+        self.result.message = (
+            f"{reason} (while {self._phase}): the vehicle is gone, not out of reach"
+        )
+        self._event(self.result.message)
+
+    async def _watch_vehicle(self, flight: asyncio.Task[None]) -> None:
+        """Cancel ``flight`` as soon as the vehicle process this run started has died."""
+        if self.opt.vehicle_status is None:
+            return
+        while not flight.done():
+            if self._vehicle_gone():
+                flight.cancel()
+                return
+            await asyncio.sleep(0.25)
 
     async def _after_fault(self, exc: FlightAbort) -> None:
         """After an abort on link loss: wait for the link, then report what the failsafe did."""
@@ -560,7 +637,8 @@ class Flight:
                 here = self.s.snapshot(self.route, self.opt.speedup)
                 d_home = math.dist((here.north_m, here.east_m), self.route.departure_m)
                 budget = d_home / 2.0 + 2.0 * max(here.altitude_m, 1.0) / 0.5 + 60.0
-                await wait_until(self.s, lambda c: not c.in_air, self._flight_s(budget), "land")
+                await wait_until(self.s, lambda c: not c.in_air, self._flight_s(budget), "land",
+                                 report=_landing_report)  # fmt: skip
             except FlightAbort as exc2:
                 text += f" ({exc2})"
         if not c.in_air:
@@ -610,7 +688,8 @@ class Flight:
             here = s.snapshot(self.route, opt.speedup)
             budget = math.dist((here.north_m, here.east_m), self.route.departure_m) / 2.0
             budget += 2.0 * max(here.altitude_m, 1.0) / 0.5 + 60.0
-            await wait_until(s, lambda c: not c.in_air, self._flight_s(budget), "land")
+            await wait_until(s, lambda c: not c.in_air, self._flight_s(budget), "land",
+                             report=_landing_report)  # fmt: skip
             self.result.landed = True
             raise FlightAbort(
                 f"the vehicle was in {c.flight_mode} when the companion started; it landed "
@@ -660,6 +739,7 @@ class Flight:
             lambda c: c.relative_alt_m >= takeoff_alt - 2.0,
             self._flight_s(takeoff_alt / 0.5 + 30.0),
             f"reach the take-off altitude {takeoff_alt:.0f} m",
+            report=lambda c: f"taking off: {_alt(c)} of {takeoff_alt:.0f} m",
         )
 
     async def _climb(self, alt: float) -> None:
@@ -768,12 +848,7 @@ class Flight:
                 self.opt.progress(d.message)
             if now - self._last_progress >= opt.progress_interval_s:
                 self._last_progress = now
-                opt.progress(
-                    f"[{tel.time_s - nav_t0:6.1f} s] leg {d.leg + 1}/{n_goals}  to go "
-                    f"{d.distance_to_goal_m:6.0f} m  nearest obstacle "
-                    f"{d.nearest_obstacle_m:5.1f} m  "
-                    f"mode {tel.flight_mode}"
-                )
+                opt.progress(progress_line(tel.time_s - nav_t0, d, n_goals, tel.flight_mode))
             if d.verdict in ("done", "fault"):
                 res.nav_time_s = tel.time_s - nav_t0
                 await self._finish(d)
@@ -837,7 +912,8 @@ class Flight:
                 here = s.snapshot(self.route, opt.speedup)
                 d_home = math.dist((here.north_m, here.east_m), self.route.departure_m)
                 budget = d_home / 2.0 + 2 * alt / 0.5 + 60.0
-            await wait_until(s, lambda c: not c.in_air, self._flight_s(budget), "land")
+            await wait_until(s, lambda c: not c.in_air, self._flight_s(budget), "land",
+                             report=_landing_report)  # fmt: skip
             res.landed = True
             self._event("landed")
             await wait_until(s, lambda c: not c.armed, 5.0 + 5.0 / opt.speedup, "disarm",
@@ -846,6 +922,29 @@ class Flight:
             if res.outcome == "success":
                 res.outcome = exc.outcome if exc.outcome != "aborted" else "aborted"
             res.message += f"; then: {exc}"
+
+
+def progress_line(nav_vehicle_s: float, d: Decision, n_goals: int, mode: str) -> str:
+    """The navigation progress line (times on the vehicle's clock, labelled so)."""
+    to_go = _num(d.distance_to_goal_m, 6, 0)
+    nearest = _num(d.nearest_obstacle_m, 5, 1)
+    return (
+        f"[vehicle {nav_vehicle_s:6.1f} s] leg {d.leg + 1}/{n_goals}  to go {to_go} m  "
+        f"nearest obstacle {nearest} m  mode {mode}"
+    )
+
+
+def _num(v: float, width: int, digits: int) -> str:
+    """``v`` formatted, or ``n/a`` (never ``nan``) when it is not known."""
+    return f"{v:{width}.{digits}f}" if math.isfinite(v) else "n/a".rjust(width)
+
+
+def _alt(c: TelemetryCache) -> str:
+    return f"{c.relative_alt_m:.0f} m" if math.isfinite(c.relative_alt_m) else "altitude n/a"
+
+
+def _landing_report(c: TelemetryCache) -> str:
+    return f"landing ({c.flight_mode}): {_alt(c)} above home"
 
 
 def approach_velocity(

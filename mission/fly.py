@@ -11,18 +11,19 @@ Outputs under ``--out`` (default ``runs/<mission>-<UTC time>/``): ``companion.tl
 companion link, both directions, recorded by the relay of :mod:`mission.link` on UDP
 links), ``vehicle.tlog`` (the simulator's own log, when it is started here),
 ``trajectory.csv``, ``flight.png``, ``summary.json``, ``mavsdk.log``. Exit code 0 only
-when the mission succeeded (every destination reached and the arrival action done).
+when the mission succeeded (every destination reached and the arrival action done);
+128 + the signal's number after SIGTERM / Ctrl-C. The CSV is streamed and the summary
+checkpointed during the flight, so a killed run leaves both (:mod:`mission.outputs`).
 """
 
 from __future__ import annotations
 
 import argparse
 import asyncio
-import csv
+import dataclasses
 import datetime as dt
-import io
-import json
 import math
+import signal
 import sys
 import threading
 import time
@@ -33,7 +34,6 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from fdm.atomic import atomic_write, atomic_write_text
 from fdm.geojson import MAP_MARGIN_M
 from mission.companion import Companion
 from mission.driver import (
@@ -44,10 +44,18 @@ from mission.driver import (
     VehicleSession,
     _command,
     default_limits,
-    summarize_latency,
 )
 from mission.geo import Route, resolve_route
 from mission.link import UdpRelay, parse_udp_url
+from mission.outputs import (
+    SummaryCheckpoints,
+    TrajectoryStream,
+    build_summary,
+    previous_partial_run,
+    set_aside,
+    write_outputs,
+    write_summary,
+)
 from mission.plan import items_from_mavsdk, mission_from_items
 from mission.policies import load_runner
 from mission.schema import Mission, WorldSpec, load_mission
@@ -175,134 +183,6 @@ def _free_region_of(world: Any, altitude_m: float, point: tuple[float, float]) -
     return None
 
 
-# ----------------------------------------------------------------------------- outputs
-
-
-def _write_csv(path: Path, rows: list[dict[str, Any]]) -> None:
-    fields = [
-        "time_s", "phase", "north_m", "east_m", "altitude_m", "yaw_deg", "mode", "leg",
-        "distance_to_goal_m", "nearest_obstacle_m", "action", "yaw_cmd_deg",
-    ]  # fmt: skip
-    text = io.StringIO(newline="")
-    w = csv.DictWriter(text, fieldnames=fields)
-    w.writeheader()
-    for r in sorted(rows, key=lambda r: r["time_s"] if math.isfinite(r["time_s"]) else 0.0):
-        w.writerow(r)
-    atomic_write_text(path, text.getvalue())
-
-
-def _track(rows: list[dict[str, Any]], phases: tuple[str, ...] | None = None) -> np.ndarray:
-    pts = [
-        (r["north_m"], r["east_m"])
-        for r in sorted(rows, key=lambda r: r["time_s"] if math.isfinite(r["time_s"]) else 0.0)
-        if math.isfinite(r["north_m"]) and (phases is None or r["phase"] in phases)
-    ]
-    return np.asarray(pts, dtype=float).reshape(-1, 2)
-
-
-def _min_clearance(world: Any, altitude_m: float, track: np.ndarray) -> float:
-    from fdm.cities import clearance_at
-
-    if not len(track):
-        return math.nan
-    return float(min(clearance_at(world, altitude_m, float(n), float(e)) for n, e in track))
-
-
-def write_outputs(
-    out: Path,
-    mission: Mission,
-    world: Any,
-    route: Route,
-    result: FlightResult,
-    extra: dict[str, Any],
-    guide: Any = None,
-) -> dict[str, Any]:
-    """trajectory.csv, flight.png, summary.json (and onboard_map.npz); returns the summary.
-
-    ``guide`` (an ``ExploreGuide``, for ``map`` / ``explore`` guidance): its onboard map is
-    saved (a later flight can start from it: ``--prior-map``) and drawn under the flight.
-    """
-    _write_csv(out / "trajectory.csv", result.trajectory)
-    if guide is not None:
-        guide.map.save(out / "onboard_map.npz")
-    nav = _track(result.trajectory, ("navigating",))
-    full = _track(result.trajectory)
-    dist = float(np.sum(np.hypot(*np.diff(nav, axis=0).T))) if len(nav) > 1 else 0.0
-    summary: dict[str, Any] = {
-        "mission": mission.name,
-        "source": mission.source,
-        "outcome": result.outcome,
-        "success": result.outcome == "success",
-        "message": result.message,
-        "destinations": len(route.goals_m),
-        "destinations_reached": result.legs_reached,
-        "distance_flown_m": round(dist, 1),
-        "straight_route_m": round(route.length_m, 1),
-        "navigation_time_s": result.nav_time_s,
-        "flight_time_s": result.flight_time_s,
-        "min_clearance_m": _min_clearance(world, mission.cruise.altitude_m, nav),
-        "min_range_finder_m": result.min_range_m if math.isfinite(result.min_range_m) else None,
-        "landed": result.landed,
-        "resumed": result.resumed,
-        "final_mode": result.final_mode,
-        "decision_latency": summarize_latency(result.latencies_s),
-        "decision_compute": summarize_latency(result.compute_s),
-        "telemetry_to_event_loop": summarize_latency(result.hop_s),
-        "events": result.events,
-    }
-    summary.update(extra)
-    try:
-        from fdm.render import plot_world
-
-        fig = plot_world(
-            world,
-            mission.cruise.altitude_m,
-            departure=route.departure_m,
-            destination=np.asarray(route.goals_m),
-            trajectories=[full] if len(full) else [],
-            labels=[mission.name],
-            outcome=[result.outcome] if len(full) else None,
-            title=f"{mission.name}: {result.outcome}, {dist:.0f} m flown",
-        )
-        if guide is not None:
-            from fdm.render import plot_onboard_map
-
-            plot_onboard_map(fig.axes[0], **guide.snapshot(world.bounds_m))
-        atomic_write(
-            out / "flight.png",
-            lambda fh: fig.savefig(fh, format="png", dpi=110, bbox_inches="tight"),
-        )
-        import matplotlib.pyplot as plt
-
-        plt.close(fig)
-        summary["files"] = sorted(p.name for p in out.iterdir())
-    except Exception as exc:  # noqa: BLE001 - a plot failure must not hide the flight
-        summary["plot_error"] = f"{exc.__class__.__name__}: {exc}"
-    summary["files"] = sorted(p.name for p in out.iterdir()) + ["summary.json"]
-    text = json.dumps(_finite(summary), indent=2, default=_json_default)
-    atomic_write_text(out / "summary.json", text)
-    return summary
-
-
-def _finite(x: Any) -> Any:
-    """NaN/inf -> None, recursively (strict JSON)."""
-    if isinstance(x, dict):
-        return {k: _finite(v) for k, v in x.items()}
-    if isinstance(x, list | tuple):
-        return [_finite(v) for v in x]
-    if isinstance(x, float | np.floating):
-        return float(x) if math.isfinite(float(x)) else None
-    return x
-
-
-def _json_default(x: Any) -> Any:
-    if isinstance(x, float | np.floating):
-        return None if not math.isfinite(float(x)) else float(x)
-    if isinstance(x, np.integer):
-        return int(x)
-    return str(x)
-
-
 # ----------------------------------------------------------------------------- the run
 
 
@@ -383,7 +263,9 @@ async def fly_async(
             holder.setdefault("cores", []).append(core)
             return core
 
-        return await Flight(session, make_core, route, opt).run()
+        flight = Flight(session, make_core, route, opt)
+        holder["flight"] = flight
+        return await flight.run()
 
 
 @dataclass(frozen=True)
@@ -459,96 +341,315 @@ def fly(
     ``vehicle`` (the child simulator, when the caller started one for this flight) is
     started once the link's relay listens and stopped when the flight ends, whatever
     the outcome; ``ready_message`` is printed once it is up. ``extra`` goes into
-    ``summary.json``.
+    ``summary.json``. SIGTERM and Ctrl-C end the flight through the same outputs (a
+    partial summary; exit code 128 + the signal's number).
     """
-    mission, world, out = setup.mission, setup.world, setup.out
-    say = printer(args.quiet)
+    return FlightRun(setup, args, url, vehicle, extra or {}, ready_message).run()
 
-    from mavsdk import log_subscribe
 
-    log_fh = (out / "mavsdk.log").open("a", encoding="utf-8")
+class Interrupted(BaseException):
+    """SIGTERM or SIGINT arrived: the run ends through its outputs (exit 128 + signum)."""
 
-    def on_log(level: Any, message: str, _file: Any, _line: int) -> bool:
-        log_fh.write(f"{getattr(level, 'name', level)} {message}\n")
-        return True
+    def __init__(self, signum: int) -> None:
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum
 
-    log_subscribe(on_log)
-    # The decision loop shares the GIL with the link relay and MAVSDK's callbacks: a 5 ms
-    # default switch interval would let either delay a decision by that much.
-    sys.setswitchinterval(0.0005)
-    relay: UdpRelay | None = None
-    extra = {"speedup": args.speedup, **(extra or {})}
-    holder: dict[str, Any] = {}
-    t_wall = time.monotonic()
-    try:
-        udp = parse_udp_url(url)
+
+class FlightRun:
+    """One ``fly`` run as a sequence of named steps, each of which leaves a record.
+
+    :meth:`run`: open the record (streamed CSV, a first partial summary), open the link,
+    start the vehicle, fly (SIGTERM / Ctrl-C cancel the flight), stop the link and
+    vehicle, write the final outputs, print the result.
+    """
+
+    def __init__(
+        self,
+        setup: FlightSetup,
+        args: argparse.Namespace,
+        url: str,
+        vehicle: Vehicle | None,
+        extra: dict[str, Any],
+        ready_message: str,
+    ) -> None:
+        """Remember what to fly; nothing is opened yet."""
+        self.setup, self.args, self.url = setup, args, url
+        self.vehicle, self.ready_message = vehicle, ready_message
+        self.out = setup.out
+        self.say = printer(args.quiet)
+        self.extra: dict[str, Any] = {"speedup": args.speedup, **extra}
+        self.holder: dict[str, Any] = {}
+        self.relay: UdpRelay | None = None
+        self.trajectory = TrajectoryStream(self.out / "trajectory.csv")
+        self.checkpoints: SummaryCheckpoints | None = None
+        self._log_fh: Any = None
+        self._signal: int | None = None
+        self._ending = False  # past the flight: a signal is remembered, not raised
+
+    # ------------------------------------------------------------------ the sequence
+    def run(self) -> int:
+        """All the steps; returns the exit code."""
+        t_wall = time.monotonic()
+        previous = self._install_signal_handlers()
+        result: FlightResult | None = None
+        partial = ""
+        try:
+            try:
+                self._open_record()
+                self._open_link()
+                self._start_vehicle()
+                result = self._fly()
+            except FlightAbort as exc:
+                result = FlightResult(exc.outcome, str(exc))
+            except Interrupted as exc:
+                self._signal = exc.signum
+            finally:
+                self._ending = True
+                self._stop_link_and_vehicle()
+            if self._signal is not None:
+                result, partial = self._interrupted_result()
+        except BaseException as exc:  # an error: leave a partial record, then raise it
+            self._ending = True
+            self._stop_link_and_vehicle()
+            reason = f"error: {exc.__class__.__name__}: {exc}"
+            self._final_outputs(self._flight_result(FlightResult("error", reason)), reason,
+                                t_wall)  # fmt: skip
+            raise
+        finally:
+            self._restore_signal_handlers(previous)
+        assert result is not None
+        summary = self._final_outputs(result, partial, t_wall)
+        if summary is None:
+            print(f"uav-companion fly: {result.outcome}: {result.message}", file=sys.stderr)
+            return 128 + self._signal if self._signal is not None else 1
+        self._print_result(result, summary)
+        if self._signal is not None:
+            return 128 + self._signal
+        return 0 if result.outcome == "success" else 1
+
+    # ------------------------------------------------------------------ steps
+    def _open_record(self) -> None:
+        """mavsdk.log, the streamed trajectory.csv, a first partial summary.json."""
+        from mavsdk import log_subscribe
+
+        name = self._mission_name()
+        prev = previous_partial_run(self.out, name)
+        if prev is not None:
+            if prev.resolve() == self.out.resolve():
+                self.extra["interrupted_run_files"] = str(set_aside(self.out))
+            self.extra["interrupted_run"] = str(prev)
+            self.say(f"the previous run of {name} ({prev}) was interrupted; this run follows it")
+        self._log_fh = (self.out / "mavsdk.log").open("a", encoding="utf-8", buffering=1)
+        log_fh = self._log_fh
+
+        def on_log(level: Any, message: str, _file: Any, _line: int) -> bool:
+            log_fh.write(f"{getattr(level, 'name', level)} {message}\n")
+            return True
+
+        log_subscribe(on_log)
+        self.trajectory.open()
+        self.checkpoints = SummaryCheckpoints(self.out / "summary.json")
+        self._checkpoint("started: not connected to the vehicle yet")
+
+    def _open_link(self) -> None:
+        """The relay that records companion.tlog (UDP links), before the vehicle starts."""
+        udp = parse_udp_url(self.url)
         if udp is not None:
-            relay = UdpRelay(udp[0], udp[1], udp[2], tlog_path=out / "companion.tlog").start()
-            mavsdk_url = relay.mavsdk_url
+            tlog = self.out / "companion.tlog"
+            self.relay = UdpRelay(udp[0], udp[1], udp[2], tlog_path=tlog).start()
         else:
-            mavsdk_url = url
-            say("note: companion.tlog is recorded on UDP links only")
-        if vehicle is not None:
-            vehicle.start()
-            if ready_message:
-                say(ready_message)
-        opt = DriverOptions(connect_url=url, speedup=args.speedup, progress=say)
-        opt.vehicle_label = url
-        _inject_blackout(opt, relay, args.inject_blackout)
-        coro = fly_async(mission, world, mavsdk_url, args, opt, holder)
-        result = asyncio.run(_with_timeout(coro, args.timeout))
-    except FlightAbort as exc:
-        result = FlightResult(exc.outcome, str(exc))
-    finally:
-        if vehicle is not None:
-            vehicle.stop()
-        if relay is not None:
-            relay.close()
-            extra["companion_tlog_messages"] = relay.tlog.messages if relay.tlog else 0
-        from mavsdk import log_unsubscribe
+            self.say("note: companion.tlog is recorded on UDP links only")
 
-        log_unsubscribe()
-        log_fh.close()
-    extra["wall_time_s"] = round(time.monotonic() - t_wall, 2)
-    used = holder.get("mission", mission)
-    if used is None:
-        print(f"uav-companion fly: {result.outcome}: {result.message}", file=sys.stderr)
-        return 1
-    route_used = holder.get("route") or resolve_route(
-        used, world.origin_lat_deg, world.origin_lon_deg
-    )
-    cores = holder.get("cores", [])
-    decided = sum(c.decisions for c in cores)
-    extra["collision_prevention"] = {
-        "enabled": used.collision.enabled,
-        "distance_m": used.collision.distance_m,
-        "decisions_limited": sum(c.limited_decisions for c in cores),
-        "active_share": round(sum(c.limited_decisions for c in cores) / decided, 4)
-        if decided
-        else None,
-    }
-    guide = holder.get("guide")
-    if guide is not None:
-        extra["onboard_map"] = {
-            "tiles": guide.map.num_tiles,
-            "memory_bytes": guide.map.memory_bytes,
-            "scans": guide.map.scans,
-            "replans": guide.replans,
+    def _start_vehicle(self) -> None:
+        if self.vehicle is not None:
+            self.vehicle.start()
+            if self.ready_message:
+                self.say(self.ready_message)
+
+    def _fly(self) -> FlightResult:
+        """The flight itself, on an event loop that SIGTERM / SIGINT cancel."""
+        # The decision loop shares the GIL with the link relay and MAVSDK's callbacks: a 5 ms
+        # default switch interval would let either delay a decision by that much.
+        sys.setswitchinterval(0.0005)
+        opt = DriverOptions(connect_url=self.url, speedup=self.args.speedup, progress=self.say)
+        opt.vehicle_label = self.url
+        opt.on_row = self.trajectory.write
+        opt.on_event = lambda text: self._checkpoint(f"in flight; last event: {text}")
+        opt.vehicle_status = getattr(self.vehicle, "exit_reason", None)
+        _inject_blackout(opt, self.relay, self.args.inject_blackout)
+        mavsdk_url = self.relay.mavsdk_url if self.relay is not None else self.url
+        coro = fly_async(self.setup.mission, self.setup.world, mavsdk_url, self.args, opt,
+                         self.holder)  # fmt: skip
+        try:
+            return asyncio.run(self._cancellable(_with_timeout(coro, self.args.timeout)))
+        except asyncio.CancelledError:
+            if self._signal is None:
+                raise
+            raise Interrupted(self._signal) from None
+        finally:
+            self._install_signal_handlers()  # the loop's close reset them to the defaults
+
+    async def _cancellable(self, coro: Any) -> FlightResult:
+        """Run ``coro``; SIGTERM / SIGINT cancel it (its cleanup runs) and are remembered."""
+        loop = asyncio.get_running_loop()
+        task = asyncio.current_task()
+        assert task is not None
+
+        def on_signal(signum: int) -> None:
+            self._signal = signum
+            task.cancel()
+
+        for sig in (signal.SIGTERM, signal.SIGINT):
+            loop.add_signal_handler(sig, on_signal, sig)
+        return await coro  # type: ignore[no-any-return]
+
+    def _stop_link_and_vehicle(self) -> None:
+        """Stop the vehicle, the relay (its tlog), MAVSDK's log, the streamed CSV (idempotent)."""
+        if self.vehicle is not None:
+            self.vehicle.stop()
+        if self.relay is not None:
+            self.relay.close()
+            tlog = self.relay.tlog
+            self.extra["companion_tlog_messages"] = tlog.messages if tlog else 0
+        if self._log_fh is not None and not self._log_fh.closed:
+            from mavsdk import log_unsubscribe
+
+            log_unsubscribe()
+            self._log_fh.close()
+        self.trajectory.close()
+
+    def _interrupted_result(self) -> tuple[FlightResult, str]:
+        assert self._signal is not None
+        name = signal.Signals(self._signal).name
+        flight = self.holder.get("flight")
+        phase = getattr(flight, "_phase", "starting")
+        mission = self.holder.get("mission", self.setup.mission)
+        action = mission.on_fault.link_loss if mission is not None else "link-loss"
+        who = (
+            "the simulator was stopped with it"
+            if self.vehicle is not None
+            else f"the vehicle's failsafe ({action}) is in charge"
+        )
+        reason = f"interrupted by {name} while {phase}; {who}"
+        return self._flight_result(FlightResult("interrupted", reason)), reason
+
+    def _flight_result(self, base: FlightResult) -> FlightResult:
+        """``base``'s outcome and message with the records the flight made so far."""
+        flight = self.holder.get("flight")
+        if flight is None:
+            return base
+        res: FlightResult = flight.result
+        res.outcome, res.message = base.outcome, base.message
+        c = flight.s.cache
+        res.final_mode = c.flight_mode
+        if math.isfinite(flight._t0_vehicle) and math.isfinite(c.vehicle_time_s):
+            res.flight_time_s = c.vehicle_time_s - flight._t0_vehicle
+        return res
+
+    def _final_outputs(
+        self, result: FlightResult, partial: str, t_wall: float
+    ) -> dict[str, Any] | None:
+        """The final trajectory.csv, flight.png, summary.json; None without a mission."""
+        if self.checkpoints is not None:
+            self.checkpoints.close()
+        self.extra["wall_time_s"] = round(time.monotonic() - t_wall, 2)
+        used = self.holder.get("mission", self.setup.mission)
+        if used is None:
+            if self.checkpoints is not None:  # keep a record of why nothing was flown
+                write_summary(self.out / "summary.json", {
+                    "mission": self._mission_name(), "outcome": result.outcome,
+                    "success": False, "message": result.message, "partial": bool(partial),
+                    "partial_reason": partial or None, **self.extra,
+                })  # fmt: skip
+            return None
+        world = self.setup.world
+        route = self.holder.get("route") or resolve_route(
+            used, world.origin_lat_deg, world.origin_lon_deg
+        )
+        self.extra.update(self._flight_stats(used))
+        return write_outputs(self.out, used, world, route, result, self.extra,
+                             self.holder.get("guide"), partial_reason=partial)  # fmt: skip
+
+    def _print_result(self, result: FlightResult, summary: dict[str, Any]) -> None:
+        lat = summary["decision_latency"]
+        print(
+            f"{summary['mission']}: {result.outcome.upper()} - {result.message}\n"
+            f"  distance flown {summary['distance_flown_m']:.0f} m "
+            f"(straight {summary['straight_route_m']:.0f} m), "
+            f"navigation {_fmt(summary['navigation_time_s'])} s and "
+            f"flight {_fmt(summary['flight_time_s'])} s of vehicle time "
+            f"({_fmt(summary['wall_time_s'])} s wall), "
+            f"min clearance {_fmt(summary['min_clearance_m'])} m, "
+            f"decision latency p99 {_fmt(lat['p99_ms'], 2)} ms\n"
+            f"  outputs in {self.out}/",
+            flush=True,
+        )
+
+    # ------------------------------------------------------------------ helpers
+    def _mission_name(self) -> str:
+        mission = self.holder.get("mission", self.setup.mission)
+        return mission.name if mission is not None else "vehicle-mission"
+
+    def _checkpoint(self, reason: str) -> None:
+        """A partial summary.json of the run so far (written on the checkpoint thread)."""
+        if self.checkpoints is None:
+            return
+        mission = self.holder.get("mission", self.setup.mission)
+        route = self.holder.get("route", self.setup.route)
+        flight = self.holder.get("flight")
+        if mission is None or route is None or flight is None:
+            summary: dict[str, Any] = {
+                "mission": self._mission_name(), "outcome": "in_flight", "success": False,
+                "message": reason, "partial": True, "partial_reason": reason, **self.extra,
+            }  # fmt: skip
+        else:
+            res = flight.result
+            now = dataclasses.replace(res, outcome="in_flight", message=reason,
+                                      final_mode=flight.s.cache.flight_mode)  # fmt: skip
+            summary = build_summary(mission, self.setup.world, route, now, dict(self.extra),
+                                    partial_reason=reason, clearance=False)  # fmt: skip
+        self.checkpoints.submit(summary)
+
+    def _flight_stats(self, used: Mission) -> dict[str, Any]:
+        """Collision prevention's share and the onboard map's size, for the summary."""
+        cores = self.holder.get("cores", [])
+        decided = sum(c.decisions for c in cores)
+        limited = sum(c.limited_decisions for c in cores)
+        stats: dict[str, Any] = {
+            "collision_prevention": {
+                "enabled": used.collision.enabled,
+                "distance_m": used.collision.distance_m,
+                "decisions_limited": limited,
+                "active_share": round(limited / decided, 4) if decided else None,
+            }
         }
-    summary = write_outputs(out, used, world, route_used, result, extra, guide)
-    lat = summary["decision_latency"]
-    print(
-        f"{used.name}: {result.outcome.upper()} - {result.message}\n"
-        f"  distance flown {summary['distance_flown_m']:.0f} m "
-        f"(straight {route_used.length_m:.0f} m), "
-        f"navigation {_fmt(summary['navigation_time_s'])} s, "
-        f"flight {_fmt(summary['flight_time_s'])} s, "
-        f"min clearance {_fmt(summary['min_clearance_m'])} m, "
-        f"decision latency p99 {_fmt(lat['p99_ms'], 2)} ms\n"
-        f"  outputs in {out}/",
-        flush=True,
-    )
-    return 0 if result.outcome == "success" else 1
+        guide = self.holder.get("guide")
+        if guide is not None:
+            stats["onboard_map"] = {
+                "tiles": guide.map.num_tiles,
+                "memory_bytes": guide.map.memory_bytes,
+                "scans": guide.map.scans,
+                "replans": guide.replans,
+            }
+        return stats
+
+    def _install_signal_handlers(self) -> dict[int, Any]:
+        """SIGTERM and SIGINT raise :class:`Interrupted` (outside the event loop)."""
+
+        def handler(signum: int, _frame: object) -> None:
+            if self._signal is None:
+                self._signal = signum
+            if not self._ending:
+                raise Interrupted(signum)
+
+        if threading.current_thread() is not threading.main_thread():
+            return {}
+        return {sig: signal.signal(sig, handler) for sig in (signal.SIGTERM, signal.SIGINT)}
+
+    @staticmethod
+    def _restore_signal_handlers(previous: dict[int, Any]) -> None:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
 
 
 def _fmt(v: Any, nd: int = 1) -> str:

@@ -13,6 +13,7 @@ wall clock; it runs in one daemon thread.
 from __future__ import annotations
 
 import errno
+import math
 import select
 import socket
 import struct
@@ -86,12 +87,18 @@ def split_frames(data: bytes) -> list[bytes]:
 
 
 class TlogWriter:
-    """Appends MAVLink frames to a .tlog, each with its arrival time."""
+    """Appends MAVLink frames to a .tlog, each with its arrival time.
 
-    def __init__(self, path: Path) -> None:
+    The file is flushed at most every ``flush_s`` seconds (of the frames' time stamps), so
+    a killed companion leaves its log up to that moment.
+    """
+
+    def __init__(self, path: Path, flush_s: float = 0.5) -> None:
         self.path = Path(path)
         self._fh = self.path.open("wb")
         self.messages = 0
+        self.flush_s = float(flush_s)
+        self._flushed_s = -math.inf
         self._lock = threading.Lock()
 
     def feed(self, direction: int, data: bytes, unix_time_s: float) -> None:
@@ -104,6 +111,9 @@ class TlogWriter:
             for f in frames:
                 self._fh.write(stamp + f)
             self.messages += len(frames)
+            if unix_time_s - self._flushed_s >= self.flush_s:
+                self._fh.flush()
+                self._flushed_s = unix_time_s
 
     def close(self) -> None:
         """Flush and close the file."""
