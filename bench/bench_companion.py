@@ -112,18 +112,19 @@ def bench_latency(args: argparse.Namespace) -> None:
 # ------------------------------------------------------------------------------ missions
 
 
-def make_missions(n: int, seed: int) -> list[dict]:
-    """n delivery missions over worlds I-IV: departure/destination 600-1000 m apart."""
+def make_missions(
+    n: int, seed: int, kinds: tuple[str, ...] = ("I", "II", "III", "IV")
+) -> list[dict]:
+    """n delivery missions over ``kinds`` of world in turn: ends 600-1000 m apart."""
     from fdm.cities import sample_mission
     from fdm.geojson import load_world
     from mission.fly import check_route
     from mission.geo import Route, local_to_geodetic
     from uav_errors import UsageError
 
-    kinds = ("I", "II", "III", "IV")
     out = []
     for i in range(n):
-        kind = kinds[i % 4]
+        kind = kinds[i % len(kinds)]
         world_seed = seed + i
         world = load_world(kind, np.random.default_rng(world_seed))
         rng = np.random.default_rng(10_000 + world_seed)

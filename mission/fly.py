@@ -666,22 +666,31 @@ async def _with_timeout(coro: Any, timeout_s: float) -> FlightResult:
 
 
 def _inject_blackout(opt: DriverOptions, relay: UdpRelay | None, spec: str | None) -> None:
-    """Fault injection for tests (hidden option ``--inject-blackout PHASE:SECONDS``).
+    """Fault injection for tests (hidden option ``--inject-blackout PHASE:SECONDS[@DELAY]``).
 
-    Blacks the companion link out for SECONDS wall seconds, one second after PHASE
-    (``navigating``, ``offboard``, ...) is reached, so link loss is tested end to end.
+    Blacks the companion link out for SECONDS wall seconds, DELAY wall seconds (default 1)
+    after PHASE (``navigating``, ``offboard``, ...) is reached, so link loss is tested end
+    to end (``bench/bench_kills.py`` picks random delays).
     """
     if not spec:
         return
     if relay is None:
         raise UsageError("--inject-blackout needs a UDP link")
-    phase, _, seconds = spec.partition(":")
+    phase, _, rest = spec.partition(":")
+    seconds, _, delay = rest.partition("@")
     try:
         duration_s = float(seconds or 8.0)
+        delay_s = float(delay or 1.0)
     except ValueError:
-        raise UsageError(f"--inject-blackout {spec}: use PHASE:SECONDS") from None
+        raise UsageError(f"--inject-blackout {spec}: use PHASE:SECONDS[@DELAY]") from None
+    if not (math.isfinite(duration_s) and duration_s > 0):
+        raise UsageError(f"--inject-blackout {spec}: SECONDS must be > 0")
+    if not (math.isfinite(delay_s) and delay_s >= 0):
+        raise UsageError(f"--inject-blackout {spec}: DELAY must be >= 0 seconds")
 
     def fire() -> None:
-        threading.Timer(1.0, relay.blackout, args=(duration_s,)).start()
+        timer = threading.Timer(delay_s, relay.blackout, args=(duration_s,))
+        timer.daemon = True
+        timer.start()
 
     opt.hooks[phase] = fire
