@@ -45,11 +45,6 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "bench"))
 
-#: PX4 (main, sub) custom modes -> the names MAVSDK uses.
-PX4_MODES = {
-    (4, 2): "TAKEOFF", (4, 3): "HOLD", (4, 4): "MISSION", (4, 5): "RETURN_TO_LAUNCH",
-    (4, 6): "LAND", (6, 0): "OFFBOARD",
-}  # fmt: skip
 _MAV_STATE_EMERGENCY = 6
 _ARMED = 128
 
@@ -80,10 +75,13 @@ class GroundStation:
         os.environ.setdefault("MAVLINK20", "1")
         from pymavlink import mavutil
 
+        from mission.driver import px4_mode_name
+
         self.link = mavutil.mavlink_connection(f"udpin:0.0.0.0:{port}", dialect="common")
         self.state = VehicleState()
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True)
+        self._mode_name = px4_mode_name
 
     def start(self) -> GroundStation:
         """Start the reader thread."""
@@ -105,7 +103,7 @@ class GroundStation:
             kind = m.get_type()
             if kind == "HEARTBEAT" and m.get_srcComponent() == 1:
                 s.armed = bool(m.base_mode & _ARMED)
-                mode = PX4_MODES.get(((m.custom_mode >> 16) & 0xFF, (m.custom_mode >> 24) & 0xFF))
+                mode = self._mode_name(m.base_mode, m.custom_mode)
                 s.mode = mode or f"custom {m.custom_mode:#x}"
                 if not s.modes or s.modes[-1] != s.mode:
                     s.modes.append(s.mode)

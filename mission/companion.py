@@ -28,8 +28,6 @@ from fdm.vehicle import wrap_pi
 from mission.geo import Route
 from mission.schema import Mission
 
-#: Control periods after a telemetry gap within which a mode change is the failsafe's.
-GAP_MODE_PERIODS = 60.0
 #: Number of horizontal range finders (DISTANCE_SENSOR ids 0..8, -90..+90 deg).
 NUM_BEAMS = 9
 #: Their directions from the nose, radians (negative = left), in DISTANCE_SENSOR id order.
@@ -83,9 +81,13 @@ class Telemetry:
     messages are on that clock (wall-clock age times the speed-up for a simulator).
     ``ranges_m`` is (9,) metres for beams -90..+90 deg, NaN where never received.
     ``flight_mode`` is the PX4 mode name as MAVSDK reports it (``"OFFBOARD"``, ``"HOLD"``,
-    ...). ``crashed`` is set when the vehicle reported a crash (status EMERGENCY or a crash
-    STATUSTEXT, or it disarmed in the air). ``speedup`` is vehicle seconds per wall second
-    (a simulator's speed-up; 1 for a real vehicle): messages give a person wall seconds.
+    ...), ``mode_age_s`` how old the HEARTBEAT that said it is (vehicle seconds; heartbeats
+    come at 1 Hz of wall time, so after a link gap the first fresh positions arrive with the
+    mode from before the gap for up to a second of wall time: 20 s of vehicle time at
+    ``--speedup 20``). ``crashed`` is set when the vehicle reported a crash (status
+    EMERGENCY or a crash STATUSTEXT, or it disarmed in the air). ``speedup`` is vehicle
+    seconds per wall second (a simulator's speed-up; 1 for a real vehicle): messages give a
+    person wall seconds.
     """
 
     time_s: float
@@ -97,6 +99,7 @@ class Telemetry:
     position_age_s: float = 0.0
     ranges_age_s: float = 0.0
     flight_mode: str = "OFFBOARD"
+    mode_age_s: float = 0.0
     armed: bool = True
     in_air: bool = True
     connected: bool = True
@@ -201,7 +204,8 @@ class Companion:
         self._stale_since_s: float | None = None
         self._pos_fresh_since_s: float | None = None
         self._last_step_s = math.nan
-        #: (start, end) vehicle time of the last telemetry gap the core recovered from
+        #: (start, end) vehicle time of the last telemetry gap whose flight mode no heartbeat
+        #: from after the gap has confirmed yet (None: none pending)
         self._last_gap_s: tuple[float, float] | None = None
 
     @property
@@ -221,6 +225,27 @@ class Companion:
     ) -> Decision:
         self.finished = True
         return Decision(verdict, self.leg, outcome=outcome, safe_action=safe, message=msg, **kw)
+
+    def _gap_to_explain(self, tel: Telemetry) -> tuple[float, float] | None:
+        """The telemetry gap (start, end) a mode change now would be the failsafe's doing.
+
+        During a gap, that gap. After one, the gap until the first HEARTBEAT sent after it
+        has been read: if that one still says OFFBOARD the failsafe did not act (the gap is
+        forgotten); if it says another mode, the failsafe switched it. A heartbeat is from
+        after the gap when it arrived later than ``stale_s`` past the gap's start (no
+        message arrives inside a gap), whatever the heartbeat rate.
+        """
+        if self._stale_since_s is not None:
+            return (self._stale_since_s, tel.time_s)  # in a gap now
+        gap = self._last_gap_s
+        if gap is not None and self._offboard_after(gap, tel):
+            self._last_gap_s = gap = None  # a heartbeat after the gap: the failsafe did not act
+        return gap
+
+    def _offboard_after(self, gap: tuple[float, float], tel: Telemetry) -> bool:
+        """A HEARTBEAT sent after ``gap`` says OFFBOARD."""
+        mode_report_s = tel.time_s - tel.mode_age_s
+        return tel.flight_mode == "OFFBOARD" and mode_report_s > gap[0] + self.limits.stale_s
 
     def cruise_velocity(
         self, yaw_now_rad: float, yaw_cmd_rad: float, ranges_m: np.ndarray | None = None
@@ -297,15 +322,7 @@ class Companion:
                 f"failsafe "
                 f"({faults.link_loss}) is in charge",
             )
-        # a mode change during a gap, or after one (fresh positions can arrive for tens of
-        # seconds of vehicle time before MAVSDK reports the failsafe's mode: seen at
-        # --speedup 20 while PX4-style RTL climbed; cause not found), is the link's doing
-        window_s = self.limits.stale_s + GAP_MODE_PERIODS * float(self.contract.control_period_s)
-        gap = self._last_gap_s
-        if self._stale_since_s is not None:
-            gap = (self._stale_since_s, tel.time_s)  # in a gap now
-        elif gap is not None and tel.time_s - gap[1] > window_s:
-            gap = None  # the last gap is too long ago to explain a mode change
+        gap = self._gap_to_explain(tel)
         if tel.flight_mode != "OFFBOARD" and gap is not None:
             gap_s = gap[1] - gap[0]
             return self._end(
@@ -359,7 +376,8 @@ class Companion:
                 message=f"telemetry stale ({span_text(age_s, tel.speedup)}): holding",
             )
         if self._stale_since_s is not None:
-            self._last_gap_s = (self._stale_since_s, tel.time_s)
+            gap = (self._stale_since_s, tel.time_s)
+            self._last_gap_s = None if self._offboard_after(gap, tel) else gap
         self._stale_since_s = None
         goal_n, goal_e = self.goal_m
         dist = math.hypot(goal_n - tel.north_m, goal_e - tel.east_m)

@@ -44,6 +44,23 @@ T = TypeVar("T")
 
 #: MAVLink MAV_STATE_EMERGENCY (the endpoint reports a crash with it).
 _MAV_STATE_EMERGENCY = 6
+#: PX4 custom modes (main, sub) of the HEARTBEAT -> the names MAVSDK's ``FlightMode`` uses.
+PX4_MODE_NAMES = {
+    (1, 0): "MANUAL", (2, 0): "ALTCTL", (3, 0): "POSCTL", (4, 1): "READY", (4, 2): "TAKEOFF",
+    (4, 3): "HOLD", (4, 4): "MISSION", (4, 5): "RETURN_TO_LAUNCH", (4, 6): "LAND",
+    (5, 0): "ACRO", (6, 0): "OFFBOARD", (7, 0): "STABILIZED",
+}  # fmt: skip
+_MAV_AUTOPILOT_PX4 = 12
+_MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
+
+
+def px4_mode_name(base_mode: int, custom_mode: int) -> str | None:
+    """The flight mode a PX4 HEARTBEAT reports (None when it is not one of the table's)."""
+    if not base_mode & _MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+        return None
+    return PX4_MODE_NAMES.get(((custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF))
+
+
 #: PX4's upper limit of MIS_TAKEOFF_ALT; higher cruise altitudes are reached in offboard.
 TAKEOFF_ALT_MAX_M = 80.0
 #: PX4 COM_OBL_RC_ACT values for the mission's link-loss action.
@@ -133,6 +150,7 @@ class TelemetryCache:
     ranges_m: np.ndarray = field(default_factory=lambda: np.full(NUM_BEAMS, np.nan))
     range_rx_s: np.ndarray = field(default_factory=lambda: np.full(NUM_BEAMS, -np.inf))
     flight_mode: str = "UNKNOWN"
+    mode_rx_s: float = -math.inf  # arrival of the autopilot HEARTBEAT that said flight_mode
     armed: bool = False
     in_air: bool = False
     armed_known: bool = False  # an armed / in-air value has arrived (defaults are not facts)
@@ -269,11 +287,18 @@ class VehicleSession:
             c.ranges_m[i] = r
             c.range_rx_s[i] = t
 
-        def on_hb(msg: Any, _t: float) -> None:
+        def on_hb(msg: Any, t: float) -> None:
             f = _json(msg)
             if msg.component_id not in (0, 1) and f.get("autopilot") == 8:
                 return  # MAV_AUTOPILOT_INVALID: another peer's heartbeat
             c.status_known = True
+            if f.get("autopilot") == _MAV_AUTOPILOT_PX4:
+                # the mode straight from the heartbeat, stamped with its arrival: the core
+                # must know whether the mode it reads came before or after a link gap
+                mode = px4_mode_name(int(f.get("base_mode", 0)), int(f.get("custom_mode", 0)))
+                if mode is not None:
+                    c.flight_mode = mode
+                c.mode_rx_s = t
             if f.get("system_status") == _MAV_STATE_EMERGENCY and not c.crashed:
                 c.crashed = True
                 c.crash_text = c.crash_text or "vehicle status EMERGENCY"
@@ -365,6 +390,7 @@ class VehicleSession:
             position_age_s=(now - c.pos_rx_s) * speedup,
             ranges_age_s=(now - newest_range) * speedup,
             flight_mode=c.flight_mode,
+            mode_age_s=(now - c.mode_rx_s) * speedup,
             armed=c.armed,
             in_air=c.in_air,
             connected=self.link_up(now),

@@ -277,19 +277,34 @@ def test_mode_change_just_after_a_gap_is_still_link_loss():
     c = core(limits=CoreLimits(stale_s=2.0, link_lost_s=50.0))
     c.start(0.0)
     assert c.step(tel(t=1.0)).verdict == "fly"
-    assert c.step(tel(t=1.0, position_age_s=5.0)).verdict == "hold"
-    assert c.step(tel(t=9.0)).verdict == "fly"
+    # nothing arrives after t=1: stale at t=4, fresh positions again from t=9
+    assert c.step(tel(t=4.0, position_age_s=3.0, mode_age_s=3.5)).verdict == "hold"
+    assert c.step(tel(t=9.0, mode_age_s=8.5)).verdict == "fly"  # the mode is from before
     d = c.step(tel(t=10.0, flight_mode="RETURN_TO_LAUNCH"))
     assert d.verdict == "fault" and d.message.startswith("link lost"), d.message
-    # long after the gap a mode change is a mode taken away again
+    # once a heartbeat from after the gap said OFFBOARD, a mode change is a mode taken away
     c = core(limits=CoreLimits(stale_s=2.0, link_lost_s=50.0))
     c.start(0.0)
     c.step(tel(t=1.0))
-    c.step(tel(t=1.0, position_age_s=5.0))
-    for t in range(9, 75):  # beyond stale_s + GAP_MODE_PERIODS control periods
-        assert c.step(tel(t=float(t))).verdict == "fly"
-    d = c.step(tel(t=75.0, flight_mode="RETURN_TO_LAUNCH"))
+    c.step(tel(t=4.0, position_age_s=3.0, mode_age_s=3.5))
+    assert c.step(tel(t=9.0, mode_age_s=0.5)).verdict == "fly"
+    d = c.step(tel(t=10.0, flight_mode="RETURN_TO_LAUNCH"))
     assert d.message.startswith("flight mode changed"), d.message
+
+
+def test_the_failsafe_mode_is_recognised_however_late_its_heartbeat_comes():
+    # heartbeats at 1 Hz of wall time: at --speedup 20 the failsafe's mode arrives up to
+    # 20-40 s of vehicle time after the positions resume; no time window decides, the
+    # age of the heartbeat does
+    c = core(limits=CoreLimits(stale_s=2.0, link_lost_s=50.0))
+    c.start(0.0)
+    c.step(tel(t=1.0))
+    c.step(tel(t=4.0, position_age_s=3.0, mode_age_s=3.5))
+    for t in range(9, 120):  # positions flow; the mode still comes from before the gap
+        assert c.step(tel(t=float(t), mode_age_s=float(t) - 0.5)).verdict == "fly"
+    d = c.step(tel(t=120.0, flight_mode="RETURN_TO_LAUNCH", mode_age_s=0.1))
+    assert d.verdict == "fault" and d.message.startswith("link lost"), d.message
+    assert "RETURN_TO_LAUNCH" in d.message
 
 
 def _export(path, obs_dim, contract=None, meta=None):
