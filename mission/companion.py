@@ -288,50 +288,103 @@ class Companion:
         return float(np.clip(v_down, -lim.max_climb_m_s, lim.max_climb_m_s))
 
     def step(self, tel: Telemetry) -> Decision:
-        """One decision from one telemetry snapshot (see :class:`Decision`)."""
+        """One decision from one telemetry snapshot (see :class:`Decision`).
+
+        The steps: the vehicle's own state (crash, link, mode, flying, range finders) may
+        end the mission; stale telemetry holds; a reached destination advances the leg or
+        ends the mission; the time limit and the map's bounds end a stray; the policy
+        steers, and collision prevention limits the setpoint.
+        """
         if self.finished:
             raise RuntimeError("the mission is over; start() a new one")
         if math.isnan(self.start_time_s):
             self.start(tel.time_s)
-        faults = self.mission.on_fault
         if tel.crashed:
             return self._end("fault", "crash", "none", "the vehicle reported a crash")
-        # positions fresh since when (vehicle time): range finders that fell silent while
-        # positions kept arriving are a sensor loss, not a link loss (a gap between two
-        # decisions, or stale positions, restart the count)
-        skipped = math.isfinite(self._last_step_s) and tel.time_s - self._last_step_s > (
-            self.limits.stale_s + float(self.contract.control_period_s)
+        age_s = self._track_freshness(tel)
+        fault = self._vehicle_fault(tel, age_s)
+        if fault is not None:
+            return fault
+        fresh_beams, nearest = self._update_ranges(tel)
+        v_down = self.altitude_rate(tel.altitude_m)
+        if age_s > self.limits.stale_s:
+            return self._hold(tel, age_s, v_down, nearest)
+        self._close_gap(tel)
+        dist, verdict, message = self._advance_leg(tel)
+        if verdict == "done":
+            return self._end("done", "success", self.mission.on_arrival, message,
+                             distance_to_goal_m=dist, nearest_obstacle_m=nearest)  # fmt: skip
+        stray = self._stray(tel, dist, nearest)
+        if stray is not None:
+            return stray
+        try:
+            action = self._act(tel, fresh_beams)
+        except Exception as exc:  # noqa: BLE001 - any policy error is a defined fault
+            return self._end(
+                "fault",
+                "aborted",
+                self.mission.on_fault.policy_failure,
+                f"policy failure: {exc.__class__.__name__}: {exc}",
+                distance_to_goal_m=dist,
+                nearest_obstacle_m=nearest,
+            )
+        yaw_cmd = float(np.asarray(self.contract.heading(tel.yaw_rad, action)).reshape(-1)[0])
+        vn, ve, limited = self._limited(tel.yaw_rad, yaw_cmd, None)
+        self.decisions += 1
+        self.limited_decisions += int(limited)
+        return Decision(
+            verdict,
+            self.leg,
+            yaw_cmd_rad=yaw_cmd,
+            velocity_north_m_s=vn,
+            velocity_east_m_s=ve,
+            velocity_down_m_s=v_down,
+            distance_to_goal_m=dist,
+            nearest_obstacle_m=nearest,
+            action=action,
+            message=message,
         )
+
+    # ------------------------------------------------------------------ steps of step()
+    def _track_freshness(self, tel: Telemetry) -> float:
+        """Update when positions became fresh and when a gap began; the telemetry's age.
+
+        Positions fresh since when (vehicle time): range finders that fell silent while
+        positions kept arriving are a sensor loss, not a link loss (a gap between two
+        decisions, or stale positions, restart the count). A gap between two decisions means
+        no telemetry reached us in between (the link was out even if no decision saw it
+        stale): remember when it started.
+        """
+        gap_limit_s = self.limits.stale_s + float(self.contract.control_period_s)
+        skipped = math.isfinite(self._last_step_s) and tel.time_s - self._last_step_s > gap_limit_s
         if skipped or tel.position_age_s > self.limits.stale_s or not tel.connected:
             self._pos_fresh_since_s = None
         if self._pos_fresh_since_s is None and tel.position_age_s <= self.limits.stale_s:
             self._pos_fresh_since_s = tel.time_s - tel.position_age_s
-        age_s = max(tel.position_age_s, tel.ranges_age_s)
-        # a gap between two decisions means no telemetry reached us in between (the link
-        # was out even if no decision saw it stale): remember when it started
         prev_s, self._last_step_s = self._last_step_s, tel.time_s
-        gap_limit_s = self.limits.stale_s + float(self.contract.control_period_s)
         if self._stale_since_s is None and tel.time_s - prev_s > gap_limit_s:
             self._stale_since_s = prev_s
+        return max(tel.position_age_s, tel.ranges_age_s)
+
+    def _vehicle_fault(self, tel: Telemetry, age_s: float) -> Decision | None:
+        """The end of the mission the vehicle's state demands: link, mode, flying, beams."""
+        faults = self.mission.on_fault
         if not tel.connected or age_s > self.limits.link_lost_s:
             return self._end(
                 "fault",
                 "aborted",
                 "none",
                 f"link lost: no telemetry for {span_text(age_s, tel.speedup)}; the vehicle's "
-                f"failsafe "
-                f"({faults.link_loss}) is in charge",
+                f"failsafe ({faults.link_loss}) is in charge",
             )
         gap = self._gap_to_explain(tel)
         if tel.flight_mode != "OFFBOARD" and gap is not None:
-            gap_s = gap[1] - gap[0]
             return self._end(
                 "fault",
                 "aborted",
                 "none",
-                f"link lost: telemetry gap of {span_text(gap_s, tel.speedup)}; the vehicle's "
-                "offboard-loss "
-                f"failsafe switched it to {tel.flight_mode}",
+                f"link lost: telemetry gap of {span_text(gap[1] - gap[0], tel.speedup)}; the "
+                f"vehicle's offboard-loss failsafe switched it to {tel.flight_mode}",
             )
         if tel.flight_mode != "OFFBOARD":
             return self._end(
@@ -357,52 +410,59 @@ class Companion:
                 f"range finders silent for {span_text(tel.ranges_age_s, tel.speedup)} while the "
                 f"position still arrives: {faults.sensor_loss} rather than fly on blind",
             )
+        return None
+
+    def _update_ranges(self, tel: Telemetry) -> tuple[np.ndarray, float]:
+        """Keep the last reading of each beam; (the beams that arrived (9,) bool, nearest m)."""
         ranges = np.asarray(tel.ranges_m, dtype=np.float64).reshape(NUM_BEAMS)
         ok = np.isfinite(ranges)
         self._last_ranges = np.where(ok, np.clip(ranges, 0.0, self._range_max_m), self._last_ranges)
-        nearest = float(self._last_ranges.min())
-        v_down = self.altitude_rate(tel.altitude_m)
-        if age_s > self.limits.stale_s:
-            if self._stale_since_s is None:
-                self._stale_since_s = tel.time_s - age_s
-            return Decision(
-                "hold",
-                self.leg,
-                yaw_cmd_rad=float(wrap_pi(tel.yaw_rad)),
-                velocity_down_m_s=v_down,
-                distance_to_goal_m=math.hypot(self.goal_m[0] - tel.north_m,
-                                              self.goal_m[1] - tel.east_m),  # fmt: skip
-                nearest_obstacle_m=nearest,
-                message=f"telemetry stale ({span_text(age_s, tel.speedup)}): holding",
-            )
+        return ok, float(self._last_ranges.min())
+
+    def _hold(self, tel: Telemetry, age_s: float, v_down: float, nearest: float) -> Decision:
+        """Stale telemetry: hover at the current heading (a gap has begun)."""
+        if self._stale_since_s is None:
+            self._stale_since_s = tel.time_s - age_s
+        goal_n, goal_e = self.goal_m
+        return Decision(
+            "hold",
+            self.leg,
+            yaw_cmd_rad=float(wrap_pi(tel.yaw_rad)),
+            velocity_down_m_s=v_down,
+            distance_to_goal_m=math.hypot(goal_n - tel.north_m, goal_e - tel.east_m),
+            nearest_obstacle_m=nearest,
+            message=f"telemetry stale ({span_text(age_s, tel.speedup)}): holding",
+        )
+
+    def _close_gap(self, tel: Telemetry) -> None:
+        """Fresh telemetry again: the gap (if any) waits for a heartbeat to explain it."""
         if self._stale_since_s is not None:
             gap = (self._stale_since_s, tel.time_s)
             self._last_gap_s = None if self._offboard_after(gap, tel) else gap
         self._stale_since_s = None
+
+    def _advance_leg(self, tel: Telemetry) -> tuple[float, Verdict, str]:
+        """(distance to the destination m, verdict, message): on to the next leg, or done."""
         goal_n, goal_e = self.goal_m
         dist = math.hypot(goal_n - tel.north_m, goal_e - tel.east_m)
-        verdict: Verdict = "fly"
-        message = ""
-        if dist <= self.mission.acceptance_radius_m:
-            if self.leg + 1 >= len(self.route.goals_m):
-                return self._end(
-                    "done",
-                    "success",
-                    self.mission.on_arrival,
-                    f"destination {self.leg + 1} reached",
-                    distance_to_goal_m=dist,
-                    nearest_obstacle_m=nearest,
-                )
-            self.leg += 1
-            self.policy.reset()
-            verdict, message = "leg", f"destination {self.leg} reached"
-            goal_n, goal_e = self.goal_m
-            dist = math.hypot(goal_n - tel.north_m, goal_e - tel.east_m)
+        if dist > self.mission.acceptance_radius_m:
+            return dist, "fly", ""
+        if self.leg + 1 >= len(self.route.goals_m):
+            return dist, "done", f"destination {self.leg + 1} reached"
+        self.leg += 1
+        self.policy.reset()
+        goal_n, goal_e = self.goal_m
+        dist = math.hypot(goal_n - tel.north_m, goal_e - tel.east_m)
+        return dist, "leg", f"destination {self.leg} reached"
+
+    def _stray(self, tel: Telemetry, dist: float, nearest: float) -> Decision | None:
+        """The time limit exceeded or the map left: the ``stray`` action."""
+        stray = self.mission.on_fault.stray
         if tel.time_s - self.start_time_s > self.time_limit_s:
             return self._end(
                 "fault",
                 "stray",
-                faults.stray,
+                stray,
                 f"time limit {self.time_limit_s:.0f} s (vehicle time) exceeded, {dist:.0f} m "
                 "from the destination",
                 distance_to_goal_m=dist,
@@ -412,58 +472,30 @@ class Companion:
             n0, e0, n1, e1 = self.bounds_m
             m = self.limits.bounds_margin_m
             if not (n0 - m <= tel.north_m <= n1 + m and e0 - m <= tel.east_m <= e1 + m):
-                return self._end(
-                    "fault",
-                    "stray",
-                    faults.stray,
-                    "left the map",
-                    distance_to_goal_m=dist,
-                    nearest_obstacle_m=nearest,
-                )
-        try:
-            aim_n, aim_e = goal_n, goal_e
-            if self.guide is not None:
-                scan = np.where(ok, self._last_ranges, np.nan)  # what arrived since the last
-                self.guide.observe(tel.north_m, tel.east_m, tel.yaw_rad, scan,
-                                   self._beam_angles_rad, self._range_max_m)  # fmt: skip
-                aim_n, aim_e = self.guide.aim(self.leg, tel.north_m, tel.east_m)
-            obs = self.contract.observe(
-                np.array([tel.yaw_rad]),
-                self._last_ranges[None, :],
-                np.array([tel.north_m]),
-                np.array([tel.east_m]),
-                np.array([aim_n]),
-                np.array([aim_e]),
-            )[0]
-            action = float(np.clip(float(self.policy.act(obs)), -1.0, 1.0))
-            if not math.isfinite(action):
-                raise ValueError("the policy returned a non-finite action")
-        except Exception as exc:  # noqa: BLE001 - any policy error is a defined fault
-            return self._end(
-                "fault",
-                "aborted",
-                faults.policy_failure,
-                f"policy failure: {exc.__class__.__name__}: {exc}",
-                distance_to_goal_m=dist,
-                nearest_obstacle_m=nearest,
-            )
-        yaw_cmd_arr = self.contract.heading(tel.yaw_rad, action)
-        yaw_cmd = float(np.asarray(yaw_cmd_arr).reshape(-1)[0])
-        vn, ve, limited = self._limited(tel.yaw_rad, yaw_cmd, None)
-        self.decisions += 1
-        self.limited_decisions += int(limited)
-        return Decision(
-            verdict,
-            self.leg,
-            yaw_cmd_rad=yaw_cmd,
-            velocity_north_m_s=vn,
-            velocity_east_m_s=ve,
-            velocity_down_m_s=v_down,
-            distance_to_goal_m=dist,
-            nearest_obstacle_m=nearest,
-            action=action,
-            message=message,
-        )
+                return self._end("fault", "stray", stray, "left the map",
+                                 distance_to_goal_m=dist, nearest_obstacle_m=nearest)  # fmt: skip
+        return None
+
+    def _act(self, tel: Telemetry, fresh_beams: np.ndarray) -> float:
+        """The policy's action in [-1, 1] (the guide fed first); raises on a policy error."""
+        aim_n, aim_e = self.goal_m
+        if self.guide is not None:
+            scan = np.where(fresh_beams, self._last_ranges, np.nan)  # what arrived since the last
+            self.guide.observe(tel.north_m, tel.east_m, tel.yaw_rad, scan,
+                               self._beam_angles_rad, self._range_max_m)  # fmt: skip
+            aim_n, aim_e = self.guide.aim(self.leg, tel.north_m, tel.east_m)
+        obs = self.contract.observe(
+            np.array([tel.yaw_rad]),
+            self._last_ranges[None, :],
+            np.array([tel.north_m]),
+            np.array([tel.east_m]),
+            np.array([aim_n]),
+            np.array([aim_e]),
+        )[0]
+        action = float(np.clip(float(self.policy.act(obs)), -1.0, 1.0))
+        if not math.isfinite(action):
+            raise ValueError("the policy returned a non-finite action")
+        return action
 
 
 @dataclass

@@ -487,6 +487,21 @@ async def wait_until(
         await asyncio.sleep(0.02)
 
 
+@dataclass
+class _NavLoop:
+    """The navigation loop's state between position messages (wall and vehicle seconds)."""
+
+    period_wall_s: float
+    clock: DecisionClock
+    t0_s: float
+    last_wall_s: float
+    now_wall_s: float = 0.0
+    seen_t_s: float = math.nan
+    nose_t_s: float = -math.inf
+    fresh: bool = False
+    last: Decision | None = None
+
+
 class Flight:
     """One flight of one mission over one session (the sequence, not the policy)."""
 
@@ -508,6 +523,7 @@ class Flight:
         self._last_decision: Decision | None = None
         self._last_progress = -math.inf
         self._t0_vehicle = math.nan
+        self._nav_t0 = math.nan
 
     # ------------------------------------------------------------------ helpers
     def _hook(self, name: str) -> None:
@@ -797,88 +813,117 @@ class Flight:
         self._hook("offboard")
 
     async def _navigate(self) -> None:
-        s, opt, res = self.s, self.opt, self.result
+        """Offboard, climb, then one decision per control period until the mission ends.
+
+        Between decisions the nose-first velocity is refreshed as the vehicle turns.
+        """
+        core = await self._begin_navigation()
+        period_s = core.mission.control_period_s
+        nav = _NavLoop(period_wall_s=period_s / max(self.opt.speedup, 1e-6),
+                       clock=DecisionClock(period_s), t0_s=self._nav_t0,
+                       last_wall_s=time.perf_counter())  # fmt: skip
+        while True:
+            await self._wait_position(nav.period_wall_s)
+            if not self._decision_due(nav):
+                await self._between_decisions(core, nav)
+                continue
+            d, tel = await self._decide(core, nav)
+            self._report(d, tel, nav)
+            if d.verdict in ("done", "fault"):
+                self.result.nav_time_s = tel.time_s - nav.t0_s
+                await self._finish(d)
+                return
+
+    async def _begin_navigation(self) -> Companion:
+        """Offboard, the decision core, the climb to cruise altitude; the core started."""
         await self._start_offboard()
         core = self.make_core(self.route)
         await self._climb(core.mission.cruise.altitude_m)
         self.core = core
-        period_wall = core.mission.control_period_s / max(opt.speedup, 1e-6)
-        tel = s.snapshot(self.route, opt.speedup)
+        tel = self.s.snapshot(self.route, self.opt.speedup)
         core.start(tel.time_s)
-        nav_t0 = tel.time_s
+        self._nav_t0 = tel.time_s
         self._phase = "navigating"
         self._hook("navigating")
         # Everything allocated so far becomes permanent, so no full collection walks it
         # in flight. (No gc.collect() here: on a big heap it holds the GIL long enough to
         # stall the link relay past the vehicle's 0.5 s offboard-loss timeout.)
         gc.freeze()
-        clock = DecisionClock(core.mission.control_period_s)
-        last_wall = time.perf_counter()
+        return core
+
+    async def _wait_position(self, period_wall_s: float) -> None:
+        """Until the next position message (or a period of wall time, at least 0.25 s)."""
+        try:
+            await asyncio.wait_for(self.s.position_event.wait(), timeout=max(period_wall_s, 0.25))
+        except TimeoutError:
+            pass
+        self.s.position_event.clear()
+
+    def _decision_due(self, nav: _NavLoop) -> bool:
+        """A decision is due on the vehicle's clock, or on the wall clock without positions."""
+        nav.now_wall_s = time.perf_counter()
+        t_vehicle = self.s.cache.vehicle_time_s
+        nav.fresh = t_vehicle != nav.seen_t_s
+        nav.seen_t_s = t_vehicle
+        if nav.fresh and math.isfinite(t_vehicle):
+            return nav.clock.due(t_vehicle)
+        # no new position: decide on the wall clock so staleness is acted on
+        return nav.now_wall_s - nav.last_wall_s >= 2.0 * nav.period_wall_s
+
+    async def _between_decisions(self, core: Companion, nav: _NavLoop) -> None:
+        """Keep the velocity on the nose as it turns (nose-first).
+
+        At most every NOSE_FIRST_PERIOD_S of vehicle time: a sped-up vehicle streams
+        positions at up to 200 Hz of wall time; one setpoint each would load both ends.
+        """
+        c, last = self.s.cache, nav.last
+        t_vehicle = nav.seen_t_s
+        recent = nav.fresh and t_vehicle - nav.nose_t_s < NOSE_FIRST_PERIOD_S
+        if last is None or last.verdict not in ("fly", "leg") or not core.nose_first or recent:
+            return
+        if not (math.isfinite(c.heading_rad) and math.isfinite(c.relative_alt_m)):
+            return
+        if nav.fresh:
+            nav.nose_t_s = t_vehicle
+        seen = np.where(np.isfinite(c.range_rx_s), c.ranges_m, np.nan)
+        vn, ve = core.cruise_velocity(c.heading_rad, last.yaw_cmd_rad, seen)
+        await self._setpoint(vn, ve, core.altitude_rate(c.relative_alt_m), last.yaw_cmd_rad)
+
+    async def _decide(self, core: Companion, nav: _NavLoop) -> tuple[Decision, Telemetry]:
+        """One decision of the core, its setpoint sent, its latencies and row recorded."""
+        res = self.result
+        nav.last_wall_s = nav.now_wall_s
+        if nav.fresh:
+            nav.nose_t_s = nav.seen_t_s
+        rx = self.s.cache.pos_rx_s
+        res.hop_s.append(self.s.cache.pos_handled_s - rx)
+        t_c0 = time.perf_counter()
+        tel = self.s.snapshot(self.route, self.opt.speedup)
+        d = core.step(tel)
+        res.compute_s.append(time.perf_counter() - t_c0)
+        if d.verdict in ("fly", "leg", "hold"):
+            await self._setpoint(d.velocity_north_m_s, d.velocity_east_m_s, d.velocity_down_m_s,
+                                 d.yaw_cmd_rad)  # fmt: skip
+            if d.verdict != "hold" and math.isfinite(rx):
+                res.latencies_s.append(time.perf_counter() - rx)
+        self._record(tel, d)
+        nav.last = d
+        return d, tel
+
+    def _report(self, d: Decision, tel: Telemetry, nav: _NavLoop) -> None:
+        """The decision's events and the progress line (at most every progress interval)."""
+        res, opt = self.result, self.opt
         n_goals = len(self.route.goals_m)
-        last: Decision | None = None
-        seen_t = math.nan
-        nose_t = -math.inf
-        while True:
-            try:
-                await asyncio.wait_for(s.position_event.wait(), timeout=max(period_wall, 0.25))
-            except TimeoutError:
-                pass
-            s.position_event.clear()
-            now = time.perf_counter()
-            t_vehicle = s.cache.vehicle_time_s
-            fresh = t_vehicle != seen_t
-            seen_t = t_vehicle
-            if fresh and math.isfinite(t_vehicle):
-                due = clock.due(t_vehicle)
-            else:  # no new position: decide on the wall clock so staleness is acted on
-                due = now - last_wall >= 2.0 * period_wall
-            if not due:
-                # between decisions: keep the velocity on the nose as it turns (nose-first),
-                # at most every NOSE_FIRST_PERIOD_S of vehicle time (a sped-up vehicle streams
-                # positions at up to 200 Hz of wall time; one setpoint each would load both ends)
-                c = s.cache
-                recent = fresh and t_vehicle - nose_t < NOSE_FIRST_PERIOD_S
-                if last is not None and last.verdict in ("fly", "leg") and core.nose_first:
-                    if not recent and math.isfinite(c.heading_rad) and math.isfinite(
-                        c.relative_alt_m
-                    ):
-                        if fresh:
-                            nose_t = t_vehicle
-                        seen = np.where(np.isfinite(c.range_rx_s), c.ranges_m, np.nan)
-                        vn, ve = core.cruise_velocity(c.heading_rad, last.yaw_cmd_rad, seen)
-                        vd = core.altitude_rate(c.relative_alt_m)
-                        await self._setpoint(vn, ve, vd, last.yaw_cmd_rad)
-                continue
-            last_wall = now
-            if fresh:
-                nose_t = t_vehicle
-            rx = s.cache.pos_rx_s
-            res.hop_s.append(s.cache.pos_handled_s - rx)
-            t_c0 = time.perf_counter()
-            tel = s.snapshot(self.route, opt.speedup)
-            d = core.step(tel)
-            res.compute_s.append(time.perf_counter() - t_c0)
-            if d.verdict in ("fly", "leg", "hold"):
-                await self._setpoint(d.velocity_north_m_s, d.velocity_east_m_s, d.velocity_down_m_s,
-                                     d.yaw_cmd_rad)  # fmt: skip
-                if d.verdict != "hold" and math.isfinite(rx):
-                    res.latencies_s.append(time.perf_counter() - rx)
-            self._record(tel, d)
-            last = d
-            if math.isfinite(d.nearest_obstacle_m):
-                res.min_range_m = min(res.min_range_m, d.nearest_obstacle_m)
-            if d.verdict == "leg":
-                res.legs_reached = d.leg
-                self._event(f"{d.message}; on to destination {d.leg + 1}/{n_goals}")
-            if d.verdict == "hold" and d.message:
-                self.opt.progress(d.message)
-            if now - self._last_progress >= opt.progress_interval_s:
-                self._last_progress = now
-                opt.progress(progress_line(tel.time_s - nav_t0, d, n_goals, tel.flight_mode))
-            if d.verdict in ("done", "fault"):
-                res.nav_time_s = tel.time_s - nav_t0
-                await self._finish(d)
-                return
+        if math.isfinite(d.nearest_obstacle_m):
+            res.min_range_m = min(res.min_range_m, d.nearest_obstacle_m)
+        if d.verdict == "leg":
+            res.legs_reached = d.leg
+            self._event(f"{d.message}; on to destination {d.leg + 1}/{n_goals}")
+        if d.verdict == "hold" and d.message:
+            opt.progress(d.message)
+        if nav.now_wall_s - self._last_progress >= opt.progress_interval_s:
+            self._last_progress = nav.now_wall_s
+            opt.progress(progress_line(tel.time_s - nav.t0_s, d, n_goals, tel.flight_mode))
 
     async def _approach(self, goal_m: tuple[float, float], tol_m: float = 1.5) -> None:
         """Before landing: hover onto the destination itself (not just its radius).
