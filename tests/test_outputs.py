@@ -197,3 +197,33 @@ def test_sigkill_mid_flight_leaves_csv_and_summary_and_no_orphan_sim(tmp_path):
     while any(_alive(pid) for pid in sims) and time.monotonic() < end:
         time.sleep(0.2)
     assert not any(_alive(pid) for pid in sims), "the child simulator outlived fly"
+
+
+@pytest.mark.parametrize("same_folder", [False, True])
+def test_a_restart_names_the_interrupted_run(tmp_path, same_folder):
+    import argparse
+
+    from mission.fly import FlightRun, FlightSetup
+    from mission.schema import WorldSpec, load_mission
+
+    mpath = tmp_path / "m.yaml"
+    mpath.write_text(yaml.safe_dump(SHORT))
+    m = load_mission(mpath)
+    first = tmp_path / "runs" / "first"
+    _summary(first, "street", True, time.time() - 5)  # killed mid-flight
+    (first / "trajectory.csv").write_text("time_s\n1\n")
+    out = first if same_folder else tmp_path / "runs" / "second"
+    out.mkdir(exist_ok=True)
+    setup = FlightSetup(m, WorldSpec(type="IV", seed=7), None, None, out)
+    args = argparse.Namespace(quiet=True, speedup=20.0, inject_blackout=None, timeout=0.0)
+    run = FlightRun(setup, args, "udpin://0.0.0.0:14540", None, {}, "")
+    run._open_record()
+    run._stop_link_and_vehicle()
+    assert run.checkpoints is not None
+    run.checkpoints.close()
+    s = json.loads((out / "summary.json").read_text())
+    assert s["interrupted_run"] == str(first) and s["partial"] is True
+    if same_folder:  # the interrupted run's files are kept, not overwritten
+        kept = Path(s["interrupted_run_files"])
+        assert json.loads((kept / "summary.json").read_text())["partial"] is True
+        assert (kept / "trajectory.csv").read_text() == "time_s\n1\n"
