@@ -465,16 +465,25 @@ async def wait_until(
     watch_crash: bool = True,
     watch_link: bool = True,
     report: Callable[[TelemetryCache], str] | None = None,
+    vehicle_timeout_s: float | None = None,
 ) -> None:
     """Poll the cache until ``cond`` holds; deadline, crash and link loss end it.
 
     ``report`` (e.g. the altitude during take-off and landing) gives a progress line,
     printed through ``session.opt.progress`` every ``progress_interval_s`` wall seconds.
+    ``vehicle_timeout_s`` (a flight phase): the deadline is that many seconds of the
+    vehicle's clock (GLOBAL_POSITION_INT), so a simulator slower than its nominal speed-up
+    (a loaded machine) is given the time it needs; ``timeout_s`` (wall) still caps it.
     """
     end = time.perf_counter() + timeout_s
     c = session.cache
+    t0_vehicle_s = c.vehicle_time_s
     next_report = time.perf_counter() + session.opt.progress_interval_s
     while not cond(c):
+        if vehicle_timeout_s is not None and c.vehicle_time_s - t0_vehicle_s > vehicle_timeout_s:
+            raise FlightAbort(
+                f"timed out after {vehicle_timeout_s:.0f} s of vehicle time waiting to {what}"
+            )
         if report is not None and time.perf_counter() >= next_report:
             next_report = time.perf_counter() + session.opt.progress_interval_s
             session.opt.progress(report(c))
@@ -541,6 +550,18 @@ class Flight:
     def _flight_s(self, v: float) -> float:
         """Wall deadline for ``v`` vehicle seconds (plus a margin for the link)."""
         return v / max(self.opt.speedup, 1e-6) + 5.0
+
+    async def _wait_flight(
+        self,
+        cond: Callable[[TelemetryCache], bool],
+        vehicle_s: float,
+        what: str,
+        report: Callable[[TelemetryCache], str] | None = None,
+    ) -> None:
+        """Wait up to ``vehicle_s`` of vehicle time (at most 10x its nominal wall time)."""
+        wall_cap_s = 10.0 * self._flight_s(vehicle_s)
+        await wait_until(self.s, cond, wall_cap_s, what, report=report,
+                         vehicle_timeout_s=vehicle_s)  # fmt: skip
 
     def _record(self, tel: Telemetry, d: Decision | None) -> None:
         row: dict[str, Any] = {
@@ -679,8 +700,7 @@ class Flight:
                 here = self.s.snapshot(self.route, self.opt.speedup)
                 d_home = math.dist((here.north_m, here.east_m), self.route.departure_m)
                 budget = d_home / 2.0 + 2.0 * max(here.altitude_m, 1.0) / 0.5 + 60.0
-                await wait_until(self.s, lambda c: not c.in_air, self._flight_s(budget), "land",
-                                 report=_landing_report)  # fmt: skip
+                await self._wait_flight(lambda c: not c.in_air, budget, "land", _landing_report)
             except FlightAbort as exc2:
                 text += f" ({exc2})"
         if not c.in_air:
@@ -730,8 +750,7 @@ class Flight:
             here = s.snapshot(self.route, opt.speedup)
             budget = math.dist((here.north_m, here.east_m), self.route.departure_m) / 2.0
             budget += 2.0 * max(here.altitude_m, 1.0) / 0.5 + 60.0
-            await wait_until(s, lambda c: not c.in_air, self._flight_s(budget), "land",
-                             report=_landing_report)  # fmt: skip
+            await self._wait_flight(lambda c: not c.in_air, budget, "land", _landing_report)
             self.result.landed = True
             raise FlightAbort(
                 f"the vehicle was in {c.flight_mode} when the companion started; it landed "
@@ -776,10 +795,9 @@ class Flight:
         self._event("armed")
         await _command(s.action.takeoff(), opt.command_timeout_s, "take off")
         self._event(f"taking off to {takeoff_alt:.0f} m")
-        await wait_until(
-            s,
+        await self._wait_flight(
             lambda c: c.relative_alt_m >= takeoff_alt - 2.0,
-            self._flight_s(takeoff_alt / 0.5 + 30.0),
+            takeoff_alt / 0.5 + 30.0,
             f"reach the take-off altitude {takeoff_alt:.0f} m",
             report=lambda c: f"taking off: {_alt(c)} of {takeoff_alt:.0f} m",
         )
@@ -983,8 +1001,7 @@ class Flight:
                 here = s.snapshot(self.route, opt.speedup)
                 d_home = math.dist((here.north_m, here.east_m), self.route.departure_m)
                 budget = d_home / 2.0 + 2 * alt / 0.5 + 60.0
-            await wait_until(s, lambda c: not c.in_air, self._flight_s(budget), "land",
-                             report=_landing_report)  # fmt: skip
+            await self._wait_flight(lambda c: not c.in_air, budget, "land", _landing_report)
             res.landed = True
             self._event("landed")
             await wait_until(s, lambda c: not c.armed, 5.0 + 5.0 / opt.speedup, "disarm",
