@@ -358,9 +358,9 @@ class Interrupted(BaseException):
 class FlightRun:
     """One ``fly`` run as a sequence of named steps, each of which leaves a record.
 
-    :meth:`run`: open the record (streamed CSV, a first partial summary), open the link,
-    start the vehicle, fly (SIGTERM / Ctrl-C cancel the flight), stop the link and
-    vehicle, write the final outputs, print the result.
+    :meth:`run`: open the link (the exclusive port first), open the record (streamed CSV,
+    a first partial summary), start the vehicle, fly (SIGTERM / Ctrl-C cancel the flight),
+    stop the link and vehicle, write the final outputs, print the result.
     """
 
     def __init__(
@@ -395,8 +395,8 @@ class FlightRun:
         partial = ""
         try:
             try:
+                self._open_link()  # first: a port in use fails before any file is touched
                 self._open_record()
-                self._open_link()
                 self._start_vehicle()
                 result = self._fly()
             except FlightAbort as exc:
@@ -408,6 +408,10 @@ class FlightRun:
                 self._stop_link_and_vehicle()
             if self._signal is not None:
                 result, partial = self._interrupted_result()
+        except UsageError:  # bad input (a port in use ...): one line, no flight record
+            self._ending = True
+            self._stop_link_and_vehicle()
+            raise
         except BaseException as exc:  # an error: leave a partial record, then raise it
             self._ending = True
             self._stop_link_and_vehicle()

@@ -227,3 +227,27 @@ def test_a_restart_names_the_interrupted_run(tmp_path, same_folder):
         kept = Path(s["interrupted_run_files"])
         assert json.loads((kept / "summary.json").read_text())["partial"] is True
         assert (kept / "trajectory.csv").read_text() == "time_s\n1\n"
+
+
+def test_a_second_fly_on_a_taken_port_leaves_the_first_ones_files_alone(tmp_path):
+    import argparse
+
+    from mission.fly import FlightRun, FlightSetup
+    from mission.link import UdpRelay, free_udp_port
+    from mission.schema import WorldSpec, load_mission
+    from uav_errors import UsageError
+
+    mpath = tmp_path / "m.yaml"
+    mpath.write_text(yaml.safe_dump(SHORT))
+    out = tmp_path / "out"  # the first fly's folder, mid-flight
+    _summary(out, "street", True, time.time())
+    (out / "trajectory.csv").write_text("time_s\n1\n")
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    port = free_udp_port()
+    setup = FlightSetup(load_mission(mpath), WorldSpec(type="IV", seed=7), None, None, out)
+    args = argparse.Namespace(quiet=True, speedup=20.0, inject_blackout=None, timeout=0.0)
+    with UdpRelay("udpin", "0.0.0.0", port):  # the first fly holds the port
+        run = FlightRun(setup, args, f"udpin://0.0.0.0:{port}", None, {}, "")
+        with pytest.raises(UsageError, match="in use"):
+            run.run()
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
