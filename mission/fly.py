@@ -398,7 +398,7 @@ class FlightRun:
                 self._open_link()  # first: a port in use fails before any file is touched
                 self._open_record()
                 self._start_vehicle()
-                result = self._fly()
+                result = self._flight_result(self._fly())  # with its records after --timeout
             except FlightAbort as exc:
                 result = FlightResult(exc.outcome, str(exc))
             except Interrupted as exc:
