@@ -45,6 +45,23 @@ T = TypeVar("T")
 
 #: MAVLink MAV_STATE_EMERGENCY (the endpoint reports a crash with it).
 _MAV_STATE_EMERGENCY = 6
+#: PX4 custom modes (main, sub) of the HEARTBEAT -> the names MAVSDK's ``FlightMode`` uses.
+PX4_MODE_NAMES = {
+    (1, 0): "MANUAL", (2, 0): "ALTCTL", (3, 0): "POSCTL", (4, 1): "READY", (4, 2): "TAKEOFF",
+    (4, 3): "HOLD", (4, 4): "MISSION", (4, 5): "RETURN_TO_LAUNCH", (4, 6): "LAND",
+    (5, 0): "ACRO", (6, 0): "OFFBOARD", (7, 0): "STABILIZED",
+}  # fmt: skip
+_MAV_AUTOPILOT_PX4 = 12
+_MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
+
+
+def px4_mode_name(base_mode: int, custom_mode: int) -> str | None:
+    """The flight mode a PX4 HEARTBEAT reports (None when it is not one of the table's)."""
+    if not base_mode & _MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+        return None
+    return PX4_MODE_NAMES.get(((custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF))
+
+
 #: PX4's upper limit of MIS_TAKEOFF_ALT; higher cruise altitudes are reached in offboard.
 TAKEOFF_ALT_MAX_M = 80.0
 #: PX4 COM_OBL_RC_ACT values for the mission's link-loss action.
@@ -71,6 +88,11 @@ class DriverOptions:
     deadlines and the control period are divided by it. ``progress`` receives one-line
     status strings. ``hooks`` maps a phase name (``"connected"``, ``"offboard"``,
     ``"navigating"``) to a callback run when it is reached (tests inject faults there).
+    ``vehicle_label`` is the address the user gave (messages name it, not an internal
+    relay port). The flight's record streams out through ``on_row`` (each trajectory
+    row) and ``on_event`` (each flight event: take-off, a leg, ...). ``vehicle_status``
+    (a vehicle process this run started: the child simulator) returns None while it
+    lives and a one-line reason once it has died; the flight then ends at once with it.
     """
 
     connect_url: str
@@ -85,6 +107,14 @@ class DriverOptions:
     progress_interval_s: float = 1.0
     progress: Callable[[str], None] = print
     hooks: dict[str, Callable[[], None]] = field(default_factory=dict)
+    on_row: Callable[[dict[str, Any]], None] | None = None
+    on_event: Callable[[str], None] | None = None
+    vehicle_status: Callable[[], str | None] | None = None
+
+    @property
+    def label(self) -> str:
+        """The vehicle's address as the user gave it."""
+        return self.vehicle_label or self.connect_url
 
 
 @dataclass
@@ -121,6 +151,7 @@ class TelemetryCache:
     ranges_m: np.ndarray = field(default_factory=lambda: np.full(NUM_BEAMS, np.nan))
     range_rx_s: np.ndarray = field(default_factory=lambda: np.full(NUM_BEAMS, -np.inf))
     flight_mode: str = "UNKNOWN"
+    mode_rx_s: float = -math.inf  # arrival of the autopilot HEARTBEAT that said flight_mode
     armed: bool = False
     in_air: bool = False
     armed_known: bool = False  # an armed / in-air value has arrived (defaults are not facts)
@@ -194,12 +225,11 @@ class VehicleSession:
         except FlightAbort:
             raise
         except Exception as exc:  # noqa: BLE001 - MAVSDK raises its own types
-            raise FlightAbort(f"cannot open {self.url}: {exc}") from None
+            raise FlightAbort(f"cannot open {self.opt.label or self.url}: {exc}") from None
         system = await self.mavsdk.first_autopilot(timeout_s=self.opt.connect_timeout_s)
         if system is None:
-            raise FlightAbort(
-                f"no autopilot heartbeat on {self.url} within {self.opt.connect_timeout_s:.0f} s"
-            )
+            raise FlightAbort(no_vehicle_message(self.opt.label or self.url,
+                                                 self.opt.connect_timeout_s))  # fmt: skip
         self.system = system
         self.action = ActionAsync(system)
         self.offboard = OffboardAsync(system)
@@ -258,11 +288,18 @@ class VehicleSession:
             c.ranges_m[i] = r
             c.range_rx_s[i] = t
 
-        def on_hb(msg: Any, _t: float) -> None:
+        def on_hb(msg: Any, t: float) -> None:
             f = _json(msg)
             if msg.component_id not in (0, 1) and f.get("autopilot") == 8:
                 return  # MAV_AUTOPILOT_INVALID: another peer's heartbeat
             c.status_known = True
+            if f.get("autopilot") == _MAV_AUTOPILOT_PX4:
+                # the mode straight from the heartbeat, stamped with its arrival: the core
+                # must know whether the mode it reads came before or after a link gap
+                mode = px4_mode_name(int(f.get("base_mode", 0)), int(f.get("custom_mode", 0)))
+                if mode is not None:
+                    c.flight_mode = mode
+                c.mode_rx_s = t
             if f.get("system_status") == _MAV_STATE_EMERGENCY and not c.crashed:
                 c.crashed = True
                 c.crash_text = c.crash_text or "vehicle status EMERGENCY"
@@ -354,9 +391,11 @@ class VehicleSession:
             position_age_s=(now - c.pos_rx_s) * speedup,
             ranges_age_s=(now - newest_range) * speedup,
             flight_mode=c.flight_mode,
+            mode_age_s=(now - c.mode_rx_s) * speedup,
             armed=c.armed,
             in_air=c.in_air,
             connected=self.link_up(now),
+            speedup=speedup,
             crashed=c.crashed,
         )
 
@@ -390,6 +429,16 @@ class VehicleSession:
             self.mavsdk = None
 
 
+def no_vehicle_message(url: str, timeout_s: float) -> str:
+    """What to say when no autopilot answered at ``url`` (the address the user gave)."""
+    hint = ""
+    if url.startswith("udpin://"):
+        hint = f" (is a vehicle sending MAVLink to {url.removeprefix('udpin://')}?)"
+    elif url.startswith(("udpout://", "tcpout://", "tcp://")):
+        hint = " (is a vehicle listening there?)"
+    return f"no autopilot heartbeat on {url} within {timeout_s:.0f} s{hint}"
+
+
 async def _deadline(aw: Awaitable[T], timeout_s: float, what: str) -> T:
     """Await with a deadline; a timeout becomes a :class:`FlightAbort` naming ``what``."""
     try:
@@ -416,11 +465,29 @@ async def wait_until(
     *,
     watch_crash: bool = True,
     watch_link: bool = True,
+    report: Callable[[TelemetryCache], str] | None = None,
+    vehicle_timeout_s: float | None = None,
 ) -> None:
-    """Poll the cache until ``cond`` holds; deadline, crash and link loss end it."""
+    """Poll the cache until ``cond`` holds; deadline, crash and link loss end it.
+
+    ``report`` (e.g. the altitude during take-off and landing) gives a progress line,
+    printed through ``session.opt.progress`` every ``progress_interval_s`` wall seconds.
+    ``vehicle_timeout_s`` (a flight phase): the deadline is that many seconds of the
+    vehicle's clock (GLOBAL_POSITION_INT), so a simulator slower than its nominal speed-up
+    (a loaded machine) is given the time it needs; ``timeout_s`` (wall) still caps it.
+    """
     end = time.perf_counter() + timeout_s
     c = session.cache
+    t0_vehicle_s = c.vehicle_time_s
+    next_report = time.perf_counter() + session.opt.progress_interval_s
     while not cond(c):
+        if vehicle_timeout_s is not None and c.vehicle_time_s - t0_vehicle_s > vehicle_timeout_s:
+            raise FlightAbort(
+                f"timed out after {vehicle_timeout_s:.0f} s of vehicle time waiting to {what}"
+            )
+        if report is not None and time.perf_counter() >= next_report:
+            next_report = time.perf_counter() + session.opt.progress_interval_s
+            session.opt.progress(report(c))
         if watch_crash and c.crashed:
             raise FlightAbort(f"crash while waiting to {what}: {c.crash_text}", "crash")
         if watch_link and not session.link_up():
@@ -428,6 +495,21 @@ async def wait_until(
         if time.perf_counter() > end:
             raise FlightAbort(f"timed out after {timeout_s:.1f} s waiting to {what}")
         await asyncio.sleep(0.02)
+
+
+@dataclass
+class _NavLoop:
+    """The navigation loop's state between position messages (wall and vehicle seconds)."""
+
+    period_wall_s: float
+    clock: DecisionClock
+    t0_s: float
+    last_wall_s: float
+    now_wall_s: float = 0.0
+    seen_t_s: float = math.nan
+    nose_t_s: float = -math.inf
+    fresh: bool = False
+    last: Decision | None = None
 
 
 class Flight:
@@ -451,6 +533,7 @@ class Flight:
         self._last_decision: Decision | None = None
         self._last_progress = -math.inf
         self._t0_vehicle = math.nan
+        self._nav_t0 = math.nan
 
     # ------------------------------------------------------------------ helpers
     def _hook(self, name: str) -> None:
@@ -462,28 +545,43 @@ class Flight:
     def _event(self, text: str) -> None:
         self.result.events.append(text)
         self.opt.progress(text)
+        if self.opt.on_event is not None:
+            self.opt.on_event(text)
 
     def _flight_s(self, v: float) -> float:
         """Wall deadline for ``v`` vehicle seconds (plus a margin for the link)."""
         return v / max(self.opt.speedup, 1e-6) + 5.0
 
+    async def _wait_flight(
+        self,
+        cond: Callable[[TelemetryCache], bool],
+        vehicle_s: float,
+        what: str,
+        report: Callable[[TelemetryCache], str] | None = None,
+    ) -> None:
+        """Wait up to ``vehicle_s`` of vehicle time (at most 10x its nominal wall time)."""
+        wall_cap_s = 10.0 * self._flight_s(vehicle_s)
+        await wait_until(self.s, cond, wall_cap_s, what, report=report,
+                         vehicle_timeout_s=vehicle_s)  # fmt: skip
+
     def _record(self, tel: Telemetry, d: Decision | None) -> None:
-        self.result.trajectory.append(
-            {
-                "time_s": round(tel.time_s, 3),
-                "phase": self._phase,
-                "north_m": round(tel.north_m, 3),
-                "east_m": round(tel.east_m, 3),
-                "altitude_m": round(tel.altitude_m, 3),
-                "yaw_deg": round(math.degrees(tel.yaw_rad), 2),
-                "mode": tel.flight_mode,
-                "leg": d.leg if d else "",
-                "distance_to_goal_m": round(d.distance_to_goal_m, 2) if d else "",
-                "nearest_obstacle_m": round(d.nearest_obstacle_m, 2) if d else "",
-                "action": round(d.action, 4) if d and math.isfinite(d.action) else "",
-                "yaw_cmd_deg": round(math.degrees(d.yaw_cmd_rad), 2) if d else "",
-            }
-        )
+        row: dict[str, Any] = {
+            "time_s": round(tel.time_s, 3),
+            "phase": self._phase,
+            "north_m": round(tel.north_m, 3),
+            "east_m": round(tel.east_m, 3),
+            "altitude_m": round(tel.altitude_m, 3),
+            "yaw_deg": round(math.degrees(tel.yaw_rad), 2),
+            "mode": tel.flight_mode,
+            "leg": d.leg if d else "",
+            "distance_to_goal_m": round(d.distance_to_goal_m, 2) if d else "",
+            "nearest_obstacle_m": round(d.nearest_obstacle_m, 2) if d else "",
+            "action": round(d.action, 4) if d and math.isfinite(d.action) else "",
+            "yaw_cmd_deg": round(math.degrees(d.yaw_cmd_rad), 2) if d else "",
+        }
+        self.result.trajectory.append(row)
+        if self.opt.on_row is not None:
+            self.opt.on_row(row)
 
     async def _recorder(self) -> None:
         """Log the position every 0.5 vehicle seconds outside navigation."""
@@ -510,25 +608,67 @@ class Flight:
 
     # ------------------------------------------------------------------ phases
     async def run(self) -> FlightResult:
-        """Fly: returns a result whatever happens (never raises FlightAbort)."""
+        """Fly: returns a result whatever happens (never raises FlightAbort).
+
+        A vehicle process that dies (``DriverOptions.vehicle_status``) ends the flight at
+        once with its own message, not as a link loss.
+        """
         rec = asyncio.create_task(self._recorder())
+        flight = asyncio.create_task(self._fly())
+        watch = asyncio.create_task(self._watch_vehicle(flight))
         try:
-            await self._fly()
+            await flight
         except FlightAbort as exc:
             self.result.outcome = exc.outcome
             self.result.message = str(exc)
-            await self._after_fault(exc)
+            gone = self._vehicle_gone()
+            if gone:
+                self._vehicle_died(gone)
+            else:
+                await self._after_fault(exc)
+        except asyncio.CancelledError:
+            gone = self._vehicle_gone()
+            if not gone or not flight.cancelled() or self._cancelled_from_outside():
+                raise  # SIGTERM / Ctrl-C / a --timeout: the caller handles it
+            self._vehicle_died(gone)
         finally:
-            rec.cancel()
-            try:
-                await rec
-            except asyncio.CancelledError:
-                pass
+            for task in (rec, watch):
+                task.cancel()
+                try:
+                    await task
+                except asyncio.CancelledError:
+                    pass
         self.result.final_mode = self.s.cache.flight_mode
         c = self.s.cache
         if math.isfinite(self._t0_vehicle) and math.isfinite(c.vehicle_time_s):
             self.result.flight_time_s = c.vehicle_time_s - self._t0_vehicle
         return self.result
+
+    def _vehicle_gone(self) -> str | None:
+        fn = self.opt.vehicle_status
+        return fn() if fn is not None else None
+
+    @staticmethod
+    def _cancelled_from_outside() -> bool:
+        task = asyncio.current_task()
+        return task is not None and task.cancelling() > 0
+
+    def _vehicle_died(self, reason: str) -> None:
+        self.result.outcome = "aborted"
+        self.result.message = (
+            f"{reason} (while {self._phase}): the vehicle is gone, not out of reach"
+        )
+        self._event(self.result.message)
+
+    async def _watch_vehicle(self, flight: asyncio.Task[None]) -> None:
+        """Cancel ``flight`` as soon as the vehicle process this run started has died."""
+        if self.opt.vehicle_status is None:
+            return
+        while not flight.done():
+            if self._vehicle_gone():
+                flight.cancel()
+                return
+            await asyncio.sleep(0.25)
 
     async def _after_fault(self, exc: FlightAbort) -> None:
         """After an abort on link loss: wait for the link, then report what the failsafe did."""
@@ -561,7 +701,7 @@ class Flight:
                 here = self.s.snapshot(self.route, self.opt.speedup)
                 d_home = math.dist((here.north_m, here.east_m), self.route.departure_m)
                 budget = d_home / 2.0 + 2.0 * max(here.altitude_m, 1.0) / 0.5 + 60.0
-                await wait_until(self.s, lambda c: not c.in_air, self._flight_s(budget), "land")
+                await self._wait_flight(lambda c: not c.in_air, budget, "land", _landing_report)
             except FlightAbort as exc2:
                 text += f" ({exc2})"
         if not c.in_air:
@@ -611,7 +751,7 @@ class Flight:
             here = s.snapshot(self.route, opt.speedup)
             budget = math.dist((here.north_m, here.east_m), self.route.departure_m) / 2.0
             budget += 2.0 * max(here.altitude_m, 1.0) / 0.5 + 60.0
-            await wait_until(s, lambda c: not c.in_air, self._flight_s(budget), "land")
+            await self._wait_flight(lambda c: not c.in_air, budget, "land", _landing_report)
             self.result.landed = True
             raise FlightAbort(
                 f"the vehicle was in {c.flight_mode} when the companion started; it landed "
@@ -685,11 +825,11 @@ class Flight:
         self._event("armed")
         await _command(s.action.takeoff(), opt.command_timeout_s, "take off")
         self._event(f"taking off to {takeoff_alt:.0f} m")
-        await wait_until(
-            s,
+        await self._wait_flight(
             lambda c: c.relative_alt_m >= takeoff_alt - 2.0,
-            self._flight_s(takeoff_alt / 0.5 + 30.0),
+            takeoff_alt / 0.5 + 30.0,
             f"reach the take-off altitude {takeoff_alt:.0f} m",
+            report=lambda c: f"taking off: {_alt(c)} of {takeoff_alt:.0f} m",
         )
 
     async def _climb(self, alt: float) -> None:
@@ -721,93 +861,117 @@ class Flight:
         self._hook("offboard")
 
     async def _navigate(self) -> None:
-        s, opt, res = self.s, self.opt, self.result
+        """Offboard, climb, then one decision per control period until the mission ends.
+
+        Between decisions the nose-first velocity is refreshed as the vehicle turns.
+        """
+        core = await self._begin_navigation()
+        period_s = core.mission.control_period_s
+        nav = _NavLoop(period_wall_s=period_s / max(self.opt.speedup, 1e-6),
+                       clock=DecisionClock(period_s), t0_s=self._nav_t0,
+                       last_wall_s=time.perf_counter())  # fmt: skip
+        while True:
+            await self._wait_position(nav.period_wall_s)
+            if not self._decision_due(nav):
+                await self._between_decisions(core, nav)
+                continue
+            d, tel = await self._decide(core, nav)
+            self._report(d, tel, nav)
+            if d.verdict in ("done", "fault"):
+                self.result.nav_time_s = tel.time_s - nav.t0_s
+                await self._finish(d)
+                return
+
+    async def _begin_navigation(self) -> Companion:
+        """Offboard, the decision core, the climb to cruise altitude; the core started."""
         await self._start_offboard()
         core = self.make_core(self.route)
         await self._climb(core.mission.cruise.altitude_m)
         self.core = core
-        period_wall = core.mission.control_period_s / max(opt.speedup, 1e-6)
-        tel = s.snapshot(self.route, opt.speedup)
+        tel = self.s.snapshot(self.route, self.opt.speedup)
         core.start(tel.time_s)
-        nav_t0 = tel.time_s
+        self._nav_t0 = tel.time_s
         self._phase = "navigating"
         self._hook("navigating")
         # Everything allocated so far becomes permanent, so no full collection walks it
         # in flight. (No gc.collect() here: on a big heap it holds the GIL long enough to
         # stall the link relay past the vehicle's 0.5 s offboard-loss timeout.)
         gc.freeze()
-        clock = DecisionClock(core.mission.control_period_s)
-        last_wall = time.perf_counter()
+        return core
+
+    async def _wait_position(self, period_wall_s: float) -> None:
+        """Until the next position message (or a period of wall time, at least 0.25 s)."""
+        try:
+            await asyncio.wait_for(self.s.position_event.wait(), timeout=max(period_wall_s, 0.25))
+        except TimeoutError:
+            pass
+        self.s.position_event.clear()
+
+    def _decision_due(self, nav: _NavLoop) -> bool:
+        """A decision is due on the vehicle's clock, or on the wall clock without positions."""
+        nav.now_wall_s = time.perf_counter()
+        t_vehicle = self.s.cache.vehicle_time_s
+        nav.fresh = t_vehicle != nav.seen_t_s
+        nav.seen_t_s = t_vehicle
+        if nav.fresh and math.isfinite(t_vehicle):
+            return nav.clock.due(t_vehicle)
+        # no new position: decide on the wall clock so staleness is acted on
+        return nav.now_wall_s - nav.last_wall_s >= 2.0 * nav.period_wall_s
+
+    async def _between_decisions(self, core: Companion, nav: _NavLoop) -> None:
+        """Keep the velocity on the nose as it turns (nose-first).
+
+        At most every NOSE_FIRST_PERIOD_S of vehicle time: a sped-up vehicle streams
+        positions at up to 200 Hz of wall time; one setpoint each would load both ends.
+        """
+        c, last = self.s.cache, nav.last
+        t_vehicle = nav.seen_t_s
+        recent = nav.fresh and t_vehicle - nav.nose_t_s < NOSE_FIRST_PERIOD_S
+        if last is None or last.verdict not in ("fly", "leg") or not core.nose_first or recent:
+            return
+        if not (math.isfinite(c.heading_rad) and math.isfinite(c.relative_alt_m)):
+            return
+        if nav.fresh:
+            nav.nose_t_s = t_vehicle
+        seen = np.where(np.isfinite(c.range_rx_s), c.ranges_m, np.nan)
+        vn, ve = core.cruise_velocity(c.heading_rad, last.yaw_cmd_rad, seen)
+        await self._setpoint(vn, ve, core.altitude_rate(c.relative_alt_m), last.yaw_cmd_rad)
+
+    async def _decide(self, core: Companion, nav: _NavLoop) -> tuple[Decision, Telemetry]:
+        """One decision of the core, its setpoint sent, its latencies and row recorded."""
+        res = self.result
+        nav.last_wall_s = nav.now_wall_s
+        if nav.fresh:
+            nav.nose_t_s = nav.seen_t_s
+        rx = self.s.cache.pos_rx_s
+        res.hop_s.append(self.s.cache.pos_handled_s - rx)
+        t_c0 = time.perf_counter()
+        tel = self.s.snapshot(self.route, self.opt.speedup)
+        d = core.step(tel)
+        res.compute_s.append(time.perf_counter() - t_c0)
+        if d.verdict in ("fly", "leg", "hold"):
+            await self._setpoint(d.velocity_north_m_s, d.velocity_east_m_s, d.velocity_down_m_s,
+                                 d.yaw_cmd_rad)  # fmt: skip
+            if d.verdict != "hold" and math.isfinite(rx):
+                res.latencies_s.append(time.perf_counter() - rx)
+        self._record(tel, d)
+        nav.last = d
+        return d, tel
+
+    def _report(self, d: Decision, tel: Telemetry, nav: _NavLoop) -> None:
+        """The decision's events and the progress line (at most every progress interval)."""
+        res, opt = self.result, self.opt
         n_goals = len(self.route.goals_m)
-        last: Decision | None = None
-        seen_t = math.nan
-        nose_t = -math.inf
-        while True:
-            try:
-                await asyncio.wait_for(s.position_event.wait(), timeout=max(period_wall, 0.25))
-            except TimeoutError:
-                pass
-            s.position_event.clear()
-            now = time.perf_counter()
-            t_vehicle = s.cache.vehicle_time_s
-            fresh = t_vehicle != seen_t
-            seen_t = t_vehicle
-            if fresh and math.isfinite(t_vehicle):
-                due = clock.due(t_vehicle)
-            else:  # no new position: decide on the wall clock so staleness is acted on
-                due = now - last_wall >= 2.0 * period_wall
-            if not due:
-                # between decisions: keep the velocity on the nose as it turns (nose-first),
-                # at most every NOSE_FIRST_PERIOD_S of vehicle time (a sped-up vehicle streams
-                # positions at up to 200 Hz of wall time; one setpoint each would load both ends)
-                c = s.cache
-                recent = fresh and t_vehicle - nose_t < NOSE_FIRST_PERIOD_S
-                if last is not None and last.verdict in ("fly", "leg") and core.nose_first:
-                    if not recent and math.isfinite(c.heading_rad) and math.isfinite(
-                        c.relative_alt_m
-                    ):
-                        if fresh:
-                            nose_t = t_vehicle
-                        seen = np.where(np.isfinite(c.range_rx_s), c.ranges_m, np.nan)
-                        vn, ve = core.cruise_velocity(c.heading_rad, last.yaw_cmd_rad, seen)
-                        vd = core.altitude_rate(c.relative_alt_m)
-                        await self._setpoint(vn, ve, vd, last.yaw_cmd_rad)
-                continue
-            last_wall = now
-            if fresh:
-                nose_t = t_vehicle
-            rx = s.cache.pos_rx_s
-            res.hop_s.append(s.cache.pos_handled_s - rx)
-            t_c0 = time.perf_counter()
-            tel = s.snapshot(self.route, opt.speedup)
-            d = core.step(tel)
-            res.compute_s.append(time.perf_counter() - t_c0)
-            if d.verdict in ("fly", "leg", "hold"):
-                await self._setpoint(d.velocity_north_m_s, d.velocity_east_m_s, d.velocity_down_m_s,
-                                     d.yaw_cmd_rad)  # fmt: skip
-                if d.verdict != "hold" and math.isfinite(rx):
-                    res.latencies_s.append(time.perf_counter() - rx)
-            self._record(tel, d)
-            last = d
-            if math.isfinite(d.nearest_obstacle_m):
-                res.min_range_m = min(res.min_range_m, d.nearest_obstacle_m)
-            if d.verdict == "leg":
-                res.legs_reached = d.leg
-                self._event(f"{d.message}; on to destination {d.leg + 1}/{n_goals}")
-            if d.verdict == "hold" and d.message:
-                self.opt.progress(d.message)
-            if now - self._last_progress >= opt.progress_interval_s:
-                self._last_progress = now
-                opt.progress(
-                    f"[{tel.time_s - nav_t0:6.1f} s] leg {d.leg + 1}/{n_goals}  to go "
-                    f"{d.distance_to_goal_m:6.0f} m  nearest obstacle "
-                    f"{d.nearest_obstacle_m:5.1f} m  "
-                    f"mode {tel.flight_mode}"
-                )
-            if d.verdict in ("done", "fault"):
-                res.nav_time_s = tel.time_s - nav_t0
-                await self._finish(d)
-                return
+        if math.isfinite(d.nearest_obstacle_m):
+            res.min_range_m = min(res.min_range_m, d.nearest_obstacle_m)
+        if d.verdict == "leg":
+            res.legs_reached = d.leg
+            self._event(f"{d.message}; on to destination {d.leg + 1}/{n_goals}")
+        if d.verdict == "hold" and d.message:
+            opt.progress(d.message)
+        if nav.now_wall_s - self._last_progress >= opt.progress_interval_s:
+            self._last_progress = nav.now_wall_s
+            opt.progress(progress_line(tel.time_s - nav.t0_s, d, n_goals, tel.flight_mode))
 
     async def _approach(self, goal_m: tuple[float, float], tol_m: float = 1.5) -> None:
         """Before landing: hover onto the destination itself (not just its radius).
@@ -867,7 +1031,7 @@ class Flight:
                 here = s.snapshot(self.route, opt.speedup)
                 d_home = math.dist((here.north_m, here.east_m), self.route.departure_m)
                 budget = d_home / 2.0 + 2 * alt / 0.5 + 60.0
-            await wait_until(s, lambda c: not c.in_air, self._flight_s(budget), "land")
+            await self._wait_flight(lambda c: not c.in_air, budget, "land", _landing_report)
             res.landed = True
             self._event("landed")
             await wait_until(s, lambda c: not c.armed, 5.0 + 5.0 / opt.speedup, "disarm",
@@ -876,6 +1040,29 @@ class Flight:
             if res.outcome == "success":
                 res.outcome = exc.outcome if exc.outcome != "aborted" else "aborted"
             res.message += f"; then: {exc}"
+
+
+def progress_line(nav_vehicle_s: float, d: Decision, n_goals: int, mode: str) -> str:
+    """The navigation progress line (times on the vehicle's clock, labelled so)."""
+    to_go = _num(d.distance_to_goal_m, 6, 0)
+    nearest = _num(d.nearest_obstacle_m, 5, 1)
+    return (
+        f"[vehicle {nav_vehicle_s:6.1f} s] leg {d.leg + 1}/{n_goals}  to go {to_go} m  "
+        f"nearest obstacle {nearest} m  mode {mode}"
+    )
+
+
+def _num(v: float, width: int, digits: int) -> str:
+    """``v`` formatted, or ``n/a`` (never ``nan``) when it is not known."""
+    return f"{v:{width}.{digits}f}" if math.isfinite(v) else "n/a".rjust(width)
+
+
+def _alt(c: TelemetryCache) -> str:
+    return f"{c.relative_alt_m:.0f} m" if math.isfinite(c.relative_alt_m) else "altitude n/a"
+
+
+def _landing_report(c: TelemetryCache) -> str:
+    return f"landing ({c.flight_mode}): {_alt(c)} above home"
 
 
 def approach_velocity(
