@@ -186,6 +186,9 @@ def test_take_off_and_landing_print_progress():
         def set_param_int(self, _name: str, _v: int) -> object:
             return ok()
 
+        def set_param_float(self, _name: str, _v: float) -> object:
+            return ok()
+
     s.action, s.param = Action(), Param()  # type: ignore[attr-defined]
 
     async def main() -> None:
