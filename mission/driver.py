@@ -802,6 +802,29 @@ class Flight:
             self._event(f"geofence set: {fence.max_distance_m:g} m from home{top}, "
                         f"breach -> {fence.action}")  # fmt: skip
 
+    async def _set_collision_prevention(self) -> None:
+        """The mission's ``collision`` block onto the vehicle as PX4's ``CP_*`` parameters.
+
+        The companion limits every setpoint it sends; the vehicle's own limiter then also
+        brakes on the last setpoint it holds when the companion goes silent (until
+        ``COM_OF_LOSS_T`` fires its failsafe). Values beyond PX4's ranges are clamped to
+        them; a refusal is a warning (the companion's own limiting stays on).
+        """
+        s, opt, cp = self.s, self.opt, self.mission.collision
+        values = (
+            ("CP_DIST", min(cp.distance_m, 15.0) if cp.enabled else -1.0),
+            ("CP_DELAY", min(cp.delay_s, 1.0)),
+            ("CP_GUIDE_ANG", min(cp.guide_angle_deg, 90.0)),
+        )
+        try:
+            for name, value in values:
+                await _command(s.param.set_param_float(name, float(value)),
+                               opt.command_timeout_s, f"set {name}")  # fmt: skip
+            await _command(s.param.set_param_int("CP_GO_NO_DATA", int(cp.go_no_data)),
+                           opt.command_timeout_s, "set CP_GO_NO_DATA")  # fmt: skip
+        except FlightAbort as exc:
+            self._event(f"warning: the vehicle's collision prevention not set ({exc})")
+
     async def _takeoff(self, alt: float) -> None:
         s, opt = self.s, self.opt
         mission = self.mission
@@ -812,6 +835,7 @@ class Flight:
         except FlightAbort as exc:
             self._event(f"warning: link-loss action not set on the vehicle ({exc})")
         await self._set_geofence()
+        await self._set_collision_prevention()
         self._hook("takeoff")
         takeoff_alt = min(alt, TAKEOFF_ALT_MAX_M)
         try:
