@@ -247,12 +247,52 @@ class RecurrentDPG:
         )
 
     def update(self, batch: SequenceBatch) -> dict[str, float]:
-        """One critic and one actor Adam step and the soft target update; returns losses."""
-        if self.cfg.critic_layout == "late-action" and self.cfg.net.recurrent:
-            return self._update_late_action(batch)
+        """One critic step; every ``actor_delay`` updates an actor step and the target update.
+
+        Returns the losses. The steps are the same for both critic layouts; how the targets,
+        the critic's values and the actor's value are computed is the layout's part.
+        """
         c = self.cfg
         mask = batch.loss_mask
         with torch.no_grad():
+            y = self._td_targets(batch)
+        q, memory, critic_loss = self._critic_loss(batch, y)
+        self._step(self.critic_opt, critic_loss)
+
+        if self.num_updates % c.actor_delay != 0:  # TD3: the actor waits for the critic
+            self.num_updates += 1  # targets move with the actor, as in TD3
+            return self._losses(critic_loss, self._last_actor_loss, q, mask)
+        mu, _ = self.actor.unroll(batch.obs, batch.prev_act)
+        self.critic.requires_grad_(False)
+        q_mu = self._actor_value(batch, mu, memory)
+        self.critic.requires_grad_(True)
+        actor_loss = -_masked_mean(q_mu, mask) + self._bc_term(batch, mu, q_mu, mask)
+        self._step(self.actor_opt, actor_loss)
+        return self._finish(critic_loss, actor_loss, q, mask)
+
+    @property
+    def _late_action(self) -> bool:
+        """Whether the critic is the recurrent late-action one (no extra LSTM steps)."""
+        return self.cfg.critic_layout == "late-action" and self.cfg.net.recurrent
+
+    def _td_targets(self, batch: SequenceBatch) -> torch.Tensor:
+        """``y_t = r_t + gamma (1 - terminated_t) Q'(h_{t+1}, mu'(h_{t+1}))`` (no grad).
+
+        Fig. 4 critic: ``mu'`` and ``Q'`` take one extra step from the windows' states
+        (with TD3's target smoothing and the smaller of twin critics when enabled).
+        Late-action critic: the window is extended by its next step,
+        ``[(o_s, a_{s-1}), (o'_j, a_j) ...]`` (``o'_j = o_{j+1}`` inside an episode), so one
+        unroll of the targets gives ``mu'(h_{t+1})`` and the critic's summary of
+        ``h_{t+1}`` for every t.
+        """
+        c = self.cfg
+        if self._late_action:
+            ext_obs = torch.cat([batch.obs[:, :1], batch.next_obs], dim=1)
+            ext_prev = torch.cat([batch.prev_act[:, :1], batch.act], dim=1)
+            a_ext, _ = self.actor_target.unroll(ext_obs, ext_prev)
+            z_ext = self.critic_target.history(ext_obs, ext_prev)
+            q_next = self.critic_target.value(z_ext[:, 1:], a_ext[:, 1:])
+        else:
             _, ta_state = self.actor_target.unroll(batch.obs, batch.prev_act, cell_states=True)
             a_next, _ = self.actor_target.step(batch.next_obs, batch.act, ta_state)
             if c.target_noise > 0:
@@ -264,28 +304,36 @@ class RecurrentDPG:
                 q_next = torch.minimum(
                     q_next, self._target_value(self.critic2_target, batch, a_next)
                 )
-            y = batch.rew + c.gamma * (1.0 - batch.terminated) * q_next
+        return batch.rew + c.gamma * (1.0 - batch.terminated) * q_next
 
+    def _critic_loss(
+        self, batch: SequenceBatch, y: torch.Tensor
+    ) -> tuple[torch.Tensor, Any, torch.Tensor]:
+        """(Q(h_t, a_t), the critic's memory of the window, the masked TD loss).
+
+        The memory is what the actor's value reuses: the LSTM states after each step (Fig.
+        4) or the history summaries ``z_t`` (late-action).
+        """
+        mask = batch.loss_mask
+        if self._late_action:
+            z = self.critic.history(batch.obs, batch.prev_act)
+            q = self.critic.value(z, batch.act)
+            return q, z, _masked_mean((q - y) ** 2, mask)
         q, c_state = self.critic.unroll(batch.obs, batch.act)
         critic_loss = _masked_mean((q - y) ** 2, mask)
         if self.critic2 is not None:
             q2, _ = self.critic2.unroll(batch.obs, batch.act)
             critic_loss = critic_loss + _masked_mean((q2 - y) ** 2, mask)
-        self._step(self.critic_opt, critic_loss)
+        return q, c_state, critic_loss
 
-        if self.num_updates % c.actor_delay != 0:  # TD3: the actor waits for the critic
-            self.num_updates += 1  # targets move with the actor, as in TD3
-            return self._losses(critic_loss, self._last_actor_loss, q, mask)
-        mu, _ = self.actor.unroll(batch.obs, batch.prev_act)
-        before = _shift_state(c_state)
+    def _actor_value(self, batch: SequenceBatch, mu: torch.Tensor, memory: Any) -> torch.Tensor:
+        """``Q(h_t, mu(h_t))`` from the critic's (detached) memory of the window."""
+        if self._late_action:
+            return self.critic.value(memory.detach(), mu)
+        before = _shift_state(memory)
         if before is not None:
             before = (before[0].detach(), before[1].detach())
-        self.critic.requires_grad_(False)
-        q_mu = self.critic.step(batch.obs, mu, before)
-        self.critic.requires_grad_(True)
-        actor_loss = -_masked_mean(q_mu, mask) + self._bc_term(batch, mu, q_mu, mask)
-        self._step(self.actor_opt, actor_loss)
-        return self._finish(critic_loss, actor_loss, q, mask)
+        return self.critic.step(batch.obs, mu, before)
 
     def _bc_term(
         self, batch: SequenceBatch, mu: torch.Tensor, q_mu: torch.Tensor, mask: torch.Tensor
@@ -305,36 +353,6 @@ class RecurrentDPG:
         """``Q'(h_{t+1}, a_next)`` at every window position."""
         _, state = critic.unroll(batch.obs, batch.act)
         return critic.step(batch.next_obs, a_next, state)
-
-    def _update_late_action(self, batch: SequenceBatch) -> dict[str, float]:
-        """The same update for the late-action critic: no extra LSTM steps.
-
-        The window is extended by its next step, ``[(o_s, a_{s-1}), (o'_j, a_j) ...]``
-        (``o'_j = o_{j+1}`` inside an episode), so one unroll of the targets gives
-        ``mu'(h_{t+1})`` and the critic's summary of ``h_{t+1}`` for every t.
-        """
-        c = self.cfg
-        mask = batch.loss_mask
-        ext_obs = torch.cat([batch.obs[:, :1], batch.next_obs], dim=1)
-        ext_prev = torch.cat([batch.prev_act[:, :1], batch.act], dim=1)
-        with torch.no_grad():
-            a_ext, _ = self.actor_target.unroll(ext_obs, ext_prev)
-            z_ext = self.critic_target.history(ext_obs, ext_prev)
-            q_next = self.critic_target.value(z_ext[:, 1:], a_ext[:, 1:])
-            y = batch.rew + c.gamma * (1.0 - batch.terminated) * q_next
-
-        z = self.critic.history(batch.obs, batch.prev_act)
-        q = self.critic.value(z, batch.act)
-        critic_loss = _masked_mean((q - y) ** 2, mask)
-        self._step(self.critic_opt, critic_loss)
-
-        mu, _ = self.actor.unroll(batch.obs, batch.prev_act)
-        self.critic.requires_grad_(False)
-        q_mu = self.critic.value(z.detach(), mu)
-        self.critic.requires_grad_(True)
-        actor_loss = -_masked_mean(q_mu, mask) + self._bc_term(batch, mu, q_mu, mask)
-        self._step(self.actor_opt, actor_loss)
-        return self._finish(critic_loss, actor_loss, q, mask)
 
     def _step(self, opt: torch.optim.Optimizer, loss: torch.Tensor) -> None:
         opt.zero_grad(set_to_none=True)

@@ -249,6 +249,38 @@ def test_twin_target_is_the_smaller_critic_and_delay_holds_the_actor() -> None:
         AlgoConfig.from_dict({**cfg.to_dict(), "actor_delay": 0})
 
 
+@pytest.mark.parametrize("layout", ["fig4", "late-action"])
+def test_actor_delay_holds_the_actor_and_its_targets_for_both_critic_layouts(layout: str) -> None:
+    net = NetConfig(obs_dim=2, fc1=8, fc2=8, rnn=8)
+    cfg = replace(AlgoConfig(net=net), learning_starts=0, critic_layout=layout, actor_delay=3)
+    learner = RecurrentDPG(cfg, seed=0)
+    rng = np.random.default_rng(0)
+    replay = EpisodeReplay(2, 40, 2, 1)
+    fill_replay(replay, 30, rng)
+    batch = learner.sample(replay, rng)
+
+    def params(m: torch.nn.Module) -> list[torch.Tensor]:
+        return [p.detach().clone() for p in m.parameters()]
+
+    def same(before: list[torch.Tensor], m: torch.nn.Module) -> bool:
+        return all(torch.equal(x, y) for x, y in zip(before, m.parameters(), strict=True))
+
+    moved = []
+    for _ in range(6):
+        actor, target, critic = (
+            params(learner.actor),
+            params(learner.actor_target),
+            params(learner.critic),
+        )
+        learner.update(batch)
+        held = same(actor, learner.actor)
+        assert held == same(target, learner.actor_target)  # the targets move with the actor
+        assert not same(critic, learner.critic)
+        moved.append(not held)
+    assert moved == [True, False, False, True, False, False]
+    assert learner.num_updates == 6
+
+
 def test_ou_noise_is_correlated_with_the_stationary_spread() -> None:
     from policy.trainer import ou_step
 
