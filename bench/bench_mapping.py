@@ -29,8 +29,9 @@ def fly(
 ) -> dict[str, Any]:
     """Fly ``missions`` held-out missions; per-decision costs and map sizes."""
     from fdm.config import make_config
-    from fdm.env import CityNavEnv, make_missions
+    from fdm.gym_env import CityNavEnv
     from fdm.mapping import ExploreGuide
+    from fdm.world_pool import make_missions
     from policy.evaluation import eval_seed
 
     cfg = make_config("default", world=world, obs_goal="explore", world_scale=scale)

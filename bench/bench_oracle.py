@@ -158,7 +158,8 @@ class CarrotPolicy:
 def fly(world: str, episodes: int, seed: int, fdm: str, make_controller, **env_kw) -> dict:  # noqa: ANN001
     """Success / crash / stray rates of ``make_controller(core)`` on the eval missions."""
     from fdm.config import make_config
-    from fdm.env import CityNavVecEnv, make_missions
+    from fdm.gym_env import CityNavVecEnv
+    from fdm.world_pool import make_missions
     from policy.evaluation import eval_seed
 
     cfg = make_config("default", world=world, fdm=fdm, **env_kw)

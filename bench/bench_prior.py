@@ -44,7 +44,8 @@ def wrong_world(world: Any, altitude_m: float, share: float, rng: np.random.Gene
 def run(runner: Any, world: str, missions: int, seed: int, prior: Any) -> dict[str, int]:
     """Outcome counts of the missions flown with ``prior(world) -> OnboardMap | None``."""
     from fdm.config import make_config
-    from fdm.env import CityNavVecEnv, make_missions
+    from fdm.gym_env import CityNavVecEnv
+    from fdm.world_pool import make_missions
     from policy.evaluation import eval_seed, run_missions
 
     cfg = make_config("default", world=world, obs_goal="explore")

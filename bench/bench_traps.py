@@ -27,7 +27,8 @@ def fly_trap(
     runner: Any, trap: Trap, obs_goal: str, seed: int = 0, max_steps: int = 800
 ) -> dict[str, Any]:
     """One flight of ``trap`` by ``runner`` (a PolicyRunner); outcome, steps, metres, map."""
-    from fdm.env import CityNavEnv, MissionSpec
+    from fdm.gym_env import CityNavEnv
+    from fdm.world_pool import MissionSpec
 
     m = MissionSpec(
         0, "geojson", 0, trap.departure_ne_m, trap.destination_ne_m, trap.initial_yaw_rad

@@ -185,11 +185,13 @@ class EnvConfig:
     for a privileged ("asymmetric") critic in training; the observation is unchanged.
 
     ``obs_goal`` is what the observation's distance and bearing refer to: ``destination``
-    (the paper) or ``carrot``, a point ~80 m ahead of the estimated position on the shortest
-    path around the buildings (``fdm.geodesic.carrot_point``, 6 m wall margin): the
-    companion's map-aided guidance (``guidance: map``), for training and evaluating it;
-    or ``explore``, the same carrot on the path planned through the onboard map the vehicle
-    builds from its own range finders and estimate (``fdm.mapping``; ``guidance: explore``).
+    (the paper); ``carrot``, a point ~80 m ahead of the estimated position on the exact
+    shortest path around the buildings (``fdm.geodesic.carrot_point``, 6 m wall margin: an
+    oracle, ``eval --guidance oracle``); ``explore``, the same kind of carrot on the path
+    planned through the onboard map the vehicle builds from its own range finders and
+    estimate (``fdm.mapping``; ``guidance: explore``); or ``explore_prior``, that onboard map
+    started from the city's buildings as a prior, which the range finders correct (the
+    mission's ``guidance: map``).
 
     ``mission_enclosed_fraction`` is a training curriculum: that share of the randomly
     drawn missions departs from an *enclosed* free point (at least 12 of 16 horizontal

@@ -1,11 +1,13 @@
-"""The city navigation environment: a batched pure core and its gymnasium adapters.
+"""The city navigation environment's batched pure core, ``NavCore``.
 
 ``NavCore`` steps N agents at once on plain arrays: the flight backend (kinematic or
 JSBSim, see :mod:`fdm.vehicle`), the range finders and collision checks on the true
 position (:mod:`fdm.geometry`), the noisy sensors and Kalman estimate
 (:mod:`fdm.sensors`, :mod:`fdm.estimator`), the reward (eq. 9-11) and the outcomes.
-``CityNavEnv`` (one agent) and ``CityNavVecEnv`` (N agents, native batched, per-agent
-auto-reset) are thin gymnasium adapters over it, so both run exactly the same code.
+The gymnasium adapters ``CityNavEnv`` (one agent) and ``CityNavVecEnv`` (N agents, native
+batched, per-agent auto-reset) live in :mod:`fdm.gym_env`; the cities and the mission
+sampling in :mod:`fdm.world_pool`. Both adapters and ``make_missions`` are importable from
+here too.
 
 Observation (``OBS_DIM = 12``, float32, every entry in [0, 1]), built by
 :func:`build_observation` (:mod:`fdm.observation`) from the *estimate*, never from ground truth:
@@ -27,33 +29,44 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
 from typing import Any
 
-import gymnasium as gym
-import numba as nb
 import numpy as np
-from gymnasium import spaces
-from gymnasium.vector import AutoresetMode
-from gymnasium.vector.utils import batch_space
 
 from fdm import navstep
-from fdm.config import EnvConfig, make_config
-from fdm.errors import UsageError
+from fdm.config import EnvConfig
 from fdm.observation import build_observation, heading_command
 from fdm.vehicle import FlightBackend, make_backend
 from fdm.world import World
+from fdm.world_pool import (
+    MissionSpec,
+    WorldPool,
+    draw_kind,
+    make_missions,
+    parse_world_spec,
+    sample_mission_batch,
+)
+
+__all__ = [
+    "OBS_DIM",
+    "OUTCOMES",
+    "OUTCOME_NAMES",
+    "PRIVILEGED_DIM",
+    "MissionSpec",
+    "NavCore",
+    "build_observation",
+    "heading_command",
+    "make_missions",
+    "proximity_radius_m",
+]
 
 #: Observation size with the paper's nine beams (``EnvConfig.observation_size`` in general).
 OBS_DIM = 12
 OUTCOMES = ("success", "crash", "stray")
 _RUNNING, _SUCCESS, _CRASH, _STRAY = 0, 1, 2, 3
 _Arrays = tuple[np.ndarray, ...]
-_OUTCOME_NAMES = np.array(["", "success", "crash", "stray"], dtype=object)
-#: A free point is enclosed (``mission_enclosed_fraction``) when at least
-#: ENCLOSURE_MIN_BLOCKED of ENCLOSURE_BEAMS beams around it meet a wall within range.
-ENCLOSURE_BEAMS = 16
-ENCLOSURE_MIN_BLOCKED = 12
+#: The outcome name of each outcome code of ``NavCore.step`` ("" while running).
+OUTCOME_NAMES = np.array(["", *OUTCOMES], dtype=object)
 
 
 #: Entries of ``NavCore.priv`` (geodesic distance, sin and cos of the path's direction).
@@ -73,269 +86,6 @@ def proximity_radius_m(cfg: EnvConfig, negligible: float = 1e-3) -> float:
         return float(cfg.collision_distance_m) + 1.0
     r = rw.obstacle_scale_m / rw.beta * math.log(rw.alpha / negligible)
     return float(min(cfg.range_max_m, max(r, cfg.collision_distance_m + 1.0)))
-
-
-@dataclass(frozen=True)
-class MissionSpec:
-    """One evaluation mission: a city (kind + seed, or a fixed world) and two points."""
-
-    mission_id: int
-    world_kind: str
-    world_seed: int
-    departure_ne_m: tuple[float, float]
-    destination_ne_m: tuple[float, float]
-    initial_yaw_rad: float
-
-
-class _WorldPool:
-    """Cities keyed by (kind, seed), with reference counts and one packed ray index."""
-
-    def __init__(self, cfg: EnvConfig, fixed_world: World | None) -> None:
-        self.cfg = cfg
-        self.fixed_world = fixed_world
-        self.keys: list[tuple[str, int]] = []
-        self.worlds: list[World] = []
-        self.refcount: list[int] = []
-        self.free_points: list[np.ndarray] = []
-        self.enclosed: list[np.ndarray | None] = []
-        self.single: list[Any] = []
-        self.grids: list[Any] = []
-        self.pack: Any = None
-        self.bounds_m = np.zeros((0, 4))
-        self._dirty = True
-
-    def slot_of(self, key: tuple[str, int]) -> int | None:
-        try:
-            return self.keys.index(key)
-        except ValueError:
-            return None
-
-    def add(
-        self, key: tuple[str, int], capacity: int, protected: Sequence[tuple[str, int]] = ()
-    ) -> int:
-        """Slot index for ``key``, generating the city if needed.
-
-        A new city takes the slot of a city no agent flies in (and that is not in
-        ``protected``) once ``capacity`` slots exist.
-        """
-        slot = self.slot_of(key)
-        if slot is not None:
-            return slot
-        world = self._make_world(key)
-        free: list[int] = []
-        if len(self.keys) >= capacity:
-            free = [
-                i for i, r in enumerate(self.refcount) if r == 0 and self.keys[i] not in protected
-            ]
-        if free:
-            slot = free[0]
-            self.keys[slot], self.worlds[slot], self.refcount[slot] = key, world, 0
-            self.free_points[slot] = np.zeros((0, 2))
-            self.enclosed[slot] = None
-            self.single[slot] = None
-            self.grids[slot] = None
-        else:
-            slot = len(self.keys)
-            self.keys.append(key)
-            self.worlds.append(world)
-            self.refcount.append(0)
-            self.free_points.append(np.zeros((0, 2)))
-            self.enclosed.append(None)
-            self.single.append(None)
-            self.grids.append(None)
-        self._dirty = True
-        return slot
-
-    def _make_world(self, key: tuple[str, int]) -> World:
-        if self.fixed_world is not None:
-            return self.fixed_world
-        from fdm.cities import generate_city
-
-        kind, seed = key
-        return generate_city(kind, np.random.default_rng(seed), scale=self.cfg.world_scale)
-
-    def index(self) -> Any:
-        """The packed ray-casting index over all slots (rebuilt when slots changed).
-
-        Each city keeps its own single-world index, built once when it enters the pool;
-        a change of slots only concatenates them.
-        """
-        if self._dirty:
-            from fdm.geometry import PackedIndex
-
-            alt = self.cfg.altitude_m
-            for slot, w in enumerate(self.worlds):
-                if self.single[slot] is None:
-                    self.single[slot] = PackedIndex.build([(w.obstacle_segments(alt), w.bounds_m)])
-            self.pack = PackedIndex.concat(self.single)
-            self.bounds_m = np.array([w.bounds_m for w in self.worlds], dtype=np.float64)
-            self._dirty = False
-            for slot, w in enumerate(self.worlds):
-                if len(self.free_points[slot]) == 0:
-                    self.free_points[slot] = self._sample_free_points(slot, w)
-        return self.pack
-
-    def grid(self, slot: int, block_m: float | None = None) -> Any:
-        """The occupancy grid of ``slot`` for geodesic distances (built once per city).
-
-        ``block_m`` other than the default wall margin gets its own grid (cached too).
-        """
-        from fdm.geodesic import GEODESIC_BLOCK_M, OccupancyGrid
-
-        block = GEODESIC_BLOCK_M if block_m is None else float(block_m)
-        if self.grids[slot] is None:
-            self.grids[slot] = {}
-        cache = self.grids[slot]
-        if block not in cache:
-            self.index()
-            w = self.worlds[slot]
-            cache[block] = OccupancyGrid.build(self.single[slot], w.bounds_m, block_m=block)
-        return cache[block]
-
-    def enclosed_points(self, slot: int) -> np.ndarray:
-        """The free points of ``slot`` that are enclosed (see ``mission_enclosed_fraction``).
-
-        At least 12 of 16 beams (every 22.5 deg) from the point meet a wall within the
-        range-finder range. Computed once per city; (k, 2), possibly empty.
-        """
-        cached = self.enclosed[slot]
-        if cached is None:
-            from fdm.geometry import cast_rays
-
-            self.index()
-            pts = self.free_points[slot]
-            offsets = np.deg2rad(np.arange(ENCLOSURE_BEAMS) * 360.0 / ENCLOSURE_BEAMS)
-            rng_m = self.cfg.range_max_m
-            ranges = cast_rays(
-                self.single[slot], np.zeros(len(pts), np.int64), pts[:, 0], pts[:, 1],
-                np.zeros(len(pts)), offsets, rng_m,
-            )  # fmt: skip
-            cached = pts[(ranges < rng_m).sum(axis=1) >= ENCLOSURE_MIN_BLOCKED]
-            self.enclosed[slot] = cached
-        return cached
-
-    def _sample_free_points(self, slot: int, world: World, n: int = 1024) -> np.ndarray:
-        """Points in free space at the flight altitude with the mission clearance.
-
-        A closed courtyard of an obstacle counts as blocked (it cannot be flown into).
-        """
-        from fdm.cities import free_mask
-
-        c = self.cfg.mission_clearance_m
-        n0, e0, n1, e1 = world.bounds_m
-        margin = max(c, 2.0 * self.cfg.goal_radius_m)
-        kind, seed = self.keys[slot]
-        kinds = ("I", "II", "III", "IV", "geojson")
-        rng = np.random.default_rng([kinds.index(kind) if kind in kinds else 9, seed, 7])
-        pts = np.column_stack(
-            [rng.uniform(n0 + margin, n1 - margin, n), rng.uniform(e0 + margin, e1 - margin, n)]
-        )
-        ok = free_mask(
-            world, self.cfg.altitude_m, pts[:, 0], pts[:, 1], clearance_m=c, margin_m=margin
-        )
-        free = pts[ok]
-        if len(free) < 2:
-            raise UsageError(
-                f"world {world.name or world.kind!r} has no free space at {self.cfg.altitude_m} m"
-            )
-        return free
-
-
-def _sample_mission_points(
-    pts: np.ndarray, rng: np.random.Generator, lo_m: float, hi_m: float
-) -> tuple[np.ndarray, np.ndarray]:
-    """Departure and destination among free points ``pts`` (k, 2), ``lo_m``..``hi_m`` apart.
-
-    When no pair in the distance band turns up within the tries (a small map), the pair
-    closest to the band is used.
-    """
-    best: tuple[float, np.ndarray, np.ndarray] | None = None
-    for _ in range(16):
-        d = pts[int(rng.integers(len(pts)))]
-        cand = pts[rng.integers(len(pts), size=64)]
-        dist = np.hypot(cand[:, 0] - d[0], cand[:, 1] - d[1])
-        ok = np.flatnonzero((dist >= lo_m) & (dist <= hi_m))
-        if ok.size:
-            return d.copy(), cand[ok[0]].copy()
-        miss = np.maximum(lo_m - dist, dist - hi_m)
-        j = int(np.argmin(miss))
-        if best is None or miss[j] < best[0]:
-            best = (float(miss[j]), d.copy(), cand[j].copy())
-    assert best is not None
-    return best[1], best[2]
-
-
-def _sample_mission_batch(
-    pts: np.ndarray, rng: np.random.Generator, lo_m: float, hi_m: float, k: int
-) -> tuple[np.ndarray, np.ndarray]:
-    """``k`` (departure, destination) pairs at once, as :func:`_sample_mission_points`."""
-    dep_idx = rng.integers(len(pts), size=k)
-    cand_idx = rng.integers(len(pts), size=(k, 64))
-    dep, goal, missed = _first_in_band(pts, dep_idx, cand_idx, lo_m, hi_m)
-    for i in np.flatnonzero(missed):
-        dep[i], goal[i] = _sample_mission_points(pts, rng, lo_m, hi_m)
-    return dep, goal
-
-
-@nb.njit(cache=True)
-def _first_in_band(pts, dep_idx, cand_idx, lo_m, hi_m):  # type: ignore[no-untyped-def]
-    """Per departure, its first candidate ``lo_m``..``hi_m`` away (the first one if none)."""
-    k = dep_idx.shape[0]
-    dep = np.empty((k, 2))
-    goal = np.empty((k, 2))
-    missed = np.ones(k, dtype=np.bool_)
-    for i in range(k):
-        d = pts[dep_idx[i]]
-        dep[i, 0], dep[i, 1] = d[0], d[1]
-        pick = cand_idx[i, 0]
-        for j in range(cand_idx.shape[1]):
-            c = pts[cand_idx[i, j]]
-            dist = np.hypot(c[0] - d[0], c[1] - d[1])
-            if dist >= lo_m and dist <= hi_m:
-                pick = cand_idx[i, j]
-                missed[i] = False
-                break
-        goal[i, 0], goal[i, 1] = pts[pick, 0], pts[pick, 1]
-    return dep, goal, missed
-
-
-def _parse_world_spec(spec: str | World) -> tuple[str, World | None]:
-    """Parse a world spec: ('I'..'IV'|'mix:I,IV,...', None) or ('geojson', World).
-
-    ``mixed`` is ``mix:I,II,III,IV``. A .geojson path is loaded; a :class:`World` object is
-    used as it is.
-    """
-    if isinstance(spec, World):
-        return "geojson", spec
-    s = str(spec)
-    if s.upper() in ("I", "II", "III", "IV"):
-        return s.upper(), None
-    if s.lower() == "mixed":
-        s = "mix:I,II,III,IV"
-    if s.lower().startswith("mix:"):
-        kinds = [k.strip().upper() for k in s[4:].split(",") if k.strip()]
-        bad = [k for k in kinds if k not in ("I", "II", "III", "IV")]
-        if not kinds or bad:
-            raise UsageError(
-                f"world {spec!r}: 'mix:' takes a comma list of I, II, III, IV (a type listed "
-                "twice is drawn twice as often), e.g. mix:I,II,III,IV,IV"
-            )
-        return "mix:" + ",".join(kinds), None
-    if s.lower().endswith((".geojson", ".json")):
-        from fdm.geojson import load_geojson
-
-        return "geojson", load_geojson(s)
-    raise UsageError(
-        f"world must be I, II, III, IV, mixed, mix:LIST or a .geojson path, got {spec!r}"
-    )
-
-
-def _draw_kind(kind: str, rng: np.random.Generator) -> str:
-    """The city type of a new episode: uniform over a 'mix:...' list, else ``kind`` itself."""
-    if kind.startswith("mix:"):
-        kinds = kind[4:].split(",")
-        return kinds[int(rng.integers(len(kinds)))]
-    return kind
 
 
 class NavCore:
@@ -360,8 +110,8 @@ class NavCore:
 
         self.cfg = cfg
         self.n = int(num_agents)
-        self.kind, fixed = _parse_world_spec(world if world is not None else cfg.world)
-        self.pool = _WorldPool(cfg, fixed)
+        self.kind, fixed = parse_world_spec(world if world is not None else cfg.world)
+        self.pool = WorldPool(cfg, fixed)
         self.pool_size = 1 if fixed is not None else int(pool_size or cfg.world_pool_size)
         # a big batch starts many episodes per step: scale the refresh interval with it
         self.refresh_resets = int(refresh_resets or max(cfg.world_refresh_resets, self.n // 2))
@@ -426,13 +176,12 @@ class NavCore:
         self._crossed = np.zeros(n, dtype=bool)
         self._active: list[tuple[str, int]] = []
         self._resets_since_refresh = 0
-        self._started = False
 
     # ------------------------------------------------------------------ worlds
     def _new_key(self) -> tuple[str, int]:
         if self.pool.fixed_world is not None:
             return ("geojson", 0)
-        kind = _draw_kind(self.kind, self.rng)
+        kind = draw_kind(self.kind, self.rng)
         return (kind, int(self.rng.integers(2**31 - 1)))
 
     def _refresh(self) -> None:
@@ -461,7 +210,6 @@ class NavCore:
     def seed(self, seed: int | None) -> None:
         """Reseed the core's generator (mission, world and sensor randomness)."""
         self.rng = np.random.default_rng(seed)
-        self._started = False
 
     def reset_agents(self, mask: np.ndarray) -> None:
         """Start new episodes for the agents in ``mask`` (N,) bool."""
@@ -503,7 +251,7 @@ class NavCore:
             for slot in np.unique(slots):
                 agents = idx[slots == slot]
                 pts = self.pool.free_points[int(slot)]
-                d, g = _sample_mission_batch(pts, self.rng, lo, hi, agents.size)
+                d, g = sample_mission_batch(pts, self.rng, lo, hi, agents.size)
                 dep[agents], self.goal[agents] = d, g
                 if self.cfg.mission_enclosed_fraction > 0:
                     self._enclosed_departures(int(slot), agents, dep)
@@ -532,18 +280,34 @@ class NavCore:
             for i in idx:
                 grid = self.pool.grid(int(self.slot[i]), GUIDE_BLOCK_M)
                 self.carrot_fields[i] = grid.distance_field(self.goal[i, 0], self.goal[i, 1])
-        if self.cfg.obs_goal == "explore":
+        if self.cfg.obs_goal in ("explore", "explore_prior"):
             from fdm.mapping import ExploreGuide
 
             for i in idx:
                 self.ended_explorers[i] = self.explorers[i]
                 n0, e0, n1, e1 = (float(v) for v in self.pool.bounds_m[int(self.slot[i])])
                 bounds = (n0, e0, n1, e1)
-                prior = None if self.map_prior is None else self.map_prior(self.world_of(int(i)))
+                prior = self._map_prior(self.world_of(int(i)))
                 self.explorers[i] = ExploreGuide(
                     [tuple(self.goal[i])], bounds_m=bounds, params=self.map_params, prior=prior
                 )
         self._sense(idx)
+
+    def _map_prior(self, world: World) -> Any:
+        """The onboard map a mission in ``world`` starts from (None: an empty one).
+
+        ``map_prior(world)`` when set; else, for ``obs_goal: explore_prior``, a map made of
+        ``world``'s buildings at the flight altitude (the mission's ``guidance: map``).
+        """
+        if self.map_prior is not None:
+            return self.map_prior(world)
+        if self.cfg.obs_goal != "explore_prior":
+            return None
+        from fdm.mapping import OnboardMap
+
+        prior = OnboardMap()
+        prior.add_prior(world, self.cfg.altitude_m)
+        return prior
 
     def _reset_fused(self, idx: np.ndarray, dep: np.ndarray, yaw0: np.ndarray) -> None:
         """The rest of ``reset_agents`` as one numba call (``fdm.navstep.reset``)."""
@@ -864,284 +628,10 @@ class NavCore:
         self.backend.close()
 
 
-def _make_cfg(
-    preset: str,
-    config: EnvConfig | None,
-    world: str | World | None,
-    fdm: str | None,
-    kw: dict[str, Any],
-) -> tuple[EnvConfig, World | None]:
-    """The config, and the world object when one was given instead of a spec."""
-    obj = None
-    if isinstance(world, World):
-        obj, world = world, "custom"
-    return _make_cfg_spec(preset, config, world, fdm, kw), obj
+def __getattr__(name: str) -> Any:
+    """``CityNavEnv`` / ``CityNavVecEnv`` from :mod:`fdm.gym_env` (imported on first use)."""
+    if name in ("CityNavEnv", "CityNavVecEnv"):
+        from fdm import gym_env
 
-
-def _make_cfg_spec(
-    preset: str, config: EnvConfig | None, world: str | None, fdm: str | None, kw: dict[str, Any]
-) -> EnvConfig:
-    if config is not None:
-        if kw:
-            import dataclasses
-
-            return dataclasses.replace(config, **kw)
-        return config
-    if world is not None:
-        kw["world"] = world
-    if fdm is not None:
-        kw["fdm"] = fdm
-    return make_config(preset, **kw)
-
-
-def _spaces(cfg: EnvConfig) -> tuple[spaces.Box, spaces.Box]:
-    obs_space = spaces.Box(0.0, 1.0, shape=(cfg.observation_size,), dtype=np.float32)
-    act_space = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
-    return obs_space, act_space
-
-
-class CityNavEnv(gym.Env[np.ndarray, np.ndarray]):
-    """One UAV flying from departure to destination through a city (gymnasium API).
-
-    ``gymnasium.make("fdm:uav_companion/CityNav-v0", world="IV", fdm="kinematic")``.
-    Options: ``preset`` ("default" or "paper"), ``config`` (an :class:`EnvConfig`), or
-    any :class:`EnvConfig` / reward field as a keyword. A fresh city every episode; with
-    ``pool_cities=True`` episodes draw their city from a pool as the batched env's do
-    (``world_pool_size`` cities, one replaced by a new one every ``world_refresh_resets``
-    episode starts), which saves the ~4 ms of generating a city at most resets.
-    ``info`` at every step: ``distance_to_goal_m``, ``clearance_m``, ``steps``; at the
-    end also ``outcome``, ``distance_flown_m``, ``min_clearance_m``.
-    """
-
-    metadata = {"render_modes": ["rgb_array"], "render_fps": 4}
-
-    def __init__(
-        self,
-        world: str | World | None = None,
-        fdm: str | None = None,
-        preset: str = "default",
-        config: EnvConfig | None = None,
-        render_mode: str | None = None,
-        missions: Sequence[MissionSpec] | None = None,
-        pool_cities: bool = False,
-        **kwargs: Any,
-    ) -> None:
-        self.cfg, world_obj = _make_cfg(preset, config, world, fdm, kwargs)
-        pool = (
-            dict(pool_size=self.cfg.world_pool_size, refresh_resets=self.cfg.world_refresh_resets)
-            if pool_cities
-            else dict(pool_size=1, refresh_resets=1)
-        )
-        self.core = NavCore(self.cfg, 1, missions=missions, world=world_obj, **pool)
-        self.observation_space, self.action_space = _spaces(self.cfg)
-        self.render_mode = render_mode
-        self._trajectory: list[tuple[float, float]] = []
-        self._done = True
-
-    def reset(
-        self, *, seed: int | None = None, options: dict[str, Any] | None = None
-    ) -> tuple[np.ndarray, dict[str, Any]]:
-        """Start an episode in a freshly generated city."""
-        super().reset(seed=seed)
-        if seed is not None or not self.core._started:
-            self.core.seed(int(self.np_random.integers(2**63 - 1)))
-            self.core._started = True
-        self.core.reset_agents(np.ones(1, dtype=bool))
-        self._done = False
-        s = self.core.backend.state
-        self._trajectory = [(float(s.north_m[0]), float(s.east_m[0]))]
-        return self.core.obs[0].copy(), self._info(None)
-
-    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
-        """Fly one control period with steering action rho in [-1, 1]."""
-        if self._done:
-            raise RuntimeError("step() called on a finished episode; call reset() first")
-        c = self.core
-        reward, outcome, _ = c.step(np.asarray(action, dtype=np.float64).reshape(1))
-        s = c.backend.state
-        self._trajectory.append((float(s.north_m[0]), float(s.east_m[0])))
-        code = int(outcome[0])
-        # NavCore.episode_end for one agent
-        terminated = code == _SUCCESS or code == _CRASH or bool(c.left_area[0])
-        truncated = code == _STRAY and not terminated
-        self._done = terminated or truncated
-        info = self._info(code if self._done else None)
-        return c.obs[0].copy(), float(reward[0]), terminated, truncated, info
-
-    def _info(self, code: int | None) -> dict[str, Any]:
-        c = self.core
-        n, e = self._trajectory[-1]
-        info: dict[str, Any] = {
-            "distance_to_goal_m": math.hypot(float(c.goal[0, 0]) - n, float(c.goal[0, 1]) - e),
-            "steps": int(c.steps[0]),
-            "ranges_m": c.ranges_m[0].copy(),
-        }
-        if code is not None:
-            info["outcome"] = _OUTCOME_NAMES[code]
-            info["distance_flown_m"] = float(c.flown_m[0])
-            info["min_clearance_m"] = float(c.min_clearance_m[0])
-            info["episode_return"] = float(c.ep_return[0])
-        return info
-
-    @property
-    def world(self) -> World:
-        """The city of the current episode."""
-        return self.core.world_of(0)
-
-    @property
-    def departure_goal(self) -> tuple[np.ndarray, np.ndarray]:
-        """(first trajectory point, destination) of the current episode, north/east m."""
-        return np.array(self._trajectory[0]), self.core.goal[0].copy()
-
-    @property
-    def trajectory(self) -> np.ndarray:
-        """True positions flown this episode, (k, 2) north/east metres."""
-        return np.array(self._trajectory)
-
-    def render(self) -> np.ndarray | None:
-        """Top view of the city and the flight so far as an RGB array."""
-        if self.render_mode != "rgb_array":
-            return None
-        from fdm.render import plot_world
-
-        dep, goal = self.departure_goal
-        fig = plot_world(
-            self.world,
-            self.cfg.altitude_m,
-            departure=dep,
-            destination=goal,
-            trajectories=[self.trajectory],
-        )
-        from matplotlib.backends.backend_agg import FigureCanvasAgg
-
-        canvas = FigureCanvasAgg(fig)
-        canvas.draw()
-        return np.asarray(canvas.buffer_rgba())[..., :3].copy()
-
-    def close(self) -> None:
-        """Release the flight backend."""
-        self.core.close()
-
-
-class CityNavVecEnv(gym.vector.VectorEnv):
-    """N UAVs in cities, natively batched, with per-agent auto-reset (SAME_STEP).
-
-    When agent i's episode ends, ``terminated[i]`` (success, crash, left the area) or
-    ``truncated[i]`` (out of steps) is set and the returned ``obs[i]`` is already the first
-    observation of its next episode; ``info`` then holds, for every agent (empty/0 for
-    those that did not end): ``final_obs`` (N, obs size), ``outcome`` (N,) str, ``episode_return``,
-    ``episode_length``, ``distance_flown_m``, ``min_clearance_m``, ``mission_id``, and
-    ``_final_obs`` etc. masks as gymnasium's vector envs do.
-    """
-
-    metadata = {"autoreset_mode": AutoresetMode.SAME_STEP, "render_modes": []}
-
-    def __init__(
-        self,
-        num_envs: int = 8,
-        world: str | World | None = None,
-        fdm: str | None = None,
-        preset: str = "default",
-        config: EnvConfig | None = None,
-        missions: Sequence[MissionSpec] | None = None,
-        **kwargs: Any,
-    ) -> None:
-        if num_envs < 1:
-            raise UsageError(f"num_envs must be >= 1, got {num_envs}")
-        self.cfg, world_obj = _make_cfg(preset, config, world, fdm, kwargs)
-        self.num_envs = int(num_envs)
-        self.core = NavCore(self.cfg, self.num_envs, missions=missions, world=world_obj)
-        self.single_observation_space, self.single_action_space = _spaces(self.cfg)
-        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
-        self.action_space = batch_space(self.single_action_space, self.num_envs)
-        self._np_random: np.random.Generator | None = None
-
-    def reset(
-        self, *, seed: int | Sequence[int] | None = None, options: dict[str, Any] | None = None
-    ) -> tuple[np.ndarray, dict[str, Any]]:
-        """Start new episodes for all agents."""
-        if isinstance(seed, Sequence):
-            seed = int(seed[0]) if len(seed) else None
-        if seed is not None or self._np_random is None:
-            self._np_random = np.random.default_rng(seed)
-            self.core.seed(int(self._np_random.integers(2**63 - 1)))
-            self.core.next_mission = 0
-        self.core.reset_agents(np.ones(self.num_envs, dtype=bool))
-        info = {"privileged": self.core.priv.copy()} if self.cfg.privileged_obs else {}
-        return self.core.obs.copy(), info
-
-    def step(
-        self, actions: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
-        """Fly one control period for every agent; ended agents start over."""
-        c = self.core
-        reward, outcome, _ = c.step(np.asarray(actions, dtype=np.float64).reshape(self.num_envs))
-        terminated, truncated = c.episode_end(outcome)
-        done = terminated | truncated
-        info: dict[str, Any] = {}
-        if done.any():
-            info = {
-                "final_obs": c.obs.copy(),
-                "_final_obs": done.copy(),
-                "outcome": _OUTCOME_NAMES[outcome],
-                "_outcome": done.copy(),
-                "episode_return": np.where(done, c.ep_return, 0.0),
-                "episode_length": np.where(done, c.steps, 0),
-                "distance_flown_m": np.where(done, c.flown_m, 0.0),
-                "min_clearance_m": np.where(done, c.min_clearance_m, 0.0),
-                "limiter_active_steps": np.where(done, c.limiter_steps, 0),
-                "mission_id": np.where(done, c.mission_id, -1),
-                "world_slot": c.slot.copy(),
-            }
-            if self.cfg.privileged_obs:
-                info["final_privileged"] = c.priv.copy()
-            c.reset_agents(done)
-        if self.cfg.privileged_obs:
-            info["privileged"] = c.priv.copy()
-        return c.obs.copy(), reward.astype(np.float32), terminated, truncated, info
-
-    def close_extras(self, **kwargs: Any) -> None:
-        """Release the flight backend."""
-        self.core.close()
-
-
-def make_missions(
-    world: str,
-    n: int,
-    seed: int,
-    cfg: EnvConfig | None = None,
-    missions_per_world: int = 10,
-) -> list[MissionSpec]:
-    """A reproducible list of ``n`` missions in cities of kind ``world``.
-
-    Every ``missions_per_world`` missions share one city. Same arguments, same list,
-    whatever policy flies them — so evaluations of different policies are comparable.
-    """
-    cfg = cfg or make_config(world=world)
-    if cfg.world != world:
-        import dataclasses
-
-        cfg = dataclasses.replace(cfg, world=world)
-    core_kind, fixed = _parse_world_spec(world)
-    rng = np.random.default_rng(seed)
-    out: list[MissionSpec] = []
-    lo, hi = cfg.mission_min_distance_m, cfg.mission_max_distance_m
-    while len(out) < n:
-        kind = _draw_kind(core_kind, rng)
-        key = ("geojson", 0) if fixed is not None else (kind, int(rng.integers(2**31 - 1)))
-        pool = _WorldPool(cfg, fixed)
-        slot = pool.add(key, 1)
-        pool.index()
-        for _ in range(min(missions_per_world, n - len(out))):
-            d, g = _sample_mission_points(pool.free_points[slot], rng, lo, hi)
-            out.append(
-                MissionSpec(
-                    mission_id=len(out),
-                    world_kind=key[0],
-                    world_seed=key[1],
-                    departure_ne_m=(float(d[0]), float(d[1])),
-                    destination_ne_m=(float(g[0]), float(g[1])),
-                    initial_yaw_rad=float(rng.uniform(-math.pi, math.pi)),
-                )
-            )
-    return out
+        return getattr(gym_env, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

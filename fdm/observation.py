@@ -42,7 +42,7 @@ if TYPE_CHECKING:
 CONTRACT_FORMAT = "uav-companion/observation-contract"
 CONTRACT_VERSION = 1
 #: What the observation's distance and bearing may refer to (``EnvConfig.obs_goal``).
-OBS_GOALS = ("destination", "carrot", "explore")
+OBS_GOALS = ("destination", "carrot", "explore", "explore_prior")
 #: The optional last entry of the observation (``EnvConfig.obs_revisit_radius_m > 0``).
 REVISITS = "revisits"
 

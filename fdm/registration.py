@@ -13,7 +13,7 @@ def register_envs() -> None:
         return
     gymnasium.register(
         id=ENV_ID,
-        entry_point="fdm.env:CityNavEnv",
-        vector_entry_point="fdm.env:CityNavVecEnv",
+        entry_point="fdm.gym_env:CityNavEnv",
+        vector_entry_point="fdm.gym_env:CityNavVecEnv",
         disable_env_checker=False,
     )

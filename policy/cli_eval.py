@@ -39,8 +39,15 @@ STALL_RADIUS_M = 5.0
 STRAY_KINDS = ("left_map", "stalled", "orbiting", "other")
 #: Quantiles of the per-mission minimum clearance reported in the summary.
 CLEARANCE_QUANTILES = (0.0, 0.05, 0.25, 0.5)
-#: ``--guidance`` (the mission's names) -> ``EnvConfig.obs_goal``.
-GUIDANCE_GOALS = {"direct": "destination", "map": "carrot", "explore": "explore"}
+#: ``--guidance`` -> ``EnvConfig.obs_goal``: the mission's guidance names mean what they
+#: mean in a mission file (``map``: the onboard map started from the city as a prior);
+#: ``oracle`` is the exact-map carrot that no flight has (``fdm.geodesic``).
+GUIDANCE_GOALS = {
+    "direct": "destination",
+    "map": "explore_prior",
+    "explore": "explore",
+    "oracle": "carrot",
+}
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -89,9 +96,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "--guidance",
         choices=list(GUIDANCE_GOALS),
         default=None,
-        help="what the policy's goal input points at: direct (the destination, the paper), "
-        "map (a carrot on the shortest path in the known city), explore (a carrot on the path "
-        "planned through the onboard map built in flight); default: the policy's own",
+        help="what the policy's goal input points at, as a mission's guidance: direct (the "
+        "destination, the paper), explore (a carrot on the path planned through the onboard "
+        "map built in flight), map (the same, the onboard map started from the city's "
+        "buildings as a prior); or oracle (a carrot on the exact shortest path in the city, "
+        "which no flight knows); default: the policy's own",
     )
     p.add_argument(
         "--set", action="append", default=[], metavar="FIELD=VALUE", help="env option override"
@@ -140,7 +149,8 @@ def evaluate_world(
     and, for the failures, ``failure`` and (strays) ``stray``, the stray's kind.
     """
     from fdm.config import make_config
-    from fdm.env import CityNavVecEnv, make_missions
+    from fdm.gym_env import CityNavVecEnv
+    from fdm.world_pool import make_missions
 
     kw = dict(env_kw)
     preset = kw.pop("preset", "default")

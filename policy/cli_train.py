@@ -113,7 +113,8 @@ def env_factories(env_kwargs: dict[str, Any], cfg: TrainConfig) -> tuple[Any, An
 
         return (lambda n: CueCorridorVecEnv(n)), (lambda n: CueCorridorVecEnv(n)), OBS_DIM
     from fdm.config import make_config
-    from fdm.env import CityNavVecEnv, make_missions
+    from fdm.gym_env import CityNavVecEnv
+    from fdm.world_pool import make_missions
     from policy.evaluation import eval_seed
 
     preset_name = kw.pop("preset", "default")

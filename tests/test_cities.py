@@ -262,13 +262,13 @@ def test_cities_are_those_of_the_recorded_seeds() -> None:
 
 def test_mission_free_points_are_those_of_the_recorded_seeds() -> None:
     from fdm.config import make_config
-    from fdm.env import _WorldPool
+    from fdm.world_pool import WorldPool
 
     recorded = json.loads((DATA / "free_point_digests.json").read_text())
     cfg = make_config(world="IV")
     for key, want in recorded.items():
         kind, seed = key.split("/")
-        pool = _WorldPool(cfg, None)
+        pool = WorldPool(cfg, None)
         slot = pool.add((kind, int(seed)), 1)
         pool.index()
         pts = np.ascontiguousarray(pool.free_points[slot])

@@ -501,3 +501,37 @@ def test_single_env_city_per_episode_or_from_a_pool():
     first, _ = CityNavEnv(world="II", pool_cities=True, world_pool_size=2,
                           world_refresh_resets=4).reset(seed=0)  # fmt: skip
     assert np.array_equal(obs, first)
+
+
+def test_explore_prior_starts_from_the_city_as_the_map_prior_hook_does():
+    """``obs_goal: explore_prior`` (eval --guidance map) = explore from the exact prior."""
+    from fdm.mapping import OnboardMap
+    from fdm.world_pool import MissionSpec
+
+    spec = MissionSpec(0, "geojson", 0, (0.0, 0.0), (450.0, 0.0), 0.0)
+
+    def fly(obs_goal: str, hook: bool) -> tuple[np.ndarray, np.ndarray]:
+        env = CityNavEnv(world=corridor_world(), missions=[spec], obs_goal=obs_goal)
+        if hook:
+
+            def exact(world: World) -> OnboardMap:
+                m = OnboardMap()
+                m.add_prior(world, env.cfg.altitude_m)
+                return m
+
+            env.core.map_prior = exact
+        obs = [env.reset(seed=2)[0]]
+        path = env.core.explorers[0].path_m()  # planned at reset
+        for _ in range(15):
+            obs.append(env.step(np.zeros(1, dtype=np.float32))[0])
+        assert env.core.explorers[0].map.scans == 16
+        return np.array(obs), path
+
+    prior, prior_path = fly("explore_prior", False)
+    hooked, hooked_path = fly("explore", True)
+    assert np.array_equal(prior, hooked) and np.array_equal(prior_path, hooked_path)
+    # the wall across the straight line (east -200..200) is known from the start: the first
+    # plan goes round its end; from an empty map it runs straight at it
+    _, empty_path = fly("explore", False)
+    assert np.max(np.abs(prior_path[:, 1])) > 190.0
+    assert np.max(np.abs(empty_path[:, 1])) < 20.0

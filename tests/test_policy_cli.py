@@ -166,3 +166,17 @@ def test_a_straight_flyer_with_collision_prevention_stalls_at_walls(tmp_path: Pa
     assert 0.0 < on["limiter_active_share"] < 1.0
     assert on["min_clearance_m"]["q00"] > 1.5  # never within the crash distance
     assert "| IV | on |" in (tmp_path / "true" / "table2.md").read_text()
+
+
+def test_eval_guidance_names_mean_what_a_mission_means() -> None:
+    from fdm.config import make_config
+    from policy.cli_eval import GUIDANCE_GOALS
+
+    assert GUIDANCE_GOALS == {
+        "direct": "destination",
+        "map": "explore_prior",
+        "explore": "explore",
+        "oracle": "carrot",
+    }
+    for goal in GUIDANCE_GOALS.values():
+        assert make_config("default", obs_goal=goal).obs_goal == goal
