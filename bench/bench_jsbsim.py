@@ -40,9 +40,10 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from fdm.geometry import wrap_pi  # noqa: E402
 from fdm.jsbsim_backend import JSBSimMultirotor  # noqa: E402
-from fdm.multirotor import JSBSIM_ALIGNED_KINEMATICS, FlightPhase, wrap_angle  # noqa: E402
-from fdm.vehicle import KinematicFleet, KinematicParams, wrap_pi  # noqa: E402
+from fdm.multirotor import JSBSIM_ALIGNED_KINEMATICS, FlightPhase  # noqa: E402
+from fdm.vehicle import KinematicFleet, KinematicParams  # noqa: E402
 
 ALIGNED = KinematicParams(
     turn_time_constant_s=JSBSIM_ALIGNED_KINEMATICS["turn_time_constant_s"],
@@ -71,9 +72,9 @@ def cruise_hold(minutes: float, command_seed: int, **vehicle_kw) -> dict[str, fl
     alt_err, speed_err, alts = [], [], []
     for k in range(int(minutes * 60 / PERIOD_S)):
         if k % 10 == 0:
-            goal = wrap_angle(goal + rng.uniform(-math.pi, math.pi))
+            goal = wrap_pi(goal + rng.uniform(-math.pi, math.pi))
         yaw = v.state.yaw_rad
-        cmd = yaw + float(np.clip(wrap_angle(goal - yaw), -MAX_TURN_RAD, MAX_TURN_RAD))
+        cmd = yaw + float(np.clip(wrap_pi(goal - yaw), -MAX_TURN_RAD, MAX_TURN_RAD))
         v.set_cruise(cmd, SPEED_M_S, ALT_M)
         for _ in range(10):
             s = v.step(PERIOD_S / 10)

@@ -106,6 +106,8 @@ class GeodesicOracle:
 
     def act(self, obs: np.ndarray, first: np.ndarray) -> np.ndarray:  # noqa: ARG002
         """Actions rho (N, 1) for the current states (the observation is not needed)."""
+        from fdm.geometry import wrap_pi
+
         c = self.core
         if self.knowledge == "sensed":
             self._sense()
@@ -134,7 +136,7 @@ class GeodesicOracle:
                 k = np.unravel_index(int(np.argmin(vals)), vals.shape)
                 dn, de = cn[k] - pn, ce[k] - pe
             want = math.atan2(de, dn)
-            err = (want - float(est.yaw_rad[i]) + math.pi) % (2 * math.pi) - math.pi
+            err = wrap_pi(want - float(est.yaw_rad[i]))
             out[i, 0] = float(np.clip(err / c.cfg.max_turn_rad, -1.0, 1.0))
         return out
 

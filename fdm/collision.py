@@ -54,7 +54,7 @@ import numba as nb
 import numpy as np
 
 from fdm.errors import UsageError
-from fdm.geometry import PARALLEL_MIN_AGENTS
+from fdm.geometry import PARALLEL_MIN_AGENTS, wrap_pi
 from fdm.sensors import RANGE_MAX_M
 
 #: Projections at or below this do not count as "towards the beam" (PX4 uses 0.01).
@@ -166,7 +166,7 @@ def _beam_geometry(offsets_bytes: bytes) -> np.ndarray:
     if off.size == 1:
         half = math.pi
     else:
-        w = np.sort((off + np.pi) % (2.0 * np.pi) - np.pi)
+        w = np.sort(wrap_pi(off))
         half = 0.5 * float(np.min(np.diff(np.concatenate([w, w[:1] + 2.0 * np.pi]))))
     geo = np.empty((off.size + 3, off.size))
     geo[0], geo[1] = np.cos(off), np.sin(off)

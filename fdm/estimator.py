@@ -28,10 +28,7 @@ import numpy as np
 from filterpy.kalman import KalmanFilter
 
 from fdm.errors import UsageError
-
-
-def _wrap(angle_rad: np.ndarray | float) -> np.ndarray:
-    return (np.asarray(angle_rad, dtype=np.float64) + np.pi) % (2.0 * np.pi) - np.pi
+from fdm.geometry import wrap_pi
 
 
 @dataclass(frozen=True)
@@ -113,7 +110,7 @@ class NavEstimator:
         ys = p.compass_sigma_rad if yaw_sigma_rad is None else yaw_sigma_rad
         self.kf.x = np.array([[north_m], [east_m], [velocity_north_m_s], [velocity_east_m_s]])
         self.kf.P = np.diag([p.var(ps), p.var(ps), p.var(vs), p.var(vs)])
-        self.kf_yaw.x = np.array([[float(_wrap(yaw_rad))], [0.0]])
+        self.kf_yaw.x = np.array([[float(wrap_pi(yaw_rad))], [0.0]])
         self.kf_yaw.P = np.diag([p.var(ys), p.gyro_bias_sigma_rad_s**2])
 
     def predict(self, dt_s: float, gyro_rate_rad_s: float) -> None:
@@ -128,7 +125,7 @@ class NavEstimator:
         by = np.array([[dt_s], [0.0]])
         qy = np.diag([p.var(p.gyro_sigma_rad_s) * dt_s**2, p.gyro_bias_walk_rad_s2**2 * dt_s])
         self.kf_yaw.predict(u=gyro_rate_rad_s, B=by, F=fy, Q=qy)
-        self.kf_yaw.x[0, 0] = float(_wrap(self.kf_yaw.x[0, 0]))
+        self.kf_yaw.x[0, 0] = float(wrap_pi(self.kf_yaw.x[0, 0]))
 
     def update_gps(
         self,
@@ -152,9 +149,9 @@ class NavEstimator:
     def update_compass(self, yaw_rad: float) -> None:
         """Fuse a compass heading; the innovation is wrapped to [-pi, pi)."""
         yaw = self.kf_yaw.x[0, 0]
-        z = np.array([[yaw + float(_wrap(yaw_rad - yaw))]])
+        z = np.array([[yaw + float(wrap_pi(yaw_rad - yaw))]])
         self.kf_yaw.update(z, R=np.array([[self.params.var(self.params.compass_sigma_rad)]]))
-        self.kf_yaw.x[0, 0] = float(_wrap(self.kf_yaw.x[0, 0]))
+        self.kf_yaw.x[0, 0] = float(wrap_pi(self.kf_yaw.x[0, 0]))
 
     @property
     def north_m(self) -> float:
@@ -249,7 +246,7 @@ class FleetEstimator:
         self.p_pp[:, m] = p.var(ps)
         self.p_pv[:, m] = 0.0
         self.p_vv[:, m] = p.var(vs)
-        self.yaw[m] = _wrap(np.asarray(yaw_rad)[m])
+        self.yaw[m] = wrap_pi(np.asarray(yaw_rad)[m])
         self.bias[m] = 0.0
         self.h_yy[m] = p.var(ys)
         self.h_yb[m] = 0.0
@@ -265,7 +262,7 @@ class FleetEstimator:
         self.p_pp += dt * (2.0 * pv + dt * self.p_vv) + qa
         self.p_pv = pv + dt * self.p_vv + qb
         self.p_vv = self.p_vv + qc
-        self.yaw = _wrap(self.yaw + dt * (np.asarray(gyro_rate_rad_s) - self.bias))
+        self.yaw = wrap_pi(self.yaw + dt * (np.asarray(gyro_rate_rad_s) - self.bias))
         yb = self.h_yb
         self.h_yy = self.h_yy - dt * (2.0 * yb - dt * self.h_bb) + p.var(p.gyro_sigma_rad_s) * dt**2
         self.h_yb = yb - dt * self.h_bb
@@ -320,11 +317,11 @@ class FleetEstimator:
     def update_compass(self, yaw_rad: np.ndarray, valid: np.ndarray | None = None) -> None:
         """Fuse compass headings (N,) (where ``valid``); innovation wrapped to [-pi, pi)."""
         r = self.params.var(self.params.compass_sigma_rad)
-        y = _wrap(np.asarray(yaw_rad) - self.yaw)
+        y = wrap_pi(np.asarray(yaw_rad) - self.yaw)
         s = self.h_yy + r
         k0 = self.h_yy / s
         k1 = self.h_yb / s
-        yaw = _wrap(self.yaw + k0 * y)
+        yaw = wrap_pi(self.yaw + k0 * y)
         bias = self.bias + k1 * y
         yy = self.h_yy - k0 * self.h_yy
         yb = self.h_yb - k0 * self.h_yb

@@ -53,7 +53,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import cached_property
-from typing import Any
+from typing import Any, overload
 
 import numba as nb
 import numpy as np
@@ -72,6 +72,35 @@ _PAR_EPS = 1e-10
 _COL_EPS_M = 1e-9
 #: Upper bound on the number of grid cells of one world (the cell grows beyond it).
 _MAX_CELLS_PER_WORLD = 4_000_000
+
+
+# --------------------------------------------------------------------------------------
+# angles
+# --------------------------------------------------------------------------------------
+
+
+def _wrap_pi(angle_rad):  # type: ignore[no-untyped-def]
+    """The one wrap formula: (a + pi) mod 2 pi - pi, with a floored modulo."""
+    return (angle_rad + math.pi) % (2.0 * math.pi) - math.pi
+
+
+#: :func:`wrap_pi` inside numba kernels (a scalar): the same formula, compiled and inlined.
+wrap_pi_nb = nb.njit(cache=True, inline="always")(_wrap_pi)
+
+
+@overload
+def wrap_pi(angle_rad: float) -> float: ...
+@overload
+def wrap_pi(angle_rad: np.ndarray) -> np.ndarray: ...
+def wrap_pi(angle_rad: np.ndarray | float) -> np.ndarray | float:
+    """Angles in radians wrapped to [-pi, pi) (headings: clockwise from north).
+
+    A float gives a float; anything else an array of float64. Numba kernels call
+    :data:`wrap_pi_nb`, the same arithmetic.
+    """
+    if isinstance(angle_rad, float):
+        return float(_wrap_pi(angle_rad))
+    return _wrap_pi(np.asarray(angle_rad, dtype=np.float64))  # type: ignore[no-any-return]
 
 
 # --------------------------------------------------------------------------------------

@@ -62,6 +62,7 @@ import jsbsim
 import numpy as np
 
 from fdm.errors import UsageError
+from fdm.geometry import wrap_pi
 from fdm.multirotor import (
     GRAVITY_M_S2,
     ControllerLimits,
@@ -72,7 +73,6 @@ from fdm.multirotor import (
     _finite,
     _GuidedMultirotor,
     steps_for,
-    wrap_angle,
 )
 from fdm.vehicle import FleetState, register_backend
 
@@ -406,7 +406,7 @@ class JSBSimMultirotor(_GuidedMultirotor):
         contacts, motors idle.
         """
         north_m, east_m = _finite("reset north_m", north_m), _finite("reset east_m", east_m)
-        yaw_rad = wrap_angle(_finite("reset yaw_rad", yaw_rad))
+        yaw_rad = wrap_pi(_finite("reset yaw_rad", yaw_rad))
         altitude_m = max(0.0, _finite("reset altitude_m", altitude_m))
         speed_m_s = _finite("reset speed_m_s", speed_m_s)
         if speed_m_s < 0.0:
@@ -496,7 +496,7 @@ class JSBSimMultirotor(_GuidedMultirotor):
             tgt = g.target_yaw_rad
             if tgt is None:
                 tgt = psi
-            r_sp = c.k_yaw * ((tgt - psi + math.pi) % c.two_pi - math.pi)
+            r_sp = c.k_yaw * wrap_pi(tgt - psi)
             lim_r = c.max_yaw_rate
             r_sp = lim_r if r_sp > lim_r else (-lim_r if r_sp < -lim_r else r_sp)
             g._ground_time_s = 0.0
@@ -605,7 +605,7 @@ class JSBSimMultirotor(_GuidedMultirotor):
             velocity_down_m_s=self._n_vd.get_double_value() * FT_M,
             roll_rad=self._n_phi.get_double_value(),
             pitch_rad=self._n_theta.get_double_value(),
-            yaw_rad=wrap_angle(self._n_psi.get_double_value()),
+            yaw_rad=wrap_pi(self._n_psi.get_double_value()),
             roll_rate_rad_s=self._n_p.get_double_value(),
             pitch_rate_rad_s=self._n_q.get_double_value(),
             yaw_rate_rad_s=self._n_r.get_double_value(),

@@ -25,6 +25,7 @@ from dataclasses import dataclass, replace
 from typing import Protocol, runtime_checkable
 
 from fdm.errors import UsageError
+from fdm.geometry import wrap_pi
 
 GRAVITY_M_S2 = 9.80665
 
@@ -207,11 +208,6 @@ class ControllerLimits:
             )
 
 
-def wrap_angle(angle_rad: float) -> float:
-    """Wrap a scalar angle to [-pi, pi)."""
-    return (angle_rad + math.pi) % (2.0 * math.pi) - math.pi
-
-
 def _finite(name: str, value: float) -> float:
     value = float(value)
     if not math.isfinite(value):
@@ -349,7 +345,7 @@ class SetpointGuidance:
         vd = min(max(vd, -lim.max_climb_rate_m_s), lim.max_descent_rate_m_s)
         self.velocity_cmd_ned_m_s = (vn, ve, vd)
         if yaw is not None:
-            self.target_yaw_rad = wrap_angle(yaw)
+            self.target_yaw_rad = wrap_pi(yaw)
         elif rate is not None:
             self.target_yaw_rad = None
             self.command_yaw_rate_rad_s = min(
@@ -372,12 +368,12 @@ class SetpointGuidance:
         self.target_east_m = _finite("position east_m", east_m)
         self.target_altitude_m = _finite("position altitude_m", altitude_m)
         yaw = _optional_finite("yaw_rad", yaw_rad)
-        self.target_yaw_rad = current_yaw_rad if yaw is None else wrap_angle(yaw)
+        self.target_yaw_rad = current_yaw_rad if yaw is None else wrap_pi(yaw)
         self.phase = FlightPhase.POSITION
 
     def set_cruise(self, yaw_rad: float, speed_m_s: float, altitude_m: float) -> None:
         """Cruise setpoint: heading, ground speed (clipped to the limit), altitude."""
-        self.target_yaw_rad = wrap_angle(_finite("cruise yaw_rad", yaw_rad))
+        self.target_yaw_rad = wrap_pi(_finite("cruise yaw_rad", yaw_rad))
         speed = _finite("cruise speed_m_s", speed_m_s)
         if speed < 0.0:
             raise UsageError(f"cruise speed_m_s must be >= 0, got {speed}")
@@ -426,7 +422,7 @@ class SetpointGuidance:
         if self.target_yaw_rad is None:
             yaw_rate = self.command_yaw_rate_rad_s
         else:
-            yaw_rate = lim.yaw_gain_1_s * wrap_angle(self.target_yaw_rad - yaw_rad)
+            yaw_rate = lim.yaw_gain_1_s * wrap_pi(self.target_yaw_rad - yaw_rad)
             yaw_rate = min(max(yaw_rate, -lim.max_yaw_rate_rad_s), lim.max_yaw_rate_rad_s)
         # Land detector: ground contact while not asked to climb, for land_detect_time_s.
         if on_ground and vd >= 0.0 and abs(velocity_down_m_s) < 0.5:
@@ -566,7 +562,7 @@ class KinematicMultirotor(_GuidedMultirotor):
     ) -> MultirotorState:
         """Place the vehicle (see :class:`Multirotor`); time restarts at 0."""
         north_m, east_m = _finite("reset north_m", north_m), _finite("reset east_m", east_m)
-        yaw_rad = wrap_angle(_finite("reset yaw_rad", yaw_rad))
+        yaw_rad = wrap_pi(_finite("reset yaw_rad", yaw_rad))
         altitude_m = max(0.0, _finite("reset altitude_m", altitude_m))
         speed_m_s = _finite("reset speed_m_s", speed_m_s)
         if speed_m_s < 0.0:
@@ -612,7 +608,7 @@ class KinematicMultirotor(_GuidedMultirotor):
             s.velocity_east_m_s += ae * dt
             s.velocity_down_m_s += ad * dt
             s.yaw_rate_rad_s += (r_sp - s.yaw_rate_rad_s) * dt / tau_r
-            s.yaw_rad = wrap_angle(s.yaw_rad + s.yaw_rate_rad_s * dt)
+            s.yaw_rad = wrap_pi(s.yaw_rad + s.yaw_rate_rad_s * dt)
             c, si = math.cos(s.yaw_rad), math.sin(s.yaw_rad)
             a_fwd, a_right = an * c + ae * si, -an * si + ae * c
             pitch = -math.atan2(a_fwd, GRAVITY_M_S2)

@@ -31,6 +31,7 @@ import numba as nb
 import numpy as np
 
 from fdm.geometry import PARALLEL_MIN_AGENTS, _cast_rays_agent, _crosses_agent, _nearest_agent
+from fdm.geometry import wrap_pi_nb as _wrap
 from fdm.vehicle import _body as _lagged_turn_agent
 
 _PI = math.pi
@@ -188,11 +189,6 @@ def _zeros(*shape: int) -> np.ndarray:
     z = np.zeros(shape)
     z.flags.writeable = False
     return z
-
-
-@nb.njit(cache=True, fastmath=False, inline="always")
-def _wrap(x):  # type: ignore[no-untyped-def]
-    return (x + _PI) % _TWO_PI - _PI
 
 
 @nb.njit(cache=True, fastmath=False, inline="always")

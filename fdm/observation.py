@@ -32,7 +32,7 @@ from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
-from fdm.vehicle import wrap_pi
+from fdm.geometry import wrap_pi
 from uav_errors import UsageError
 
 if TYPE_CHECKING:

@@ -27,6 +27,7 @@ import numpy as np
 
 from fdm.errors import UsageError
 from fdm.estimator import EstimatorParams, FleetEstimator
+from fdm.geometry import wrap_pi
 
 #: Horizontal beam offsets from the heading: -90..+90 deg in 22.5 deg steps (9 beams).
 RANGE_FINDER_OFFSETS_RAD = np.deg2rad(np.arange(-90.0, 90.1, 22.5))
@@ -36,10 +37,6 @@ RANGE_MAX_M = 100.0
 RANGE_AHEAD_INDEX = 4
 #: Elevations of the 4 extra beams per direction in 3-D (negative = below the horizon).
 RANGE_FINDER_ELEVATIONS_RAD = np.deg2rad(np.array([-30.0, -15.0, 15.0, 30.0]))
-
-
-def _wrap(angle_rad: np.ndarray) -> np.ndarray:
-    return (np.asarray(angle_rad, dtype=np.float64) + np.pi) % (2.0 * np.pi) - np.pi
 
 
 def _check_nonneg(owner: str, **values: float) -> None:
@@ -262,7 +259,7 @@ class CompassModel:
     def measure(self, yaw_rad: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         """Measured headings (N,), wrapped to [-pi, pi)."""
         yaw = np.asarray(yaw_rad, dtype=np.float64)
-        return _wrap(yaw + self.params.sigma_rad * rng.standard_normal(yaw.shape))
+        return wrap_pi(yaw + self.params.sigma_rad * rng.standard_normal(yaw.shape))
 
 
 @dataclass(frozen=True)
@@ -434,7 +431,7 @@ class SensorSuite:
             now_s,
             rng,
         )
-        rate_true = _wrap(np.asarray(truth.yaw_rad) - self._prev_yaw) / dt_s
+        rate_true = wrap_pi(np.asarray(truth.yaw_rad) - self._prev_yaw) / dt_s
         self._prev_yaw = np.array(truth.yaw_rad, dtype=np.float64)
         rate = self.gyro.measure(rate_true, rng)
         heading = self.compass.measure(truth.yaw_rad, rng)
@@ -463,7 +460,7 @@ class SensorSuite:
             e.velocity_east_m_s[mask] = f.velocity_east_m_s[mask]
             e.position_sigma_m[mask] = f.position_sigma_m[mask]
         if self.ideal_heading:
-            e.yaw_rad[mask] = _wrap(np.asarray(truth.yaw_rad)[mask])
+            e.yaw_rad[mask] = wrap_pi(np.asarray(truth.yaw_rad)[mask])
         else:
             e.yaw_rad[mask] = f.yaw_rad[mask]
         e.gps_valid[mask] = valid[mask]

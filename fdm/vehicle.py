@@ -19,12 +19,7 @@ from typing import Protocol, runtime_checkable
 import numba
 import numpy as np
 
-from fdm.geometry import PARALLEL_MIN_AGENTS
-
-
-def wrap_pi(angle_rad: np.ndarray | float) -> np.ndarray | float:
-    """Wrap angles to [-pi, pi)."""
-    return (np.asarray(angle_rad) + np.pi) % (2.0 * np.pi) - np.pi
+from fdm.geometry import PARALLEL_MIN_AGENTS, wrap_pi, wrap_pi_nb
 
 
 @dataclass
@@ -259,7 +254,7 @@ def _speed_turn_agent(north, east, yaw, rate_out, speed, cmd, cmd_v, par, subste
     """
     h, tau, rmax, amax, alat = par[0], par[1], par[2], par[3], par[4]
     psi, v = yaw[i], speed[i]
-    err = (cmd[i] - psi + np.pi) % (2.0 * np.pi) - np.pi
+    err = wrap_pi_nb(cmd[i] - psi)
     rate = 0.0
     for _ in range(substeps):
         dv = min(max(cmd_v[i] - v, -amax * h), amax * h)
@@ -273,7 +268,7 @@ def _speed_turn_agent(north, east, yaw, rate_out, speed, cmd, cmd_v, par, subste
         err -= rate * h
         north[i] += v_mid * h * np.cos(psi)
         east[i] += v_mid * h * np.sin(psi)
-    yaw[i] = (psi + np.pi) % (2.0 * np.pi) - np.pi
+    yaw[i] = wrap_pi_nb(psi)
     rate_out[i] = rate
     speed[i] = v
 
@@ -293,7 +288,7 @@ def _speed_turn_parallel(north, east, yaw, rate_out, speed, cmd, cmd_v, par, sub
 def _lagged_turn_body(north, east, yaw, rate_out, cmd, v, rmax, h, substeps, tau, i):  # type: ignore[no-untyped-def]
     """One agent: Euler-integrate heading lag + rate limit and the motion, in place."""
     psi = yaw[i]
-    err = (cmd[i] - psi + np.pi) % (2.0 * np.pi) - np.pi
+    err = wrap_pi_nb(cmd[i] - psi)
     rate = 0.0
     for _ in range(substeps):
         rate = min(max(err / tau, -rmax), rmax)
@@ -301,7 +296,7 @@ def _lagged_turn_body(north, east, yaw, rate_out, cmd, v, rmax, h, substeps, tau
         err -= rate * h
         north[i] += v * h * np.cos(psi)
         east[i] += v * h * np.sin(psi)
-    yaw[i] = (psi + np.pi) % (2.0 * np.pi) - np.pi
+    yaw[i] = wrap_pi_nb(psi)
     rate_out[i] = rate
 
 

@@ -23,8 +23,8 @@ from typing import Literal, Protocol
 
 import numpy as np
 
+from fdm.geometry import wrap_pi
 from fdm.observation import ObservationContract
-from fdm.vehicle import wrap_pi
 from mission.geo import Route
 from mission.schema import Mission
 

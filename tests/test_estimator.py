@@ -9,8 +9,9 @@ import pytest
 
 from fdm.errors import UsageError
 from fdm.estimator import EstimatorParams, FleetEstimator, NavEstimator
+from fdm.geometry import wrap_pi
 from fdm.sensors import CompassParams, GpsParams, GyroParams, SensorSuite
-from fdm.vehicle import FleetState, wrap_pi
+from fdm.vehicle import FleetState
 
 
 def test_fleet_equals_filterpy() -> None:
