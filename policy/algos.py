@@ -42,6 +42,38 @@ from uav_errors import UsageError
 ReplayMode = Literal["window", "episode"]
 UpdateWhen = Literal["step", "episode"]
 
+#: The bounds of the learner's numeric fields, in pydantic's words (``ge``: >=, ``gt``: >,
+#: ``le``: <=): the one copy. :meth:`AlgoConfig.validate` checks them, and the training
+#: file's ``learner:`` model (``policy.config_file.LearnerSection``) is built from them.
+FIELD_BOUNDS: dict[str, dict[str, float]] = {
+    "window_steps": {"ge": 1},
+    "burn_in_steps": {"ge": 0},
+    "batch_size": {"ge": 1},
+    "updates_per_step": {"ge": 1},
+    "episode_max_steps": {"ge": 1},
+    "gamma": {"gt": 0, "le": 1},
+    "tau": {"gt": 0, "le": 1},
+    "lr_actor": {"gt": 0},
+    "lr_critic": {"gt": 0},
+    "critic_weight_decay": {"ge": 0},
+    "grad_clip_norm": {"ge": 0},
+    "noise": {"ge": 0, "le": 2},
+    "noise_theta": {"gt": 0, "le": 1},
+    "learning_starts": {"ge": 0},
+    "replay_size": {"ge": 2},
+    "target_noise": {"ge": 0},
+    "target_noise_clip": {"ge": 0},
+    "actor_delay": {"ge": 1},
+    "privileged_dim": {"ge": 0},
+    "bc_weight": {"ge": 0},
+    "bc_turn_rad": {"gt": 0},
+}
+_BOUND_TESTS = {
+    "ge": (">=", lambda v, b: v >= b),
+    "gt": (">", lambda v, b: v > b),
+    "le": ("<=", lambda v, b: v <= b),
+}
+
 
 @dataclass(frozen=True)
 class AlgoConfig:
@@ -141,21 +173,25 @@ class AlgoConfig:
         return cfg
 
     def validate(self) -> None:
-        """Raise :class:`UsageError` on values the learner cannot use."""
+        """Raise :class:`UsageError` on values the learner cannot use.
+
+        Every field in :data:`FIELD_BOUNDS` within its bounds (None where allowed), then
+        the rules that tie fields together.
+        """
         if self.noise_kind not in ("uniform", "ou"):
             raise UsageError(f"learner.noise_kind must be uniform or ou, not {self.noise_kind!r}")
-        if not 0 < self.noise_theta <= 1:
-            raise UsageError(f"learner.noise_theta must be in (0, 1], got {self.noise_theta}")
-        if self.actor_delay < 1:
-            raise UsageError(f"learner.actor_delay must be an integer >= 1, got {self.actor_delay}")
-        if self.target_noise < 0 or self.target_noise_clip < 0:
-            raise UsageError("learner.target_noise and target_noise_clip must be >= 0")
-        if not isinstance(self.privileged_dim, int) or self.privileged_dim < 0:
-            raise UsageError(
-                f"learner.privileged_dim must be an integer >= 0, got {self.privileged_dim!r}"
-            )
-        if not (self.bc_weight >= 0 and self.bc_turn_rad > 0):
-            raise UsageError("learner.bc_weight must be >= 0 and bc_turn_rad > 0")
+        for name, bounds in FIELD_BOUNDS.items():
+            value = getattr(self, name)
+            if value is None and name == "episode_max_steps":
+                continue
+            for kind, bound in bounds.items():
+                word, ok = _BOUND_TESTS[kind]
+                if isinstance(value, bool) or not isinstance(value, int | float):
+                    raise UsageError(f"learner.{name} must be a number, got {value!r}")
+                if not ok(value, bound):
+                    raise UsageError(f"learner.{name} must be {word} {bound:g}, got {value!r}")
+        if not isinstance(self.privileged_dim, int) or not isinstance(self.actor_delay, int):
+            raise UsageError("learner.privileged_dim and learner.actor_delay must be integers")
         if self.bc_weight > 0 and self.privileged_dim != 3:
             raise UsageError("learner.bc_weight needs learner.privileged_dim: 3 (the path)")
         if (self.twin_critics or self.target_noise > 0) and self.critic_layout != "fig4":

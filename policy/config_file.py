@@ -27,15 +27,16 @@ Every error names the file (or ``--set``) and the field.
 from __future__ import annotations
 
 import os
+import typing
 from dataclasses import fields, replace
 from pathlib import Path
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, create_model
 
 from fdm.yaml_load import load_yaml_text
-from policy.algos import AlgoConfig, preset
+from policy.algos import FIELD_BOUNDS, AlgoConfig, preset
 from policy.trainer import TrainConfig
 from uav_errors import UsageError
 
@@ -52,36 +53,32 @@ class NetSection(_Strict):
     rnn: int | None = Field(default=None, ge=1)
 
 
-class LearnerSection(_Strict):
-    """Learner fields (``policy.algos.AlgoConfig``)."""
+def _optional(bounds: dict[str, Any]) -> Any:
+    """A pydantic field, None by default, within ``bounds`` (``ge``/``gt``/``le``)."""
+    return Field(default=None, **bounds)
 
-    replay: Literal["window", "episode"] | None = None
-    update_when: Literal["step", "episode"] | None = None
-    window_steps: int | None = Field(default=None, ge=1)
-    burn_in_steps: int | None = Field(default=None, ge=0)
-    loss_positions: Literal["all", "last"] | None = None
-    critic_layout: Literal["fig4", "late-action"] | None = None
-    batch_size: int | None = Field(default=None, ge=1)
-    updates_per_step: int | None = Field(default=None, ge=1)
-    episode_max_steps: int | None = Field(default=None, ge=1)
-    gamma: float | None = Field(default=None, gt=0, le=1)
-    tau: float | None = Field(default=None, gt=0, le=1)
-    lr_actor: float | None = Field(default=None, gt=0)
-    lr_critic: float | None = Field(default=None, gt=0)
-    critic_weight_decay: float | None = Field(default=None, ge=0)
-    grad_clip_norm: float | None = Field(default=None, ge=0)
-    noise: float | None = Field(default=None, ge=0, le=2)
-    noise_kind: Literal["uniform", "ou"] | None = None
-    noise_theta: float | None = Field(default=None, gt=0, le=1)
-    learning_starts: int | None = Field(default=None, ge=0)
-    replay_size: int | None = Field(default=None, ge=2)
-    twin_critics: bool | None = None
-    target_noise: float | None = Field(default=None, ge=0)
-    target_noise_clip: float | None = Field(default=None, ge=0)
-    actor_delay: int | None = Field(default=None, ge=1)
-    privileged_dim: int | None = Field(default=None, ge=0)
-    bc_weight: float | None = Field(default=None, ge=0)
-    bc_turn_rad: float | None = Field(default=None, gt=0)
+
+def _learner_section() -> type[_Strict]:
+    """The ``learner:`` model: ``AlgoConfig``'s fields but ``algo`` and ``net``, optional.
+
+    Each with its type and its bounds from ``policy.algos.FIELD_BOUNDS``.
+    """
+    hints = typing.get_type_hints(AlgoConfig)
+    spec: dict[str, Any] = {
+        f.name: (hints[f.name] | None, _optional(FIELD_BOUNDS.get(f.name, {})))
+        for f in fields(AlgoConfig)
+        if f.name not in ("algo", "net")
+    }
+    model: type[_Strict] = create_model(  # type: ignore[call-overload]
+        "LearnerSection", __base__=_Strict, __doc__="Learner fields (``AlgoConfig``).", **spec
+    )
+    return model
+
+
+if TYPE_CHECKING:
+    LearnerSection = _Strict
+else:
+    LearnerSection = _learner_section()
 
 
 class RunFile(_Strict):

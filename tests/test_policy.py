@@ -11,7 +11,7 @@ import torch
 
 from fdm.errors import UsageError
 from policy import load_policy
-from policy.algos import AlgoConfig, RecurrentDPG, preset
+from policy.algos import FIELD_BOUNDS, AlgoConfig, RecurrentDPG, preset
 from policy.checkpoint import (
     check_compatible,
     export_policy,
@@ -518,3 +518,17 @@ def test_bc_term_pulls_the_actor_towards_the_privileged_path() -> None:
     assert float(learner._bc_term(batch, torch.full((4, 6, 1), 0.5), q_mu, mask)) < 1e-9
     off = RecurrentDPG(AlgoConfig(net=net, privileged_dim=3), seed=0)
     assert float(off._bc_term(batch, mu, q_mu, mask)) == 0.0  # the paper's loss by default
+
+
+@pytest.mark.parametrize("name", sorted(FIELD_BOUNDS))
+def test_learner_bounds_are_one_table_for_the_file_and_the_config(name: str) -> None:
+    """Just outside a bound: both the ``learner:`` YAML model and ``validate`` refuse."""
+    from policy.config_file import parse_run
+
+    for kind, bound in FIELD_BOUNDS[name].items():
+        bad = bound - 1 if kind == "ge" else (bound if kind == "gt" else bound + 1)
+        with pytest.raises(UsageError, match=f"learner.{name}"):
+            parse_run({"learner": {name: bad}}, "f.yaml")
+        with pytest.raises(UsageError, match=f"learner.{name}"):
+            replace(AlgoConfig(), **{name: bad}).validate()
+        parse_run({"learner": {name: bound + (kind == "gt")}}, "f.yaml")  # within
