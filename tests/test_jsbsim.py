@@ -10,8 +10,9 @@ import numpy as np
 import pytest
 
 from fdm.errors import UsageError
+from fdm.geometry import wrap_pi
 from fdm.jsbsim_backend import JSBSimFleet, JSBSimMultirotor, quiet_fds
-from fdm.multirotor import FlightPhase, KinematicMultirotor, Multirotor, wrap_angle
+from fdm.multirotor import FlightPhase, KinematicMultirotor, Multirotor
 from fdm.vehicle import FlightBackend, make_backend
 
 CRUISE_ALT_M = 90.0
@@ -53,9 +54,9 @@ def test_altitude_and_speed_hold_over_five_minutes_of_random_headings(cruiser):
     alts, steady_speeds = [], []
     for k in range(300):  # 5 simulated minutes, 1 s control period
         if k % 10 == 0:  # a new heading every 10 s, up to 45 deg away per 1 s step
-            cmd = wrap_angle(cmd + rng.uniform(-math.pi, math.pi))
+            cmd = wrap_pi(cmd + rng.uniform(-math.pi, math.pi))
         s = cruiser.state
-        step_cmd = s.yaw_rad + max(-math.pi / 4, min(math.pi / 4, wrap_angle(cmd - s.yaw_rad)))
+        step_cmd = s.yaw_rad + max(-math.pi / 4, min(math.pi / 4, wrap_pi(cmd - s.yaw_rad)))
         cruiser.set_cruise(step_cmd, CRUISE_SPEED_M_S, CRUISE_ALT_M)
         s = cruiser.step(1.0)
         alts.append(s.altitude_m)

@@ -7,6 +7,7 @@ import math
 import pytest
 
 from fdm.errors import UsageError
+from fdm.geometry import wrap_pi
 from fdm.multirotor import (
     JSBSIM_ALIGNED_KINEMATICS,
     ControllerLimits,
@@ -15,7 +16,6 @@ from fdm.multirotor import (
     Multirotor,
     MultirotorState,
     SetpointGuidance,
-    wrap_angle,
 )
 
 
@@ -108,7 +108,7 @@ def test_velocity_setpoint_limits_and_yaw_modes():
     v.set_velocity_ned(0.0, 0.0, 0.0, yaw_rad=float("nan"))
     yaw0 = v.state.yaw_rad
     s = v.step(5.0)
-    assert abs(wrap_angle(s.yaw_rad - yaw0)) < 0.05
+    assert abs(wrap_pi(s.yaw_rad - yaw0)) < 0.05
 
 
 def test_position_setpoint_reaches_target():
