@@ -16,7 +16,6 @@ from __future__ import annotations
 import argparse
 import math
 import socket
-import struct
 import sys
 import time
 from pathlib import Path
@@ -27,6 +26,7 @@ from pymavlink.dialects.v20 import common as mavlink
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from autopilot.sitl import SitlConfig, start_sitl_thread  # noqa: E402
+from bench.mavlink_garbage import valid_frame  # noqa: E402
 
 NAN = math.nan
 CAPABILITIES = mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES
@@ -36,19 +36,6 @@ _HANDLED = (
     "MISSION_REQUEST_LIST", "MISSION_CLEAR_ALL", "SET_POSITION_TARGET_LOCAL_NED", "HEARTBEAT",
     "PING", "TIMESYNC",
 )  # fmt: skip
-
-
-def valid_frame(rng: np.random.Generator, msg_id: int, seq: int) -> bytes:
-    """A MAVLink 2 frame with a correct CRC and a random payload."""
-    cls = mavlink.mavlink_map[msg_id]
-    n = int(rng.integers(1, cls.unpacker.size + 1))
-    payload = rng.integers(0, 256, n, dtype=np.uint8).tobytes()
-    sysid, compid = int(rng.integers(0, 256)), int(rng.integers(0, 256))
-    hdr = struct.pack("<BBBBBBBHB", 253, n, 0, 0, seq & 0xFF, sysid, compid,
-                      msg_id & 0xFFFF, msg_id >> 16)  # fmt: skip
-    crc = mavlink.x25crc(hdr[1:] + payload)
-    crc.accumulate(struct.pack("B", cls.crc_extra))
-    return hdr + payload + struct.pack("<H", crc.crc)
 
 
 def garbage(rng: np.random.Generator, count: int) -> list[bytes]:

@@ -303,6 +303,30 @@ def world_from_doc(
     margin_m: float = MAP_MARGIN_M,
 ) -> World:
     """:func:`load_geojson` of an already parsed document; ``path`` names it in messages."""
+    features, meta = _collection(doc, path)
+    parts = _building_parts(features, path, default_height_m)
+    lat0, lon0 = _origin(meta, parts, path)
+    buildings = _local_buildings(parts, lat0, lon0)
+    bounds, bounds_given = _map_bounds(doc, meta, buildings, lat0, lon0, margin_m, path)
+    kind, seed, name = _identity(meta, path)
+    return World(
+        buildings=tuple(buildings),
+        bounds_m=bounds,
+        origin_lat_deg=lat0,
+        origin_lon_deg=lon0,
+        kind=kind,
+        seed=seed,
+        name=name,
+        bounds_given=bounds_given,
+    )
+
+
+#: One building as read: rings [lon, lat], height, min height, indices of reversed rings.
+_Part = tuple[list[np.ndarray], float, float, set[int]]
+
+
+def _collection(doc: Any, path: Path) -> tuple[list[Any], dict[str, Any] | None]:
+    """The FeatureCollection's features and its ``uav_companion`` member (None if absent)."""
     if not isinstance(doc, dict) or doc.get("type") != "FeatureCollection":
         found = doc.get("type") if isinstance(doc, dict) else type(doc).__name__
         raise UsageError(f"{path}: expected a GeoJSON FeatureCollection, got {found!r}")
@@ -312,9 +336,12 @@ def world_from_doc(
     meta = doc.get(FOREIGN_MEMBER)
     if meta is not None and not isinstance(meta, dict):
         raise UsageError(f"{path}: {FOREIGN_MEMBER} must be an object")
+    return features, meta
 
-    # (rings [lon, lat], height, min height, reversed ring indices) per building
-    parts: list[tuple[list[np.ndarray], float, float, set[int]]] = []
+
+def _building_parts(features: list[Any], path: Path, default_height_m: float) -> list[_Part]:
+    """Every polygon of every feature, in file order, with its heights (checked)."""
+    parts: list[_Part] = []
     fast = _all_polygons_fast(features)
     for i, feat in enumerate(features):
         label = _feature_label(i, feat)
@@ -331,7 +358,7 @@ def world_from_doc(
             if height is None:
                 warnings.warn(
                     f"{path}: {label} has no height; using {default_height_m:g} m",
-                    stacklevel=3,
+                    stacklevel=4,  # the caller of load_geojson
                 )
                 height = float(default_height_m)
             low = _feature_min_height(props, height)
@@ -341,29 +368,49 @@ def world_from_doc(
             raise UsageError(f"{path}: {label} {exc}") from None
         for rings in polys:
             parts.append((rings, height, low, reversed_rings))
+    return parts
 
+
+def _origin(meta: dict[str, Any] | None, parts: list[_Part], path: Path) -> tuple[float, float]:
+    """(lat_deg, lon_deg) of the local frame: the saved origin, else the buildings' centre."""
     if meta is not None:
-        lat0 = _meta_float(meta, "origin_lat_deg", path)
-        lon0 = _meta_float(meta, "origin_lon_deg", path)
-    elif parts:
-        lat0, lon0 = lonlat_centre(np.vstack([r for rings, *_ in parts for r in rings]))
-    else:
-        raise UsageError(f"{path}: no buildings and no {FOREIGN_MEMBER}.origin to anchor the map")
-
-    buildings: list[Building] = []
+        return _meta_float(meta, "origin_lat_deg", path), _meta_float(meta, "origin_lon_deg", path)
     if parts:
-        ne = _project(np.vstack([r for rings, *_ in parts for r in rings]), lat0, lon0)
-        pos = 0
-        for rings, height, low, reversed_rings in parts:
-            local = []
-            for j, r in enumerate(rings):
-                ring = ne[pos : pos + len(r)]
-                pos += len(r)
-                local.append(np.ascontiguousarray(ring[::-1] if j in reversed_rings else ring))
-            buildings.append(Building(rings=tuple(local), height_m=height, min_height_m=low))
+        return lonlat_centre(np.vstack([r for rings, *_ in parts for r in rings]))
+    raise UsageError(f"{path}: no buildings and no {FOREIGN_MEMBER}.origin to anchor the map")
 
-    bounds: tuple[float, float, float, float]
-    bounds_given = True
+
+def _local_buildings(parts: list[_Part], lat0: float, lon0: float) -> list[Building]:
+    """The parts as :class:`Building` objects in the local frame (one projection call)."""
+    buildings: list[Building] = []
+    if not parts:
+        return buildings
+    ne = _project(np.vstack([r for rings, *_ in parts for r in rings]), lat0, lon0)
+    pos = 0
+    for rings, height, low, reversed_rings in parts:
+        local = []
+        for j, r in enumerate(rings):
+            ring = ne[pos : pos + len(r)]
+            pos += len(r)
+            local.append(np.ascontiguousarray(ring[::-1] if j in reversed_rings else ring))
+        buildings.append(Building(rings=tuple(local), height_m=height, min_height_m=low))
+    return buildings
+
+
+def _map_bounds(
+    doc: dict[str, Any],
+    meta: dict[str, Any] | None,
+    buildings: list[Building],
+    lat0: float,
+    lon0: float,
+    margin_m: float,
+    path: Path,
+) -> tuple[tuple[float, float, float, float], bool]:
+    """(map area, whether the file gave it).
+
+    The saved ``bounds_m``, else the ``bbox``, else the buildings' extent grown by
+    ``margin_m``.
+    """
     saved_bounds = meta.get("bounds_m") if meta is not None else None
     if saved_bounds is not None:
         if (
@@ -376,34 +423,26 @@ def world_from_doc(
                 f"{path}: {FOREIGN_MEMBER}.bounds_m must be [north_min, east_min, north_max, "
                 f"east_max] with min < max, got {saved_bounds!r}"
             )
-        bounds = tuple(float(b) for b in saved_bounds)  # type: ignore[assignment]
-    elif doc.get("bbox") is not None:
-        bounds = _bbox_bounds(doc["bbox"], lat0, lon0, path)  # type: ignore[assignment]
-    elif buildings:
+        return tuple(float(b) for b in saved_bounds), True  # type: ignore[return-value]
+    if doc.get("bbox") is not None:
+        return _bbox_bounds(doc["bbox"], lat0, lon0, path), True  # type: ignore[return-value]
+    if buildings:
         allne = np.vstack([b.exterior for b in buildings])
         mn = allne.min(axis=0) - margin_m
         mx = allne.max(axis=0) + margin_m
-        bounds = (float(mn[0]), float(mn[1]), float(mx[0]), float(mx[1]))
-        bounds_given = False
-    else:
-        raise UsageError(f"{path}: no buildings and no {FOREIGN_MEMBER}.bounds_m or bbox")
+        return (float(mn[0]), float(mn[1]), float(mx[0]), float(mx[1])), False
+    raise UsageError(f"{path}: no buildings and no {FOREIGN_MEMBER}.bounds_m or bbox")
 
+
+def _identity(meta: dict[str, Any] | None, path: Path) -> tuple[str, int | None, str]:
+    """(kind, seed, name) of the world: saved ones, else ``geojson``, none, the file's stem."""
     kind, seed, name = "geojson", None, path.stem
     if meta is not None:
         kind = str(meta.get("kind") or kind)
         s = meta.get("seed")
         seed = s if isinstance(s, int) and not isinstance(s, bool) else None
         name = str(meta.get("name") or name)
-    return World(
-        buildings=tuple(buildings),
-        bounds_m=bounds,
-        origin_lat_deg=lat0,
-        origin_lon_deg=lon0,
-        kind=kind,
-        seed=seed,
-        name=name,
-        bounds_given=bounds_given,
-    )
+    return kind, seed, name
 
 
 def _ne_to_lonlat(ne: np.ndarray, lat0: float, lon0: float) -> np.ndarray:

@@ -353,6 +353,27 @@ def _clip_to_grid(rn, re, dn, de, t_max, nx, ny, cell):  # type: ignore[no-untyp
 
 
 @nb.njit(cache=True, fastmath=False, inline="always")
+def _dda_start(rn, re, dn, de, t0, inv_n, inv_e, cell, nx, ny):  # type: ignore[no-untyped-def]
+    """The grid walk's start (Amanatides-Woo) for a beam entering the grid at ``t0``.
+
+    (ix, iy) the first cell, (sx, sy) the steps, (tx, ty) the distances at which the beam
+    leaves that cell along each axis (inf along an axis it does not move on). Shared by
+    the 2-D and the 3-D traversal.
+    """
+    ix = min(nx - 1, max(0, int(np.floor((rn + t0 * dn) / cell))))
+    iy = min(ny - 1, max(0, int(np.floor((re + t0 * de) / cell))))
+    sx = 1 if dn > 0.0 else -1
+    sy = 1 if de > 0.0 else -1
+    tx = np.inf
+    if dn != 0.0:
+        tx = ((ix + (1 if dn > 0.0 else 0)) * cell - rn) * inv_n
+    ty = np.inf
+    if de != 0.0:
+        ty = ((iy + (1 if de > 0.0 else 0)) * cell - re) * inv_e
+    return ix, iy, sx, sy, tx, ty
+
+
+@nb.njit(cache=True, fastmath=False, inline="always")
 def _cast_one(pn, pe, dn, de, t_max, cseg, cell_start, clear, gx0, gy0, cell, nx, ny, base):  # type: ignore[no-untyped-def]
     """Distance to the first wall along a unit ray within ``t_max``; inf if none.
 
@@ -363,17 +384,7 @@ def _cast_one(pn, pe, dn, de, t_max, cseg, cell_start, clear, gx0, gy0, cell, nx
     t0, t1, inv_n, inv_e = _clip_to_grid(rn, re, dn, de, t_max, nx, ny, cell)
     if t0 > t1:
         return np.inf
-    ix = min(nx - 1, max(0, int(np.floor((rn + t0 * dn) / cell))))
-    iy = min(ny - 1, max(0, int(np.floor((re + t0 * de) / cell))))
-    sx = 1 if dn > 0.0 else -1
-    sy = 1 if de > 0.0 else -1
-    # distance at which the beam leaves the current cell along each axis
-    tx = np.inf
-    if dn != 0.0:
-        tx = ((ix + (1 if dn > 0.0 else 0)) * cell - rn) * inv_n
-    ty = np.inf
-    if de != 0.0:
-        ty = ((iy + (1 if de > 0.0 else 0)) * cell - re) * inv_e
+    ix, iy, sx, sy, tx, ty = _dda_start(rn, re, dn, de, t0, inv_n, inv_e, cell, nx, ny)
     best = np.inf
     row = base + ix * ny
     t_cur = t0
@@ -1021,16 +1032,7 @@ def _cast_one_3d(pn, pe, alt, psi, el, max_range, w, grid3):  # type: ignore[no-
     t0, t1, inv_n, inv_e = _clip_to_grid(rn, re, dn, de, s_end, nx, ny, cell)
     best = np.inf
     if t0 <= t1:
-        ix = min(nx - 1, max(0, int(np.floor((rn + t0 * dn) / cell))))
-        iy = min(ny - 1, max(0, int(np.floor((re + t0 * de) / cell))))
-        sx = 1 if dn > 0.0 else -1
-        sy = 1 if de > 0.0 else -1
-        tx = np.inf
-        if dn != 0.0:
-            tx = ((ix + (1 if dn > 0.0 else 0)) * cell - rn) * inv_n
-        ty = np.inf
-        if de != 0.0:
-            ty = ((iy + (1 if de > 0.0 else 0)) * cell - re) * inv_e
+        ix, iy, sx, sy, tx, ty = _dda_start(rn, re, dn, de, t0, inv_n, inv_e, cell, nx, ny)
         t_cur = t0
         while True:
             c = base + ix * ny + iy

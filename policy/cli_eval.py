@@ -148,9 +148,34 @@ def evaluate_world(
     ``path`` (true positions), ``outcome``, ``first`` (one of the first ``trajectories``)
     and, for the failures, ``failure`` and (strays) ``stray``, the stray's kind.
     """
-    from fdm.config import make_config
     from fdm.gym_env import CityNavVecEnv
     from fdm.world_pool import make_missions
+
+    cfg = _world_config(runner, world, env_kw)
+    missions = make_missions(world, episodes, eval_seed(seed), cfg)
+    n = max(1, min(num_envs, episodes))
+    env = CityNavVecEnv(n, config=cfg, missions=missions)
+    rec = _FlightRecorder(env, episodes, trajectories, failures, cfg.max_steps)
+    batch = runner.batch(n, history_steps)
+
+    def policy(obs: np.ndarray, reset: np.ndarray) -> np.ndarray:
+        rec.begin()
+        return batch(obs, reset)
+
+    try:
+        records = run_missions(env, policy, episodes, eval_seed(seed), on_step=rec.on_step)
+    finally:
+        env.close()
+    summary = _world_summary(records, world, cfg, rec)
+    return summary, rec.kept_flights(trajectories, failures)
+
+
+def _world_config(runner: Any, world: str, env_kw: dict[str, Any]) -> Any:
+    """The env config of ``world`` (``env_kw``: ``preset`` plus fields), checked.
+
+    The policy must read as many observation values as the env gives.
+    """
+    from fdm.config import make_config
 
     kw = dict(env_kw)
     preset = kw.pop("preset", "default")
@@ -162,124 +187,143 @@ def evaluate_world(
             f"world {world}) gives {cfg.observation_size}: evaluate it with the env it was "
             "trained in (--preset/--set)"
         )
-    missions = make_missions(world, episodes, eval_seed(seed), cfg)
-    n = max(1, min(num_envs, episodes))
-    env = CityNavVecEnv(n, config=cfg, missions=missions)
-    batch = runner.batch(n, history_steps)
-    flights: dict[int, dict[str, Any]] = {}
-    current: list[dict[str, Any] | None] = [None] * n
-    # the last ORBIT_STEPS true positions of every lane, to tell orbits from other strays
-    ring = np.zeros((n, ORBIT_STEPS, 2))
-    count = np.zeros(n, dtype=np.int64)
-    strays: dict[int, str] = {}
+    return cfg
 
-    lanes = np.arange(n)
 
-    def remember() -> None:
-        s = env.core.backend.state
-        slot = count % ORBIT_STEPS
-        ring[lanes, slot, 0] = s.north_m
-        ring[lanes, slot, 1] = s.east_m
-        count[:] += 1
+class _FlightRecorder:
+    """What an evaluation keeps of its flights, step by step, per lane of ``env``.
 
-    def classify(i: int, info: dict[str, Any]) -> None:
+    The drawn flights (paths, outcome, the onboard map flown with), the last
+    ``ORBIT_STEPS`` true positions of every lane to tell strays apart, and per mission its
+    minimum clearance and collision-limited steps.
+    """
+
+    def __init__(
+        self, env: Any, episodes: int, trajectories: int, failures: int, max_steps: int
+    ) -> None:
+        n = env.num_envs
+        self.env, self.episodes, self.max_steps = env, episodes, max_steps
+        self.drawn = max(trajectories, episodes if failures else 0)  # missions recorded
+        self.flights: dict[int, dict[str, Any]] = {}
+        self.current: list[dict[str, Any] | None] = [None] * n
+        self.ring = np.zeros((n, ORBIT_STEPS, 2))
+        self.count = np.zeros(n, dtype=np.int64)
+        self.strays: dict[int, str] = {}
+        self.clearance: dict[int, float] = {}
+        self.limiter: dict[int, tuple[int, int]] = {}  # mission -> (limited steps, steps)
+        self.lanes = np.arange(n)
+        self.started = False
+
+    def begin(self) -> None:
+        """At the first decision: start recording every lane's first mission."""
+        if self.started:
+            return
+        self.started = True
+        for i in self.lanes:
+            self.start(int(i))
+        self.remember()
+
+    def remember(self) -> None:
+        """Push every lane's true position into its ring of the last positions."""
+        s = self.env.core.backend.state
+        slot = self.count % ORBIT_STEPS
+        self.ring[self.lanes, slot, 0] = s.north_m
+        self.ring[self.lanes, slot, 1] = s.east_m
+        self.count[:] += 1
+
+    def classify(self, i: int, info: dict[str, Any]) -> None:
+        """The kind of stray that lane ``i``'s ended mission was (left the map, stalled, ...)."""
         mid = int(info["mission_id"][i])
-        if str(info["outcome"][i]) != "stray" or not 0 <= mid < episodes or mid in strays:
+        if str(info["outcome"][i]) != "stray" or not 0 <= mid < self.episodes or mid in self.strays:
             return
-        if int(info["episode_length"][i]) < cfg.max_steps:
-            strays[mid] = "left_map"
+        if int(info["episode_length"][i]) < self.max_steps:
+            self.strays[mid] = "left_map"
             return
-        pts = ring[i, : min(int(count[i]), ORBIT_STEPS)]
+        pts = self.ring[i, : min(int(self.count[i]), ORBIT_STEPS)]
         spread = float(np.max(np.hypot(*(pts - pts.mean(axis=0)).T)))
-        full = count[i] >= ORBIT_STEPS
+        full = self.count[i] >= ORBIT_STEPS
         if full and spread < STALL_RADIUS_M:
-            strays[mid] = "stalled"
+            self.strays[mid] = "stalled"
         else:
-            strays[mid] = "orbiting" if full and spread < ORBIT_RADIUS_M else "other"
+            self.strays[mid] = "orbiting" if full and spread < ORBIT_RADIUS_M else "other"
 
-    def start(i: int) -> None:
-        c = env.core
+    def start(self, i: int) -> None:
+        """Begin recording the mission lane ``i`` now flies, when it is one to draw."""
+        c = self.env.core
         mid = int(c.mission_id[i])
-        if 0 <= mid < max(trajectories, episodes if failures else 0):
+        if 0 <= mid < self.drawn:
             s = c.backend.state
-            current[i] = {
+            self.current[i] = {
                 "mission_id": mid,
                 "world": c.world_of(i),
                 "goal": c.goal[i].copy(),
                 "path": [(float(s.north_m[i]), float(s.east_m[i]))],
             }
         else:
-            current[i] = None
+            self.current[i] = None
 
-    started = [False]
-
-    clearance: dict[int, float] = {}
-    limiter: dict[int, tuple[int, int]] = {}  # mission -> (limited steps, steps)
-
-    def tally(i: int, info: dict[str, Any]) -> None:
+    def tally(self, i: int, info: dict[str, Any]) -> None:
+        """Minimum clearance and limited steps of lane ``i``'s ended mission."""
         mid = int(info["mission_id"][i])
-        if 0 <= mid < episodes and mid not in clearance:
-            clearance[mid] = float(info["min_clearance_m"][i])
+        if 0 <= mid < self.episodes and mid not in self.clearance:
+            self.clearance[mid] = float(info["min_clearance_m"][i])
             active = info.get("limiter_active_steps")
             limited = int(active[i]) if active is not None else 0
-            limiter[mid] = (limited, int(info["episode_length"][i]))
+            self.limiter[mid] = (limited, int(info["episode_length"][i]))
 
-    def on_step(done: np.ndarray, info: dict[str, Any]) -> None:
-        s = env.core.backend.state
+    def on_step(self, done: np.ndarray, info: dict[str, Any]) -> None:
+        """After every env step: ended missions classified and stored, paths extended."""
+        s = self.env.core.backend.state
         for j in np.flatnonzero(done):
-            classify(int(j), info)
-            tally(int(j), info)
-        count[done] = 0
-        remember()
-        for i in range(n):
-            fl = current[i]
+            self.classify(int(j), info)
+            self.tally(int(j), info)
+        self.count[done] = 0
+        self.remember()
+        for i in range(len(self.current)):
+            fl = self.current[i]
             if fl is not None:
                 if done[i]:
                     fl["outcome"] = str(info["outcome"][i])
-                    guide = env.core.ended_explorers[i]  # explore: the map it flew with
+                    guide = self.env.core.ended_explorers[i]  # explore: the map it flew with
                     if guide is not None:
                         fl["map"] = guide.snapshot(fl["world"].bounds_m)
-                    flights[fl["mission_id"]] = fl
+                    self.flights[fl["mission_id"]] = fl
                 else:
                     fl["path"].append((float(s.north_m[i]), float(s.east_m[i])))
             if done[i]:
-                start(i)
+                self.start(i)
 
-    def policy(obs: np.ndarray, reset: np.ndarray) -> np.ndarray:
-        if not started[0]:
-            started[0] = True
-            for i in range(n):
-                start(i)
-            remember()
-        return batch(obs, reset)
+    def kept_flights(self, trajectories: int, failures: int) -> list[dict[str, Any]]:
+        """Missions ``0 .. trajectories - 1`` and the first ``failures`` failed ones, marked."""
+        flights = self.flights
+        failed = [k for k in sorted(flights) if flights[k]["outcome"] != "success"][:failures]
+        for k in failed:
+            flights[k]["failure"] = True
+            if k in self.strays:
+                flights[k]["stray"] = self.strays[k]
+        for k in flights:
+            flights[k]["first"] = k < trajectories
+        keep = sorted(set(range(trajectories)) | set(failed))
+        return [flights[k] for k in keep if k in flights]
 
-    try:
-        records = run_missions(env, policy, episodes, eval_seed(seed), on_step=on_step)
-    finally:
-        env.close()
+
+def _world_summary(records: Any, world: str, cfg: Any, rec: _FlightRecorder) -> dict[str, Any]:
+    """``summarize(records)`` plus stray kinds, limiter shares and clearance quantiles."""
     summary = summarize(records)
     summary["world"] = world
-    kinds = list(strays.values())
+    kinds = list(rec.strays.values())
     summary["strays"] = {k: kinds.count(k) for k in STRAY_KINDS}
     summary["collision_prevention"] = cfg.collision.enabled
-    steps = sum(t for _, t in limiter.values())
-    summary["limiter_active_steps"] = sum(a for a, _ in limiter.values())
+    steps = sum(t for _, t in rec.limiter.values())
+    summary["limiter_active_steps"] = sum(a for a, _ in rec.limiter.values())
     summary["steps"] = steps
     summary["limiter_active_share"] = summary["limiter_active_steps"] / steps if steps else 0.0
-    clear = np.array(sorted(clearance.values()))
+    clear = np.array(sorted(rec.clearance.values()))
     summary["min_clearance_m"] = {
         f"q{round(100 * q):02d}": float(np.quantile(clear, q)) if clear.size else float("nan")
         for q in CLEARANCE_QUANTILES
     }
-    failed = [k for k in sorted(flights) if flights[k]["outcome"] != "success"][:failures]
-    for k in failed:
-        flights[k]["failure"] = True
-        if k in strays:
-            flights[k]["stray"] = strays[k]
-    for k in flights:
-        flights[k]["first"] = k < trajectories
-    keep = sorted(set(range(trajectories)) | set(failed))
-    return summary, [flights[k] for k in keep if k in flights]
+    return summary
 
 
 def table_markdown(per_world: dict[str, dict[str, Any]], title: str) -> str:

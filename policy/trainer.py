@@ -106,6 +106,21 @@ def ou_step(x: np.ndarray, theta: float, sigma: float, rng: np.random.Generator)
     return x
 
 
+@dataclass
+class _Lanes:
+    """What :meth:`Trainer.run` carries from one vec-env step to the next, per lane (N)."""
+
+    obs: np.ndarray  # (N, obs) the current observations
+    priv: np.ndarray | None  # (N, privileged_dim) their privileged entries, or None
+    prev_act: np.ndarray  # (N, act) the previous actions (0 at an episode's start)
+    t_in_ep: np.ndarray  # (N,) step within the episode
+    state: State  # the actor's LSTM state
+    ou: np.ndarray  # (N, act) the OU noise
+    t0: float  # the speed measurement's start: clock, env steps, updates
+    steps0: int
+    updates0: int
+
+
 class Trainer:
     """Collects experience with the current actor and updates the learner.
 
@@ -189,101 +204,170 @@ class Trainer:
         checkpoint: Callable[[Trainer], None] | None = None,
         eval_seed: int = 2**31 + 10**6,
     ) -> None:
-        """Train until ``cfg.episodes`` finished episodes (continues a restored run)."""
-        cfg, a = self.cfg, self.cfg.algo
-        env = self.make_env(cfg.num_envs)
-        eval_env = None
+        """Train until ``cfg.episodes`` finished episodes (continues a restored run).
+
+        Every vec-env step: act with exploration noise, step the env, store the
+        transitions, carry the lanes' state over (reset where an episode ended), count the
+        finished episodes, update the learner; then measure the speed, and evaluate and
+        checkpoint when due. A final checkpoint after the last episode.
+        """
+        env = self.make_env(self.cfg.num_envs)
+        eval_env: Any = None
         try:
-            obs, info = env.reset(seed=(cfg.seed + 7919 * self.restarts) % TRAIN_SEED_LIMIT)
-            self.restarts += 1
-            priv = self._privileged(info, "privileged", obs)
-            n = cfg.num_envs
-            prev_act = np.zeros((n, a.net.act_dim), np.float32)
-            t_in_ep = np.zeros(n, np.int32)
-            state: State = None
-            ou = np.zeros((n, a.net.act_dim))  # OU noise per lane (restarts like prev_act)
-            t0, steps0, upd0 = self.clock(), self.env_steps, self.learner.num_updates
-            while self.episodes < cfg.episodes:
-                mu, state = self.learner.act(obs, prev_act, state)
-                if a.noise_kind == "ou":
-                    noise = ou_step(ou, a.noise_theta, a.noise, self.rng)
-                else:
-                    noise = self.rng.uniform(-a.noise, a.noise, size=mu.shape)
-                act = np.clip(mu + noise, -1.0, 1.0).astype(np.float32)
+            lanes = self._start_lanes(env)
+            while self.episodes < self.cfg.episodes:
+                act = self._explore_action(lanes)
                 next_obs, rew, term, trunc, info = env.step(act)
                 done = np.asarray(term) | np.asarray(trunc)
-                stored_next = next_obs
-                if done.any():
-                    stored_next = np.where(done[:, None], info["final_obs"], next_obs)
-                next_priv = self._privileged(info, "privileged", next_obs)
-                if priv is not None and next_priv is not None:
-                    stored = np.concatenate([obs, priv], axis=1)
-                    stored_priv = next_priv
-                    if done.any():
-                        final = self._privileged(info, "final_privileged", next_obs)
-                        assert final is not None  # the env sends it with every ended episode
-                        stored_priv = np.where(done[:, None], final, next_priv)
-                    stored_next = np.concatenate([stored_next, stored_priv], axis=1)
-                else:
-                    stored = obs
-                self.replay.add(stored, act, prev_act, rew, stored_next, term, done, t_in_ep)
-                priv = next_priv
-                self.env_steps += n
-                prev_act = act
-                t_in_ep = np.where(done, 0, t_in_ep + 1).astype(np.int32)
-                state = reset_lanes(state, prev_act, done)
-                ou[done] = 0.0
-                obs = next_obs
-                n_done = int(done.sum())
-                for i in np.nonzero(done)[0]:
-                    if self.episodes >= cfg.episodes:
-                        break  # exactly cfg.episodes: lanes finishing in the same step past it
-                    self.episodes += 1
-                    self.recent.append(str(info["outcome"][i]))
-                    self.recent_returns.append(float(info["episode_return"][i]))
-                    if logger is not None:
-                        logger.episode(
-                            self,
-                            str(info["outcome"][i]),
-                            float(info["episode_return"][i]),
-                            int(info["episode_length"][i]),
-                        )
+                self._store(lanes, act, next_obs, rew, term, done, info)
+                self._carry_over(lanes, act, next_obs, done)
+                n_done = self._count_episodes(done, info, logger)
                 losses = self._updates(n_done)
-                now = self.clock()
-                if now - t0 > 2.0:
-                    self.speed = {
-                        "env_steps_s": (self.env_steps - steps0) / (now - t0),
-                        "updates_s": (self.learner.num_updates - upd0) / (now - t0),
-                    }
-                    t0, steps0, upd0 = now, self.env_steps, self.learner.num_updates
+                self._measure_speed(lanes)
                 if logger is not None:
                     logger.step(self, losses)
-                if (
-                    self.make_eval_env is not None
-                    and cfg.eval_every_episodes > 0
-                    and self.episodes - self.last_eval_episode >= cfg.eval_every_episodes
-                ):
-                    self.last_eval_episode = self.episodes
-                    if eval_env is None:
-                        eval_env = self.make_eval_env(cfg.eval_num_envs)
-                    summary = summarize(self.evaluate(eval_env, cfg.eval_missions, eval_seed))
-                    summary["episode"] = self.episodes
-                    summary["env_steps"] = self.env_steps
-                    self.eval_history.append(summary)
-                    if logger is not None:
-                        logger.evaluation(self, summary)
-                if (
-                    checkpoint is not None
-                    and cfg.checkpoint_every_episodes > 0
-                    and self.episodes - self.last_ckpt_episode >= cfg.checkpoint_every_episodes
-                ):
-                    self.last_ckpt_episode = self.episodes
-                    checkpoint(self)
+                eval_env = self._evaluate_if_due(eval_env, logger, eval_seed)
+                self._checkpoint_if_due(checkpoint)
         finally:
             env.close()
             if eval_env is not None:
                 eval_env.close()
         if checkpoint is not None:
+            checkpoint(self)
+
+    def _start_lanes(self, env: VecEnv) -> _Lanes:
+        """Reset the env (a new seed on every restart) and the lanes' carried state."""
+        cfg, a = self.cfg, self.cfg.algo
+        obs, info = env.reset(seed=(cfg.seed + 7919 * self.restarts) % TRAIN_SEED_LIMIT)
+        self.restarts += 1
+        n = cfg.num_envs
+        return _Lanes(
+            obs=obs,
+            priv=self._privileged(info, "privileged", obs),
+            prev_act=np.zeros((n, a.net.act_dim), np.float32),
+            t_in_ep=np.zeros(n, np.int32),
+            state=None,
+            ou=np.zeros((n, a.net.act_dim)),  # OU noise per lane (restarts like prev_act)
+            t0=self.clock(),
+            steps0=self.env_steps,
+            updates0=self.learner.num_updates,
+        )
+
+    def _explore_action(self, lanes: _Lanes) -> np.ndarray:
+        """The actor's actions plus exploration noise (uniform or OU), clipped to [-1, 1]."""
+        a = self.cfg.algo
+        mu, lanes.state = self.learner.act(lanes.obs, lanes.prev_act, lanes.state)
+        if a.noise_kind == "ou":
+            noise = ou_step(lanes.ou, a.noise_theta, a.noise, self.rng)
+        else:
+            noise = self.rng.uniform(-a.noise, a.noise, size=mu.shape)
+        return np.clip(mu + noise, -1.0, 1.0).astype(np.float32)
+
+    def _store(
+        self,
+        lanes: _Lanes,
+        act: np.ndarray,
+        next_obs: np.ndarray,
+        rew: np.ndarray,
+        term: np.ndarray,
+        done: np.ndarray,
+        info: dict[str, Any],
+    ) -> None:
+        """The step's transitions into the replay.
+
+        An ended lane's next observation is its final one; the privileged entries, when
+        on, follow the observation.
+        """
+        stored_next = next_obs
+        if done.any():
+            stored_next = np.where(done[:, None], info["final_obs"], next_obs)
+        next_priv = self._privileged(info, "privileged", next_obs)
+        if lanes.priv is not None and next_priv is not None:
+            stored = np.concatenate([lanes.obs, lanes.priv], axis=1)
+            stored_priv = next_priv
+            if done.any():
+                final = self._privileged(info, "final_privileged", next_obs)
+                assert final is not None  # the env sends it with every ended episode
+                stored_priv = np.where(done[:, None], final, next_priv)
+            stored_next = np.concatenate([stored_next, stored_priv], axis=1)
+        else:
+            stored = lanes.obs
+        self.replay.add(stored, act, lanes.prev_act, rew, stored_next, term, done, lanes.t_in_ep)
+        lanes.priv = next_priv
+
+    def _carry_over(
+        self, lanes: _Lanes, act: np.ndarray, next_obs: np.ndarray, done: np.ndarray
+    ) -> None:
+        """Advance the lanes: previous action, step in episode, LSTM state, OU noise."""
+        self.env_steps += self.cfg.num_envs
+        lanes.prev_act = act
+        lanes.t_in_ep = np.where(done, 0, lanes.t_in_ep + 1).astype(np.int32)
+        lanes.state = reset_lanes(lanes.state, lanes.prev_act, done)
+        lanes.ou[done] = 0.0
+        lanes.obs = next_obs
+
+    def _count_episodes(
+        self, done: np.ndarray, info: dict[str, Any], logger: TrainLogger | None
+    ) -> int:
+        """Count (and log) the episodes that ended, up to exactly ``cfg.episodes``.
+
+        Returns how many lanes ended this step (the episode-end updates count them all).
+        """
+        for i in np.nonzero(done)[0]:
+            if self.episodes >= self.cfg.episodes:
+                break  # exactly cfg.episodes: lanes finishing in the same step past it
+            self.episodes += 1
+            self.recent.append(str(info["outcome"][i]))
+            self.recent_returns.append(float(info["episode_return"][i]))
+            if logger is not None:
+                logger.episode(
+                    self,
+                    str(info["outcome"][i]),
+                    float(info["episode_return"][i]),
+                    int(info["episode_length"][i]),
+                )
+        return int(done.sum())
+
+    def _measure_speed(self, lanes: _Lanes) -> None:
+        """``self.speed`` (env steps and updates per second) every 2 s of the clock."""
+        now = self.clock()
+        if now - lanes.t0 > 2.0:
+            self.speed = {
+                "env_steps_s": (self.env_steps - lanes.steps0) / (now - lanes.t0),
+                "updates_s": (self.learner.num_updates - lanes.updates0) / (now - lanes.t0),
+            }
+            lanes.t0, lanes.steps0 = now, self.env_steps
+            lanes.updates0 = self.learner.num_updates
+
+    def _evaluate_if_due(self, eval_env: Any, logger: TrainLogger | None, eval_seed: int) -> Any:
+        """Every ``eval_every_episodes``: the Fig. 7 evaluation; returns the eval env."""
+        cfg = self.cfg
+        if (
+            self.make_eval_env is None
+            or cfg.eval_every_episodes <= 0
+            or self.episodes - self.last_eval_episode < cfg.eval_every_episodes
+        ):
+            return eval_env
+        self.last_eval_episode = self.episodes
+        if eval_env is None:
+            eval_env = self.make_eval_env(cfg.eval_num_envs)
+        summary = summarize(self.evaluate(eval_env, cfg.eval_missions, eval_seed))
+        summary["episode"] = self.episodes
+        summary["env_steps"] = self.env_steps
+        self.eval_history.append(summary)
+        if logger is not None:
+            logger.evaluation(self, summary)
+        return eval_env
+
+    def _checkpoint_if_due(self, checkpoint: Callable[[Trainer], None] | None) -> None:
+        """Every ``checkpoint_every_episodes``: ``checkpoint(self)``."""
+        cfg = self.cfg
+        if (
+            checkpoint is not None
+            and cfg.checkpoint_every_episodes > 0
+            and self.episodes - self.last_ckpt_episode >= cfg.checkpoint_every_episodes
+        ):
+            self.last_ckpt_episode = self.episodes
             checkpoint(self)
 
     def _updates(self, n_done: int) -> dict[str, float] | None:

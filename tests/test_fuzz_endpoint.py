@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import math
 import socket
-import struct
 import time
 
 import numpy as np
@@ -14,37 +13,10 @@ from pymavlink.dialects.v20 import common as mavlink
 from autopilot.protocol import Endpoint, EndpointConfig
 from autopilot.snapshot import Clock, GeoOrigin, snapshot_from_truth
 from autopilot.transport import Link, LinkSpec
+from bench.mavlink_garbage import mutate, valid_frame
 from fdm.multirotor import KinematicMultirotor
 
 NAN = math.nan
-
-
-def valid_frame(rng: np.random.Generator, msg_id: int, seq: int) -> bytes:
-    """A MAVLink 2 frame with a correct CRC and a random payload (random field values)."""
-    cls = mavlink.mavlink_map[msg_id]
-    n = int(rng.integers(1, cls.unpacker.size + 1))
-    payload = rng.integers(0, 256, n, dtype=np.uint8).tobytes()
-    sysid, compid = int(rng.integers(0, 256)), int(rng.integers(0, 256))
-    hdr = struct.pack("<BBBBBBBHB", 253, n, 0, 0, seq & 0xFF, sysid, compid,
-                      msg_id & 0xFFFF, msg_id >> 16)  # fmt: skip
-    crc = mavlink.x25crc(hdr[1:] + payload)
-    crc.accumulate(struct.pack("B", cls.crc_extra))
-    return hdr + payload + struct.pack("<H", crc.crc)
-
-
-def mutate(rng: np.random.Generator, frame: bytes) -> bytes:
-    b = bytearray(frame)
-    kind = int(rng.integers(0, 4))
-    if kind == 0 and len(b) > 1:  # bit flips
-        for _ in range(int(rng.integers(1, 4))):
-            b[int(rng.integers(0, len(b)))] ^= 1 << int(rng.integers(0, 8))
-    elif kind == 1:  # truncation
-        b = b[: int(rng.integers(0, len(b)))]
-    elif kind == 2:  # bad length byte
-        b[1] = int(rng.integers(0, 256))
-    else:  # unknown message id
-        b[7:10] = rng.integers(0, 256, 3, dtype=np.uint8).tobytes()
-    return bytes(b)
 
 
 class Rig:
