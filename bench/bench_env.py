@@ -88,7 +88,7 @@ def main() -> None:
     args = ap.parse_args()
     if args.threads:
         numba.set_num_threads(args.threads)
-    cores = numba.config.NUMBA_NUM_THREADS
+    cores = numba.config.NUMBA_NUM_THREADS  # type: ignore[attr-defined]
     print(
         f"machine: {platform.machine()} cores={cores} numba_threads={numba.get_num_threads()}"
         f" world={args.world} fdm={args.fdm}"

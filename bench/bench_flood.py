@@ -25,8 +25,9 @@ from pymavlink.dialects.v20 import common as mavlink
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
+from mavlink_garbage import valid_frame  # noqa: E402
+
 from autopilot.sitl import SitlConfig, start_sitl_thread  # noqa: E402
-from bench.mavlink_garbage import valid_frame  # noqa: E402
 
 NAN = math.nan
 CAPABILITIES = mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES
@@ -72,7 +73,7 @@ class Peer:
         self.sock.sendto(msg.pack(self.mav), self.target)
 
     def recv(self) -> list[mavlink.MAVLink_message]:
-        out = []
+        out: list[mavlink.MAVLink_message] = []
         while True:
             try:
                 data = self.sock.recv(65535)

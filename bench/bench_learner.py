@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import time
 from dataclasses import replace
+from typing import Any
 
 import numpy as np
 import torch
@@ -56,7 +57,7 @@ def history_ablation(episodes: int, seeds: tuple[int, ...]) -> None:
     def env(n: int) -> CueCorridorVecEnv:
         return CueCorridorVecEnv(n, goal=5.0, max_steps=12)
 
-    variants = [
+    variants: list[tuple[str, dict[str, Any]]] = [
         ("windows K=8, burn-in 4 (shipped choice)", dict(window_steps=8, burn_in_steps=4)),
         ("windows K=4, burn-in 4", dict(window_steps=4, burn_in_steps=4)),
         ("windows K=4, no burn-in", dict(window_steps=4, burn_in_steps=0)),
@@ -104,7 +105,7 @@ def main() -> None:
         history_ablation(args.episodes, (0, 1))
         return
     reps = 5 if args.quick else 20
-    rows = [
+    rows: list[tuple[str, str, dict[str, Any]]] = [
         ("fast-rdpg paper 400/300/300, L64 K16 B0", "fast-rdpg", dict(burn_in_steps=0)),
         (
             "fast-rdpg 128, L64 K16 B0",

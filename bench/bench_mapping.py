@@ -58,7 +58,7 @@ def fly(
     warm = ExploreGuide([(200.0, 0.0)])  # compile the kernels before timing
     warm.observe(0.0, 0.0, 0.0, np.full(9, 50.0), cfg.range_finder_offsets_rad, cfg.range_max_m)
     warm.aim(0, 0.0, 0.0)
-    ExploreGuide.observe, ExploreGuide.aim = timed_observe, timed_aim  # type: ignore[method-assign]
+    ExploreGuide.observe, ExploreGuide.aim = timed_observe, timed_aim  # type: ignore[method-assign,assignment]
     try:
         for spec in specs:
             env = CityNavEnv(config=cfg, missions=[spec])

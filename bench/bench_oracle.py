@@ -31,6 +31,7 @@ import math
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -51,7 +52,7 @@ class GeodesicOracle:
         self.block_m = block_m
         self.lookahead_m = lookahead_m
         self.knowledge = knowledge
-        self.fields: list[tuple[object, np.ndarray] | None] = [None] * core.n
+        self.fields: list[tuple[Any, np.ndarray] | None] = [None] * core.n  # (grid, field)
         self.sensed: list[np.ndarray | None] = [None] * core.n
         self.replans = 0
 

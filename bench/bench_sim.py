@@ -29,6 +29,7 @@ import sys
 import tempfile
 import threading
 import time
+from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink
 
@@ -49,6 +50,7 @@ def headless(fdm: str, sim_s: float) -> float:
     peer = mavlink.MAVLink(None, 1, 195)
     with Sitl(cfg) as sitl:
         ep = sitl.endpoint
+        assert ep is not None
         while ep.prearm_failure() is not None:
             sitl.step()
 
@@ -89,7 +91,9 @@ def headless(fdm: str, sim_s: float) -> float:
             sitl.step()
         wall = time.perf_counter() - t0
         assert ep.mode.name == "OFFBOARD" and ep.armed and not ep.crashed, (ep.mode, ep.crashed)
-        assert sitl.snapshot.nearest_obstacle_m < 100.0  # walls around: rays do work
+        assert (
+            sitl.snapshot is not None and sitl.snapshot.nearest_obstacle_m < 100.0
+        )  # walls around: rays do work
         return (sitl.status.sim_s - t0_sim) / wall
 
 
@@ -110,11 +114,13 @@ def cpu(window_s: float) -> tuple[float, dict[str, float]]:
            "--gcs", "none", "--companion", f"udpout:127.0.0.1:{port}", "--tlog", tlog]  # fmt: skip
     child = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
     lines: list[str] = []
-    threading.Thread(target=lambda: lines.extend(child.stdout), daemon=True).start()
+    out = child.stdout
+    assert out is not None
+    threading.Thread(target=lambda: lines.extend(out), daemon=True).start()
     peer = mavlink.MAVLink(None, 1, 195)
-    addr = None
+    addr: Any = None
     counts: collections.Counter[str] = collections.Counter()
-    last: dict[str, object] = {}
+    last: dict[str, Any] = {}  # the last message of each type
 
     def pump(duration_s: float, every=None) -> None:
         nonlocal addr

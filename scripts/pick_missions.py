@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -45,7 +46,7 @@ def _accepted(world, route) -> bool:
     return True
 
 
-def pick(kind: str, seed: int, lo: float, hi: float, stops: int) -> tuple[list, int, object]:
+def pick(kind: str, seed: int, lo: float, hi: float, stops: int) -> tuple[list, int, Any]:
     """The first accepted pairs (departure + ``stops`` destinations) and the seeds used."""
     from fdm.cities import generate_city, sample_mission
     from mission.geo import Route
