@@ -535,3 +535,20 @@ def test_explore_prior_starts_from_the_city_as_the_map_prior_hook_does():
     _, empty_path = fly("explore", False)
     assert np.max(np.abs(prior_path[:, 1])) > 190.0
     assert np.max(np.abs(empty_path[:, 1])) < 20.0
+
+
+def test_adapters_live_apart_from_the_core_and_use_only_its_public_face():
+    import inspect
+
+    import fdm.env
+    import fdm.gym_env
+    import fdm.world_pool
+
+    # the old import path still gives the same objects
+    assert fdm.env.CityNavEnv is fdm.gym_env.CityNavEnv
+    assert fdm.env.CityNavVecEnv is fdm.gym_env.CityNavVecEnv
+    assert fdm.env.make_missions is fdm.world_pool.make_missions
+    assert fdm.env.MissionSpec is fdm.world_pool.MissionSpec
+    src = inspect.getsource(fdm.gym_env)
+    assert "core._" not in src and "c._" not in src  # no private state of NavCore
+    assert "class NavCore" not in src and "class WorldPool" not in src
