@@ -16,7 +16,6 @@ from __future__ import annotations
 import argparse
 import math
 import socket
-import struct
 import sys
 import time
 from pathlib import Path
@@ -25,6 +24,8 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from mavlink_garbage import valid_frame  # noqa: E402
 
 from autopilot.sitl import SitlConfig, start_sitl_thread  # noqa: E402
 
@@ -36,19 +37,6 @@ _HANDLED = (
     "MISSION_REQUEST_LIST", "MISSION_CLEAR_ALL", "SET_POSITION_TARGET_LOCAL_NED", "HEARTBEAT",
     "PING", "TIMESYNC",
 )  # fmt: skip
-
-
-def valid_frame(rng: np.random.Generator, msg_id: int, seq: int) -> bytes:
-    """A MAVLink 2 frame with a correct CRC and a random payload."""
-    cls = mavlink.mavlink_map[msg_id]
-    n = int(rng.integers(1, cls.unpacker.size + 1))
-    payload = rng.integers(0, 256, n, dtype=np.uint8).tobytes()
-    sysid, compid = int(rng.integers(0, 256)), int(rng.integers(0, 256))
-    hdr = struct.pack("<BBBBBBBHB", 253, n, 0, 0, seq & 0xFF, sysid, compid,
-                      msg_id & 0xFFFF, msg_id >> 16)  # fmt: skip
-    crc = mavlink.x25crc(hdr[1:] + payload)
-    crc.accumulate(struct.pack("B", cls.crc_extra))
-    return hdr + payload + struct.pack("<H", crc.crc)
 
 
 def garbage(rng: np.random.Generator, count: int) -> list[bytes]:
@@ -85,7 +73,7 @@ class Peer:
         self.sock.sendto(msg.pack(self.mav), self.target)
 
     def recv(self) -> list[mavlink.MAVLink_message]:
-        out = []
+        out: list[mavlink.MAVLink_message] = []
         while True:
             try:
                 data = self.sock.recv(65535)

@@ -29,8 +29,9 @@ def fly(
 ) -> dict[str, Any]:
     """Fly ``missions`` held-out missions; per-decision costs and map sizes."""
     from fdm.config import make_config
-    from fdm.env import CityNavEnv, make_missions
+    from fdm.gym_env import CityNavEnv
     from fdm.mapping import ExploreGuide
+    from fdm.world_pool import make_missions
     from policy.evaluation import eval_seed
 
     cfg = make_config("default", world=world, obs_goal="explore", world_scale=scale)
@@ -57,7 +58,7 @@ def fly(
     warm = ExploreGuide([(200.0, 0.0)])  # compile the kernels before timing
     warm.observe(0.0, 0.0, 0.0, np.full(9, 50.0), cfg.range_finder_offsets_rad, cfg.range_max_m)
     warm.aim(0, 0.0, 0.0)
-    ExploreGuide.observe, ExploreGuide.aim = timed_observe, timed_aim  # type: ignore[method-assign]
+    ExploreGuide.observe, ExploreGuide.aim = timed_observe, timed_aim  # type: ignore[method-assign,assignment]
     try:
         for spec in specs:
             env = CityNavEnv(config=cfg, missions=[spec])

@@ -31,6 +31,7 @@ import math
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -51,7 +52,7 @@ class GeodesicOracle:
         self.block_m = block_m
         self.lookahead_m = lookahead_m
         self.knowledge = knowledge
-        self.fields: list[tuple[object, np.ndarray] | None] = [None] * core.n
+        self.fields: list[tuple[Any, np.ndarray] | None] = [None] * core.n  # (grid, field)
         self.sensed: list[np.ndarray | None] = [None] * core.n
         self.replans = 0
 
@@ -106,6 +107,8 @@ class GeodesicOracle:
 
     def act(self, obs: np.ndarray, first: np.ndarray) -> np.ndarray:  # noqa: ARG002
         """Actions rho (N, 1) for the current states (the observation is not needed)."""
+        from fdm.geometry import wrap_pi
+
         c = self.core
         if self.knowledge == "sensed":
             self._sense()
@@ -134,7 +137,7 @@ class GeodesicOracle:
                 k = np.unravel_index(int(np.argmin(vals)), vals.shape)
                 dn, de = cn[k] - pn, ce[k] - pe
             want = math.atan2(de, dn)
-            err = (want - float(est.yaw_rad[i]) + math.pi) % (2 * math.pi) - math.pi
+            err = wrap_pi(want - float(est.yaw_rad[i]))
             out[i, 0] = float(np.clip(err / c.cfg.max_turn_rad, -1.0, 1.0))
         return out
 
@@ -158,7 +161,8 @@ class CarrotPolicy:
 def fly(world: str, episodes: int, seed: int, fdm: str, make_controller, **env_kw) -> dict:  # noqa: ANN001
     """Success / crash / stray rates of ``make_controller(core)`` on the eval missions."""
     from fdm.config import make_config
-    from fdm.env import CityNavVecEnv, make_missions
+    from fdm.gym_env import CityNavVecEnv
+    from fdm.world_pool import make_missions
     from policy.evaluation import eval_seed
 
     cfg = make_config("default", world=world, fdm=fdm, **env_kw)

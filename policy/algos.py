@@ -42,6 +42,38 @@ from uav_errors import UsageError
 ReplayMode = Literal["window", "episode"]
 UpdateWhen = Literal["step", "episode"]
 
+#: The bounds of the learner's numeric fields, in pydantic's words (``ge``: >=, ``gt``: >,
+#: ``le``: <=): the one copy. :meth:`AlgoConfig.validate` checks them, and the training
+#: file's ``learner:`` model (``policy.config_file.LearnerSection``) is built from them.
+FIELD_BOUNDS: dict[str, dict[str, float]] = {
+    "window_steps": {"ge": 1},
+    "burn_in_steps": {"ge": 0},
+    "batch_size": {"ge": 1},
+    "updates_per_step": {"ge": 1},
+    "episode_max_steps": {"ge": 1},
+    "gamma": {"gt": 0, "le": 1},
+    "tau": {"gt": 0, "le": 1},
+    "lr_actor": {"gt": 0},
+    "lr_critic": {"gt": 0},
+    "critic_weight_decay": {"ge": 0},
+    "grad_clip_norm": {"ge": 0},
+    "noise": {"ge": 0, "le": 2},
+    "noise_theta": {"gt": 0, "le": 1},
+    "learning_starts": {"ge": 0},
+    "replay_size": {"ge": 2},
+    "target_noise": {"ge": 0},
+    "target_noise_clip": {"ge": 0},
+    "actor_delay": {"ge": 1},
+    "privileged_dim": {"ge": 0},
+    "bc_weight": {"ge": 0},
+    "bc_turn_rad": {"gt": 0},
+}
+_BOUND_TESTS = {
+    "ge": (">=", lambda v, b: v >= b),
+    "gt": (">", lambda v, b: v > b),
+    "le": ("<=", lambda v, b: v <= b),
+}
+
 
 @dataclass(frozen=True)
 class AlgoConfig:
@@ -141,21 +173,25 @@ class AlgoConfig:
         return cfg
 
     def validate(self) -> None:
-        """Raise :class:`UsageError` on values the learner cannot use."""
+        """Raise :class:`UsageError` on values the learner cannot use.
+
+        Every field in :data:`FIELD_BOUNDS` within its bounds (None where allowed), then
+        the rules that tie fields together.
+        """
         if self.noise_kind not in ("uniform", "ou"):
             raise UsageError(f"learner.noise_kind must be uniform or ou, not {self.noise_kind!r}")
-        if not 0 < self.noise_theta <= 1:
-            raise UsageError(f"learner.noise_theta must be in (0, 1], got {self.noise_theta}")
-        if self.actor_delay < 1:
-            raise UsageError(f"learner.actor_delay must be an integer >= 1, got {self.actor_delay}")
-        if self.target_noise < 0 or self.target_noise_clip < 0:
-            raise UsageError("learner.target_noise and target_noise_clip must be >= 0")
-        if not isinstance(self.privileged_dim, int) or self.privileged_dim < 0:
-            raise UsageError(
-                f"learner.privileged_dim must be an integer >= 0, got {self.privileged_dim!r}"
-            )
-        if not (self.bc_weight >= 0 and self.bc_turn_rad > 0):
-            raise UsageError("learner.bc_weight must be >= 0 and bc_turn_rad > 0")
+        for name, bounds in FIELD_BOUNDS.items():
+            value = getattr(self, name)
+            if value is None and name == "episode_max_steps":
+                continue
+            for kind, bound in bounds.items():
+                word, ok = _BOUND_TESTS[kind]
+                if isinstance(value, bool) or not isinstance(value, int | float):
+                    raise UsageError(f"learner.{name} must be a number, got {value!r}")
+                if not ok(value, bound):
+                    raise UsageError(f"learner.{name} must be {word} {bound:g}, got {value!r}")
+        if not isinstance(self.privileged_dim, int) or not isinstance(self.actor_delay, int):
+            raise UsageError("learner.privileged_dim and learner.actor_delay must be integers")
         if self.bc_weight > 0 and self.privileged_dim != 3:
             raise UsageError("learner.bc_weight needs learner.privileged_dim: 3 (the path)")
         if (self.twin_critics or self.target_noise > 0) and self.critic_layout != "fig4":
@@ -247,12 +283,52 @@ class RecurrentDPG:
         )
 
     def update(self, batch: SequenceBatch) -> dict[str, float]:
-        """One critic and one actor Adam step and the soft target update; returns losses."""
-        if self.cfg.critic_layout == "late-action" and self.cfg.net.recurrent:
-            return self._update_late_action(batch)
+        """One critic step; every ``actor_delay`` updates an actor step and the target update.
+
+        Returns the losses. The steps are the same for both critic layouts; how the targets,
+        the critic's values and the actor's value are computed is the layout's part.
+        """
         c = self.cfg
         mask = batch.loss_mask
         with torch.no_grad():
+            y = self._td_targets(batch)
+        q, memory, critic_loss = self._critic_loss(batch, y)
+        self._step(self.critic_opt, critic_loss)
+
+        if self.num_updates % c.actor_delay != 0:  # TD3: the actor waits for the critic
+            self.num_updates += 1  # targets move with the actor, as in TD3
+            return self._losses(critic_loss, self._last_actor_loss, q, mask)
+        mu, _ = self.actor.unroll(batch.obs, batch.prev_act)
+        self.critic.requires_grad_(False)
+        q_mu = self._actor_value(batch, mu, memory)
+        self.critic.requires_grad_(True)
+        actor_loss = -_masked_mean(q_mu, mask) + self._bc_term(batch, mu, q_mu, mask)
+        self._step(self.actor_opt, actor_loss)
+        return self._finish(critic_loss, actor_loss, q, mask)
+
+    @property
+    def _late_action(self) -> bool:
+        """Whether the critic is the recurrent late-action one (no extra LSTM steps)."""
+        return self.cfg.critic_layout == "late-action" and self.cfg.net.recurrent
+
+    def _td_targets(self, batch: SequenceBatch) -> torch.Tensor:
+        """``y_t = r_t + gamma (1 - terminated_t) Q'(h_{t+1}, mu'(h_{t+1}))`` (no grad).
+
+        Fig. 4 critic: ``mu'`` and ``Q'`` take one extra step from the windows' states
+        (with TD3's target smoothing and the smaller of twin critics when enabled).
+        Late-action critic: the window is extended by its next step,
+        ``[(o_s, a_{s-1}), (o'_j, a_j) ...]`` (``o'_j = o_{j+1}`` inside an episode), so one
+        unroll of the targets gives ``mu'(h_{t+1})`` and the critic's summary of
+        ``h_{t+1}`` for every t.
+        """
+        c = self.cfg
+        if self._late_action:
+            ext_obs = torch.cat([batch.obs[:, :1], batch.next_obs], dim=1)
+            ext_prev = torch.cat([batch.prev_act[:, :1], batch.act], dim=1)
+            a_ext, _ = self.actor_target.unroll(ext_obs, ext_prev)
+            z_ext = self.critic_target.history(ext_obs, ext_prev)
+            q_next = self.critic_target.value(z_ext[:, 1:], a_ext[:, 1:])
+        else:
             _, ta_state = self.actor_target.unroll(batch.obs, batch.prev_act, cell_states=True)
             a_next, _ = self.actor_target.step(batch.next_obs, batch.act, ta_state)
             if c.target_noise > 0:
@@ -264,28 +340,36 @@ class RecurrentDPG:
                 q_next = torch.minimum(
                     q_next, self._target_value(self.critic2_target, batch, a_next)
                 )
-            y = batch.rew + c.gamma * (1.0 - batch.terminated) * q_next
+        return batch.rew + c.gamma * (1.0 - batch.terminated) * q_next
 
+    def _critic_loss(
+        self, batch: SequenceBatch, y: torch.Tensor
+    ) -> tuple[torch.Tensor, Any, torch.Tensor]:
+        """(Q(h_t, a_t), the critic's memory of the window, the masked TD loss).
+
+        The memory is what the actor's value reuses: the LSTM states after each step (Fig.
+        4) or the history summaries ``z_t`` (late-action).
+        """
+        mask = batch.loss_mask
+        if self._late_action:
+            z = self.critic.history(batch.obs, batch.prev_act)
+            q = self.critic.value(z, batch.act)
+            return q, z, _masked_mean((q - y) ** 2, mask)
         q, c_state = self.critic.unroll(batch.obs, batch.act)
         critic_loss = _masked_mean((q - y) ** 2, mask)
         if self.critic2 is not None:
             q2, _ = self.critic2.unroll(batch.obs, batch.act)
             critic_loss = critic_loss + _masked_mean((q2 - y) ** 2, mask)
-        self._step(self.critic_opt, critic_loss)
+        return q, c_state, critic_loss
 
-        if self.num_updates % c.actor_delay != 0:  # TD3: the actor waits for the critic
-            self.num_updates += 1  # targets move with the actor, as in TD3
-            return self._losses(critic_loss, self._last_actor_loss, q, mask)
-        mu, _ = self.actor.unroll(batch.obs, batch.prev_act)
-        before = _shift_state(c_state)
+    def _actor_value(self, batch: SequenceBatch, mu: torch.Tensor, memory: Any) -> torch.Tensor:
+        """``Q(h_t, mu(h_t))`` from the critic's (detached) memory of the window."""
+        if self._late_action:
+            return self.critic.value(memory.detach(), mu)
+        before = _shift_state(memory)
         if before is not None:
             before = (before[0].detach(), before[1].detach())
-        self.critic.requires_grad_(False)
-        q_mu = self.critic.step(batch.obs, mu, before)
-        self.critic.requires_grad_(True)
-        actor_loss = -_masked_mean(q_mu, mask) + self._bc_term(batch, mu, q_mu, mask)
-        self._step(self.actor_opt, actor_loss)
-        return self._finish(critic_loss, actor_loss, q, mask)
+        return self.critic.step(batch.obs, mu, before)
 
     def _bc_term(
         self, batch: SequenceBatch, mu: torch.Tensor, q_mu: torch.Tensor, mask: torch.Tensor
@@ -305,36 +389,6 @@ class RecurrentDPG:
         """``Q'(h_{t+1}, a_next)`` at every window position."""
         _, state = critic.unroll(batch.obs, batch.act)
         return critic.step(batch.next_obs, a_next, state)
-
-    def _update_late_action(self, batch: SequenceBatch) -> dict[str, float]:
-        """The same update for the late-action critic: no extra LSTM steps.
-
-        The window is extended by its next step, ``[(o_s, a_{s-1}), (o'_j, a_j) ...]``
-        (``o'_j = o_{j+1}`` inside an episode), so one unroll of the targets gives
-        ``mu'(h_{t+1})`` and the critic's summary of ``h_{t+1}`` for every t.
-        """
-        c = self.cfg
-        mask = batch.loss_mask
-        ext_obs = torch.cat([batch.obs[:, :1], batch.next_obs], dim=1)
-        ext_prev = torch.cat([batch.prev_act[:, :1], batch.act], dim=1)
-        with torch.no_grad():
-            a_ext, _ = self.actor_target.unroll(ext_obs, ext_prev)
-            z_ext = self.critic_target.history(ext_obs, ext_prev)
-            q_next = self.critic_target.value(z_ext[:, 1:], a_ext[:, 1:])
-            y = batch.rew + c.gamma * (1.0 - batch.terminated) * q_next
-
-        z = self.critic.history(batch.obs, batch.prev_act)
-        q = self.critic.value(z, batch.act)
-        critic_loss = _masked_mean((q - y) ** 2, mask)
-        self._step(self.critic_opt, critic_loss)
-
-        mu, _ = self.actor.unroll(batch.obs, batch.prev_act)
-        self.critic.requires_grad_(False)
-        q_mu = self.critic.value(z.detach(), mu)
-        self.critic.requires_grad_(True)
-        actor_loss = -_masked_mean(q_mu, mask) + self._bc_term(batch, mu, q_mu, mask)
-        self._step(self.actor_opt, actor_loss)
-        return self._finish(critic_loss, actor_loss, q, mask)
 
     def _step(self, opt: torch.optim.Optimizer, loss: torch.Tensor) -> None:
         opt.zero_grad(set_to_none=True)

@@ -11,7 +11,7 @@ import torch
 
 from fdm.errors import UsageError
 from policy import load_policy
-from policy.algos import AlgoConfig, RecurrentDPG, preset
+from policy.algos import FIELD_BOUNDS, AlgoConfig, RecurrentDPG, preset
 from policy.checkpoint import (
     check_compatible,
     export_policy,
@@ -247,6 +247,38 @@ def test_twin_target_is_the_smaller_critic_and_delay_holds_the_actor() -> None:
     assert all(torch.equal(x, y) for x, y in zip(actor1, learner.actor.parameters(), strict=True))
     with pytest.raises(UsageError, match="actor_delay"):
         AlgoConfig.from_dict({**cfg.to_dict(), "actor_delay": 0})
+
+
+@pytest.mark.parametrize("layout", ["fig4", "late-action"])
+def test_actor_delay_holds_the_actor_and_its_targets_for_both_critic_layouts(layout: str) -> None:
+    net = NetConfig(obs_dim=2, fc1=8, fc2=8, rnn=8)
+    cfg = replace(AlgoConfig(net=net), learning_starts=0, critic_layout=layout, actor_delay=3)
+    learner = RecurrentDPG(cfg, seed=0)
+    rng = np.random.default_rng(0)
+    replay = EpisodeReplay(2, 40, 2, 1)
+    fill_replay(replay, 30, rng)
+    batch = learner.sample(replay, rng)
+
+    def params(m: torch.nn.Module) -> list[torch.Tensor]:
+        return [p.detach().clone() for p in m.parameters()]
+
+    def same(before: list[torch.Tensor], m: torch.nn.Module) -> bool:
+        return all(torch.equal(x, y) for x, y in zip(before, m.parameters(), strict=True))
+
+    moved = []
+    for _ in range(6):
+        actor, target, critic = (
+            params(learner.actor),
+            params(learner.actor_target),
+            params(learner.critic),
+        )
+        learner.update(batch)
+        held = same(actor, learner.actor)
+        assert held == same(target, learner.actor_target)  # the targets move with the actor
+        assert not same(critic, learner.critic)
+        moved.append(not held)
+    assert moved == [True, False, False, True, False, False]
+    assert learner.num_updates == 6
 
 
 def test_ou_noise_is_correlated_with_the_stationary_spread() -> None:
@@ -486,3 +518,17 @@ def test_bc_term_pulls_the_actor_towards_the_privileged_path() -> None:
     assert float(learner._bc_term(batch, torch.full((4, 6, 1), 0.5), q_mu, mask)) < 1e-9
     off = RecurrentDPG(AlgoConfig(net=net, privileged_dim=3), seed=0)
     assert float(off._bc_term(batch, mu, q_mu, mask)) == 0.0  # the paper's loss by default
+
+
+@pytest.mark.parametrize("name", sorted(FIELD_BOUNDS))
+def test_learner_bounds_are_one_table_for_the_file_and_the_config(name: str) -> None:
+    """Just outside a bound: both the ``learner:`` YAML model and ``validate`` refuse."""
+    from policy.config_file import parse_run
+
+    for kind, bound in FIELD_BOUNDS[name].items():
+        bad = bound - 1 if kind == "ge" else (bound if kind == "gt" else bound + 1)
+        with pytest.raises(UsageError, match=f"learner.{name}"):
+            parse_run({"learner": {name: bad}}, "f.yaml")
+        with pytest.raises(UsageError, match=f"learner.{name}"):
+            replace(AlgoConfig(), **{name: bad}).validate()
+        parse_run({"learner": {name: bound + (kind == "gt")}}, "f.yaml")  # within
