@@ -2,10 +2,12 @@
 
 :class:`Endpoint` owns everything PX4's commander, navigator and mavlink modules would:
 arming with pre-arm checks, flight modes (Hold, Takeoff, Mission, RTL, Land, Offboard),
-commands and their COMMAND_ACKs, the parameter and mission protocols, telemetry streams,
-the offboard-loss failsafe, the geofence and the crash state, and one offboard commander
-at a time (:mod:`autopilot.commander`: a second source's setpoints are refused and
-reported by STATUSTEXT). It does no I/O and reads no clock: the caller passes
+commands and their COMMAND_ACKs, the parameter and mission protocols, telemetry streams
+and the crash state. Its collaborators: :mod:`autopilot.failsafe` decides the failsafes
+(offboard loss, geofence, ground-station link loss; the endpoint executes its decisions)
+and :mod:`autopilot.commander` keeps one offboard commander at a time (a second source's
+setpoints are refused and reported by STATUSTEXT). It does no I/O and reads no clock: the
+caller passes
 
 * each decoded incoming message with the id of the link it came in on to :meth:`handle`,
 * the latest :class:`~autopilot.snapshot.VehicleSnapshot` and :class:`Clock` to :meth:`tick`,
@@ -40,6 +42,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from autopilot import telemetry as tm
 from autopilot.commander import OffboardArbiter, Source
+from autopilot.failsafe import Failsafe, FailsafeAction, FailsafeEvent
 from autopilot.mission import (
     MissionItem,
     MissionProtocol,
@@ -77,6 +80,14 @@ _SENSORS = (
     | mavlink.MAV_SYS_STATUS_SENSOR_BATTERY
     | mavlink.MAV_SYS_STATUS_PREARM_CHECK
 )
+
+#: The flight mode each failsafe action switches to (Descend flies as AUTO_LAND, as PX4).
+_FAILSAFE_MODES = {
+    FailsafeAction.HOLD: FlightMode.HOLD,
+    FailsafeAction.RTL: FlightMode.RTL,
+    FailsafeAction.LAND: FlightMode.LAND,
+    FailsafeAction.DESCEND: FlightMode.LAND,
+}
 
 _CAPABILITIES = (
     mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT
@@ -164,7 +175,7 @@ class Endpoint:
         self._status_dirty = True
         self._airborne_since_arm = False
         self._landed_since_s: float | None = None
-        self._outside_fence = False
+        self.failsafe = Failsafe(self.params, config.world_bounds_m)
         self._rtl_phase = ""
         self._rtl_entry = (config.home_north_m, config.home_east_m)
         self._rtl_alt_m = 0.0
@@ -172,7 +183,6 @@ class Endpoint:
         self._mission_target: Target | None = None
         self._mission_speed_m_s: float | None = None
         self._takeoff_target_m = 0.0
-        self._gcs_lost = False
         self._apply_rate_params()
 
     # ------------------------------------------------------------------ properties
@@ -245,9 +255,9 @@ class Endpoint:
                 self.vehicle.hold()
         elif self.mode is FlightMode.OFFBOARD:
             sp = self._setpoint
-            loss_s = self.params["COM_OF_LOSS_T"]
-            if sp is None or clock.wall_s - sp.wall_s > loss_s:
-                out += self._failsafe(int(self.params["COM_OBL_RC_ACT"]), "offboard setpoints lost")
+            out += self._execute(
+                self.failsafe.offboard_loss(None if sp is None else sp.wall_s, clock.wall_s)
+            )
         elif self.mode is FlightMode.RTL:
             out += self._rtl_step(truth, clock)
         elif self.mode is FlightMode.MISSION:
@@ -257,51 +267,30 @@ class Endpoint:
         return out
 
     # ------------------------------------------------------------------ failsafes
-    def _failsafe(self, action: int, why: str) -> list[Reply]:
-        """Run a PX4 failsafe action code (COM_OBL_RC_ACT numbering)."""
-        if action == 3:
-            mode, label = FlightMode.RTL, "RTL"
-        elif action == 4:
-            mode, label = FlightMode.LAND, "Land"
-        else:
-            mode, label = FlightMode.HOLD, "Hold"
-        self._enter_mode(mode)
-        return [(None, self._statustext(mavlink.MAV_SEVERITY_WARNING, f"Failsafe: {why}, {label}"))]
+    def _execute(self, event: FailsafeEvent | None) -> list[Reply]:
+        """Carry out a :class:`~autopilot.failsafe.Failsafe` decision (None: nothing)."""
+        if event is None:
+            return []
+        if event.action is FailsafeAction.TERMINATE:
+            return self._crash(event.text)
+        if event.action is not FailsafeAction.WARN:
+            self._enter_mode(_FAILSAFE_MODES[event.action])
+        return [(None, self._statustext(event.severity, event.text))]
 
     def _fence_check(self, truth: Any) -> list[Reply]:
-        n0, e0, n1, e1 = self.config.world_bounds_m
         ln, le = self._local(truth.north_m, truth.east_m)
-        max_h, max_v = self.params["GF_MAX_HOR_DIST"], self.params["GF_MAX_VER_DIST"]
-        outside = (
-            not (n0 <= truth.north_m <= n1 and e0 <= truth.east_m <= e1)
-            or (max_h > 0 and math.hypot(ln, le) > max_h)
-            or (max_v > 0 and truth.altitude_m > max_v)
+        return self._execute(
+            self.failsafe.geofence(
+                truth.north_m, truth.east_m, ln, le, truth.altitude_m, truth.landed
+            )
         )
-        was, self._outside_fence = self._outside_fence, outside
-        if not outside or was or truth.landed:
-            return []
-        action = int(self.params["GF_ACTION"])
-        if action == 0:
-            return []
-        text = "Geofence breached"
-        if action == 1:
-            return [(None, self._statustext(mavlink.MAV_SEVERITY_WARNING, text))]
-        if action == 4:
-            return self._crash("Geofence breached: flight terminated")
-        return self._failsafe({2: 5, 3: 3, 5: 4}[action], "geofence breached")
 
     def _gcs_link_check(self, clock: Clock) -> list[Reply]:
-        action = int(self.params["NAV_DLL_ACT"])
-        gcs = [p for p in self.peers.values() if p.mav_type == mavlink.MAV_TYPE_GCS]
-        if action == 0 or not gcs:
-            return []
-        lost = all(
-            clock.wall_s - p.last_heartbeat_wall_s > self.params["COM_DL_LOSS_T"] for p in gcs
-        )
-        was, self._gcs_lost = self._gcs_lost, lost
-        if lost and not was:
-            return self._failsafe({2: 5, 3: 3, 5: 4}.get(action, 5), "ground station link lost")
-        return []
+        beats = (
+            p.last_heartbeat_wall_s for p in self.peers.values()
+            if p.mav_type == mavlink.MAV_TYPE_GCS
+        )  # fmt: skip
+        return self._execute(self.failsafe.gcs_link(beats, clock.wall_s))
 
     def _crash(self, text: str) -> list[Reply]:
         self.crashed = True
