@@ -77,7 +77,25 @@ PARAM_SPECS: tuple[ParamSpec, ...] = (
     _i("MAV_SYS_ID", 1, 1, 1, "system id (read-only here)"),
     _i("MAV_TYPE", 2, 2, 2, "MAV_TYPE_QUADROTOR (read-only)"),
     _i("SYS_AUTOSTART", 4001, 4001, 4001, "airframe (generic quadrotor, read-only)"),
+    # failsafes on position and battery (PX4's names, units and defaults)
+    _f("EKF2_NOAID_TOUT", 5.0, 0.5, 60.0, "s", "dead-reckoning limit: position lost after"),
+    _f("COM_POS_FS_DELAY", 1.0, 0.0, 100.0, "s", "position loss to failsafe (Descend) delay"),
+    _f("BAT1_CAPACITY", 5000.0, 1.0, 100000.0, "mAh", "battery capacity (simulated pack)"),
+    _f("BAT_LOW_THR", 0.15, 0.12, 0.5, "", "battery low: warning at this charge fraction"),
+    _f("BAT_CRIT_THR", 0.07, 0.05, 0.5, "", "battery critical: COM_LOW_BAT_ACT acts"),
+    _f("BAT_EMERGEN_THR", 0.05, 0.03, 0.5, "", "battery emergency: land (act 3)"),
+    _i("COM_LOW_BAT_ACT", 0, 0, 3, "battery action: 0 warn, 2 Land, 3 RTL crit/Land emerg"),
+    # fault injection and simulated weather (PX4 SITL / ArduPilot SITL names)
+    _i("SYS_FAILURE_EN", 0, 0, 1, "1 enables MAV_CMD_INJECT_FAILURE"),
+    _f("SIM_WIND_SPD", 0.0, 0.0, 30.0, "m/s", "mean wind speed"),
+    _f("SIM_WIND_DIR", 0.0, 0.0, 360.0, "deg", "direction the wind blows from (0 north)"),
+    _f("SIM_WIND_TURB", 0.0, 0.0, 10.0, "m/s", "turbulence: gust velocity standard deviation"),
+    _f("SIM_WIND_GUST", 0.0, 0.0, 20.0, "m/s", "discrete gusts: peak extra wind speed"),
 )
+
+#: Parameters whose values must stay in this (non-decreasing) order; a write that breaks
+#: the order is refused (PX4 needs emergency <= critical <= low).
+ORDERED_PARAMS = ("BAT_EMERGEN_THR", "BAT_CRIT_THR", "BAT_LOW_THR")
 
 
 #: Clearance above the tallest building that the world default of RTL_RETURN_ALT keeps (m).
@@ -159,6 +177,10 @@ class ParamTable:
             return f"{name}: {value:g} outside [{spec.minimum:g}, {spec.maximum:g}]"
         if spec.is_int and value != int(value):
             return f"{name}: must be an integer"
+        if name in ORDERED_PARAMS and all(n in self._index for n in ORDERED_PARAMS):
+            values = [value if n == name else self[n] for n in ORDERED_PARAMS]
+            if any(a > b for a, b in zip(values, values[1:], strict=False)):
+                return f"{name}: {' <= '.join(ORDERED_PARAMS)} must hold"
         return None
 
     def set(self, name: str, value: float) -> str | None:

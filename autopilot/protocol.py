@@ -40,6 +40,7 @@ from typing import Any
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
+from autopilot import faults as fl
 from autopilot import telemetry as tm
 from autopilot.commander import OffboardArbiter, Source
 from autopilot.failsafe import Failsafe, FailsafeAction, FailsafeEvent
@@ -80,6 +81,9 @@ _SENSORS = (
     | mavlink.MAV_SYS_STATUS_SENSOR_BATTERY
     | mavlink.MAV_SYS_STATUS_PREARM_CHECK
 )
+
+#: Modes that need a horizontal position estimate (refused without one, as PX4).
+_NEEDS_POSITION = frozenset({FlightMode.MISSION, FlightMode.RTL, FlightMode.OFFBOARD})
 
 #: The flight mode each failsafe action switches to (Descend flies as AUTO_LAND, as PX4).
 _FAILSAFE_MODES = {
@@ -176,6 +180,7 @@ class Endpoint:
         self._airborne_since_arm = False
         self._landed_since_s: float | None = None
         self.failsafe = Failsafe(self.params, config.world_bounds_m)
+        self.faults = fl.FaultInjector()
         self._rtl_phase = ""
         self._rtl_entry = (config.home_north_m, config.home_east_m)
         self._rtl_alt_m = 0.0
@@ -204,7 +209,23 @@ class Endpoint:
             return "no GPS fix"
         if not self.home_set:
             return "home position not set"
+        if self.faults.failure(fl.MOTOR) == fl.OFF:
+            return "motor failure"
         return None
+
+    def position_valid(self) -> bool:
+        """Whether the estimate has a horizontal position (see :mod:`autopilot.failsafe`)."""
+        s = self.snapshot
+        return s is not None and self.failsafe.position_valid(s.gps_age_s)
+
+    def battery_remaining(self) -> float:
+        """Charge fraction 0..1: the battery model's, else the vehicle's own."""
+        s = self.snapshot
+        if s is None:
+            return 1.0
+        if s.battery is not None:
+            return s.battery.remaining
+        return float(s.truth.battery_remaining)  # type: ignore[attr-defined]
 
     def _local(self, north_m: float, east_m: float) -> tuple[float, float]:
         return north_m - self.home_north_m, east_m - self.home_east_m
@@ -264,6 +285,10 @@ class Endpoint:
             out += self._mission_step(truth)
         out += self._fence_check(truth)
         out += self._gcs_link_check(clock)
+        flying = not truth.landed
+        fs = self.failsafe
+        out += self._execute(fs.position_loss(self.position_valid(), clock.sim_s, flying))
+        out += self._execute(fs.battery(self.battery_remaining(), flying))
         return out
 
     # ------------------------------------------------------------------ failsafes
@@ -345,6 +370,8 @@ class Endpoint:
             return TEMPORARILY_REJECTED, "Mission: no mission uploaded"
         if mode is FlightMode.RTL and not self.home_set:
             return TEMPORARILY_REJECTED, "RTL: no home position"
+        if mode in _NEEDS_POSITION and self.snapshot is not None and not self.position_valid():
+            return TEMPORARILY_REJECTED, f"{mode.label}: no position estimate"
         if mode is FlightMode.TAKEOFF:
             return self._takeoff(math.nan)
         self._enter_mode(mode)
@@ -798,6 +825,18 @@ class Endpoint:
         self._status_dirty = True
         return ACCEPTED, "rebooted: crash state cleared", []
 
+    def _cmd_inject_failure(self, p: tuple[float, ...]) -> tuple[int, str, list[Reply]]:
+        """MAV_CMD_INJECT_FAILURE (see :mod:`autopilot.faults`); needs SYS_FAILURE_EN 1."""
+        if int(self.params["SYS_FAILURE_EN"]) != 1:
+            return DENIED, "failure injection disabled (SYS_FAILURE_EN 0)", []
+        verdict, why = self.faults.inject(p[0], p[1], p[2])
+        if verdict != "accepted":
+            return (UNSUPPORTED if verdict == "unsupported" else DENIED), why, []
+        extra: list[Reply] = [(None, self._statustext(mavlink.MAV_SEVERITY_WARNING, why))]
+        if self.faults.failure(fl.MOTOR) == fl.OFF and self.armed and not self.vehicle.state.landed:
+            extra += self._crash("motor failure: the vehicle fell and crashed")
+        return ACCEPTED, "", extra
+
     def _cmd_terminate(self, p: tuple[float, ...]) -> tuple[int, str, list[Reply]]:
         if p[0] < 0.5 or not math.isfinite(p[0]):
             return ACCEPTED, "", []
@@ -987,15 +1026,18 @@ class Endpoint:
                 health &= ~mavlink.MAV_SYS_STATUS_AHRS
             if self.prearm_failure() is not None and not self.armed:
                 health &= ~mavlink.MAV_SYS_STATUS_PREARM_CHECK
-            bat = float(truth.battery_remaining)
+            if not s.range_finder_ok:
+                health &= ~mavlink.MAV_SYS_STATUS_SENSOR_PROXIMITY
+            bat = self.battery_remaining()
+            volt_mv, cur_ca = _battery_electrics(s, bat)
             return [
                 mav.sys_status_encode(
                     _SENSORS,
                     _SENSORS,
                     health,
                     200,
-                    int(14800 + 2000 * bat),
-                    500,
+                    volt_mv,
+                    cur_ca,
                     int(round(100 * bat)),
                     0,
                     0,
@@ -1006,10 +1048,15 @@ class Endpoint:
                 )  # fmt: skip
             ]
         if msg_id == tm.BATTERY_STATUS:
-            bat = float(truth.battery_remaining)
-            cells = [int(3700 + 500 * bat)] * 4 + [65535] * 6
+            bat = self.battery_remaining()
+            volt_mv, cur_ca = _battery_electrics(s, bat)
+            cells = [volt_mv // 4] * 4 + [65535] * 6
+            used = -1 if s.battery is None else int(round(s.battery.consumed_mah))
+            state = 1 + int(self.failsafe.battery_level_of(bat))  # MAV_BATTERY_CHARGE_STATE
             return [
-                mav.battery_status_encode(0, 1, 3, 2500, cells, 500, -1, -1, int(round(100 * bat)))
+                mav.battery_status_encode(
+                    0, 1, 3, 2500, cells, cur_ca, used, -1, int(round(100 * bat)), 0, state
+                )
             ]
         if msg_id == tm.ATTITUDE:
             return [
@@ -1024,6 +1071,10 @@ class Endpoint:
                 )  # fmt: skip
             ]
         vn, ve, vd = s.est_velocity_ned_m_s
+        if msg_id in (tm.LOCAL_POSITION_NED, tm.GLOBAL_POSITION_INT) and not self.position_valid():
+            return []  # PX4 publishes no position it does not have
+        if msg_id in (tm.DISTANCE_SENSOR, tm.OBSTACLE_DISTANCE) and not s.range_finder_ok:
+            return []
         if msg_id == tm.LOCAL_POSITION_NED:
             ln, le = self._local(s.est_north_m, s.est_east_m)
             return [mav.local_position_ned_encode(tb, ln, le, -s.est_altitude_m, vn, ve, vd)]
@@ -1083,6 +1134,17 @@ class Endpoint:
         return []
 
 
+def _battery_electrics(s: VehicleSnapshot, remaining: float) -> tuple[int, int]:
+    """(voltage mV, current cA) of SYS_STATUS / BATTERY_STATUS.
+
+    From the battery model when the snapshot has its reading; else the 4S pack's linear
+    voltage of the charge and a nominal 5 A.
+    """
+    if s.battery is not None:
+        return int(round(s.battery.voltage_v * 1000)), int(round(s.battery.current_a * 100))
+    return int(14800 + 2000 * remaining), 500
+
+
 def _cm(v_m_s: float) -> int:
     return int(min(max(round(v_m_s * 100.0), -32768), 32767))
 
@@ -1137,6 +1199,7 @@ _COMMANDS = {
     mavlink.MAV_CMD_GET_HOME_POSITION: Endpoint._cmd_get_home,
     mavlink.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN: Endpoint._cmd_reboot,
     mavlink.MAV_CMD_DO_FLIGHTTERMINATION: Endpoint._cmd_terminate,
+    mavlink.MAV_CMD_INJECT_FAILURE: Endpoint._cmd_inject_failure,
 }
 
 __all__ = ["Clock", "Endpoint", "EndpointConfig", "MissionItem", "Reply", "VehicleSnapshot"]

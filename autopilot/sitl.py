@@ -6,11 +6,16 @@ walls taller than the vehicle, the distance to the nearest wall, collision with 
 noisy GPS / compass / gyro and the filterpy Kalman estimate (``fdm.estimator``). Everything
 random comes from one ``numpy.random.Generator`` seeded by the config.
 
-:class:`Sitl` runs the loop: each ``control_period_s`` of simulated time it steps the
-vehicle, builds the snapshot, lets :class:`~autopilot.protocol.Endpoint` react and sends the
-replies on the links. ``speedup`` paces simulated time against the wall clock (0 = as fast
-as the CPU allows). :func:`run_sitl` is the blocking entry point used by the CLI and by
-tests (give it a ``threading.Event`` to stop it).
+Injected failures (:mod:`autopilot.faults`, MAV_CMD_INJECT_FAILURE) act here on the
+sensors: GPS, range finders, compass and gyro off / stuck / wrong as PX4 SITL has them.
+
+:class:`Sitl` runs the loop: each ``control_period_s`` of simulated time it gives the
+vehicle the wind of the ``SIM_WIND_*`` parameters (:mod:`autopilot.wind`), steps it,
+builds the snapshot (with the battery model's reading, :mod:`autopilot.battery`), lets
+:class:`~autopilot.protocol.Endpoint` react and sends the replies on the links.
+``speedup`` paces simulated time against the wall clock (0 = as fast as the CPU allows).
+:func:`run_sitl` is the blocking entry point used by the CLI and by tests (give it a
+``threading.Event`` to stop it).
 """
 
 from __future__ import annotations
@@ -22,19 +27,23 @@ import threading
 import time
 from bisect import bisect_right
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, TextIO
 
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 from autopilot import FDM_CHOICES
+from autopilot import faults as fl
+from autopilot.battery import BatteryModel
+from autopilot.faults import FaultInjector
 from autopilot.modes import FlightMode
 from autopilot.params import ParamTable, specs_for_world
 from autopilot.protocol import HANDLED_MESSAGE_IDS, Endpoint, EndpointConfig
 from autopilot.snapshot import Clock, GeoOrigin, VehicleSnapshot
 from autopilot.tlog import TlogWriter
 from autopilot.transport import Link, LinkSpec
+from autopilot.wind import WindField, WindParams
 from uav_errors import UsageError
 
 
@@ -124,6 +133,10 @@ class WorldSensors:
             self.gyro = sensors.GyroModel(1, sensors.GyroParams(0.0, 0.0))
         self.estimator = NavEstimator(EstimatorParams())
         self._gps_last: tuple[float, float, float, float] | None = None
+        self._gps_fused_s: float | None = None
+        self._gyro_last = 0.0
+        self._mag_last: float | None = None
+        self._ranges_last: np.ndarray | None = None
         self._compass_next_s = 0.0
         self._prev: tuple[float, float, float] | None = None
 
@@ -145,6 +158,7 @@ class WorldSensors:
         self.gyro.reset(np.ones(1, dtype=bool), self.rng)
         self.estimator.reset(truth.north_m, truth.east_m, truth.yaw_rad, position_sigma_m=10.0)
         self._gps_last = None
+        self._gps_fused_s = None
         self._compass_next_s = 0.0
         self._prev = (truth.north_m, truth.east_m, truth.altitude_m)
 
@@ -176,32 +190,63 @@ class WorldSensors:
         near = float(nearest_wall(idx, 0, n, e, self.range_max_m)[0])
         return r[0], (near if near < self.range_max_m else math.inf)
 
-    def snapshot(self, truth: Any, dt_s: float, now_s: float | None = None) -> VehicleSnapshot:
+    def snapshot(
+        self,
+        truth: Any,
+        dt_s: float,
+        now_s: float | None = None,
+        faults: FaultInjector | None = None,
+    ) -> VehicleSnapshot:
         """Advance the sensors and estimator by ``dt_s`` and describe the vehicle now.
 
         ``now_s`` is the simulation time (default ``truth.time_s``; the SITL passes its own
-        clock, which keeps running when the vehicle is reset after a crash).
+        clock, which keeps running when the vehicle is reset after a crash). ``faults``
+        are the injected sensor failures (:mod:`autopilot.faults`) in force.
         """
         t = truth.time_s if now_s is None else now_s
+        fail = faults.failure if faults is not None else (lambda _unit: fl.OK)
         est = self.estimator
         gyro = float(self.gyro.measure(np.array([truth.yaw_rate_rad_s]), self.rng)[0])
+        gyro = {fl.OFF: 0.0, fl.STUCK: self._gyro_last}.get(fail(fl.GYRO), gyro)
+        self._gyro_last = gyro
         est.predict(dt_s, gyro)
+        gps_state = fail(fl.GPS)
         fix = self.gps.measure(
             np.array([truth.north_m]), np.array([truth.east_m]),
             np.array([truth.velocity_north_m_s]), np.array([truth.velocity_east_m_s]),
             t, self.rng,
         )  # fmt: skip
-        if bool(fix.valid[0]):
+        if bool(fix.valid[0]) and gps_state != fl.OFF:
             g = (float(fix.north_m[0]), float(fix.east_m[0]),
                  float(fix.velocity_north_m_s[0]), float(fix.velocity_east_m_s[0]))  # fmt: skip
+            if gps_state == fl.STUCK and self._gps_last is not None:
+                g = self._gps_last
+            elif gps_state == fl.WRONG:
+                g = self._wrong_fix(g)
             self._gps_last = g
+            self._gps_fused_s = t
             est.update_gps(*g)
         if t >= self._compass_next_s:
             self._compass_next_s = t + 0.1
-            est.update_compass(float(self.compass.measure(np.array([truth.yaw_rad]), self.rng)[0]))
+            mag = float(self.compass.measure(np.array([truth.yaw_rad]), self.rng)[0])
+            mag_state = fail(fl.MAG)
+            if mag_state == fl.STUCK and self._mag_last is not None:
+                mag = self._mag_last
+            if mag_state != fl.OFF:
+                self._mag_last = mag
+                est.update_compass(mag)
         collided = self.collided(truth)
         ranges, near = self.ranges(truth)
+        range_state = fail(fl.DISTANCE_SENSOR)
+        if range_state == fl.STUCK and self._ranges_last is not None:
+            ranges = self._ranges_last
+        elif range_state == fl.WRONG:
+            ranges = np.full(len(self.offsets_rad), fl.RANGE_WRONG_M)
+        elif range_state == fl.OFF:
+            ranges = np.full(len(self.offsets_rad), np.nan)
+        self._ranges_last = ranges
         g = self._gps_last or (truth.north_m, truth.east_m, 0.0, 0.0)
+        fused = self._gps_fused_s
         return VehicleSnapshot(
             truth=truth,
             est_north_m=est.north_m,
@@ -218,13 +263,26 @@ class WorldSensors:
             gps_east_m=g[1],
             gps_altitude_m=truth.altitude_m,
             gps_velocity_ned_m_s=(g[2], g[3], truth.velocity_down_m_s),
-            gps_fix=self._gps_last is not None,
+            gps_fix=self._gps_last is not None and gps_state != fl.OFF,
             ranges_m=ranges,
             beam_offsets_rad=self.offsets_rad,
             range_max_m=self.range_max_m,
             nearest_obstacle_m=near,
             collided=collided,
+            gps_age_s=math.inf if fused is None else max(t - fused, 0.0),
+            range_finder_ok=range_state != fl.OFF,
         )
+
+    def _wrong_fix(self, g: tuple[float, float, float, float]) -> tuple[float, float, float, float]:
+        """PX4's "wrong" GPS: +1 deg latitude and longitude, velocity offsets."""
+        from fdm.frames import geodetic_to_local, local_to_geodetic
+
+        lat0, lon0 = self.world.origin_lat_deg, self.world.origin_lon_deg
+        lat, lon = local_to_geodetic(g[0], g[1], lat0, lon0)
+        off = fl.GPS_WRONG_OFFSET_DEG
+        n, e = geodetic_to_local(lat + off, lon + off, lat0, lon0)
+        dvn, dve = fl.GPS_WRONG_VELOCITY_NE_M_S
+        return float(n), float(e), g[2] + dvn, g[3] + dve
 
 
 class CollisionGuard:
@@ -412,6 +470,10 @@ class Sitl:
         self._wall0 = 0.0
         self._steps_since_open = 0
         self.error: BaseException | None = None  # set when a background run died
+        self.battery = BatteryModel()
+        self.wind = WindField(np.random.default_rng([config.seed, 0x57494E44]))
+        #: the horizontal wind (north, east m/s) the vehicle flies in now
+        self.wind_ned_m_s = (0.0, 0.0)
 
     def open(self) -> Sitl:
         """Load the world, place the vehicle, open the tlog and the links."""
@@ -522,6 +584,14 @@ class Sitl:
         dropped = sum(lk.stats.bad_frames + lk.stats.flood_dropped for lk in self.links)
         if dropped:
             flags += f" link-drops={dropped}"  # unparsable or over the rate budget
+        wn, we = self.wind_ned_m_s
+        if wn or we:
+            flags += f" wind={math.hypot(wn, we):.1f}m/s"
+        if ep.faults.active:
+            flags += " faults=" + ",".join(
+                f"{fl.UNIT_NAMES[u]}:{fl.TYPE_NAMES[t]}"
+                for u, t in sorted(ep.faults.active.items())
+            )
         armed = "yes" if ep.armed else "no "
         return (
             f"t={self.status.sim_s:8.2f}s mode={ep.mode.label:<8} armed={armed} "
@@ -539,10 +609,17 @@ class Sitl:
         assert ep is not None and sensors is not None
         sim_s = self.status.sim_s
         self._service_links(link_timeout_s, Clock(sim_s, self._wall()))
+        self._apply_wind(sim_s)
         truth = self.vehicle.step(self.config.control_period_s)
         self._steps_since_open += 1  # own clock: a vehicle reset (crash) restarts truth.time_s
         sim_s = self._steps_since_open * self.config.control_period_s
-        self._snapshot = sensors.snapshot(truth, self.config.control_period_s, sim_s)
+        dt_s = self.config.control_period_s
+        snap = sensors.snapshot(truth, dt_s, sim_s, ep.faults)
+        reading = self.battery.step(
+            dt_s, ep.params["BAT1_CAPACITY"], not truth.landed, truth.ground_speed_m_s,
+            -truth.velocity_down_m_s,
+        )  # fmt: skip
+        self._snapshot = replace(snap, battery=reading)
         wall = self._wall()
         engaged = self.guard.update(self._snapshot) if self.guard is not None else None
         if engaged is not None:
@@ -552,6 +629,15 @@ class Sitl:
         self.status.sim_s, self.status.wall_s = sim_s, wall
         self.status.steps += 1
         return self._snapshot
+
+    def _apply_wind(self, now_s: float) -> None:
+        """Give the vehicle the wind of the ``SIM_WIND_*`` parameters for the next period."""
+        assert self.endpoint is not None
+        p = WindParams.from_table(self.endpoint.params)
+        if p.calm and self.wind_ned_m_s == (0.0, 0.0):
+            return  # calm air stays calm at no cost
+        self.wind_ned_m_s = self.wind.step(p, self.config.control_period_s, now_s)
+        self.vehicle.set_wind_ned(*self.wind_ned_m_s, 0.0)
 
     @property
     def snapshot(self) -> VehicleSnapshot | None:

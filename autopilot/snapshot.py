@@ -13,6 +13,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from autopilot.battery import BatteryReading
 from fdm.frames import geodetic_to_local, local_to_geodetic
 
 
@@ -62,7 +63,10 @@ class VehicleSnapshot:
     are the horizontal range finders at ``beam_offsets_rad`` (relative to the nose,
     clockwise), NaN or > ``range_max_m`` when nothing is hit. ``nearest_obstacle_m`` is the
     distance to the closest wall at the vehicle's altitude (inf when none). ``collided`` is
-    True on the tick the vehicle touched a building.
+    True on the tick the vehicle touched a building. ``gps_age_s`` is the sim time since
+    the estimator last fused a GPS fix (inf before the first). ``range_finder_ok`` is False
+    while the range finders publish nothing (an injected failure). ``battery`` is the
+    battery model's reading (None: report ``truth.battery_remaining``).
     """
 
     truth: object
@@ -84,6 +88,9 @@ class VehicleSnapshot:
     range_max_m: float = 100.0
     nearest_obstacle_m: float = math.inf
     collided: bool = False
+    gps_age_s: float = 0.0
+    range_finder_ok: bool = True
+    battery: BatteryReading | None = None
 
 
 def snapshot_from_truth(truth: object, **overrides: object) -> VehicleSnapshot:

@@ -369,13 +369,30 @@ class JSBSimMultirotor(_GuidedMultirotor):
         """Close on leaving a ``with`` block."""
         self.close()
 
-    def _apply_atmosphere(self) -> None:
+    def set_wind_ned(self, north_m_s: float, east_m_s: float, down_m_s: float = 0.0) -> None:
+        """The steady wind (velocity of the air, NED, m/s) from now on, mid-flight too.
+
+        Written to JSBSim's ``atmosphere/wind-*-fps`` at once when the model is loaded (and
+        at every reset); the ``turbulence`` setting is left as it is.
+        """
+        wind = (_finite("wind north_m_s", north_m_s), _finite("wind east_m_s", east_m_s),
+                _finite("wind down_m_s", down_m_s))  # fmt: skip
+        self.wind_ned_m_s = wind
+        if self._fdm is not None:
+            self._apply_wind()
+
+    def _apply_wind(self) -> None:
         fdm = self._fdm
         assert fdm is not None
         wn, we, wd = self.wind_ned_m_s
         fdm["atmosphere/wind-north-fps"] = wn / FT_M
         fdm["atmosphere/wind-east-fps"] = we / FT_M
         fdm["atmosphere/wind-down-fps"] = wd / FT_M
+
+    def _apply_atmosphere(self) -> None:
+        fdm = self._fdm
+        assert fdm is not None
+        self._apply_wind()
         if self.turbulence is None:
             fdm["atmosphere/turb-type"] = 0
         else:

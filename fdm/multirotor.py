@@ -520,6 +520,14 @@ class KinematicMultirotor(_GuidedMultirotor):
     differences; the yaw rate stands for the body rate). The ground is at
     altitude 0: the vehicle cannot go below it, and while touching it does not slide.
 
+    Wind (:meth:`set_wind_ned`) pushes the vehicle with an acceleration
+    ``wind_drag_1_s * wind`` (the change of a linear drag when the air moves); the velocity
+    controller's integrator learns that disturbance with time constant
+    ``wind_rejection_time_constant_s`` and cancels it, within the same acceleration limit.
+    So a steady wind costs a transient drift and a lasting tilt, and turbulence and gusts
+    push the vehicle off its track, as PX4's velocity loop with its integrator behaves. In
+    calm air (the default) nothing of this acts.
+
     The defaults match the JSBSim F450 roughly (same :class:`ControllerLimits` and guidance;
     a 2 m/s velocity step reaches 90 % in ~1.1 s in both, and over a minute of cruise turns
     the two tracks stay within ~2 m), so fast tests of the autopilot can use this model.
@@ -532,6 +540,8 @@ class KinematicMultirotor(_GuidedMultirotor):
         velocity_time_constant_s: float = 0.45,
         yaw_rate_time_constant_s: float = 0.1,
         battery: LinearBattery | None = None,
+        wind_drag_1_s: float = 0.25,
+        wind_rejection_time_constant_s: float = 1.5,
     ) -> None:
         dt_s = float(dt_s)
         if not (math.isfinite(dt_s) and 0.0 < dt_s <= 0.1):
@@ -541,8 +551,18 @@ class KinematicMultirotor(_GuidedMultirotor):
         self.velocity_time_constant_s = float(velocity_time_constant_s)
         self.yaw_rate_time_constant_s = float(yaw_rate_time_constant_s)
         self.battery = battery or LinearBattery()
+        self.wind_drag_1_s = float(wind_drag_1_s)
+        self.wind_rejection_time_constant_s = float(wind_rejection_time_constant_s)
+        self.wind_ned_m_s = (0.0, 0.0, 0.0)
+        self._wind_comp = (0.0, 0.0)  # the integrator's disturbance estimate (m/s²)
         self.guidance = SetpointGuidance(self.limits)
         self._s = self._make_state(0.0, 0.0, 0.0, 0.0, 0.0)
+
+    def set_wind_ned(self, north_m_s: float, east_m_s: float, down_m_s: float = 0.0) -> None:
+        """The velocity of the air (NED, m/s) from now on; the vertical part is ignored."""
+        wind = (_finite("wind north_m_s", north_m_s), _finite("wind east_m_s", east_m_s),
+                _finite("wind down_m_s", down_m_s))  # fmt: skip
+        self.wind_ned_m_s = wind
 
     def _make_state(
         self, north_m: float, east_m: float, yaw_rad: float, altitude_m: float, speed_m_s: float
@@ -576,6 +596,7 @@ class KinematicMultirotor(_GuidedMultirotor):
         speed_m_s = min(speed_m_s, self.limits.max_horizontal_speed_m_s)
         self.guidance.reset(north_m, east_m, yaw_rad, altitude_m, speed_m_s)
         self._s = self._make_state(north_m, east_m, yaw_rad, altitude_m, speed_m_s)
+        self._wind_comp = (0.0, 0.0)
         return self.state
 
     @property
@@ -590,6 +611,10 @@ class KinematicMultirotor(_GuidedMultirotor):
         a_max = min(lim.max_horizontal_accel_m_s2, GRAVITY_M_S2 * math.tan(lim.max_tilt_rad))
         tau_v = max(self.velocity_time_constant_s, dt)
         tau_r = max(self.yaw_rate_time_constant_s, dt)
+        k_w = self.wind_drag_1_s
+        dist_n, dist_e = k_w * self.wind_ned_m_s[0], k_w * self.wind_ned_m_s[1]
+        windy = dist_n != 0.0 or dist_e != 0.0 or self._wind_comp != (0.0, 0.0)
+        learn = min(dt / max(self.wind_rejection_time_constant_s, dt), 1.0)
         for _ in range(n):
             on_ground = s.altitude_m <= 0.0
             vn_sp, ve_sp, vd_sp, r_sp = g.update(
@@ -603,6 +628,11 @@ class KinematicMultirotor(_GuidedMultirotor):
                 continue
             an = (vn_sp - s.velocity_north_m_s) / tau_v
             ae = (ve_sp - s.velocity_east_m_s) / tau_v
+            if windy:  # the integrator cancels what it has learnt of the wind's push
+                cn, ce = self._wind_comp
+                cn, ce = cn + (dist_n - cn) * learn, ce + (dist_e - ce) * learn
+                self._wind_comp = (cn, ce)
+                an, ae = an - cn, ae - ce
             a = math.hypot(an, ae)
             if a > a_max:
                 an, ae = an * a_max / a, ae * a_max / a
@@ -622,6 +652,9 @@ class KinematicMultirotor(_GuidedMultirotor):
                 (roll - s.roll_rad) / dt,
             )
             s.pitch_rad, s.roll_rad = pitch, roll
+            if windy:  # the air pushes; the tilt above is the thrust's share
+                s.velocity_north_m_s += dist_n * dt
+                s.velocity_east_m_s += dist_e * dt
             s.altitude_m -= s.velocity_down_m_s * dt
             if s.altitude_m <= 0.0:
                 s.altitude_m = 0.0
