@@ -325,19 +325,26 @@ class CollisionGuard:
         return getattr(self._vehicle, name)
 
     def params(self) -> Any:
-        """The limiter's parameters from the table now (``enabled`` is False when off)."""
-        from fdm.collision import CollisionParams
+        """The limiter's parameters from the table now (``enabled`` is False when off).
+
+        The ``CP_*`` values go through :class:`fdm.config.CollisionConfig`, the env's and
+        the companion's conversion (one copy: the delay plus one control period, degrees
+        to radians, off as a negative distance).
+        """
+        from fdm.config import CollisionConfig
 
         p = self._params
         snap = self._snapshot
-        return CollisionParams(
-            distance_m=p["CP_DIST"],
-            delay_s=p["CP_DELAY"] + self._period_s,
-            guide_angle_rad=math.radians(p["CP_GUIDE_ANG"]),
-            go_no_data=bool(int(p["CP_GO_NO_DATA"])),
+        config = CollisionConfig(
+            enabled=p["CP_DIST"] >= 0.0,
+            distance_m=max(p["CP_DIST"], 0.0),
+            delay_s=p["CP_DELAY"],
+            guide_angle_deg=p["CP_GUIDE_ANG"],
             brake_accel_m_s2=self.brake_accel_m_s2,
-            range_max_m=snap.range_max_m if snap is not None else 100.0,
+            go_no_data=bool(int(p["CP_GO_NO_DATA"])),
         )
+        range_max_m = snap.range_max_m if snap is not None else 100.0
+        return config.params(range_max_m, self._period_s)
 
     def set_velocity_ned(
         self,
