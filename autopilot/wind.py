@@ -11,8 +11,12 @@ and ``now_s`` and returns the horizontal wind (the velocity of the air, NED, m/s
 every random draw from the injected ``numpy.random.Generator``:
 
 * turbulence: a first-order Gauss-Markov process per axis (the Dryden model's low-order
-  form) with correlation time :data:`TURBULENCE_TIME_CONSTANT_S` and standard deviation
-  ``SIM_WIND_TURB``;
+  form) with standard deviation ``SIM_WIND_TURB``, frozen turbulence of scale length
+  :data:`TURBULENCE_LENGTH_M` carried past the vehicle by the mean wind: correlation time
+  ``L / max(SIM_WIND_SPD, 1 m/s)``. The length is MIL-F-8785C's low-altitude
+  ``L_u = h / (0.177 + 0.000823 h)^1.2`` (feet) at the cities' cruise height (~40 m: 180 m);
+  the same formulas give a horizontal standard deviation of ~2.5 m/s there for "moderate"
+  turbulence (``W20`` = 15.4 m/s), ~1.3 m/s for "light";
 * gusts: a Poisson process of mean interval :data:`GUST_MEAN_INTERVAL_S`; each gust is a
   "1 - cos" pulse of :data:`GUST_DURATION_S` along the mean wind (a random direction in calm
   air) peaking at ``SIM_WIND_GUST`` (MIL-F-8785C's discrete gust shape).
@@ -29,7 +33,9 @@ from typing import Any
 
 import numpy as np
 
-TURBULENCE_TIME_CONSTANT_S = 2.0
+TURBULENCE_LENGTH_M = 180.0
+#: MIL-F-8785C horizontal gust standard deviation near 40 m (m/s), by severity name
+TURBULENCE_SIGMA_M_S = {"light": 1.3, "moderate": 2.5, "severe": 3.8}
 GUST_MEAN_INTERVAL_S = 20.0
 GUST_DURATION_S = 4.0
 
@@ -79,7 +85,8 @@ class WindField:
         """The wind (north_m_s, east_m_s) at ``now_s``, after advancing ``dt_s``."""
         wn, we = mean_wind_ned(p.speed_m_s, p.from_deg)
         if p.turbulence_m_s > 0.0:
-            a = math.exp(-dt_s / TURBULENCE_TIME_CONSTANT_S)
+            tau_s = TURBULENCE_LENGTH_M / max(p.speed_m_s, 1.0)
+            a = math.exp(-dt_s / tau_s)
             noise = self.rng.standard_normal(2)
             self._turbulence = (
                 a * self._turbulence + p.turbulence_m_s * math.sqrt(1 - a * a) * noise

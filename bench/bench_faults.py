@@ -11,7 +11,8 @@ drives (pymavlink), and ``uav-companion fly --connect`` for the companion. Once 
 companion flies its mission (the vehicle in Offboard), after a random delay it injects:
 
 * ``wind``: PARAM_SET ``SIM_WIND_SPD`` 8 m/s from a random direction and
-  ``SIM_WIND_TURB`` 3 m/s (moderate turbulence's gust standard deviation near the ground);
+  ``SIM_WIND_TURB`` 2.5 m/s (moderate turbulence's horizontal standard deviation at the
+  40 m cruise height, MIL-F-8785C: :data:`autopilot.wind.TURBULENCE_SIGMA_M_S`);
 * ``gps``: MAV_CMD_INJECT_FAILURE GPS off, and GPS ok 10 s (sim time) later;
 * ``rangefinder``: MAV_CMD_INJECT_FAILURE distance sensor off, for good.
 
@@ -162,11 +163,14 @@ def ground_station(
 def _inject(conn: object, fault: str, wind_from_deg: float) -> None:
     from pymavlink.dialects.v20 import common as mavlink
 
+    from autopilot.wind import TURBULENCE_SIGMA_M_S
+
     mav = conn.mav  # type: ignore[attr-defined]
     real = mavlink.MAV_PARAM_TYPE_REAL32
     if fault == "wind":
         mav.param_set_send(1, 1, b"SIM_WIND_DIR", wind_from_deg, real)
-        mav.param_set_send(1, 1, b"SIM_WIND_TURB", 3.0, real)
+        turb = TURBULENCE_SIGMA_M_S["moderate"]
+        mav.param_set_send(1, 1, b"SIM_WIND_TURB", turb, real)
         mav.param_set_send(1, 1, b"SIM_WIND_SPD", 8.0, real)
         return
     unit = {"gps": mavlink.FAILURE_UNIT_SENSOR_GPS,

@@ -209,9 +209,9 @@ def test_wind_field_turbulence_and_gusts_statistics():
     rng = np.random.default_rng(3)
     field = WindField(rng)
     p = WindParams(speed_m_s=5.0, from_deg=90.0, turbulence_m_s=2.0)
-    w = np.array([field.step(p, 0.02, 0.02 * k) for k in range(50_000)])
-    assert w[:, 1].mean() == pytest.approx(-5.0, abs=0.5)  # from the east: blows west
-    assert w[:, 0].std() == pytest.approx(2.0, rel=0.25)
+    w = np.array([field.step(p, 0.1, 0.1 * k) for k in range(60_000)])  # ~170 correlation times
+    assert w[:, 1].mean() == pytest.approx(-5.0, abs=0.6)  # from the east: blows west
+    assert w[:, 0].std() == pytest.approx(2.0, rel=0.2)
     gust = WindField(np.random.default_rng(4))
     g = np.array([gust.step(WindParams(gust_m_s=6.0), 0.1, 0.1 * k) for k in range(6000)])
     speed = np.hypot(g[:, 0], g[:, 1])
