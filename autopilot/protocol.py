@@ -4,10 +4,11 @@
 arming with pre-arm checks, flight modes (Hold, Takeoff, Mission, RTL, Land, Offboard),
 commands and their COMMAND_ACKs, the parameter and mission protocols, telemetry streams
 and the crash state. Its collaborators: :mod:`autopilot.failsafe` decides the failsafes
-(offboard loss, geofence, ground-station link loss; the endpoint executes its decisions)
-and :mod:`autopilot.commander` keeps one offboard commander at a time (a second source's
-setpoints are refused and reported by STATUSTEXT). It does no I/O and reads no clock: the
-caller passes
+(offboard loss, geofence, ground-station link loss, position loss, battery; the endpoint
+executes its decisions), :mod:`autopilot.param_protocol` answers the parameter protocol,
+:mod:`autopilot.faults` holds the injected failures, and :mod:`autopilot.commander`
+keeps one offboard commander at a time (a second source's setpoints are refused and
+reported by STATUSTEXT). It does no I/O and reads no clock: the caller passes
 
 * each decoded incoming message with the id of the link it came in on to :meth:`handle`,
 * the latest :class:`~autopilot.snapshot.VehicleSnapshot` and :class:`Clock` to :meth:`tick`,
@@ -53,7 +54,8 @@ from autopilot.mission import (
     item_target,
 )
 from autopilot.modes import FlightMode, base_mode, mode_from_custom, mode_from_main_sub
-from autopilot.params import ParamTable, decode_value, encode_value
+from autopilot.param_protocol import ParamProtocol
+from autopilot.params import ParamTable
 from autopilot.snapshot import Clock, GeoOrigin, VehicleSnapshot
 
 SYSTEM_ID = 1
@@ -181,6 +183,9 @@ class Endpoint:
         self._landed_since_s: float | None = None
         self.failsafe = Failsafe(self.params, config.world_bounds_m)
         self.faults = fl.FaultInjector()
+        self.param_protocol = ParamProtocol(
+            self.mav, self.params, self._statustext, self._param_changed
+        )
         self._rtl_phase = ""
         self._rtl_entry = (config.home_north_m, config.home_east_m)
         self._rtl_alt_m = 0.0
@@ -844,49 +849,19 @@ class Endpoint:
             return ACCEPTED, "", []
         return ACCEPTED, "", self._crash("flight termination")
 
-    # -- parameters
-    def _param_value(self, name: str) -> mavlink.MAVLink_message:
-        spec = self.params.spec(name)
-        value, ptype = encode_value(spec, self.params[name])
-        return self.mav.param_value_encode(
-            name.encode(), value, ptype, len(self.params), self.params.index_of(name)
-        )
-
+    # -- parameters (autopilot.param_protocol)
     def _on_param_request_list(self, msg: Any, link: int) -> list[Reply]:
-        del msg
-        return [(link, self._param_value(s.name)) for s in self.params.specs]
+        return self.param_protocol.handle_request_list(msg, link)
 
     def _on_param_request_read(self, msg: Any, link: int) -> list[Reply]:
-        name = _param_name(msg.param_id)
-        if msg.param_index >= 0:
-            if msg.param_index >= len(self.params):
-                text = f"no parameter with index {msg.param_index}"
-                return [(link, self._statustext(mavlink.MAV_SEVERITY_WARNING, text))]
-            name = self.params.specs[msg.param_index].name
-        if name not in self.params:
-            return [
-                (link, self._statustext(mavlink.MAV_SEVERITY_WARNING, f"unknown parameter {name}"))
-            ]
-        return [(link, self._param_value(name))]
+        return self.param_protocol.handle_request_read(msg, link)
 
     def _on_param_set(self, msg: Any, link: int) -> list[Reply]:
-        name = _param_name(msg.param_id)
-        if name not in self.params:
-            return [
-                (link, self._statustext(mavlink.MAV_SEVERITY_WARNING, f"unknown parameter {name}"))
-            ]
-        value = decode_value(self.params.spec(name), msg.param_value, msg.param_type)
-        why = self.params.set(name, value)
-        out: list[Reply] = []
-        if why is not None:
-            out.append(
-                (link, self._statustext(mavlink.MAV_SEVERITY_WARNING, f"param refused: {why}"))
-            )
-            out.append((link, self._param_value(name)))  # the unchanged value: the set failed
-            return out
+        return self.param_protocol.handle_set(msg, link)
+
+    def _param_changed(self, name: str) -> None:
         if name in ("SIM_RNG_RATE", "SIM_POS_RATE"):
             self._apply_rate_params()
-        return [(None, self._param_value(name))]
 
     def _apply_rate_params(self) -> None:
         self.streams.set_rate_hz([tm.DISTANCE_SENSOR], self.params["SIM_RNG_RATE"])
@@ -1147,12 +1122,6 @@ def _battery_electrics(s: VehicleSnapshot, remaining: float) -> tuple[int, int]:
 
 def _cm(v_m_s: float) -> int:
     return int(min(max(round(v_m_s * 100.0), -32768), 32767))
-
-
-def _param_name(raw: Any) -> str:
-    if isinstance(raw, bytes):
-        raw = raw.decode("ascii", errors="replace")
-    return str(raw).split("\x00", 1)[0]
 
 
 _HANDLERS = {

@@ -523,9 +523,12 @@ class KinematicMultirotor(_GuidedMultirotor):
     Wind (:meth:`set_wind_ned`) pushes the vehicle with an acceleration
     ``wind_drag_1_s * wind`` (the change of a linear drag when the air moves); the velocity
     controller's integrator learns that disturbance with time constant
-    ``wind_rejection_time_constant_s`` and cancels it, within the same acceleration limit.
-    So a steady wind costs a transient drift and a lasting tilt, and turbulence and gusts
-    push the vehicle off its track, as PX4's velocity loop with its integrator behaves. In
+    ``wind_rejection_time_constant_s`` and cancels it: the manoeuvre stays within
+    ``max_horizontal_accel_m_s2`` and manoeuvre plus cancellation within the tilt limit
+    (``g tan(max_tilt_rad)``, as PX4's MPC_ACC_HOR shapes the setpoints and the tilt limit
+    the thrust). So a steady wind costs a transient drift and a lasting tilt, turbulence
+    and gusts push the vehicle off its track, and a wind beyond the tilt's authority
+    (``g tan(max_tilt) / wind_drag_1_s``, 18 m/s by default) blows it away. In
     calm air (the default) nothing of this acts.
 
     The defaults match the JSBSim F450 roughly (same :class:`ControllerLimits` and guidance;
@@ -608,7 +611,8 @@ class KinematicMultirotor(_GuidedMultirotor):
         """Advance ``duration_s`` (rounded to whole ``dt_s`` steps) and return the state."""
         n = steps_for(duration_s, self.dt_s)
         s, g, lim, dt = self._s, self.guidance, self.limits, self.dt_s
-        a_max = min(lim.max_horizontal_accel_m_s2, GRAVITY_M_S2 * math.tan(lim.max_tilt_rad))
+        a_tilt = GRAVITY_M_S2 * math.tan(lim.max_tilt_rad)
+        a_max = min(lim.max_horizontal_accel_m_s2, a_tilt)
         tau_v = max(self.velocity_time_constant_s, dt)
         tau_r = max(self.yaw_rate_time_constant_s, dt)
         k_w = self.wind_drag_1_s
@@ -628,14 +632,17 @@ class KinematicMultirotor(_GuidedMultirotor):
                 continue
             an = (vn_sp - s.velocity_north_m_s) / tau_v
             ae = (ve_sp - s.velocity_east_m_s) / tau_v
+            a = math.hypot(an, ae)
+            if a > a_max:
+                an, ae = an * a_max / a, ae * a_max / a
             if windy:  # the integrator cancels what it has learnt of the wind's push
                 cn, ce = self._wind_comp
                 cn, ce = cn + (dist_n - cn) * learn, ce + (dist_e - ce) * learn
                 self._wind_comp = (cn, ce)
                 an, ae = an - cn, ae - ce
-            a = math.hypot(an, ae)
-            if a > a_max:
-                an, ae = an * a_max / a, ae * a_max / a
+                a = math.hypot(an, ae)
+                if a > a_tilt:
+                    an, ae = an * a_tilt / a, ae * a_tilt / a
             ad = (vd_sp - s.velocity_down_m_s) / tau_v
             ad = min(max(ad, -lim.max_vertical_accel_m_s2), lim.max_vertical_accel_m_s2)
             s.velocity_north_m_s += an * dt

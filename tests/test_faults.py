@@ -200,7 +200,7 @@ def test_wind_drifts_the_vehicle_and_is_settable_mid_flight():
         worst_m = max(worst_m, n0 - b.truth.north_m)
     assert calm_m < 0.05 and 0.3 < worst_m < 5.0  # drifts downwind, the integrator holds it
     assert b.sitl.wind_ned_m_s == pytest.approx(mean_wind_ned(8.0, 0.0))
-    assert b.ep.params.set("SIM_WIND_SPD", 20.0) is None  # beyond the tilt limit
+    assert b.ep.params.set("SIM_WIND_SPD", 25.0) is None  # beyond the tilt limit (18 m/s)
     b.run(10.0)
     assert n0 - b.truth.north_m > 20.0
 
