@@ -4,6 +4,7 @@
 
     python bench/bench_faults.py [--n 20] [--faults wind,gps,rangefinder] [--speedup 10]
                                  [--fdm kinematic] [--seed 0] [--out runs/bench-faults]
+                                 [--sim-param CP_DIST=4 ...]
 
 For each fault and each of N missions (world IV, departure and destination drawn from
 ``--seed``) it starts ``uav-companion sim`` itself with a ground-station link this script
@@ -65,6 +66,7 @@ class Observation:
     injected: str = ""
     acks: list[int] = field(default_factory=list)
     armed: bool = False
+    sim_s: float = 0.0  # the vehicle's clock (time_boot_ms of its telemetry)
 
 
 def _free_port() -> int:
@@ -112,6 +114,7 @@ def ground_station(
     from pymavlink import mavutil
     from pymavlink.dialects.v20 import common as mavlink
 
+    del speedup  # every time here is vehicle time (the simulator may run late)
     conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=255,
                                       source_component=190, dialect="common")  # fmt: skip
     delay_s = float(rng.uniform(5.0, 30.0))  # sim seconds into the navigation
@@ -130,6 +133,9 @@ def ground_station(
             if msg is None:
                 continue
             kind = msg.get_type()
+            boot_ms = getattr(msg, "time_boot_ms", None)
+            if boot_ms is not None and msg.get_srcSystem() == 1:
+                obs.sim_s = max(obs.sim_s, boot_ms / 1000.0)
             if kind == "STATUSTEXT":
                 obs.texts.append(msg.text)
                 low = msg.text.lower()
@@ -143,15 +149,15 @@ def ground_station(
                 obs.armed = bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
                 main = (msg.custom_mode >> 16) & 0xFF
                 if main == offboard[1] and obs.offboard_since is None:
-                    obs.offboard_since = now
-            t0 = obs.offboard_since
-            if t0 is not None and obs.injected_at_s is None and now - t0 >= delay_s / speedup:
-                obs.injected_at_s = now
+                    obs.offboard_since = obs.sim_s
+            t0 = obs.offboard_since  # times in vehicle seconds: a late simulator stays exact
+            if t0 is not None and obs.injected_at_s is None and obs.sim_s - t0 >= delay_s:
+                obs.injected_at_s = obs.sim_s
                 _inject(conn, fault, wind_from)
                 obs.injected = fault
                 if fault == "gps":
-                    restore_at = now + GPS_LOSS_S / speedup
-            if restore_at is not None and now >= restore_at:
+                    restore_at = obs.sim_s + GPS_LOSS_S
+            if restore_at is not None and obs.sim_s >= restore_at:
                 conn.mav.command_long_send(1, 1, mavlink.MAV_CMD_INJECT_FAILURE, 0,
                                            mavlink.FAILURE_UNIT_SENSOR_GPS,
                                            mavlink.FAILURE_TYPE_OK, 0, 0, 0, 0, 0)  # fmt: skip
@@ -193,6 +199,8 @@ def fly_one(
         "--companion", f"udpout:127.0.0.1:{comp}", "--gcs", f"udpout:127.0.0.1:{gcs}",
         "--tlog", str(out / "vehicle.tlog"), "--param", "SYS_FAILURE_EN=1",
     ]  # fmt: skip
+    for extra in args.sim_param:
+        sim_cmd += ["--param", extra]
     obs = Observation()
     stop = threading.Event()
     gs = threading.Thread(target=ground_station, args=(gcs, fault, args.speedup, rng, stop, obs),
@@ -217,8 +225,11 @@ def fly_one(
             # after an abort the vehicle's failsafe still flies: see it land (or crash)
             summary = out / "fly" / "summary.json"
             if not (summary.exists() and json.loads(summary.read_text()).get("success")):
-                deadline = time.monotonic() + AFTER_ABORT_SIM_S / args.speedup
-                while obs.armed and not obs.crashed and time.monotonic() < deadline:
+                end_sim_s = obs.sim_s + AFTER_ABORT_SIM_S
+                deadline = time.monotonic() + 3.0 * AFTER_ABORT_SIM_S / args.speedup
+                while obs.armed and not obs.crashed and obs.sim_s < end_sim_s:
+                    if time.monotonic() > deadline:
+                        break
                     time.sleep(0.2)
         finally:
             stop.set()
@@ -300,6 +311,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=0, help="missions and injection times")
     ap.add_argument("--timeout", type=float, default=300.0, help="wall limit per flight (s)")
     ap.add_argument("--out", default="runs/bench-faults", help="output folder")
+    ap.add_argument(
+        "--sim-param", action="append", default=[], metavar="NAME=VALUE",
+        help="extra vehicle parameter at start (repeatable), e.g. CP_DIST=4",
+    )  # fmt: skip
     args = ap.parse_args(argv)
     faults = [f.strip() for f in args.faults.split(",") if f.strip()]
     bad = [f for f in faults if f not in FAULTS]
