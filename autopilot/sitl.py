@@ -412,7 +412,8 @@ class CollisionGuard:
             vn, ve, active = float(out[0, 0]), float(out[0, 1]), bool(act[0])
         if active and not self.active:
             self.engagements += 1
-            self._pending_text = f"Collision prevention: slowing, CP_DIST {p.distance_m:g} m"
+            # (no "collision" in it: peers read that word in a STATUSTEXT as a crash)
+            self._pending_text = f"Obstacle ahead: slowing, CP_DIST {p.distance_m:g} m"
         self.active = active
         self._vehicle.set_velocity_ned(vn, ve, vd, yaw, rate)
 

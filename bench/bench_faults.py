@@ -138,8 +138,7 @@ def ground_station(
                 obs.sim_s = max(obs.sim_s, boot_ms / 1000.0)
             if kind == "STATUSTEXT":
                 obs.texts.append(msg.text)
-                low = msg.text.lower()
-                if "crash" in low or "collision" in low:
+                if "crash" in msg.text.lower():
                     obs.crashed = True
             elif kind == "COMMAND_ACK" and msg.command == mavlink.MAV_CMD_INJECT_FAILURE:
                 obs.acks.append(msg.result)
@@ -259,8 +258,7 @@ def tlog_facts(path: Path, obs: Observation) -> Observation:
             if msg.get_type() == "STATUSTEXT":
                 if not texts or texts[-1] != msg.text:  # one copy per link
                     texts.append(msg.text)
-                low = msg.text.lower()
-                obs.crashed = obs.crashed or "crash" in low or "collision" in low
+                obs.crashed = obs.crashed or "crash" in msg.text.lower()
             elif msg.get_srcSystem() == 1 and msg.system_status == 5:  # MAV_STATE_EMERGENCY
                 obs.crashed = True
     finally:

@@ -128,7 +128,7 @@ def _fly_at_the_wall(fdm: str, speed_m_s: float, cp_delay_s: float | None) -> tu
         assert math.hypot(t.velocity_north_m_s, t.velocity_east_m_s) < 0.1  # stopped
         assert sitl.guard.engagements >= 1 and sitl.guard.active
         texts = [m.text for m in sent if m.get_type() == "STATUSTEXT"]
-        assert any("Collision prevention" in x for x in texts)
+        assert any(x.startswith("Obstacle ahead: slowing") for x in texts)  # no "collision"
         return closest, sitl
 
 
