@@ -15,7 +15,8 @@ companion flies its mission (the vehicle in Offboard), after a random delay it i
   ``SIM_WIND_TURB`` 2.5 m/s (moderate turbulence's horizontal standard deviation at the
   40 m cruise height, MIL-F-8785C: :data:`autopilot.wind.TURBULENCE_SIGMA_M_S`);
 * ``gps``: MAV_CMD_INJECT_FAILURE GPS off, and GPS ok 10 s (sim time) later;
-* ``rangefinder``: MAV_CMD_INJECT_FAILURE distance sensor off, for good.
+* ``rangefinder``: MAV_CMD_INJECT_FAILURE distance sensor off, for good;
+* ``none``: nothing (the baseline of the same missions).
 
 The simulator starts with ``SYS_FAILURE_EN`` 1. A flight counts as a **crash** when the
 companion's outcome is ``crash`` or the vehicle reported one (MAV_STATE_EMERGENCY or a
@@ -47,7 +48,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-FAULTS = ("wind", "gps", "rangefinder")
+FAULTS = ("wind", "gps", "rangefinder", "none")
+DEFAULT_FAULTS = ("wind", "gps", "rangefinder")
 WORLD_SEED = 1
 CRUISE_ALT_M = 40.0
 GPS_LOSS_S = 10.0
@@ -172,6 +174,8 @@ def _inject(conn: object, fault: str, wind_from_deg: float) -> None:
 
     mav = conn.mav  # type: ignore[attr-defined]
     real = mavlink.MAV_PARAM_TYPE_REAL32
+    if fault == "none":
+        return
     if fault == "wind":
         mav.param_set_send(1, 1, b"SIM_WIND_DIR", wind_from_deg, real)
         turb = TURBULENCE_SIGMA_M_S["moderate"]
@@ -303,7 +307,9 @@ def main(argv: list[str] | None = None) -> int:
     """Run the campaign; prints the table, writes results.json under ``--out``."""
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--n", type=int, default=20, help="missions per fault (default 20)")
-    ap.add_argument("--faults", default=",".join(FAULTS), help="comma list of " + ",".join(FAULTS))
+    ap.add_argument(
+        "--faults", default=",".join(DEFAULT_FAULTS), help="comma list of " + ",".join(FAULTS)
+    )
     ap.add_argument("--speedup", type=float, default=10.0, help="sim speedup (default 10)")
     ap.add_argument("--fdm", default="kinematic", choices=("kinematic", "jsbsim"))
     ap.add_argument("--seed", type=int, default=0, help="missions and injection times")
