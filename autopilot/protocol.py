@@ -2,9 +2,12 @@
 
 :class:`Endpoint` owns everything PX4's commander, navigator and mavlink modules would:
 arming with pre-arm checks, flight modes (Hold, Takeoff, Mission, RTL, Land, Offboard),
-commands and their COMMAND_ACKs, the parameter and mission protocols, telemetry streams,
-the offboard-loss failsafe, the geofence and the crash state, and one offboard commander
-at a time (:mod:`autopilot.commander`: a second source's setpoints are refused and
+commands and their COMMAND_ACKs, the parameter and mission protocols, telemetry streams
+and the crash state. Its collaborators: :mod:`autopilot.failsafe` decides the failsafes
+(offboard loss, geofence, ground-station link loss, position loss, battery; the endpoint
+executes its decisions), :mod:`autopilot.param_protocol` answers the parameter protocol,
+:mod:`autopilot.faults` holds the injected failures, and :mod:`autopilot.commander`
+keeps one offboard commander at a time (a second source's setpoints are refused and
 reported by STATUSTEXT). It does no I/O and reads no clock: the caller passes
 
 * each decoded incoming message with the id of the link it came in on to :meth:`handle`,
@@ -38,8 +41,10 @@ from typing import Any
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
+from autopilot import faults as fl
 from autopilot import telemetry as tm
 from autopilot.commander import OffboardArbiter, Source
+from autopilot.failsafe import Failsafe, FailsafeAction, FailsafeEvent
 from autopilot.mission import (
     MissionItem,
     MissionProtocol,
@@ -49,7 +54,8 @@ from autopilot.mission import (
     item_target,
 )
 from autopilot.modes import FlightMode, base_mode, mode_from_custom, mode_from_main_sub
-from autopilot.params import ParamTable, decode_value, encode_value
+from autopilot.param_protocol import ParamProtocol
+from autopilot.params import ParamTable
 from autopilot.snapshot import Clock, GeoOrigin, VehicleSnapshot
 
 SYSTEM_ID = 1
@@ -77,6 +83,17 @@ _SENSORS = (
     | mavlink.MAV_SYS_STATUS_SENSOR_BATTERY
     | mavlink.MAV_SYS_STATUS_PREARM_CHECK
 )
+
+#: Modes that need a horizontal position estimate (refused without one, as PX4).
+_NEEDS_POSITION = frozenset({FlightMode.MISSION, FlightMode.RTL, FlightMode.OFFBOARD})
+
+#: The flight mode each failsafe action switches to (Descend flies as AUTO_LAND, as PX4).
+_FAILSAFE_MODES = {
+    FailsafeAction.HOLD: FlightMode.HOLD,
+    FailsafeAction.RTL: FlightMode.RTL,
+    FailsafeAction.LAND: FlightMode.LAND,
+    FailsafeAction.DESCEND: FlightMode.LAND,
+}
 
 _CAPABILITIES = (
     mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT
@@ -164,7 +181,11 @@ class Endpoint:
         self._status_dirty = True
         self._airborne_since_arm = False
         self._landed_since_s: float | None = None
-        self._outside_fence = False
+        self.failsafe = Failsafe(self.params, config.world_bounds_m)
+        self.faults = fl.FaultInjector()
+        self.param_protocol = ParamProtocol(
+            self.mav, self.params, self._statustext, self._param_changed
+        )
         self._rtl_phase = ""
         self._rtl_entry = (config.home_north_m, config.home_east_m)
         self._rtl_alt_m = 0.0
@@ -172,7 +193,6 @@ class Endpoint:
         self._mission_target: Target | None = None
         self._mission_speed_m_s: float | None = None
         self._takeoff_target_m = 0.0
-        self._gcs_lost = False
         self._apply_rate_params()
 
     # ------------------------------------------------------------------ properties
@@ -194,7 +214,23 @@ class Endpoint:
             return "no GPS fix"
         if not self.home_set:
             return "home position not set"
+        if self.faults.failure(fl.MOTOR) == fl.OFF:
+            return "motor failure"
         return None
+
+    def position_valid(self) -> bool:
+        """Whether the estimate has a horizontal position (see :mod:`autopilot.failsafe`)."""
+        s = self.snapshot
+        return s is not None and self.failsafe.position_valid(s.gps_age_s)
+
+    def battery_remaining(self) -> float:
+        """Charge fraction 0..1: the battery model's, else the vehicle's own."""
+        s = self.snapshot
+        if s is None:
+            return 1.0
+        if s.battery is not None:
+            return s.battery.remaining
+        return float(s.truth.battery_remaining)  # type: ignore[attr-defined]
 
     def _local(self, north_m: float, east_m: float) -> tuple[float, float]:
         return north_m - self.home_north_m, east_m - self.home_east_m
@@ -245,63 +281,46 @@ class Endpoint:
                 self.vehicle.hold()
         elif self.mode is FlightMode.OFFBOARD:
             sp = self._setpoint
-            loss_s = self.params["COM_OF_LOSS_T"]
-            if sp is None or clock.wall_s - sp.wall_s > loss_s:
-                out += self._failsafe(int(self.params["COM_OBL_RC_ACT"]), "offboard setpoints lost")
+            out += self._execute(
+                self.failsafe.offboard_loss(None if sp is None else sp.wall_s, clock.wall_s)
+            )
         elif self.mode is FlightMode.RTL:
             out += self._rtl_step(truth, clock)
         elif self.mode is FlightMode.MISSION:
             out += self._mission_step(truth)
         out += self._fence_check(truth)
         out += self._gcs_link_check(clock)
+        flying = not truth.landed
+        fs = self.failsafe
+        out += self._execute(fs.position_loss(self.position_valid(), clock.sim_s, flying))
+        out += self._execute(fs.battery(self.battery_remaining(), flying))
         return out
 
     # ------------------------------------------------------------------ failsafes
-    def _failsafe(self, action: int, why: str) -> list[Reply]:
-        """Run a PX4 failsafe action code (COM_OBL_RC_ACT numbering)."""
-        if action == 3:
-            mode, label = FlightMode.RTL, "RTL"
-        elif action == 4:
-            mode, label = FlightMode.LAND, "Land"
-        else:
-            mode, label = FlightMode.HOLD, "Hold"
-        self._enter_mode(mode)
-        return [(None, self._statustext(mavlink.MAV_SEVERITY_WARNING, f"Failsafe: {why}, {label}"))]
+    def _execute(self, event: FailsafeEvent | None) -> list[Reply]:
+        """Carry out a :class:`~autopilot.failsafe.Failsafe` decision (None: nothing)."""
+        if event is None:
+            return []
+        if event.action is FailsafeAction.TERMINATE:
+            return self._crash(event.text)
+        if event.action is not FailsafeAction.WARN:
+            self._enter_mode(_FAILSAFE_MODES[event.action])
+        return [(None, self._statustext(event.severity, event.text))]
 
     def _fence_check(self, truth: Any) -> list[Reply]:
-        n0, e0, n1, e1 = self.config.world_bounds_m
         ln, le = self._local(truth.north_m, truth.east_m)
-        max_h, max_v = self.params["GF_MAX_HOR_DIST"], self.params["GF_MAX_VER_DIST"]
-        outside = (
-            not (n0 <= truth.north_m <= n1 and e0 <= truth.east_m <= e1)
-            or (max_h > 0 and math.hypot(ln, le) > max_h)
-            or (max_v > 0 and truth.altitude_m > max_v)
+        return self._execute(
+            self.failsafe.geofence(
+                truth.north_m, truth.east_m, ln, le, truth.altitude_m, truth.landed
+            )
         )
-        was, self._outside_fence = self._outside_fence, outside
-        if not outside or was or truth.landed:
-            return []
-        action = int(self.params["GF_ACTION"])
-        if action == 0:
-            return []
-        text = "Geofence breached"
-        if action == 1:
-            return [(None, self._statustext(mavlink.MAV_SEVERITY_WARNING, text))]
-        if action == 4:
-            return self._crash("Geofence breached: flight terminated")
-        return self._failsafe({2: 5, 3: 3, 5: 4}[action], "geofence breached")
 
     def _gcs_link_check(self, clock: Clock) -> list[Reply]:
-        action = int(self.params["NAV_DLL_ACT"])
-        gcs = [p for p in self.peers.values() if p.mav_type == mavlink.MAV_TYPE_GCS]
-        if action == 0 or not gcs:
-            return []
-        lost = all(
-            clock.wall_s - p.last_heartbeat_wall_s > self.params["COM_DL_LOSS_T"] for p in gcs
-        )
-        was, self._gcs_lost = self._gcs_lost, lost
-        if lost and not was:
-            return self._failsafe({2: 5, 3: 3, 5: 4}.get(action, 5), "ground station link lost")
-        return []
+        beats = (
+            p.last_heartbeat_wall_s for p in self.peers.values()
+            if p.mav_type == mavlink.MAV_TYPE_GCS
+        )  # fmt: skip
+        return self._execute(self.failsafe.gcs_link(beats, clock.wall_s))
 
     def _crash(self, text: str) -> list[Reply]:
         self.crashed = True
@@ -356,6 +375,8 @@ class Endpoint:
             return TEMPORARILY_REJECTED, "Mission: no mission uploaded"
         if mode is FlightMode.RTL and not self.home_set:
             return TEMPORARILY_REJECTED, "RTL: no home position"
+        if mode in _NEEDS_POSITION and self.snapshot is not None and not self.position_valid():
+            return TEMPORARILY_REJECTED, f"{mode.label}: no position estimate"
         if mode is FlightMode.TAKEOFF:
             return self._takeoff(math.nan)
         self._enter_mode(mode)
@@ -809,6 +830,18 @@ class Endpoint:
         self._status_dirty = True
         return ACCEPTED, "rebooted: crash state cleared", []
 
+    def _cmd_inject_failure(self, p: tuple[float, ...]) -> tuple[int, str, list[Reply]]:
+        """MAV_CMD_INJECT_FAILURE (see :mod:`autopilot.faults`); needs SYS_FAILURE_EN 1."""
+        if int(self.params["SYS_FAILURE_EN"]) != 1:
+            return DENIED, "failure injection disabled (SYS_FAILURE_EN 0)", []
+        verdict, why = self.faults.inject(p[0], p[1], p[2])
+        if verdict != "accepted":
+            return (UNSUPPORTED if verdict == "unsupported" else DENIED), why, []
+        extra: list[Reply] = [(None, self._statustext(mavlink.MAV_SEVERITY_WARNING, why))]
+        if self.faults.failure(fl.MOTOR) == fl.OFF and self.armed and not self.vehicle.state.landed:
+            extra += self._crash("motor failure: the vehicle fell and crashed")
+        return ACCEPTED, "", extra
+
     def _cmd_terminate(self, p: tuple[float, ...]) -> tuple[int, str, list[Reply]]:
         if p[0] < 0.5 or not math.isfinite(p[0]):
             return ACCEPTED, "", []
@@ -816,49 +849,19 @@ class Endpoint:
             return ACCEPTED, "", []
         return ACCEPTED, "", self._crash("flight termination")
 
-    # -- parameters
-    def _param_value(self, name: str) -> mavlink.MAVLink_message:
-        spec = self.params.spec(name)
-        value, ptype = encode_value(spec, self.params[name])
-        return self.mav.param_value_encode(
-            name.encode(), value, ptype, len(self.params), self.params.index_of(name)
-        )
-
+    # -- parameters (autopilot.param_protocol)
     def _on_param_request_list(self, msg: Any, link: int) -> list[Reply]:
-        del msg
-        return [(link, self._param_value(s.name)) for s in self.params.specs]
+        return self.param_protocol.handle_request_list(msg, link)
 
     def _on_param_request_read(self, msg: Any, link: int) -> list[Reply]:
-        name = _param_name(msg.param_id)
-        if msg.param_index >= 0:
-            if msg.param_index >= len(self.params):
-                text = f"no parameter with index {msg.param_index}"
-                return [(link, self._statustext(mavlink.MAV_SEVERITY_WARNING, text))]
-            name = self.params.specs[msg.param_index].name
-        if name not in self.params:
-            return [
-                (link, self._statustext(mavlink.MAV_SEVERITY_WARNING, f"unknown parameter {name}"))
-            ]
-        return [(link, self._param_value(name))]
+        return self.param_protocol.handle_request_read(msg, link)
 
     def _on_param_set(self, msg: Any, link: int) -> list[Reply]:
-        name = _param_name(msg.param_id)
-        if name not in self.params:
-            return [
-                (link, self._statustext(mavlink.MAV_SEVERITY_WARNING, f"unknown parameter {name}"))
-            ]
-        value = decode_value(self.params.spec(name), msg.param_value, msg.param_type)
-        why = self.params.set(name, value)
-        out: list[Reply] = []
-        if why is not None:
-            out.append(
-                (link, self._statustext(mavlink.MAV_SEVERITY_WARNING, f"param refused: {why}"))
-            )
-            out.append((link, self._param_value(name)))  # the unchanged value: the set failed
-            return out
+        return self.param_protocol.handle_set(msg, link)
+
+    def _param_changed(self, name: str) -> None:
         if name in ("SIM_RNG_RATE", "SIM_POS_RATE"):
             self._apply_rate_params()
-        return [(None, self._param_value(name))]
 
     def _apply_rate_params(self) -> None:
         self.streams.set_rate_hz([tm.DISTANCE_SENSOR], self.params["SIM_RNG_RATE"])
@@ -998,15 +1001,18 @@ class Endpoint:
                 health &= ~mavlink.MAV_SYS_STATUS_AHRS
             if self.prearm_failure() is not None and not self.armed:
                 health &= ~mavlink.MAV_SYS_STATUS_PREARM_CHECK
-            bat = float(truth.battery_remaining)
+            if not s.range_finder_ok:
+                health &= ~mavlink.MAV_SYS_STATUS_SENSOR_PROXIMITY
+            bat = self.battery_remaining()
+            volt_mv, cur_ca = _battery_electrics(s, bat)
             return [
                 mav.sys_status_encode(
                     _SENSORS,
                     _SENSORS,
                     health,
                     200,
-                    int(14800 + 2000 * bat),
-                    500,
+                    volt_mv,
+                    cur_ca,
                     int(round(100 * bat)),
                     0,
                     0,
@@ -1017,10 +1023,15 @@ class Endpoint:
                 )  # fmt: skip
             ]
         if msg_id == tm.BATTERY_STATUS:
-            bat = float(truth.battery_remaining)
-            cells = [int(3700 + 500 * bat)] * 4 + [65535] * 6
+            bat = self.battery_remaining()
+            volt_mv, cur_ca = _battery_electrics(s, bat)
+            cells = [volt_mv // 4] * 4 + [65535] * 6
+            used = -1 if s.battery is None else int(round(s.battery.consumed_mah))
+            state = 1 + int(self.failsafe.battery_level_of(bat))  # MAV_BATTERY_CHARGE_STATE
             return [
-                mav.battery_status_encode(0, 1, 3, 2500, cells, 500, -1, -1, int(round(100 * bat)))
+                mav.battery_status_encode(
+                    0, 1, 3, 2500, cells, cur_ca, used, -1, int(round(100 * bat)), 0, state
+                )
             ]
         if msg_id == tm.ATTITUDE:
             return [
@@ -1035,6 +1046,10 @@ class Endpoint:
                 )  # fmt: skip
             ]
         vn, ve, vd = s.est_velocity_ned_m_s
+        if msg_id in (tm.LOCAL_POSITION_NED, tm.GLOBAL_POSITION_INT) and not self.position_valid():
+            return []  # PX4 publishes no position it does not have
+        if msg_id in (tm.DISTANCE_SENSOR, tm.OBSTACLE_DISTANCE) and not s.range_finder_ok:
+            return []
         if msg_id == tm.LOCAL_POSITION_NED:
             ln, le = self._local(s.est_north_m, s.est_east_m)
             return [mav.local_position_ned_encode(tb, ln, le, -s.est_altitude_m, vn, ve, vd)]
@@ -1094,14 +1109,19 @@ class Endpoint:
         return []
 
 
+def _battery_electrics(s: VehicleSnapshot, remaining: float) -> tuple[int, int]:
+    """(voltage mV, current cA) of SYS_STATUS / BATTERY_STATUS.
+
+    From the battery model when the snapshot has its reading; else the 4S pack's linear
+    voltage of the charge and a nominal 5 A.
+    """
+    if s.battery is not None:
+        return int(round(s.battery.voltage_v * 1000)), int(round(s.battery.current_a * 100))
+    return int(14800 + 2000 * remaining), 500
+
+
 def _cm(v_m_s: float) -> int:
     return int(min(max(round(v_m_s * 100.0), -32768), 32767))
-
-
-def _param_name(raw: Any) -> str:
-    if isinstance(raw, bytes):
-        raw = raw.decode("ascii", errors="replace")
-    return str(raw).split("\x00", 1)[0]
 
 
 _HANDLERS = {
@@ -1148,6 +1168,7 @@ _COMMANDS = {
     mavlink.MAV_CMD_GET_HOME_POSITION: Endpoint._cmd_get_home,
     mavlink.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN: Endpoint._cmd_reboot,
     mavlink.MAV_CMD_DO_FLIGHTTERMINATION: Endpoint._cmd_terminate,
+    mavlink.MAV_CMD_INJECT_FAILURE: Endpoint._cmd_inject_failure,
 }
 
 __all__ = ["Clock", "Endpoint", "EndpointConfig", "MissionItem", "Reply", "VehicleSnapshot"]
