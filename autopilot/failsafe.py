@@ -107,6 +107,11 @@ class Failsafe:
         return None
 
     # -- geofence
+    @property
+    def outside_fence(self) -> bool:
+        """True while the vehicle is outside the fence (as of the last :meth:`geofence`)."""
+        return self._outside_fence
+
     def geofence(
         self,
         north_m: float,

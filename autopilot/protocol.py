@@ -82,6 +82,7 @@ _SENSORS = (
     | mavlink.MAV_SYS_STATUS_AHRS
     | mavlink.MAV_SYS_STATUS_SENSOR_BATTERY
     | mavlink.MAV_SYS_STATUS_PREARM_CHECK
+    | mavlink.MAV_SYS_STATUS_GEOFENCE  # the world's bounds are always a fence; healthy inside
 )
 
 #: Modes that need a horizontal position estimate (refused without one, as PX4).
@@ -1003,6 +1004,8 @@ class Endpoint:
                 health &= ~mavlink.MAV_SYS_STATUS_PREARM_CHECK
             if not s.range_finder_ok:
                 health &= ~mavlink.MAV_SYS_STATUS_SENSOR_PROXIMITY
+            if self.failsafe.outside_fence:
+                health &= ~mavlink.MAV_SYS_STATUS_GEOFENCE
             bat = self.battery_remaining()
             volt_mv, cur_ca = _battery_electrics(s, bat)
             return [

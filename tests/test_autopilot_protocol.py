@@ -399,12 +399,18 @@ def test_collision_crashes_disarms_and_reports_emergency():
 def test_geofence_breach_runs_gf_action():
     h = Harness()
     h.send(h.gcs.param_set_encode(1, 1, b"GF_MAX_HOR_DIST", 20.0, 9))
+    fence = mavlink.MAV_SYS_STATUS_GEOFENCE
+    inside = of_type(h.run(1.0), "SYS_STATUS")[-1]  # a ground station sees a healthy fence
+    assert inside.onboard_control_sensors_present & fence
+    assert inside.onboard_control_sensors_enabled & fence
+    assert inside.onboard_control_sensors_health & fence
     take_off(h, 5.0)
     h.setpoint_velocity(0, 0, 0, 0.0)
     h.command(mavlink.MAV_CMD_DO_SET_MODE, 129, 6, 0, link=1)
     r = h.run(10.0, every=lambda: h.setpoint_velocity(5.0, 0.0, 0.0, 0.0))
     assert h.ep.mode is FlightMode.HOLD  # GF_ACTION 2 = Hold
     assert any("geofence" in m.text.lower() for m in of_type(r, "STATUSTEXT"))
+    assert not of_type(r, "SYS_STATUS")[-1].onboard_control_sensors_health & fence  # breached
 
 
 def test_set_message_interval_and_request_message():

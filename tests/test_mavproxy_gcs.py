@@ -230,6 +230,8 @@ def gcs(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory
         # the save of mav.parm) before the tests, so no line of it is taken for theirs.
         _m, i = mp.expect_at(r"Received \d+ parameters", 0, 10.0)
         mp.expect(r"Saved \d+ parameters to", i, 5.0)
+        # SYS_STATUS reports the fence present and healthy: no false "fence breach"
+        assert not any("fence breach" in line for line in mp.lines_since(0)), mp.tail()
         session = Session(sitl, mp, workdir, deadline)
         assert [session.ep.params[n] for n, _v in START_PARAMS] == [v for _n, v in START_PARAMS]
         yield session
