@@ -1,10 +1,7 @@
-# Fast-RDPG with the paper's settings (Sec. VI-A, Fig. 4): 400/300/LSTM 300, Adam 1e-4 /
-# 1e-3, critic weight decay 1e-2, gamma 0.99, tau 0.001, U(-0.25, 0.25) noise. Runnable,
-# but ~0.24 s per update on one core: slow.
+# Fast-RDPG in the paper's env (base/paper.yaml) with the learner of the default-preset
+# runs (base/fast-rdpg-city.yaml): windows of 8 steps after 8 of burn-in, a loss at every
+# position, 32 windows per minibatch. Table II / Fig. 7-9 in docs/reproduction.md. The
+# paper's own learner (400/300/300, tau 0.001): experiments/paper-fast-rdpg-paper-learner.yaml.
+base: base/paper.yaml
 algo: fast-rdpg
-episodes: 3000
-num_envs: 16
-eval_every_episodes: 500
-eval_missions: 200
-learner: {window_steps: 16, burn_in_steps: 8, batch_size: 64}
-env: {preset: default, world: mixed, fdm: kinematic}
+learner: {window_steps: 8, burn_in_steps: 8, batch_size: 32}

@@ -1,0 +1,351 @@
+"""The paper's comparison figures and tables from training runs and ``uav-companion eval``.
+
+    python scripts/paper_figures.py convergence --run Fast-RDPG=runs/a --run DDPG=runs/b \
+        --out docs/figures/fig7.png            # Fig. 7 from each run's eval.csv
+    python scripts/paper_figures.py sweep --agent Fast-RDPG=runs/eval-a/altitude_sweep.json \
+        --agent DDPG=runs/eval-b/altitude_sweep.json --out docs/figures/fig8.png   # Fig. 8/9
+    python scripts/paper_figures.py table2 --agent Fast-RDPG=runs/eval-a/table2.json ...
+    python scripts/paper_figures.py table3 --agent "1.5; 0.0=runs/eval-c/table2.json" ...
+
+``convergence`` reads the ``eval.csv`` a run writes (``uav-companion train``: one row per
+Fig. 7 evaluation on fresh missions) and draws two panels, the mean discounted return and
+the success rate (with a 95 % Wilson band over ``--missions``), one curve per run, the last
+point of each curve labelled with its episode. ``sweep`` overlays the ``altitude_sweep.json``
+/ ``scale_sweep.json`` of ``uav-companion eval --altitudes / --scale`` in the paper's four
+panels (success, stray, crash, mean flight distance of the successes). ``table2`` and
+``table3`` print Markdown: ours per agent (rate and 95 % Wilson interval from
+``table2.json``) next to the paper's numbers (:data:`PAPER_TABLE2`, :data:`PAPER_TABLE3`).
+PNGs are written atomically (``fdm.atomic``); bad input is a one-line error, exit 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import io
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:  # run as a script from anywhere
+    sys.path.insert(0, str(ROOT))
+
+from fdm.atomic import atomic_write  # noqa: E402
+from policy.evaluation import wilson_interval  # noqa: E402
+from uav_errors import UsageError  # noqa: E402
+
+WORLDS = ("I", "II", "III", "IV")
+OUTCOMES = ("success", "crash", "stray")
+#: Columns of a run's eval.csv this script reads (policy/cli_train.py writes them).
+EVAL_COLUMNS = ("episode", "mean_discounted_return", "success", "crash", "stray")
+
+#: The paper's Table II (percent): agent -> outcome -> world (and "average").
+PAPER_TABLE2: dict[str, dict[str, dict[str, float]]] = {
+    "DDPG": {
+        "success": {"I": 53.33, "II": 37.67, "III": 49.67, "IV": 30.00, "average": 42.67},
+        "crash": {"I": 0.33, "II": 0.33, "III": 0.67, "IV": 1.00, "average": 0.58},
+        "stray": {"I": 46.33, "II": 62.00, "III": 49.67, "IV": 69.00, "average": 55.75},
+    },
+    "RDPG": {
+        "success": {"I": 78.33, "II": 82.67, "III": 86.33, "IV": 57.67, "average": 76.25},
+        "crash": {"I": 1.00, "II": 0.33, "III": 0.00, "IV": 23.33, "average": 6.17},
+        "stray": {"I": 20.67, "II": 17.00, "III": 13.67, "IV": 19.00, "average": 17.59},
+    },
+    "Fast-RDPG": {
+        "success": {"I": 97.67, "II": 94.33, "III": 98.33, "IV": 99.33, "average": 97.42},
+        "crash": {"I": 0.67, "II": 5.67, "III": 0.33, "IV": 0.33, "average": 1.75},
+        "stray": {"I": 1.67, "II": 0.00, "III": 1.33, "IV": 0.33, "average": 0.83},
+    },
+}
+#: The paper's Table III: "r_free; r_step" -> success / stray / crash (percent), flight (m).
+PAPER_TABLE3: dict[str, dict[str, float]] = {
+    "1.5; 0.0": {"success": 11.67, "stray": 86.67, "crash": 1.67, "distance_m": 1410.20},
+    "0.1; -0.6": {"success": 97.67, "stray": 1.33, "crash": 1.00, "distance_m": 618.23},
+}
+
+
+def parse_labelled(items: list[str], option: str) -> list[tuple[str, Path]]:
+    """``LABEL=PATH`` items -> (label, path); UsageError naming ``option`` otherwise."""
+    out: list[tuple[str, Path]] = []
+    for item in items:
+        label, sep, path = item.rpartition("=")
+        if not sep or not label.strip() or not path.strip():
+            raise UsageError(f"{option} {item!r}: expected LABEL=PATH, e.g. Fast-RDPG=runs/a")
+        out.append((label.strip(), Path(path.strip())))
+    if not out:
+        raise UsageError(f"{option}: give at least one LABEL=PATH")
+    return out
+
+
+def read_eval_log(path: Path) -> dict[str, np.ndarray]:
+    """A run's Fig. 7 log (``eval.csv``, or a run folder holding one) as float arrays.
+
+    Returns the :data:`EVAL_COLUMNS` (plus ``wall_s`` and ``env_steps`` where present),
+    rows sorted by episode. UsageError when the file is missing, lacks a column or has no row.
+    """
+    if path.is_dir():
+        path = path / "eval.csv"
+    try:
+        with path.open(newline="") as fh:
+            reader = csv.DictReader(fh)
+            rows = list(reader)
+            header = reader.fieldnames or []
+    except OSError as exc:
+        raise UsageError(f"cannot read training log {path}: {exc.strerror}") from None
+    missing = [c for c in EVAL_COLUMNS if c not in header]
+    if missing:
+        raise UsageError(f"training log {path}: missing column(s) {missing}")
+    if not rows:
+        raise UsageError(f"training log {path}: no evaluation row yet")
+    cols = [c for c in (*EVAL_COLUMNS, "wall_s", "env_steps") if c in header]
+    try:
+        data = {c: np.array([float(r[c]) for r in rows]) for c in cols}
+    except (TypeError, ValueError):
+        raise UsageError(f"training log {path}: a value is not a number") from None
+    order = np.argsort(data["episode"], kind="stable")
+    return {c: v[order] for c, v in data.items()}
+
+
+def _save(fig: Any, path: Path) -> None:
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110)
+    atomic_write(path, lambda fh: fh.write(buf.getvalue()), make_parents=True)
+
+
+def _pyplot() -> Any:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def plot_convergence(
+    logs: list[tuple[str, dict[str, np.ndarray]]], missions: int, path: Path, title: str = ""
+) -> None:
+    """Fig. 7: mean discounted return and success rate vs training episodes, one curve a run.
+
+    The success band is the 95 % Wilson interval of ``missions`` missions per evaluation.
+    """
+    plt = _pyplot()
+    fig, (ax_ret, ax_ok) = plt.subplots(1, 2, figsize=(12, 4.5))
+    for label, log in logs:
+        ep = log["episode"]
+        (line,) = ax_ret.plot(ep, log["mean_discounted_return"], marker="o", ms=3, label=label)
+        ok = log["success"]
+        counts = np.rint(ok * missions).astype(int)
+        band = np.array([wilson_interval(int(k), missions) for k in counts])
+        ax_ok.plot(ep, ok, marker="o", ms=3, color=line.get_color(), label=label)
+        ax_ok.fill_between(ep, band[:, 0], band[:, 1], color=line.get_color(), alpha=0.15)
+        ax_ok.annotate(
+            f"ep {int(ep[-1])}", (ep[-1], ok[-1]), textcoords="offset points", xytext=(4, 4),
+            fontsize=8, color=line.get_color(),
+        )  # fmt: skip
+    ax_ret.set_ylabel(f"mean discounted return ({missions} fresh missions)")
+    ax_ok.set_ylabel(f"success rate ({missions} fresh missions, 95 % Wilson band)")
+    ax_ok.set_ylim(-0.02, 1.02)
+    for ax in (ax_ret, ax_ok):
+        ax.set_xlabel("training episodes")
+        ax.grid(alpha=0.3)
+        ax.legend()
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    _save(fig, path)
+    plt.close(fig)
+
+
+def read_json(path: Path) -> dict[str, Any]:
+    """A JSON object from ``path`` (UsageError when missing or not an object)."""
+    try:
+        data = json.loads(path.read_text())
+    except OSError as exc:
+        raise UsageError(f"cannot read {path}: {exc.strerror}") from None
+    except json.JSONDecodeError as exc:
+        raise UsageError(f"{path} is not valid JSON: {exc.msg} at line {exc.lineno}") from None
+    if not isinstance(data, dict):
+        raise UsageError(f"{path} must hold a JSON object")
+    return data
+
+
+def sweep_points(results: dict[str, Any], source: str) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """A sweep's JSON (value -> summary) -> sorted x values and per-panel arrays.
+
+    Panels: ``success``/``stray``/``crash`` rates with their Wilson bounds (``*_lo``,
+    ``*_hi``) and ``distance_m``, the mean flight distance of the successes.
+    """
+    try:
+        xs = sorted(results, key=float)
+    except ValueError:
+        raise UsageError(f"{source}: sweep keys must be numbers, got {sorted(results)}") from None
+    out: dict[str, list[float]] = {}
+    for x in xs:
+        s = results[x]
+        try:
+            for k in ("success", "stray", "crash"):
+                out.setdefault(k, []).append(float(s[k]["rate"]))
+                out.setdefault(f"{k}_lo", []).append(float(s[k]["ci95"][0]))
+                out.setdefault(f"{k}_hi", []).append(float(s[k]["ci95"][1]))
+            out.setdefault("distance_m", []).append(float(s["mean_success_distance_m"]))
+        except (KeyError, TypeError, IndexError):
+            raise UsageError(f"{source}: point {x} is not an eval summary") from None
+    return np.array([float(x) for x in xs]), {k: np.array(v) for k, v in out.items()}
+
+
+def plot_sweeps(
+    agents: list[tuple[str, np.ndarray, dict[str, np.ndarray]]], xlabel: str, path: Path
+) -> None:
+    """Fig. 8 / 9: success, stray, crash (with Wilson bars) and flight distance per agent."""
+    plt = _pyplot()
+    fig, axes = plt.subplots(1, 4, figsize=(17, 3.9))
+    for label, xs, pts in agents:
+        for ax, key in zip(axes[:3], ("success", "stray", "crash"), strict=True):
+            # clipped: at a rate of 1 the interval's top can round to 1 - 1e-16
+            err = np.vstack([pts[key] - pts[f"{key}_lo"], pts[f"{key}_hi"] - pts[key]])
+            err = np.maximum(err, 0.0)
+            ax.errorbar(xs, pts[key], yerr=err, marker="o", capsize=3, label=label)
+        axes[3].plot(xs, pts["distance_m"], marker="o", label=label)
+    titles = ("success rate", "stray rate", "crash rate", "mean flight distance of successes (m)")
+    for ax, name in zip(axes, titles, strict=True):
+        ax.set_title(name)
+        ax.set_xlabel(xlabel)
+        ax.grid(alpha=0.3)
+    axes[0].legend()
+    fig.tight_layout()
+    _save(fig, path)
+    plt.close(fig)
+
+
+def _cell(summary: dict[str, Any], key: str) -> str:
+    lo, hi = summary[key]["ci95"]
+    return f"{100 * summary[key]['rate']:.2f} [{100 * lo:.1f}, {100 * hi:.1f}]"
+
+
+def _table(data: dict[str, Any], source: str) -> dict[str, Any]:
+    table = data.get("table")
+    if not isinstance(table, dict) or not table:
+        raise UsageError(f"{source}: no 'table' (expected uav-companion eval's table2.json)")
+    return table
+
+
+def table2_markdown(agents: list[tuple[str, dict[str, Any]]]) -> str:
+    """Table II: per outcome and world, each agent's rate [95 % CI] (%), then the paper's.
+
+    ``agents``: (label, ``table2.json`` content). A label naming a paper agent (DDPG,
+    RDPG, Fast-RDPG; case-insensitive prefix match on the label's first word) gets the
+    paper's number beside it.
+    """
+    tables = [(label, _table(data, label)) for label, data in agents]
+    rows = [w for w in (*WORLDS, "average") if all(w in t for _, t in tables)]
+    if not rows:
+        raise UsageError("table2: the tables share no world")
+    lines: list[str] = []
+    for key in OUTCOMES:
+        head = ["world"]
+        for label, _ in tables:
+            head += [f"{label} (ours)", f"{_paper_name(label) or label} (paper)"]
+        lines += [f"**{key} rate, %** (95 % Wilson interval)", ""]
+        lines += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+        for w in rows:
+            cells = [w]
+            for label, t in tables:
+                paper = _paper_name(label)
+                cells.append(_cell(t[w], key))
+                cells.append(f"{PAPER_TABLE2[paper][key][w]:.2f}" if paper else "-")
+            lines.append("| " + " | ".join(cells) + " |")
+        lines.append("")
+    return "\n".join(lines)
+
+
+def _paper_name(label: str) -> str | None:
+    word = label.split()[0].lower() if label.split() else ""
+    for name in PAPER_TABLE2:
+        if word == name.lower():
+            return name
+    return None
+
+
+def table3_markdown(agents: list[tuple[str, dict[str, Any]]]) -> str:
+    """Table III: success / stray / crash (%, 95 % CI) and flight distance, world average.
+
+    ``agents``: (``"r_free; r_step"`` label, ``table2.json`` content); a label that is a
+    row of the paper's table gets the paper's row beside it.
+    """
+    lines = [
+        "| r_free; r_step | success | stray | crash | flight distance (m) | paper: success / "
+        "stray / crash / distance |",
+        "|---|---|---|---|---|---|",
+    ]
+    for label, data in agents:
+        t = _table(data, label)
+        s = t.get("average") or next(iter(t.values()))
+        paper = PAPER_TABLE3.get(label)
+        ref = (
+            f"{paper['success']:.2f} / {paper['stray']:.2f} / {paper['crash']:.2f} / "
+            f"{paper['distance_m']:.2f} m"
+            if paper
+            else "-"
+        )
+        lines.append(
+            f"| {label} | {_cell(s, 'success')} | {_cell(s, 'stray')} | {_cell(s, 'crash')} | "
+            f"{s['mean_success_distance_m']:.0f} | {ref} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The command line (see the module docstring)."""
+    p = argparse.ArgumentParser(description="The paper's comparison figures and tables.")
+    sub = p.add_subparsers(dest="cmd", required=True)
+    c = sub.add_parser("convergence", help="Fig. 7 from runs' eval.csv")
+    c.add_argument("--run", action="append", default=[], metavar="LABEL=RUN_DIR_OR_CSV")
+    c.add_argument("--missions", type=int, default=200, help="missions per evaluation")
+    c.add_argument("--title", default="")
+    c.add_argument("--out", required=True, help="PNG path")
+    s = sub.add_parser("sweep", help="Fig. 8/9 from eval's *_sweep.json")
+    s.add_argument("--agent", action="append", default=[], metavar="LABEL=SWEEP_JSON")
+    s.add_argument("--xlabel", default="flight altitude (m)")
+    s.add_argument("--out", required=True, help="PNG path")
+    for name in ("table2", "table3"):
+        t = sub.add_parser(name, help=f"{name} Markdown from eval's table2.json")
+        t.add_argument("--agent", action="append", default=[], metavar="LABEL=TABLE2_JSON")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point; a UsageError prints one line and returns 2."""
+    args = build_parser().parse_args(argv)
+    try:
+        if args.cmd == "convergence":
+            if args.missions < 1:
+                raise UsageError("--missions must be >= 1")
+            runs = parse_labelled(args.run, "--run")
+            plot_convergence(
+                [(label, read_eval_log(p)) for label, p in runs],
+                args.missions,
+                Path(args.out),
+                args.title,
+            )
+        elif args.cmd == "sweep":
+            agents = [
+                (label, *sweep_points(read_json(p), str(p)))
+                for label, p in parse_labelled(args.agent, "--agent")
+            ]
+            plot_sweeps(agents, args.xlabel, Path(args.out))
+        else:
+            tables = [(lb, read_json(p)) for lb, p in parse_labelled(args.agent, "--agent")]
+            md = table2_markdown(tables) if args.cmd == "table2" else table3_markdown(tables)
+            print(md, end="")
+    except UsageError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
