@@ -8,13 +8,15 @@
     python scripts/paper_figures.py table3 --agent "1.5; 0.0=runs/eval-c/table2.json" ...
 
 ``convergence`` reads the ``eval.csv`` a run writes (``uav-companion train``: one row per
-Fig. 7 evaluation on fresh missions) and draws two panels, the mean discounted return and
-the success rate (with a 95 % Wilson band over ``--missions``), one curve per run, the last
-point of each curve labelled with its episode. ``sweep`` overlays the ``altitude_sweep.json``
-/ ``scale_sweep.json`` of ``uav-companion eval --altitudes / --scale`` in the paper's four
-panels (success, stray, crash, mean flight distance of the successes). ``table2`` and
-``table3`` print Markdown: ours per agent (rate and 95 % Wilson interval from
-``table2.json``) next to the paper's numbers (:data:`PAPER_TABLE2`, :data:`PAPER_TABLE3`).
+Fig. 7 evaluation on fresh missions) and its ``episodes.csv`` and draws three panels, the
+mean discounted return and the success rate (with a 95 % Wilson band over ``--missions``)
+of the evaluations and the training success over the last 100 episodes, one curve per run,
+the last point of each curve labelled with its episode. ``sweep`` overlays the
+``altitude_sweep.json`` / ``scale_sweep.json`` of ``uav-companion eval --altitudes`` /
+``--scale`` in the paper's four panels (success, stray, crash, mean flight distance of the
+successes). ``table2`` and ``table3`` print Markdown: ours per agent (rate and 95 % Wilson
+interval from ``table2.json``) next to the paper's numbers (:data:`PAPER_TABLE2`,
+:data:`PAPER_TABLE3`).
 PNGs are written atomically (``fdm.atomic``); bad input is a one-line error, exit 2.
 """
 
@@ -125,39 +127,101 @@ def _pyplot() -> Any:
     return plt
 
 
-def plot_convergence(
-    logs: list[tuple[str, dict[str, np.ndarray]]], missions: int, path: Path, title: str = ""
-) -> None:
-    """Fig. 7: mean discounted return and success rate vs training episodes, one curve a run.
+def read_train_log(path: Path) -> dict[str, np.ndarray]:
+    """A run's ``episodes.csv``: ``episode`` and ``success_rate_100`` (the training curve).
 
-    The success band is the 95 % Wilson interval of ``missions`` missions per evaluation.
+    UsageError when the file is missing, lacks those columns or has no row.
+    """
+    try:
+        with path.open(newline="") as fh:
+            reader = csv.DictReader(fh)
+            rows = list(reader)
+            header = reader.fieldnames or []
+    except OSError as exc:
+        raise UsageError(f"cannot read training log {path}: {exc.strerror}") from None
+    if "episode" not in header or "success_rate_100" not in header:
+        raise UsageError(f"training log {path}: needs columns episode and success_rate_100")
+    if not rows:
+        raise UsageError(f"training log {path}: no episode yet")
+    try:
+        ep = np.array([float(r["episode"]) for r in rows])
+        ok = np.array([float(r["success_rate_100"]) for r in rows])
+    except (TypeError, ValueError):
+        raise UsageError(f"training log {path}: a value is not a number") from None
+    order = np.argsort(ep, kind="stable")
+    return {"episode": ep[order], "success_rate_100": ok[order]}
+
+
+#: One run for :func:`plot_convergence`: (label, Fig. 7 log or None, training log or None).
+RunLogs = tuple[str, dict[str, np.ndarray] | None, dict[str, np.ndarray] | None]
+
+
+def load_run(label: str, path: Path) -> RunLogs:
+    """A run folder's ``eval.csv`` and ``episodes.csv`` (either may be empty), or one eval CSV.
+
+    A run folder that has neither an evaluation row nor an episode is a UsageError.
+    """
+    if not path.is_dir():
+        return label, read_eval_log(path), None
+    logs: list[dict[str, np.ndarray] | None] = []
+    errors: list[str] = []
+    for reader, name in ((read_eval_log, "eval.csv"), (read_train_log, "episodes.csv")):
+        try:
+            logs.append(reader(path / name))
+        except UsageError as exc:
+            logs.append(None)
+            errors.append(str(exc))
+    if logs[0] is None and logs[1] is None:
+        raise UsageError(f"run {path}: nothing to draw ({'; '.join(errors)})")
+    return label, logs[0], logs[1]
+
+
+def plot_convergence(runs: list[RunLogs], missions: int, path: Path, title: str = "") -> None:
+    """Fig. 7: the runs' mean discounted return and success on fresh missions, and training success.
+
+    Panels: the Fig. 7 evaluations' mean discounted return, their success rate with the 95 %
+    Wilson band of ``missions`` missions, and the training episodes' success over the last
+    100 (``episodes.csv``; a run that never reached an evaluation still has this curve).
+    The last point of each curve is labelled with its episode.
     """
     plt = _pyplot()
-    fig, (ax_ret, ax_ok) = plt.subplots(1, 2, figsize=(12, 4.5))
-    for label, log in logs:
-        ep = log["episode"]
-        (line,) = ax_ret.plot(ep, log["mean_discounted_return"], marker="o", ms=3, label=label)
-        ok = log["success"]
-        counts = np.rint(ok * missions).astype(int)
-        band = np.array([wilson_interval(int(k), missions) for k in counts])
-        ax_ok.plot(ep, ok, marker="o", ms=3, color=line.get_color(), label=label)
-        ax_ok.fill_between(ep, band[:, 0], band[:, 1], color=line.get_color(), alpha=0.15)
-        ax_ok.annotate(
-            f"ep {int(ep[-1])}", (ep[-1], ok[-1]), textcoords="offset points", xytext=(4, 4),
-            fontsize=8, color=line.get_color(),
-        )  # fmt: skip
+    fig, (ax_ret, ax_ok, ax_train) = plt.subplots(1, 3, figsize=(16, 4.5))
+    for i, (label, log, train) in enumerate(runs):
+        color = f"C{i}"
+        if log is not None:
+            ep = log["episode"]
+            ax_ret.plot(ep, log["mean_discounted_return"], marker="o", ms=3, color=color,
+                        label=label)  # fmt: skip
+            ok = log["success"]
+            counts = np.rint(ok * missions).astype(int)
+            band = np.array([wilson_interval(int(k), missions) for k in counts])
+            ax_ok.plot(ep, ok, marker="o", ms=3, color=color, label=label)
+            ax_ok.fill_between(ep, band[:, 0], band[:, 1], color=color, alpha=0.15)
+            _label_last(ax_ok, ep, ok, color)
+        if train is not None:
+            ep = train["episode"]
+            ax_train.plot(ep, train["success_rate_100"], color=color, label=label)
+            _label_last(ax_train, ep, train["success_rate_100"], color)
     ax_ret.set_ylabel(f"mean discounted return ({missions} fresh missions)")
     ax_ok.set_ylabel(f"success rate ({missions} fresh missions, 95 % Wilson band)")
-    ax_ok.set_ylim(-0.02, 1.02)
-    for ax in (ax_ret, ax_ok):
+    ax_train.set_ylabel("training success (last 100 episodes)")
+    for ax in (ax_ret, ax_ok, ax_train):
         ax.set_xlabel("training episodes")
         ax.grid(alpha=0.3)
-        ax.legend()
+        if ax.get_lines():
+            ax.legend()
+    for ax in (ax_ok, ax_train):
+        ax.set_ylim(-0.02, 1.02)
     if title:
         fig.suptitle(title)
     fig.tight_layout()
     _save(fig, path)
     plt.close(fig)
+
+
+def _label_last(ax: Any, ep: np.ndarray, y: np.ndarray, color: str) -> None:
+    ax.annotate(f"ep {int(ep[-1])}", (ep[-1], y[-1]), textcoords="offset points",
+                xytext=(4, 4), fontsize=8, color=color)  # fmt: skip
 
 
 def read_json(path: Path) -> dict[str, Any]:
@@ -303,7 +367,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(description="The paper's comparison figures and tables.")
     sub = p.add_subparsers(dest="cmd", required=True)
     c = sub.add_parser("convergence", help="Fig. 7 from runs' eval.csv")
-    c.add_argument("--run", action="append", default=[], metavar="LABEL=RUN_DIR_OR_CSV")
+    c.add_argument("--run", action="append", default=[], metavar="LABEL=RUN_DIR_OR_EVAL_CSV")
     c.add_argument("--missions", type=int, default=200, help="missions per evaluation")
     c.add_argument("--title", default="")
     c.add_argument("--out", required=True, help="PNG path")
@@ -326,7 +390,7 @@ def main(argv: list[str] | None = None) -> int:
                 raise UsageError("--missions must be >= 1")
             runs = parse_labelled(args.run, "--run")
             plot_convergence(
-                [(label, read_eval_log(p)) for label, p in runs],
+                [load_run(label, p) for label, p in runs],
                 args.missions,
                 Path(args.out),
                 args.title,

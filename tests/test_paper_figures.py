@@ -84,17 +84,42 @@ def test_convergence_cli_draws_one_png_from_several_runs(tmp_path: Path) -> None
     rc = pf.main(["convergence", "--run", f"Fast-RDPG={a}", "--run", f"DDPG={b}/eval.csv",
                   "--out", str(out)])  # fmt: skip
     assert rc == 0
-    assert _png_size(out) == (1320, 495)  # 12 x 4.5 in at 110 dpi: the two-panel figure
+    assert _png_size(out) == (1760, 495)  # 16 x 4.5 in at 110 dpi: the three-panel figure
     assert not list(out.parent.glob(".*.tmp"))  # written atomically, nothing left behind
 
 
 def test_convergence_cli_bad_input_exits_2(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     assert pf.main(["convergence", "--run", "no-label", "--out", str(tmp_path / "x.png")]) == 2
     assert "expected LABEL=PATH" in capsys.readouterr().err
-    missing = tmp_path / "nothing"
+    missing = tmp_path / "nothing.csv"
     assert pf.main(["convergence", "--run", f"A={missing}", "--out", str(tmp_path / "x.png")]) == 2
     assert "cannot read training log" in capsys.readouterr().err
+    empty = tmp_path / "empty-run"  # a run folder with no evaluation and no episode yet
+    empty.mkdir()
+    (empty / "eval.csv").write_text("")
+    assert pf.main(["convergence", "--run", f"A={empty}", "--out", str(tmp_path / "x.png")]) == 2
+    assert "nothing to draw" in capsys.readouterr().err
     assert not (tmp_path / "x.png").exists()
+
+
+def test_a_run_without_an_evaluation_still_has_its_training_curve(tmp_path: Path) -> None:
+    run = tmp_path / "slow"
+    run.mkdir()
+    (run / "eval.csv").write_text("")  # stopped before its first Fig. 7 evaluation
+    (run / "episodes.csv").write_text(
+        "episode,env_steps,updates,outcome,return,length,success_rate_100,wall_s\n"
+        "2,20,1,crash,-5.0,10,0.5,2.0\n1,10,0,success,9.0,10,1.0,1.0\n"
+    )
+    label, log, train = pf.load_run("RDPG", run)
+    assert label == "RDPG" and log is None and train is not None
+    assert train["episode"].tolist() == [1, 2] and train["success_rate_100"].tolist() == [1, 0.5]
+    other = _log(tmp_path / "fast", [(100, -9.0, 0.1)])  # eval rows, no episodes.csv
+    _, log2, train2 = pf.load_run("Fast-RDPG", other)
+    assert log2 is not None and train2 is None
+    out = tmp_path / "fig7.png"
+    assert pf.main(["convergence", "--run", f"RDPG={run}", "--run", f"F={other}",
+                    "--out", str(out)]) == 0  # fmt: skip
+    assert _png_size(out) == (1760, 495)
 
 
 def test_sweep_points_sort_numerically_and_plot(tmp_path: Path) -> None:
