@@ -187,7 +187,44 @@ def _world_config(runner: Any, world: str, env_kw: dict[str, Any]) -> Any:
             f"world {world}) gives {cfg.observation_size}: evaluate it with the env it was "
             "trained in (--preset/--set)"
         )
+    _check_contract(runner, cfg, preset)
     return cfg
+
+
+#: Contract fields an evaluation must keep as trained (the goal input is --guidance's).
+_CONTRACT_FIELDS = (
+    "beam_angles_rad", "range_max_m", "distance_norm_m", "max_turn_rad", "control_period_s",
+    "speed_m_s",
+)  # fmt: skip
+
+
+def _check_contract(runner: Any, cfg: Any, preset: str) -> None:
+    """UsageError when the env differs from the policy's observation contract.
+
+    A policy of the ``paper`` preset (2 m per step) reads the same number of values as one
+    of the ``default`` preset (5 m per step), so only the contract tells them apart.
+    """
+    from fdm.observation import ObservationContract
+
+    trained = getattr(runner, "contract", None)
+    if trained is None:
+        return
+    env = ObservationContract.from_env_config(cfg)
+    for name in _CONTRACT_FIELDS:
+        a, b = getattr(trained, name), getattr(env, name)
+        if not np.allclose(np.asarray(a, float), np.asarray(b, float), rtol=0, atol=1e-9):
+            hint = (getattr(runner, "meta", {}).get("env") or {}).get("preset")
+            use = f" (it was trained in preset {hint!r}: --preset {hint})" if hint else ""
+            raise UsageError(
+                f"--policy was trained with {name} {_fmt(a)}, the env (preset {preset!r}) has "
+                f"{_fmt(b)}: evaluate it in the env it was trained in{use}"
+            )
+
+
+def _fmt(value: Any) -> str:
+    if isinstance(value, tuple):
+        return "[" + ", ".join(f"{v:g}" for v in value) + "]"
+    return f"{value:g}"
 
 
 class _FlightRecorder:

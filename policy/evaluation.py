@@ -133,7 +133,8 @@ def wilson_interval(successes: int, n: int, z: float = 1.959964) -> tuple[float,
     den = 1.0 + z * z / n
     centre = (p + z * z / (2 * n)) / den
     half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
-    return max(0.0, centre - half), min(1.0, centre + half)
+    # the interval holds p exactly (rounding put the upper bound of k = n at 1 - 1e-16)
+    return min(p, max(0.0, centre - half)), max(p, min(1.0, centre + half))
 
 
 def summarize(records: list[EpisodeRecord]) -> dict[str, Any]:

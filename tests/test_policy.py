@@ -435,6 +435,25 @@ def test_wilson_interval_known_values() -> None:
     assert lo == pytest.approx(0.4038, abs=1e-3) and hi == pytest.approx(0.5962, abs=1e-3)
     lo, hi = wilson_interval(300, 300)
     assert hi == 1.0 and lo == pytest.approx(0.9874, abs=1e-3)
+    for n in range(1, 60):  # the interval always holds the rate (no negative error bars)
+        for k in (0, n // 3, n):
+            lo, hi = wilson_interval(k, n)
+            assert 0.0 <= lo <= k / n <= hi <= 1.0, (k, n, lo, hi)
+
+
+def test_eval_refuses_an_env_other_than_the_policys_contract() -> None:
+    from types import SimpleNamespace
+
+    from fdm.config import make_config
+    from fdm.errors import UsageError
+    from fdm.observation import ObservationContract
+    from policy.cli_eval import _check_contract
+
+    paper = ObservationContract.from_env_config(make_config("paper"))
+    runner = SimpleNamespace(contract=paper, meta={"env": {"preset": "paper"}})
+    _check_contract(runner, make_config("paper", obs_goal="explore"), "paper")  # guidance free
+    with pytest.raises(UsageError, match=r"trained with .* --preset paper"):
+        _check_contract(runner, make_config("default"), "default")
 
 
 # -- privileged (asymmetric) critic ---------------------------------------------------------
