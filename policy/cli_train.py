@@ -22,6 +22,8 @@ from __future__ import annotations
 import argparse
 import csv
 import dataclasses
+import signal
+import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -289,6 +291,20 @@ def roll_back_csv(path: Path, last_episode: int) -> int:
     return dropped
 
 
+def _on_sigterm(signum: int, _frame: object) -> None:
+    raise KeyboardInterrupt
+
+
+def _sigterm_as_interrupt() -> Any:
+    """SIGTERM (``timeout``, a scheduler) ends training as Ctrl-C does: logs closed, flushed.
+
+    Returns the previous handler (None off the main thread, where none is installed).
+    """
+    if threading.current_thread() is not threading.main_thread():
+        return None
+    return signal.signal(signal.SIGTERM, _on_sigterm)
+
+
 def run(args: argparse.Namespace) -> int:
     """Entry point of ``uav-companion train``."""
     import torch
@@ -376,10 +392,13 @@ def run(args: argparse.Namespace) -> int:
             contract=contract,
         )
 
+    previous = _sigterm_as_interrupt()
     try:
         trainer.run(logger=logger, checkpoint=checkpoint)
     finally:
         logger.close()
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
     print(
         f"trained {trainer.episodes} episodes, {trainer.env_steps} env steps, "
         f"{trainer.learner.num_updates} updates in {time.perf_counter() - logger.t0:.0f} s; "

@@ -180,3 +180,19 @@ def test_eval_guidance_names_mean_what_a_mission_means() -> None:
     }
     for goal in GUIDANCE_GOALS.values():
         assert make_config("default", obs_goal=goal).obs_goal == goal
+
+
+def test_sigterm_ends_training_like_ctrl_c() -> None:
+    import os
+    import signal
+    import time
+
+    from policy.cli_train import _sigterm_as_interrupt
+
+    previous = _sigterm_as_interrupt()
+    try:
+        with pytest.raises(KeyboardInterrupt):  # run()'s finally then closes the logs
+            os.kill(os.getpid(), signal.SIGTERM)
+            time.sleep(0.5)  # the handler runs here
+    finally:
+        signal.signal(signal.SIGTERM, previous)
