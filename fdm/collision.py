@@ -154,7 +154,7 @@ def stopping_speed_m_s(
 
 
 @functools.lru_cache(maxsize=16)
-def _beam_geometry(offsets_bytes: bytes) -> np.ndarray:
+def beam_geometry(offsets_bytes: bytes) -> np.ndarray:
     """The beam geometry the kernel reads, as one (B + 3, B) array.
 
     Rows: cos and sin of the offsets, the cos of the beam-to-beam angles (B rows), the cos
@@ -292,7 +292,7 @@ def limit_velocity(
     active = np.zeros(n, dtype=bool)
     if not params.enabled or n == 0:
         return CollisionLimit(out, active)
-    geo = _beam_geometry(np.ascontiguousarray(beam_offsets_rad, dtype=np.float64).tobytes())
+    geo = beam_geometry(np.ascontiguousarray(beam_offsets_rad, dtype=np.float64).tobytes())
     if geo.shape[1] != ranges.shape[1]:
         raise ValueError(f"{geo.shape[1]} beam offsets for {ranges.shape[1]} readings")
     yaw = np.asarray(yaw_rad, dtype=np.float64)

@@ -421,6 +421,7 @@ class NavCore:
         # the fused step (fdm.navstep): parameters packed on first use, scratch arrays
         self.fused = True
         self._fused_par: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._fused_coll: tuple[np.ndarray, ...] | None = None  # navstep.pack_collision
         self._fused_config: bool | None = None  # the configuration part of fused_ok
         self._cmd, self._n0, self._e0 = np.zeros(n), np.zeros(n), np.zeros(n)
         self._crossed = np.zeros(n, dtype=bool)
@@ -553,6 +554,8 @@ class NavCore:
             self.rng, self.cfg.range_noise_sigma_m, idx.size, len(self.offsets_rad)
         )
         self.backend.state.velocity_down_m_s[idx] = 0.0
+        # KinematicFleet.reset: the speed state starts at cruise
+        self.backend.ground_speed_m_s[idx] = self.backend.speed_m_s  # type: ignore[attr-defined]
         navstep.reset(
             idx, par, ipar, dep, yaw0, z, z_range, *self._fused_state(), offsets,
             self.pool.index().kernel_args,
@@ -744,7 +747,6 @@ class NavCore:
                 and cfg.obs_goal == "destination"
                 and self.track is None
                 and cfg.observation_size == 3 + len(self.offsets_rad)
-                and not self.collision.enabled
             )
         return self._fused_config and not self.sensors.gps._forced
 
@@ -752,7 +754,11 @@ class NavCore:
         if self._fused_par is None:
             self._fused_par = navstep.pack_params(
                 self.cfg, self.backend, self.sensors, self.offsets_rad, self.ahead,
-                self.proximity_radius_m,
+                self.proximity_radius_m, self.collision,
+            )  # fmt: skip
+            self._fused_coll = navstep.pack_collision(
+                self.collision, self.backend, self.offsets_rad, self.cfg.control_period_s,
+                self.n,
             )  # fmt: skip
         return self._fused_par
 
@@ -768,11 +774,15 @@ class NavCore:
         # fresh output arrays every step, as the reference path returns
         reward, outcome, clearance = np.empty(n), np.empty(n, dtype=np.int64), np.empty(n)
         self.left_area = np.empty(n, dtype=bool)
+        assert self._fused_coll is not None
         navstep.fused_step(
             self.time_s, par, ipar, a, *self._fused_state(), noise,
             (reward, outcome, clearance, self.left_area, self._crossed),
             offsets,
             pack.kernel_args,
+            self._fused_coll,
+            (self.limiter_active, self.limiter_steps),
+            self.backend.ground_speed_m_s,  # type: ignore[attr-defined]
         )  # fmt: skip
         return reward, outcome, clearance
 

@@ -16,6 +16,12 @@ transcendental functions numpy evaluates with its own SIMD code (``exp`` in the 
 ``arctan2`` in the bearing, ``expm1`` in the GPS dropout draw) can differ in the last
 bit of a float64, which the float32 observation practically never sees.
 
+Collision prevention (``fdm.collision``) runs inside the step too: the limiter's own
+per-agent kernel on the readings, estimated heading and velocity the reference path
+gives it, then the kinematic vehicle's speed state (``vehicle._speed_turn_agent``), so
+``collision.enabled`` keeps the fast path (``tests/test_collision_fused.py``: both paths
+fly the same trajectories and limited speeds).
+
 What the fused step does not cover falls back to the reference path: other backends
 (JSBSim), forced GPS dropouts, the geodesic progress reward, privileged entries, the
 carrot goal and the revisit memory (``NavCore.fused_ok``).
@@ -30,8 +36,10 @@ from typing import Any
 import numba as nb
 import numpy as np
 
+from fdm.collision import _limit_agent, beam_geometry
 from fdm.geometry import PARALLEL_MIN_AGENTS, _cast_rays_agent, _crosses_agent, _nearest_agent
 from fdm.vehicle import _body as _lagged_turn_agent
+from fdm.vehicle import _speed_turn_agent
 
 _PI = math.pi
 _TWO_PI = 2.0 * math.pi
@@ -82,15 +90,24 @@ _TWO_PI = 2.0 * math.pi
 ) = range(41)
 
 # integer parameters, by index into ``ipar``
-I_LAGGED, I_SUBSTEPS, I_AHEAD, I_MAX_STEPS, I_IDEAL_POS, I_IDEAL_HEAD, N_IPAR = range(7)
+(I_LAGGED, I_SUBSTEPS, I_AHEAD, I_MAX_STEPS, I_IDEAL_POS, I_IDEAL_HEAD, I_COLLISION,
+ N_IPAR) = range(8)  # fmt: skip
 
 
 def pack_params(
-    cfg: Any, backend: Any, sensors: Any, offsets_rad: np.ndarray, ahead: int, proximity_m: float
+    cfg: Any,
+    backend: Any,
+    sensors: Any,
+    offsets_rad: np.ndarray,
+    ahead: int,
+    proximity_m: float,
+    collision: Any = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(par, ipar, beam offsets) for :func:`fused_step` from the reference path's objects.
 
     The beam offsets are (K, 2) cosines and sines, as ``geometry.cast_rays`` turns them.
+    ``collision`` (a ``fdm.collision.CollisionParams``, None = off) switches the limiter
+    on; its arrays travel separately (:func:`pack_collision`).
     """
     from fdm.estimator import _cv_q
 
@@ -147,8 +164,43 @@ def pack_params(
     ipar[I_MAX_STEPS] = cfg.max_steps
     ipar[I_IDEAL_POS] = sensors.ideal_position
     ipar[I_IDEAL_HEAD] = sensors.ideal_heading
+    ipar[I_COLLISION] = bool(collision is not None and collision.enabled)
     off = np.asarray(offsets_rad, dtype=np.float64)
     return par, ipar, np.ascontiguousarray(np.column_stack([np.cos(off), np.sin(off)]))
+
+
+def pack_collision(
+    collision: Any, backend: Any, offsets_rad: np.ndarray, dt_s: float, num_agents: int
+) -> tuple[np.ndarray, ...]:
+    """The limiter's constants and scratch for :func:`fused_step` (its ``coll`` tuple).
+
+    ``(limiter par, limiter flags, beam geometry, speed-model par)`` as
+    ``fdm.collision.limit_velocity`` (given the current velocity) and
+    ``KinematicFleet._step_speed`` pack them for a control period ``dt_s``, then per-agent
+    scratch: setpoint, current velocity and limited setpoint (N, 2), the speed command
+    (N,), and the limiter's per-beam work rows (N, B): valid, speed bound, projection.
+    """
+    kp = backend.params
+    h = dt_s / kp.substeps
+    off = np.ascontiguousarray(offsets_rad, dtype=np.float64)
+    n, b = int(num_agents), off.size
+    vpar = np.array(
+        [h, max(kp.turn_time_constant_s, h), kp.max_yaw_rate_rad_s, kp.accel_max_m_s2,
+         kp.lateral_accel_max_m_s2]
+    )  # fmt: skip
+    return (
+        collision._packed,
+        collision._flags_current,
+        beam_geometry(off.tobytes()),
+        vpar,
+        np.zeros((n, 2)),
+        np.zeros((n, 2)),
+        np.zeros((n, 2)),
+        np.zeros(n),
+        np.zeros((n, b), dtype=np.bool_),
+        np.zeros((n, b)),
+        np.zeros((n, b)),
+    )
 
 
 def draw_noise(
@@ -310,7 +362,34 @@ def reset(agents: np.ndarray, par: np.ndarray, ipar: np.ndarray, departure: np.n
                 offsets, grid)  # fmt: skip
 
 
-def _agent_body(i, now, par, ipar, act, truth, sens, filt, est, nav, noise, out, offsets, grid):  # type: ignore[no-untyped-def]
+@nb.njit(cache=True, fastmath=False, inline="always")
+def _limit_command(i, par, ipar, est, nav, coll, lim):  # type: ignore[no-untyped-def]
+    """``NavCore._limit_speed`` for agent ``i``: limit its cruise along ``cmd[i]``, in place.
+
+    Writes the (possibly bent) heading command into ``cmd[i]``, the speed command into the
+    scratch ``cmd_v[i]``; marks and counts the step in ``lim`` (active, steps).
+    """
+    _, _, e_vn, e_ve, e_yaw, _, _ = est
+    ranges, cmd = nav[8], nav[10]
+    cpar, cflags, geo, _, sp, cur, lo, cmd_v, valid, vb, proj = coll
+    active, lsteps = lim
+    v = par[P_SPEED]
+    sp[i, 0] = v * np.cos(cmd[i])
+    sp[i, 1] = v * np.sin(cmd[i])
+    cur[i, 0] = e_vn[i]
+    cur[i, 1] = e_ve[i]
+    _limit_agent(i, ranges, e_yaw, sp, cur, lo, active, geo, cpar, cflags, valid[i], vb[i],
+                 proj[i])  # fmt: skip
+    speed = np.hypot(lo[i, 0], lo[i, 1])
+    if active[i] and speed > 0.0:
+        cmd[i] = np.arctan2(lo[i, 1], lo[i, 0])
+    cmd_v[i] = speed
+    if active[i]:
+        lsteps[i] += 1
+
+
+def _agent_body(i, now, par, ipar, act, truth, sens, filt, est, nav, noise, out, offsets, grid,
+                coll, lim, gspeed):  # type: ignore[no-untyped-def]  # fmt: skip
     north, east, alt, vn, ve, yaw, rate = truth
     prev_yaw, gyro_bias, next_fix, last_s, dropout_until = sens
     pos, vel, p_pp, p_pv, p_vv, f_yaw, f_bias, h_yy, h_yb, h_bb = filt
@@ -332,7 +411,14 @@ def _agent_body(i, now, par, ipar, act, truth, sens, filt, est, nav, noise, out,
     # the kinematic vehicle (vehicle.KinematicFleet.step)
     n0[i] = north[i]
     e0[i] = east[i]
-    if ipar[I_LAGGED]:
+    if ipar[I_COLLISION]:
+        # collision-limited (NavCore._limit_speed), then the speed model
+        # (KinematicFleet._step_speed, always integrated over the substeps)
+        _limit_command(i, par, ipar, est, nav, coll, lim)
+        _speed_turn_agent(north, east, yaw, rate, gspeed, cmd, coll[7], coll[3],
+                          ipar[I_SUBSTEPS], i)  # fmt: skip
+        v = gspeed[i]
+    elif ipar[I_LAGGED]:
         _lagged_turn_agent(
             north, east, yaw, rate, cmd, v, par[P_RATE_MAX], par[P_SUBSTEP_S],
             ipar[I_SUBSTEPS], par[P_TAU], i,
@@ -468,20 +554,31 @@ _agent = nb.njit(cache=True, fastmath=False)(_agent_body)
 
 
 @nb.njit(cache=True, fastmath=False)
-def _step_serial(now, par, ipar, act, truth, sens, filt, est, nav, noise, out, offsets, grid):  # type: ignore[no-untyped-def]
+def _step_serial(now, par, ipar, act, truth, sens, filt, est, nav, noise, out, offsets, grid,
+                 coll, lim, gspeed):  # type: ignore[no-untyped-def]  # fmt: skip
     for i in range(act.shape[0]):
-        _agent(i, now, par, ipar, act, truth, sens, filt, est, nav, noise, out, offsets, grid)
+        _agent(i, now, par, ipar, act, truth, sens, filt, est, nav, noise, out, offsets, grid,
+               coll, lim, gspeed)  # fmt: skip
 
 
 @nb.njit(cache=True, fastmath=False, parallel=True)
-def _step_parallel(now, par, ipar, act, truth, sens, filt, est, nav, noise, out, offsets, grid):  # type: ignore[no-untyped-def]
+def _step_parallel(now, par, ipar, act, truth, sens, filt, est, nav, noise, out, offsets, grid,
+                   coll, lim, gspeed):  # type: ignore[no-untyped-def]  # fmt: skip
     for i in nb.prange(act.shape[0]):
-        _agent(i, now, par, ipar, act, truth, sens, filt, est, nav, noise, out, offsets, grid)
+        _agent(i, now, par, ipar, act, truth, sens, filt, est, nav, noise, out, offsets, grid,
+               coll, lim, gspeed)  # fmt: skip
 
 
 def fused_step(now_s: float, par: np.ndarray, ipar: np.ndarray, actions: np.ndarray,
                truth: tuple, sens: tuple, filt: tuple, est: tuple, nav: tuple,
-               noise: tuple, out: tuple, offsets: np.ndarray, grid: tuple) -> None:  # fmt: skip
-    """One control period for every agent, in place (argument tuples: see ``NavCore``)."""
+               noise: tuple, out: tuple, offsets: np.ndarray, grid: tuple,
+               coll: tuple, lim: tuple, ground_speed_m_s: np.ndarray) -> None:  # fmt: skip
+    """One control period for every agent, in place (argument tuples: see ``NavCore``).
+
+    ``coll`` is :func:`pack_collision`'s tuple, ``lim`` the limiter's (active (N,) bool,
+    active steps (N,) int64), ``ground_speed_m_s`` the speed state (N,) of the vehicles;
+    all three are only read and written when ``ipar[I_COLLISION]`` is set.
+    """
     kernel = _step_parallel if actions.shape[0] >= PARALLEL_MIN_AGENTS else _step_serial
-    kernel(now_s, par, ipar, actions, truth, sens, filt, est, nav, noise, out, offsets, grid)
+    kernel(now_s, par, ipar, actions, truth, sens, filt, est, nav, noise, out, offsets, grid,
+           coll, lim, ground_speed_m_s)  # fmt: skip

@@ -30,7 +30,7 @@ def test_the_limiter_stops_the_vehicle_short_of_the_wall() -> None:
     assert info["outcome"] == "crash"  # off: flies into it
     d = 4.0
     env, info = _at_the_wall(collision={"enabled": True, "distance_m": d})
-    assert not env.core.fused_ok()  # the limited step takes the composed path
+    assert env.core.fused_ok()  # the limited step stays on the fused path (fdm.navstep)
     assert info["outcome"] == "stray"  # hovering in front of it until the budget runs out
     north = env.trajectory[-1][0]
     assert 300.0 - 20.0 < north <= 300.0 - (d - 0.5)
