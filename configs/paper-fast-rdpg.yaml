@@ -7,4 +7,4 @@ num_envs: 16
 eval_every_episodes: 500
 eval_missions: 200
 learner: {window_steps: 16, burn_in_steps: 8, batch_size: 64}
-env: {preset: default, world: mixed, fdm: kinematic}
+env: {preset: default, world: mixed, fdm: kinematic, collision: {enabled: false}}

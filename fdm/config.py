@@ -18,7 +18,8 @@ reward constants with the transition reward scaled so that its per-step magnitud
 matches the paper's (sigma * 2 m at full progress: ``transition_scale_m = 2.5`` for 5 m
 steps). Goal radius 15 m (three steps; a delivery lowers the parcel from there),
 collision distance 1.5 m (rotor tip to wall), 400 steps (2 km, more than twice the
-longest mission).
+longest mission), and collision prevention in the loop (``CollisionConfig``: the vehicle
+brakes short of what its beams see, PX4's ``CP_DIST`` 4 m); ``paper`` flies without it.
 """
 
 from __future__ import annotations
@@ -50,9 +51,11 @@ class CollisionConfig:
     ``brake_accel_m_s2``; ``delay_s`` (``CP_DELAY``) is the sensor and tracking delay, to
     which the env adds one control period (a command holds that long); the direction may be
     bent by up to ``guide_angle_deg`` (``CP_GUIDE_ANG``) towards a freer beam;
-    ``go_no_data`` (``CP_GO_NO_DATA``) allows motion where no beam looks (behind). Off in
-    every preset for now; in YAML a ``collision:`` block, on the command line
-    ``--set collision.enabled=true``.
+    ``go_no_data`` (``CP_GO_NO_DATA``) allows motion where no beam looks (behind). On in
+    the ``default`` preset (the product flies with it, issue 14), off in ``paper`` (the
+    paper's constant-speed vehicle) and off when not given (the dataclass default); in YAML
+    a ``collision:`` block, on the command line ``--set collision.enabled=false``. The
+    kinematic env runs it inside its fused step (``fdm.navstep``).
     """
 
     enabled: bool = False
@@ -270,6 +273,8 @@ PRESETS: dict[str, dict[str, Any]] = {
         "kinematic_turn_time_constant_s": JSBSIM_ALIGNED_KINEMATICS["turn_time_constant_s"],
         "kinematic_max_yaw_rate_rad_s": JSBSIM_ALIGNED_KINEMATICS["max_yaw_rate_rad_s"],
         "reward": RewardParams(transition_scale_m=2.5),
+        # collision prevention in the loop (PX4 CP_* defaults of CollisionConfig)
+        "collision": CollisionConfig(enabled=True),
     },
     "paper": {
         "speed_m_s": 2.0,

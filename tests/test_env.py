@@ -41,8 +41,12 @@ def corridor_world() -> World:
 
 
 def ideal(**kw):
-    """Noise-free sensors so the estimate equals the truth (hand-checkable cases)."""
+    """Noise-free sensors so the estimate equals the truth (hand-checkable cases).
+
+    Collision prevention off (the default preset brakes): these cases fly at cruise speed.
+    """
     base = dict(
+        collision={"enabled": False},
         gps_sigma_m=0.0,
         gps_velocity_sigma_m_s=0.0,
         compass_sigma_rad=0.0,

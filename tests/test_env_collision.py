@@ -26,7 +26,7 @@ def _at_the_wall(**kw):  # type: ignore[no-untyped-def]
 
 
 def test_the_limiter_stops_the_vehicle_short_of_the_wall() -> None:
-    env, info = _at_the_wall()
+    env, info = _at_the_wall(collision={"enabled": False})
     assert info["outcome"] == "crash"  # off: flies into it
     d = 4.0
     env, info = _at_the_wall(collision={"enabled": True, "distance_m": d})
@@ -39,10 +39,10 @@ def test_the_limiter_stops_the_vehicle_short_of_the_wall() -> None:
 
 
 def test_the_collision_block_from_dicts_and_dotted_keys() -> None:
-    assert make_config().collision == CollisionConfig()
+    assert make_config().collision == CollisionConfig(enabled=True)  # default preset: on
     assert not CollisionConfig().enabled
-    for preset in PRESETS:  # off everywhere for now (one line in PRESETS turns it on)
-        assert not make_config(preset).collision.enabled
+    assert not make_config("paper").collision.enabled
+    assert set(PRESETS) == {"default", "paper"}
     dotted: dict[str, object] = {"collision.enabled": True, "collision.distance_m": 6}
     cfg = make_config("default", **dotted)
     assert cfg.collision.enabled and cfg.collision.distance_m == 6
@@ -51,7 +51,7 @@ def test_the_collision_block_from_dicts_and_dotted_keys() -> None:
     p = cfg.collision.params(cfg.range_max_m, cfg.control_period_s)
     assert p.enabled and p.delay_s == pytest.approx(0.4 + cfg.control_period_s)
     assert p.guide_angle_rad == pytest.approx(math.radians(10.0))
-    assert not make_config().collision.params(100.0, 1.0).enabled
+    assert not make_config("paper").collision.params(100.0, 1.0).enabled
 
 
 @pytest.mark.parametrize(

@@ -3,6 +3,9 @@
 # env, default preset, world "mixed"; 16 batched envs with one update per batched step;
 # 128-wide networks; tau 0.005, Adam 3e-4 / 1e-3, no critic weight decay, 3000 steps before
 # learning, a 480,000-step replay; Fig. 7 evaluation on 200 missions every 250 episodes.
+# Collision prevention pinned off: every run on this base (the shipped policy, the
+# experiments) was trained before the default preset turned it on; a run that trains with
+# it says so (experiments/fast-rdpg-city-explore-brake.yaml).
 # Not a run by itself: a run names its algorithm, its episodes and its minibatch.
 num_envs: 16
 seed: 0
@@ -19,4 +22,4 @@ learner:
   critic_weight_decay: 0.0
   learning_starts: 3000
   replay_size: 480000
-env: {preset: default, world: mixed, fdm: kinematic}
+env: {preset: default, world: mixed, fdm: kinematic, collision: {enabled: false}}
