@@ -24,15 +24,30 @@ GUIDANCE_GOALS = {"direct": "destination", "explore": "explore"}
 
 
 def fly_trap(
-    runner: Any, trap: Trap, obs_goal: str, seed: int = 0, max_steps: int = 800
+    runner: Any,
+    trap: Trap,
+    obs_goal: str,
+    seed: int = 0,
+    max_steps: int = 800,
+    collision: bool = False,
 ) -> dict[str, Any]:
-    """One flight of ``trap`` by ``runner`` (a PolicyRunner); outcome, steps, metres, map."""
+    """One flight of ``trap`` by ``runner`` (a PolicyRunner); outcome, steps, metres, map.
+
+    ``collision``: collision prevention in the loop (off, as the traps were measured; the
+    default preset turns it on).
+    """
     from fdm.env import CityNavEnv, MissionSpec
 
     m = MissionSpec(
         0, "geojson", 0, trap.departure_ne_m, trap.destination_ne_m, trap.initial_yaw_rad
     )
-    env = CityNavEnv(world=trap.world, missions=[m], obs_goal=obs_goal, max_steps=max_steps)
+    env = CityNavEnv(
+        world=trap.world,
+        missions=[m],
+        obs_goal=obs_goal,
+        max_steps=max_steps,
+        collision={"enabled": collision},
+    )
     obs, _ = env.reset(seed=seed)
     runner.reset()
     info: dict[str, Any] = {}
