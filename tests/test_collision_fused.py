@@ -61,8 +61,8 @@ def test_fused_limited_step_flies_exactly_the_composed_step(options) -> None:  #
 
 
 def test_fused_step_with_the_limiter_off_keeps_cruise_speed() -> None:
-    env = CityNavVecEnv(4, world="IV", max_steps=50)
-    assert env.core.fused_ok() and not env.core.collision.enabled
+    env = CityNavVecEnv(4, world="IV", max_steps=50, collision={"enabled": False})
+    assert env.core.fused_ok() and not env.core.collision.enabled  # (on by default)
     env.reset(seed=0)
     for _ in range(30):
         env.step(np.zeros((4, 1), np.float32))
