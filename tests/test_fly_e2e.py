@@ -347,16 +347,3 @@ def test_ground_station_takes_the_mode_companion_stops(tmp_path):
     assert s["outcome"] == "aborted"
     assert "flight mode changed to HOLD" in s["message"], s["message"]
     assert s["final_mode"] == "HOLD"
-
-
-@pytest.mark.slow
-def test_crash_is_reported(tmp_path):
-    # straight at the destination through the city, no brake: the vehicle hits a building
-    m = {**SHORT, "departure": {"north_m": -404.9, "east_m": 149.4},
-         "destinations": [{"north_m": 936.0, "east_m": 159.8}], "policy": "direct",
-         "collision": {"enabled": False}}  # fmt: skip
-    r, out, s = _fly(tmp_path, mission=m)
-    assert r.returncode == 1, r.stdout[-2000:]
-    assert s["outcome"] == "crash", s["message"]
-    assert "crash" in s["message"].lower()
-    assert "CRASH" in r.stdout

@@ -43,7 +43,10 @@ def test_a_second_fly_after_a_crash_says_the_vehicle_crashed(tmp_path):
         first = subprocess.run(base + ["--out", str(tmp_path / "first")], capture_output=True,
                                text=True, timeout=90, cwd=ROOT)  # fmt: skip
         s1 = json.loads((tmp_path / "first" / "summary.json").read_text())
+        # the crash is reported as one (summary, exit code, the printed outcome)
         assert s1["outcome"] == "crash", first.stdout[-2000:]
+        assert first.returncode == 1 and "crash" in s1["message"].lower()
+        assert "CRASH" in first.stdout
         second = subprocess.run(base + ["--out", str(tmp_path / "second")], capture_output=True,
                                 text=True, timeout=90, cwd=ROOT)  # fmt: skip
         s2 = json.loads((tmp_path / "second" / "summary.json").read_text())
