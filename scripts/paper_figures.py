@@ -83,6 +83,17 @@ def parse_labelled(items: list[str], option: str) -> list[tuple[str, Path]]:
     return out
 
 
+def _read_csv(path: Path) -> tuple[list[str], list[dict[str, str]]]:
+    """The header and rows of a training log; UsageError when it cannot be read."""
+    try:
+        with path.open(newline="") as fh:
+            reader = csv.DictReader(fh)
+            rows = list(reader)
+            return list(reader.fieldnames or []), rows
+    except OSError as exc:
+        raise UsageError(f"cannot read training log {path}: {exc.strerror}") from None
+
+
 def read_eval_log(path: Path) -> dict[str, np.ndarray]:
     """A run's Fig. 7 log (``eval.csv``, or a run folder holding one) as float arrays.
 
@@ -91,13 +102,7 @@ def read_eval_log(path: Path) -> dict[str, np.ndarray]:
     """
     if path.is_dir():
         path = path / "eval.csv"
-    try:
-        with path.open(newline="") as fh:
-            reader = csv.DictReader(fh)
-            rows = list(reader)
-            header = reader.fieldnames or []
-    except OSError as exc:
-        raise UsageError(f"cannot read training log {path}: {exc.strerror}") from None
+    header, rows = _read_csv(path)
     missing = [c for c in EVAL_COLUMNS if c not in header]
     if missing:
         raise UsageError(f"training log {path}: missing column(s) {missing}")
@@ -132,13 +137,7 @@ def read_train_log(path: Path) -> dict[str, np.ndarray]:
 
     UsageError when the file is missing, lacks those columns or has no row.
     """
-    try:
-        with path.open(newline="") as fh:
-            reader = csv.DictReader(fh)
-            rows = list(reader)
-            header = reader.fieldnames or []
-    except OSError as exc:
-        raise UsageError(f"cannot read training log {path}: {exc.strerror}") from None
+    header, rows = _read_csv(path)
     if "episode" not in header or "success_rate_100" not in header:
         raise UsageError(f"training log {path}: needs columns episode and success_rate_100")
     if not rows:
