@@ -774,24 +774,27 @@ class Flight:
             await self._takeoff(alt)
         await self._navigate()
 
+    async def _set_param(self, name: str, value: float | int) -> None:
+        """One vehicle parameter (an ``int`` value as PX4's INT32, else FLOAT); FlightAbort."""
+        s, opt = self.s, self.opt
+        call = s.param.set_param_int if isinstance(value, int) else s.param.set_param_float
+        await _command(call(name, value), opt.command_timeout_s, f"set {name}")
+
     async def _set_geofence(self) -> None:
         """The mission's geofence onto the vehicle (PX4 ``GF_*``); a fence not set aborts.
 
         A mission without one turns the vehicle's circle and ceiling off, so no fence of an
         earlier flight is left behind.
         """
-        s, opt, fence = self.s, self.opt, self.mission.geofence
+        fence = self.mission.geofence
         hor, ver = (0.0, 0.0)
         if fence is not None:
             hor, ver = fence.max_distance_m, fence.max_altitude_m or 0.0
         try:
-            await _command(s.param.set_param_float("GF_MAX_HOR_DIST", hor), opt.command_timeout_s,
-                           "set GF_MAX_HOR_DIST")  # fmt: skip
-            await _command(s.param.set_param_float("GF_MAX_VER_DIST", ver), opt.command_timeout_s,
-                           "set GF_MAX_VER_DIST")  # fmt: skip
+            await self._set_param("GF_MAX_HOR_DIST", hor)
+            await self._set_param("GF_MAX_VER_DIST", ver)
             if fence is not None:
-                await _command(s.param.set_param_int("GF_ACTION", GEOFENCE_ACTION[fence.action]),
-                               opt.command_timeout_s, "set GF_ACTION")  # fmt: skip
+                await self._set_param("GF_ACTION", GEOFENCE_ACTION[fence.action])
         except FlightAbort as exc:
             if fence is not None:
                 raise FlightAbort(f"the mission's geofence could not be set ({exc})") from None
@@ -810,7 +813,7 @@ class Flight:
         ``COM_OF_LOSS_T`` fires its failsafe). Values beyond PX4's ranges are clamped to
         them; a refusal is a warning (the companion's own limiting stays on).
         """
-        s, opt, cp = self.s, self.opt, self.mission.collision
+        cp = self.mission.collision
         values = (
             ("CP_DIST", min(cp.distance_m, 15.0) if cp.enabled else -1.0),
             ("CP_DELAY", min(cp.delay_s, 1.0)),
@@ -818,10 +821,8 @@ class Flight:
         )
         try:
             for name, value in values:
-                await _command(s.param.set_param_float(name, float(value)),
-                               opt.command_timeout_s, f"set {name}")  # fmt: skip
-            await _command(s.param.set_param_int("CP_GO_NO_DATA", int(cp.go_no_data)),
-                           opt.command_timeout_s, "set CP_GO_NO_DATA")  # fmt: skip
+                await self._set_param(name, float(value))
+            await self._set_param("CP_GO_NO_DATA", int(cp.go_no_data))
         except FlightAbort as exc:
             self._event(f"warning: the vehicle's collision prevention not set ({exc})")
 
@@ -830,8 +831,7 @@ class Flight:
         mission = self.mission
         loss = OFFBOARD_LOSS_ACTION[mission.on_fault.link_loss]
         try:
-            await _command(s.param.set_param_int("COM_OBL_RC_ACT", loss), opt.command_timeout_s,
-                           "set COM_OBL_RC_ACT")  # fmt: skip
+            await self._set_param("COM_OBL_RC_ACT", loss)
         except FlightAbort as exc:
             self._event(f"warning: link-loss action not set on the vehicle ({exc})")
         await self._set_geofence()
