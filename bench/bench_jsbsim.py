@@ -22,12 +22,19 @@ Sections (all on simulated time; wall-clock only for the overhead figures):
    position error plus speed x period x mean heading error over 25-step episodes on shared
    heading-command sequences of at most 45 deg per 1 s step), then reports
    the divergence of the fitted model and of the paper's eq. 8 (no lag) on fresh sequences
-   (plot ``alignment.png``). Compare the fit with ``fdm.multirotor.JSBSIM_ALIGNED_KINEMATICS``.
+   (plot ``alignment.png``). Compare the fit with ``fdm.multirotor.JSBSIM_ALIGNED_KINEMATICS``;
+6. speed alignment (collision prevention brakes): the same kind of heading sequences with
+   speed commands as the limiter gives them (held for a few steps, cruise or a slower
+   speed down to a stop), fits the kinematic speed state's ``accel_max_m_s2`` and
+   ``lateral_accel_max_m_s2`` (turn constants fixed at the aligned ones) and reports the
+   divergence of the fit, of the env's defaults (``EnvConfig.kinematic_*_m_s2``) and of a
+   model that changes speed at once, on fresh sequences (plot ``speed_alignment.png``).
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
 import platform
 import statistics
@@ -40,6 +47,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from fdm.config import EnvConfig  # noqa: E402
 from fdm.geometry import wrap_pi  # noqa: E402
 from fdm.jsbsim_backend import JSBSimMultirotor  # noqa: E402
 from fdm.multirotor import JSBSIM_ALIGNED_KINEMATICS, FlightPhase  # noqa: E402
@@ -231,31 +239,58 @@ def command_sequences(n_seq: int, n_steps: int, seed: int) -> np.ndarray:
     return np.asarray(wrap_pi(start + np.cumsum(turns, axis=1)))
 
 
-def fly_jsbsim(cmds: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """North, east, yaw (n_seq, n_steps + 1) of JSBSim flights starting at heading cmd[0]."""
+def speed_sequences(n_seq: int, n_steps: int, seed: int) -> np.ndarray:
+    """(n_seq, n_steps) ground-speed commands as collision prevention gives them.
+
+    Each command is held for 2-6 steps; a new one is the cruise speed or, as often, a
+    braked speed uniform in [0, cruise] (a stop included).
+    """
+    rng = np.random.default_rng(seed)
+    out = np.empty((n_seq, n_steps))
+    for i in range(n_seq):
+        k = 0
+        while k < n_steps:
+            v = SPEED_M_S if rng.random() < 0.5 else float(rng.uniform(0.0, SPEED_M_S))
+            hold = int(rng.integers(2, 7))
+            out[i, k : k + hold] = v
+            k += hold
+    return out
+
+
+def fly_jsbsim(cmds: np.ndarray, speeds: np.ndarray | None = None) -> tuple[np.ndarray, ...]:
+    """North, east, yaw, ground speed (n_seq, n_steps + 1) of JSBSim flights from cmd[0].
+
+    ``speeds`` (n_seq, n_steps) are the ground-speed commands (the cruise speed if None).
+    """
     n_seq, n_steps = cmds.shape
-    north, east, yaw = (np.zeros((n_seq, n_steps + 1)) for _ in range(3))
+    north, east, yaw, speed = (np.zeros((n_seq, n_steps + 1)) for _ in range(4))
     v = JSBSimMultirotor()
     for i in range(n_seq):
         s = v.reset(0.0, 0.0, float(cmds[i, 0]), altitude_m=ALT_M, speed_m_s=SPEED_M_S)
-        north[i, 0], east[i, 0], yaw[i, 0] = s.north_m, s.east_m, s.yaw_rad
+        north[i, 0], east[i, 0], yaw[i, 0], speed[i, 0] = (
+            s.north_m, s.east_m, s.yaw_rad, s.ground_speed_m_s)  # fmt: skip
         for k in range(n_steps):
-            v.set_cruise(float(cmds[i, k]), SPEED_M_S, ALT_M)
+            v_cmd = SPEED_M_S if speeds is None else float(speeds[i, k])
+            v.set_cruise(float(cmds[i, k]), v_cmd, ALT_M)
             s = v.step(PERIOD_S)
             north[i, k + 1], east[i, k + 1], yaw[i, k + 1] = s.north_m, s.east_m, s.yaw_rad
-    return north, east, yaw
+            speed[i, k + 1] = s.ground_speed_m_s
+    return north, east, yaw, speed
 
 
-def fly_kinematic(cmds: np.ndarray, params: KinematicParams):
+def fly_kinematic(cmds: np.ndarray, params: KinematicParams, speeds: np.ndarray | None = None):
+    """The kinematic model on the same commands as :func:`fly_jsbsim`."""
     n_seq, n_steps = cmds.shape
     kin = KinematicFleet(n_seq, params)
     s = kin.reset(np.ones(n_seq, bool), np.zeros(n_seq), np.zeros(n_seq), cmds[:, 0].copy())
-    north, east, yaw = (np.zeros((n_seq, n_steps + 1)) for _ in range(3))
+    north, east, yaw, speed = (np.zeros((n_seq, n_steps + 1)) for _ in range(4))
     north[:, 0], east[:, 0], yaw[:, 0] = s.north_m, s.east_m, s.yaw_rad
+    speed[:, 0] = kin.ground_speed_m_s
     for k in range(n_steps):
-        s = kin.step(cmds[:, k], PERIOD_S)
+        s = kin.step(cmds[:, k], PERIOD_S, None if speeds is None else speeds[:, k])
         north[:, k + 1], east[:, k + 1], yaw[:, k + 1] = s.north_m, s.east_m, s.yaw_rad
-    return north, east, yaw
+        speed[:, k + 1] = kin.ground_speed_m_s
+    return north, east, yaw, speed
 
 
 def divergence(ref, other) -> tuple[np.ndarray, np.ndarray]:
@@ -308,6 +343,62 @@ def alignment(out: Path, seed: int) -> dict[str, float]:
     return res
 
 
+def speed_alignment(out: Path, seed: int) -> dict[str, float]:
+    """Fit the kinematic speed state to JSBSim under braking; validate on fresh sequences."""
+
+    def params(accel: float, lateral: float) -> KinematicParams:
+        return dataclasses.replace(ALIGNED, accel_max_m_s2=accel, lateral_accel_max_m_s2=lateral)
+
+    def cost(ref, other) -> float:
+        pos, head = divergence(ref, other)
+        speed = np.abs(ref[3] - other[3]).mean()
+        return float(pos.mean() + SPEED_M_S * PERIOD_S * np.radians(head).mean()
+                     + PERIOD_S * speed)  # fmt: skip
+
+    fit = (command_sequences(24, 25, seed + 10), speed_sequences(24, 25, seed + 10))
+    ref = fly_jsbsim(*fit)
+    best = (math.inf, 0.0, 0.0)
+    for accel in np.arange(1.0, 6.01, 0.25):
+        for lateral in np.arange(1.0, 8.01, 0.25):
+            c = cost(ref, fly_kinematic(fit[0], params(float(accel), float(lateral)), fit[1]))
+            if c < best[0]:
+                best = (c, float(accel), float(lateral))
+    _, accel, lateral = best
+    env = EnvConfig()
+    models = {
+        "fitted": params(accel, lateral),
+        "env default": params(env.kinematic_accel_max_m_s2, env.kinematic_lateral_accel_max_m_s2),
+        "instant speed": params(math.inf, math.inf),
+    }
+    val = (command_sequences(24, 25, seed + 11), speed_sequences(24, 25, seed + 11))
+    ref = fly_jsbsim(*val)
+    res: dict[str, float] = {"fit_accel_max_m_s2": accel, "fit_lateral_accel_max_m_s2": lateral}
+    plt = _plt()
+    fig, ax = plt.subplots(1, 3, figsize=(14, 3.8))
+    for name, p in models.items():
+        other = fly_kinematic(val[0], p, val[1])
+        pos, head = divergence(ref, other)
+        speed = np.abs(ref[3] - other[3]).mean(axis=0)
+        key = name.replace(" ", "_")
+        res[f"{key}_pos_err_m_at_10"] = float(pos[10])
+        res[f"{key}_pos_err_m_at_25"] = float(pos[25])
+        res[f"{key}_mean_heading_err_deg"] = float(head[1:].mean())
+        res[f"{key}_mean_speed_err_m_s"] = float(speed[1:].mean())
+        ax[0].plot(pos, label=name)
+        ax[1].plot(head, label=name)
+        ax[2].plot(speed, label=name)
+    for a, what in zip(ax, ("position error (m)", "|heading error| (deg)",
+                            "|ground-speed error| (m/s)"), strict=True):  # fmt: skip
+        a.set_xlabel("control step (1 s)")
+        a.set_ylabel(f"mean {what} vs JSBSim")
+    ax[0].legend()
+    ax[0].set_title("kinematic speed state vs JSBSim, braking commands")
+    fig.tight_layout()
+    fig.savefig(out / "speed_alignment.png", dpi=110)
+    plt.close(fig)
+    return res
+
+
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--out", default="runs/bench-jsbsim", help="directory for the PNG plots")
@@ -339,6 +430,10 @@ def main(argv: list[str] | None = None) -> None:
     show(
         "kinematic alignment (fit on 24 x 25 steps, validated on 24 fresh)",
         alignment(out, args.seed),
+    )
+    show(
+        "speed alignment, braking (fit on 24 x 25 steps, validated on 24 fresh)",
+        speed_alignment(out, args.seed),
     )
     print(f"plots in {out}/")
 

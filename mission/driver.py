@@ -202,7 +202,14 @@ class VehicleSession:
         self._loop: asyncio.AbstractEventLoop | None = None
 
     async def __aenter__(self) -> VehicleSession:
-        await self.open()
+        try:
+            await self.open()
+        except BaseException:
+            # ``__aexit__`` does not run when entering fails: destroy MAVSDK here, or the
+            # garbage collector does it later on whatever thread collects (once an executor
+            # thread of the closing event loop, where mavsdk_destroy aborted the process)
+            await self.close()
+            raise
         return self
 
     async def __aexit__(self, *exc: object) -> None:

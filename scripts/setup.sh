@@ -11,3 +11,6 @@ fi
 python -m pip install --quiet --upgrade pip
 python -m pip install --quiet "torch==2.13.0"
 python -m pip install --quiet -e '.[dev]'
+# compile the numba kernels once into their on-disk cache (minutes on a fresh clone,
+# seconds afterwards), so neither the first flight nor the test suite waits for the JIT
+python -m app.warmup
