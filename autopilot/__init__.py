@@ -92,9 +92,11 @@ Behaviour (see the module docs for details)
 * Every session writes a .tlog (default ``sim-SEED.tlog`` in the working directory).
 
 Modules: :mod:`autopilot.modes`, :mod:`autopilot.params`, :mod:`autopilot.protocol`
-(the pure core), :mod:`autopilot.mission`, :mod:`autopilot.telemetry`,
-:mod:`autopilot.snapshot`, :mod:`autopilot.transport` (the only socket code),
-:mod:`autopilot.tlog`, :mod:`autopilot.sitl`, :mod:`autopilot.cli`.
+(the pure core, composed of :mod:`autopilot.commander`, :mod:`autopilot.navigator`,
+:mod:`autopilot.offboard`, :mod:`autopilot.reports`, :mod:`autopilot.failsafe` and
+:mod:`autopilot.param_protocol` over :mod:`autopilot.status`), :mod:`autopilot.mission`,
+:mod:`autopilot.telemetry`, :mod:`autopilot.snapshot`, :mod:`autopilot.transport` (the only
+socket code), :mod:`autopilot.tlog`, :mod:`autopilot.sitl`, :mod:`autopilot.cli`.
 """
 
 #: The flight models ``uav-companion sim`` offers (``SitlConfig.fdm``).
