@@ -51,6 +51,7 @@ from autopilot.status import (
 )
 
 if TYPE_CHECKING:
+    from autopilot.manual import ManualControl
     from autopilot.navigator import Navigator
     from autopilot.offboard import Offboard
 
@@ -121,7 +122,9 @@ class OffboardArbiter:
 FORCE_MAGIC = 21196.0  # ARM_DISARM p2: force (disarm in air = flight termination)
 
 #: Modes that need a horizontal position estimate (refused without one, as PX4).
-_NEEDS_POSITION = frozenset({FlightMode.MISSION, FlightMode.RTL, FlightMode.OFFBOARD})
+_NEEDS_POSITION = frozenset(
+    {FlightMode.MISSION, FlightMode.RTL, FlightMode.OFFBOARD, FlightMode.POSCTL}
+)
 
 #: The flight mode each failsafe action switches to (Descend flies as AUTO_LAND, as PX4).
 _FAILSAFE_MODES = {
@@ -137,7 +140,7 @@ class Commander:
 
     ``vehicle`` is the ``Multirotor``; ``status`` the shared
     :class:`~autopilot.status.VehicleStatus`, whose mode, arming and crash state only the
-    commander writes; ``navigator`` and ``offboard`` fly the modes it enters.
+    commander writes; ``navigator``, ``offboard`` and ``manual`` fly the modes it enters.
     """
 
     def __init__(
@@ -151,17 +154,12 @@ class Commander:
         mission: MissionProtocol,
         navigator: Navigator,
         offboard: Offboard,
+        manual: ManualControl,
         origin: GeoOrigin,
     ) -> None:
-        self.vehicle = vehicle
-        self.status = status
-        self.params = params
-        self.mav = mav
-        self.failsafe = failsafe
-        self.faults = faults
-        self.mission = mission
-        self.navigator = navigator
-        self.offboard = offboard
+        self.vehicle, self.status, self.params, self.mav = vehicle, status, params, mav
+        self.failsafe, self.faults, self.mission = failsafe, faults, mission
+        self.navigator, self.offboard, self.manual = navigator, offboard, manual
         self.origin = origin
         self.arbiter = OffboardArbiter()
         self._airborne_since_arm = False
@@ -278,6 +276,8 @@ class Commander:
             return
         if mode is FlightMode.OFFBOARD:
             self.offboard.apply()
+        elif mode is FlightMode.POSCTL:
+            self.manual.fly()
         else:
             self.navigator.activate(mode)
 
@@ -287,6 +287,8 @@ class Commander:
             return TEMPORARILY_REJECTED, "crashed"
         if mode is FlightMode.OFFBOARD and not self.offboard.streaming(self.offboard_window_s()):
             return TEMPORARILY_REJECTED, "Offboard: no setpoints streaming"
+        if mode is FlightMode.POSCTL and not self.manual.streaming():
+            return TEMPORARILY_REJECTED, "Position: no manual control input"
         if mode is FlightMode.MISSION and not self.mission.items:
             return TEMPORARILY_REJECTED, "Mission: no mission uploaded"
         if mode is FlightMode.RTL and not self.status.home_set:
@@ -320,12 +322,15 @@ class Commander:
     def failsafe_checks(self, truth: Any, gcs_heartbeats_wall_s: Iterable[float]) -> list[Reply]:
         """One period of the failsafe checks (armed only), each decision executed.
 
-        Offboard setpoint loss (in Offboard), geofence, ground-station link (from the wall
-        times of the ground stations' last heartbeats), position loss, battery.
+        Offboard setpoint loss (in Offboard), stick loss (in Position), geofence,
+        ground-station link (from the wall times of the ground stations' last heartbeats),
+        position loss, battery.
         """
         fs, clock, out = self.failsafe, self.status.clock, []
         if self.status.mode is FlightMode.OFFBOARD:
             out += self.execute(fs.offboard_loss(self.offboard.last_wall_s, clock.wall_s))
+        elif self.status.mode is FlightMode.POSCTL:
+            out += self.execute(fs.rc_loss(self.manual.last_wall_s, clock.wall_s))
         ln, le = self.status.local(truth.north_m, truth.east_m)
         out += self.execute(
             fs.geofence(truth.north_m, truth.east_m, ln, le, truth.altitude_m, truth.landed)

@@ -11,6 +11,8 @@ once. Time is passed in: ``wall_s`` for link timeouts (as the endpoint's link cl
 The checks and their PX4 parameters:
 
 * offboard setpoint loss: ``COM_OF_LOSS_T``, action ``COM_OBL_RC_ACT``;
+* manual control (stick) loss in Position mode, PX4's RC loss: ``COM_RC_LOSS_T``, action
+  ``NAV_RCL_ACT`` (1 Hold, 2 RTL, 3 Land, 5 Terminate; 0 and 6, not modelled: Hold);
 * geofence: the world's bounds, ``GF_MAX_HOR_DIST``, ``GF_MAX_VER_DIST``, ``GF_ACTION``;
 * ground-station link loss: ``COM_DL_LOSS_T``, action ``NAV_DLL_ACT``;
 * position loss: the estimate is valid while a GPS fix was fused within
@@ -66,6 +68,12 @@ def nav_action(code: int) -> FailsafeAction:
     return {3: FailsafeAction.RTL, 5: FailsafeAction.LAND}.get(code, FailsafeAction.HOLD)
 
 
+def rc_loss_action(code: int) -> FailsafeAction:
+    """``NAV_RCL_ACT``: 2 RTL, 3 Land, 5 Terminate, everything else (0, 1, 4, 6) Hold."""
+    actions = {2: FailsafeAction.RTL, 3: FailsafeAction.LAND, 5: FailsafeAction.TERMINATE}
+    return actions.get(code, FailsafeAction.HOLD)
+
+
 def _mode_event(action: FailsafeAction, why: str) -> FailsafeEvent:
     return FailsafeEvent(action, f"Failsafe: {why}, {action.value}")
 
@@ -104,6 +112,14 @@ class Failsafe:
         if setpoint_wall_s is None or wall_s - setpoint_wall_s > self.params["COM_OF_LOSS_T"]:
             action = offboard_loss_action(int(self.params["COM_OBL_RC_ACT"]))
             return self._fired(_mode_event(action, "offboard setpoints lost"))
+        return None
+
+    # -- manual control
+    def rc_loss(self, sticks_wall_s: float | None, wall_s: float) -> FailsafeEvent | None:
+        """In Position mode: no MANUAL_CONTROL for ``COM_RC_LOSS_T`` (or none yet)."""
+        if sticks_wall_s is None or wall_s - sticks_wall_s > self.params["COM_RC_LOSS_T"]:
+            action = rc_loss_action(int(self.params["NAV_RCL_ACT"]))
+            return self._fired(_mode_event(action, "manual control lost"))
         return None
 
     # -- geofence

@@ -10,6 +10,7 @@ from __future__ import annotations
 import enum
 
 #: PX4 main modes (px4_custom_mode.h).
+MAIN_POSCTL = 3
 MAIN_AUTO = 4
 MAIN_OFFBOARD = 6
 #: PX4 AUTO sub modes.
@@ -32,6 +33,7 @@ class FlightMode(enum.Enum):
     RTL = (MAIN_AUTO, SUB_RTL)
     LAND = (MAIN_AUTO, SUB_LAND)
     OFFBOARD = (MAIN_OFFBOARD, 0)
+    POSCTL = (MAIN_POSCTL, 0)
 
     @property
     def custom_mode(self) -> int:
@@ -52,6 +54,7 @@ _LABELS = {
     FlightMode.RTL: "Return",
     FlightMode.LAND: "Land",
     FlightMode.OFFBOARD: "Offboard",
+    FlightMode.POSCTL: "Position",
 }
 
 

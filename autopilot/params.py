@@ -91,6 +91,11 @@ PARAM_SPECS: tuple[ParamSpec, ...] = (
     _f("SIM_WIND_DIR", 0.0, 0.0, 360.0, "deg", "direction the wind blows from (0 north)"),
     _f("SIM_WIND_TURB", 0.0, 0.0, 10.0, "m/s", "turbulence: gust velocity standard deviation"),
     _f("SIM_WIND_GUST", 0.0, 0.0, 20.0, "m/s", "discrete gusts: peak extra wind speed"),
+    # Position mode flown from MANUAL_CONTROL (autopilot.manual)
+    _f("MPC_VEL_MANUAL", 10.0, 3.0, 20.0, "m/s", "Position mode: full-stick horizontal speed"),
+    _f("MPC_MAN_Y_MAX", 150.0, 0.0, 400.0, "deg/s", "Position mode: full-stick yaw rate"),
+    _f("COM_RC_LOSS_T", 0.5, 0.0, 35.0, "s", "manual control (stick) loss timeout (wall)"),
+    _i("NAV_RCL_ACT", 2, 0, 6, "stick loss action: 1 Hold, 2 RTL, 3 Land, 5 term, else Hold"),
 )
 
 #: Parameters whose values must stay in this (non-decreasing) order; a write that breaks

@@ -45,6 +45,7 @@ from autopilot import faults as fl
 from autopilot import telemetry as tm
 from autopilot.commander import Commander, OffboardArbiter, Source
 from autopilot.failsafe import Failsafe
+from autopilot.manual import ManualControl
 from autopilot.mission import MissionItem, MissionProtocol, Reply
 from autopilot.modes import FlightMode, mode_from_custom
 from autopilot.navigator import Navigator
@@ -103,6 +104,7 @@ class Counters:
     bad_setpoint: int = 0
     refused_commands: int = 0
     foreign_setpoints: int = 0  # offboard setpoints of a second source (one commander)
+    bad_sticks: int = 0  # MANUAL_CONTROL with out-of-range values
 
 
 class Endpoint:
@@ -126,12 +128,13 @@ class Endpoint:
             self.mav, self.params, self._statustext, self._param_changed
         )
         self.offboard = Offboard(vehicle, self.status)
+        self.manual = ManualControl(vehicle, self.status, self.params)
         self.navigator = Navigator(
             vehicle, self.status, self.params, self.mav, self.mission, config.origin, self
         )
         self.commander = Commander(
             vehicle, self.status, self.params, self.mav, self.failsafe, self.faults,
-            self.mission, self.navigator, self.offboard, config.origin,
+            self.mission, self.navigator, self.offboard, self.manual, config.origin,
         )  # fmt: skip
         self.reports = Reports(
             self.mav, self.status, config.origin, self.streams, self.failsafe, self.commander,
@@ -175,6 +178,7 @@ class Endpoint:
             "SET_POSITION_TARGET_LOCAL_NED": self._on_setpoint_msg,
             "SET_POSITION_TARGET_GLOBAL_INT": self._on_unflown_setpoint,
             "SET_ATTITUDE_TARGET": self._on_unflown_setpoint,
+            "MANUAL_CONTROL": self._on_manual_control,
         }
 
     # ------------------------------------------------------------------ state
@@ -246,6 +250,8 @@ class Endpoint:
         if not self.status.armed:
             return out  # auto-disarmed after landing
         out += self.navigator.step(truth, self.status.clock)
+        if self.status.mode is FlightMode.POSCTL:
+            self.manual.fly()  # the sticks are body-frame: follow the heading
         return out + self.commander.failsafe_checks(truth, self._gcs_heartbeats())
 
     def _gcs_heartbeats(self) -> Iterator[float]:
@@ -402,6 +408,15 @@ class Endpoint:
             return []
         return refused
 
+    def _on_manual_control(self, msg: Any, link: int) -> list[Reply]:
+        """MANUAL_CONTROL (its target field is ``target``): the sticks of Position mode."""
+        del link
+        if msg.target not in (0, SYSTEM_ID):
+            self.counters.not_for_us += 1
+        elif not self.manual.receive(msg):
+            self.counters.bad_sticks += 1
+        return []
+
     # ------------------------------------------------------------------ outgoing
     def _statustext(self, severity: int, text: str) -> mavlink.MAVLink_message:
         return statustext(self.mav, severity, text)
@@ -422,6 +437,7 @@ _MESSAGES = (
     "MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_CLEAR_ALL", "MISSION_SET_CURRENT",
     "MISSION_ACK",
     "SET_POSITION_TARGET_LOCAL_NED", "SET_POSITION_TARGET_GLOBAL_INT", "SET_ATTITUDE_TARGET",
+    "MANUAL_CONTROL",
 )  # fmt: skip
 
 #: Message ids :meth:`Endpoint.handle` acts on (the transport decodes only these).

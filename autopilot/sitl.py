@@ -285,19 +285,24 @@ class WorldSensors:
         return float(n), float(e), g[2] + dvn, g[3] + dve
 
 
+#: The modes whose velocity setpoints collision prevention limits (see CollisionGuard).
+_LIMITED_MODES = frozenset({FlightMode.OFFBOARD, FlightMode.POSCTL})
+
+
 class CollisionGuard:
     """PX4 collision prevention between the endpoint and the vehicle (``CP_*`` parameters).
 
     The endpoint commands this object as it would the vehicle (every other attribute is
-    the vehicle's). While ``CP_DIST`` >= 0 and the endpoint is in Offboard, its velocity
-    setpoints pass through :func:`fdm.collision.limit_velocity` with the vehicle's own range
-    finders, its estimated heading and velocity, ``CP_DELAY`` (plus one control period),
-    ``CP_GUIDE_ANG`` and ``CP_GO_NO_DATA``, braking at the vehicle's horizontal
-    acceleration limit; :meth:`update` re-limits the standing setpoint every control
-    period as the readings change. (PX4 applies it in Position mode only; this endpoint
-    has no Position mode, and limits the companion's offboard setpoints instead.) A
-    reading above the sensor's range is "nothing within range", as PX4 clamps it; NaN is
-    no data. Other commands (hold, land, position setpoints, ...) pass through unchanged.
+    the vehicle's). While ``CP_DIST`` >= 0 and the endpoint is in Offboard or Position mode
+    (the sticks' setpoints, :mod:`autopilot.manual`), its velocity setpoints pass through
+    :func:`fdm.collision.limit_velocity` with the vehicle's own range finders, its estimated
+    heading and velocity, ``CP_DELAY`` (plus one control period), ``CP_GUIDE_ANG`` and
+    ``CP_GO_NO_DATA``, braking at the vehicle's horizontal acceleration limit; :meth:`update`
+    re-limits the standing setpoint every control period as the readings change. (PX4
+    applies it in Position mode only; this endpoint limits the companion's offboard
+    setpoints too.) A reading above the sensor's range is "nothing within range", as PX4
+    clamps it; NaN is no data. Other commands (hold, land, position setpoints, ...) pass
+    through unchanged.
     """
 
     def __init__(
@@ -354,7 +359,7 @@ class CollisionGuard:
         yaw_rad: float | None,
         yaw_rate_rad_s: float | None = None,
     ) -> None:
-        """Command a velocity-NED setpoint, collision-limited while CP_DIST >= 0 in Offboard."""
+        """Command a velocity-NED setpoint, limited while CP_DIST >= 0 (Offboard, Position)."""
         self._command = (north_m_s, east_m_s, down_m_s, yaw_rad, yaw_rate_rad_s)
         self._apply()
 
@@ -505,7 +510,7 @@ class Sitl:
         self.guard = CollisionGuard(
             self.vehicle,
             params,
-            lambda: self.endpoint is not None and self.endpoint.mode is FlightMode.OFFBOARD,
+            lambda: self.endpoint is not None and self.endpoint.mode in _LIMITED_MODES,
             cfg.control_period_s,
         )
         self.endpoint = Endpoint(
