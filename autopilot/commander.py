@@ -7,7 +7,8 @@ when a mode cannot fly now) and the execution of the failsafe decisions of
 :class:`~autopilot.failsafe.Failsafe` (a mode switch, a warning or flight termination); it
 answers the commands that arm, take off, land, return, switch modes, start the mission,
 reboot, terminate and inject failures. The active mode is flown by the navigator
-(:mod:`autopilot.navigator`) or from offboard setpoints (:mod:`autopilot.offboard`).
+(:mod:`autopilot.navigator`), from offboard setpoints (:mod:`autopilot.offboard`) or from
+the sticks (Position mode, :mod:`autopilot.manual`).
 
 One commander at a time (:class:`OffboardArbiter`): a *source* is ``(link id, system id,
 component id, peer address)``; the address is what the transport saw the datagram come

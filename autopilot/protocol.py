@@ -12,6 +12,7 @@ collaborator that owns it, as PX4 splits them:
   RTL) and the navigation commands; the mission protocol itself is
   :mod:`autopilot.mission`;
 * :mod:`autopilot.offboard`: offboard setpoints, decoded, kept and flown in Offboard;
+* :mod:`autopilot.manual`: Position mode flown from a ground station's MANUAL_CONTROL;
 * :mod:`autopilot.param_protocol` over :mod:`autopilot.params`: the parameter protocol;
 * :mod:`autopilot.reports`: the outgoing messages and the stream commands;
   :mod:`autopilot.faults` holds the injected failures.
