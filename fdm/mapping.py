@@ -49,6 +49,7 @@ import numba as nb
 import numpy as np
 
 from fdm.errors import UsageError
+from fdm.geometry import wrap_pi
 
 _KEY_OFFSET = 1 << 30
 
@@ -80,6 +81,13 @@ class MapParams:
     end_free_cells: int = 2
     retry_decisions: int = 5
     bounds_margin_m: float = 40.0
+    bounds_hard_m: float = 10.0
+    edge_cost: float = 3.0
+    sight_carrot: bool = True
+    sight_step_cells: float = 0.25
+    stuck_decisions: int = 10
+    stuck_m: float = 3.0
+    unstick_decisions: int = 8
 
     def __post_init__(self) -> None:
         t = self.tile_cells
@@ -89,6 +97,8 @@ class MapParams:
             raise UsageError(f"map cell_m must be positive, got {self.cell_m}")
         if not 0 <= self.block_cells <= self.soft_cells:
             raise UsageError("map block_cells must be within 0..soft_cells")
+        if not 0.0 <= self.bounds_hard_m <= self.bounds_margin_m:
+            raise UsageError("map bounds_hard_m must be within 0..bounds_margin_m")
 
     def floats(self) -> np.ndarray:
         """The float constants the kernels read, in their order."""
@@ -309,14 +319,19 @@ def _passable(st, shift, thr, i, j, ends, free_cells, relaxed):  # type: ignore[
 
 
 @nb.njit(cache=True)
-def _astar(st, shift, thr, soft_cost, waived_cost, hw, ends, window, free_cells, relaxed, max_exp):  # type: ignore[no-untyped-def]
+def _astar(st, shift, thr, costs, hw, ends, window, inner, hard, free_cells, relaxed, max_exp):  # type: ignore[no-untyped-def]
     """Cells (k, 2) of the cheapest path from the start to the goal of ``ends``.
 
     Within ``window = (i0, j0, nx, ny)``; 8-connected (diagonals only between two passable
     cells), a step costs its length times (1 + soft_cost) near a wall (and ``waived_cost``
-    more inside a waived margin); the octile heuristic weighted by ``hw`` (1: optimal).
-    Empty when there is no path (or ``max_exp`` expansions did not find it).
+    more inside a waived margin), ``costs = (soft_cost, waived_cost, edge_cost)``; times
+    (1 + edge_cost) in a cell outside the box ``inner = (i_min, j_min, i_max, j_max)`` (the
+    band along the mission area's edge) and ``waived_cost`` more outside the box ``hard``
+    (only the start's or goal's row or column can lie there); the octile heuristic
+    weighted by ``hw`` (1: optimal). Empty when there is no path (or ``max_exp``
+    expansions did not find it).
     """
+    soft_cost, waived_cost, edge_cost = costs
     si, sj, gi, gj = ends
     i0, j0, nx, ny = window
     size = nx * ny
@@ -365,6 +380,10 @@ def _astar(st, shift, thr, soft_cost, waived_cost, hw, ends, window, free_cells,
                     step *= 1.0 + soft_cost
                 if nblk > 0:  # only where the margin is waived: relaxed, or by the ends
                     step *= waived_cost
+                if a < inner[0] or b < inner[1] or a > inner[2] or b > inner[3]:
+                    step *= 1.0 + edge_cost
+                    if a < hard[0] or b < hard[1] or a > hard[2] or b > hard[3]:
+                        step *= waived_cost
                 cand = g[u] + step
                 if cand < g[v]:
                     g[v] = cand
@@ -396,6 +415,35 @@ def _path_clear(st, shift, thr, path, k0, ends, free_cells, relaxed):  # type: i
         if not _passable(st, shift, thr, path[k, 0], path[k, 1], ends, free_cells, relaxed):
             return False
     return True
+
+
+@nb.njit(cache=True)
+def _farthest_seen(st, shift, thr, cell, step, pn, pe, pts, ends, free_cells, relaxed):  # type: ignore[no-untyped-def]
+    """Index of the last of ``pts`` (k, 2) metres the vehicle at (pn, pe) sees in a line.
+
+    "Sees": every cell the straight segment crosses (sampled every ``step`` metres) is one
+    the planner may enter (see :func:`_passable`), so a carrot in that direction does not
+    point the vehicle across a wall or its margin. Searched from the last point back; -1
+    when none is seen.
+    """
+    for k in range(pts.shape[0] - 1, -1, -1):
+        dn = pts[k, 0] - pn
+        de = pts[k, 1] - pe
+        length = math.hypot(dn, de)
+        n_s = int(length / step) + 1
+        seen = True
+        for s in range(1, n_s + 1):
+            t = min(s * step, length) / max(length, 1e-9)
+            i = int(math.floor((pn + t * dn) / cell))
+            j = int(math.floor((pe + t * de) / cell))
+            if (i != ends[0] or j != ends[1]) and not _passable(
+                st, shift, thr, i, j, ends, free_cells, relaxed
+            ):
+                seen = False
+                break
+        if seen:
+            return k
+    return -1
 
 
 @nb.njit(cache=True)
@@ -698,23 +746,56 @@ class ExploreGuide:
         self._k = 0
         self._since = 0
         self._relaxed = False
+        self.unsticks = 0
+        self._track: list[tuple[float, float]] = []  # the last estimated positions
+        self._unstick = 0  # decisions left of aiming along the freest beam
+        self._beams: tuple[float, np.ndarray, np.ndarray] | None = None  # yaw, ranges, offsets
 
     def observe(
         self, north_m: float, east_m: float, yaw_rad: float, ranges_m: np.ndarray,
         offsets_rad: np.ndarray, range_max_m: float,
     ) -> int:  # fmt: skip
-        """One scan into the map (see :meth:`OnboardMap.update`)."""
+        """One scan into the map (see :meth:`OnboardMap.update`); its beams are kept.
+
+        The newest reading of every beam (NaN and bad readings keep the one before) is what
+        :meth:`aim` turns to when the vehicle is stuck.
+        """
+        r = np.asarray(ranges_m, dtype=np.float64)
+        ok = np.isfinite(r) & (r >= 0.0) & (r <= range_max_m)
+        if self._beams is None or self._beams[1].shape != r.shape:
+            last = np.full(r.shape, np.nan)
+        else:
+            last = self._beams[1]
+        self._beams = (float(yaw_rad), np.where(ok, r, last),
+                       np.asarray(offsets_rad, dtype=np.float64))  # fmt: skip
         return self.map.update(north_m, east_m, yaw_rad, ranges_m, offsets_rad, range_max_m)
+
+    def _area_box(self, margin_m: float) -> tuple[int, int, int, int]:
+        """Cells (i_min, j_min, i_max, j_max) of the mission area less ``margin_m``.
+
+        Without a mission area, a box no path reaches.
+        """
+        if self.bounds_m is None:
+            big = 1 << 40
+            return -big, -big, big, big
+        b = self.bounds_m
+        i0, j0 = self.map.cell_of(b[0] + margin_m, b[1] + margin_m)
+        # the last cells lying wholly ``margin_m`` or more inside the far edges
+        i1, j1 = self.map.cell_of(b[2] - margin_m - 1e-6, b[3] - margin_m - 1e-6)
+        return i0, j0, i1, j1
 
     def _window(
         self, si: int, sj: int, gi: int, gj: int, pad_cells: int
     ) -> tuple[int, int, int, int]:
+        """The planning window (i0, j0, nx, ny): around start and goal, inside the area.
+
+        The mission area less ``bounds_hard_m`` bounds it (the start's and goal's cells are
+        always in); the band out to ``bounds_margin_m`` is in, at ``edge_cost``.
+        """
         i0, i1 = min(si, gi) - pad_cells, max(si, gi) + pad_cells
         j0, j1 = min(sj, gj) - pad_cells, max(sj, gj) + pad_cells
         if self.bounds_m is not None:
-            mg = self.params.bounds_margin_m
-            b0, b1 = self.map.cell_of(self.bounds_m[0] + mg, self.bounds_m[1] + mg)
-            b2, b3 = self.map.cell_of(self.bounds_m[2] - mg, self.bounds_m[3] - mg)
+            b0, b1, b2, b3 = self._area_box(self.params.bounds_hard_m)
             i0, j0 = max(i0, min(b0, si, gi)), max(j0, min(b1, sj, gj))
             i1, j1 = min(i1, max(b2, si, gi)), min(j1, max(b3, sj, gj))
         return i0, j0, i1 - i0 + 1, j1 - j0 + 1
@@ -723,9 +804,10 @@ class ExploreGuide:
         p, m = self.params, self.map
         i0, j0, nx, ny = self._window(si, sj, gi, gj, int(math.ceil(pad_m / p.cell_m)))
         return _astar(
-            m._st, m._shift, m._fpar[5], p.soft_cost, p.waived_cost, p.heuristic_weight,
-            (si, sj, gi, gj),
-            (i0, j0, nx, ny), p.end_free_cells, relaxed, p.max_expansions,
+            m._st, m._shift, m._fpar[5], (p.soft_cost, p.waived_cost, p.edge_cost),
+            p.heuristic_weight, (si, sj, gi, gj), (i0, j0, nx, ny),
+            self._area_box(p.bounds_margin_m), self._area_box(p.bounds_hard_m),
+            p.end_free_cells, relaxed, p.max_expansions,
         )  # fmt: skip
 
     def _plan(self, si: int, sj: int, gi: int, gj: int) -> tuple[np.ndarray, bool]:
@@ -764,15 +846,61 @@ class ExploreGuide:
                     p.end_free_cells, self._relaxed,
                 )  # fmt: skip
             )
-        if replan:
+        stuck = self._stuck(leg, north_m, east_m)
+        if replan or stuck:
             self._leg = leg
             self._since = 0
             self.replans += 1
             self.path, self._relaxed = self._plan(si, sj, gi, gj)
             self._k = 0
-        if self.path.shape[0] == 0:
-            return gn, ge  # no way known: aim at the destination itself
-        return self._carrot(north_m, east_m)
+        aim = (gn, ge) if self.path.shape[0] == 0 else self._carrot(north_m, east_m)
+        if self._unstick > 0:  # no way known: aim at the destination itself (above)
+            self._unstick -= 1
+            return self._freest(north_m, east_m, aim)
+        return aim
+
+    def _stuck(self, leg: int, north_m: float, east_m: float) -> bool:
+        """Whether the vehicle just got stuck (and so starts unsticking).
+
+        Stuck: it moved less than ``stuck_m`` in the last ``stuck_decisions`` decisions of
+        this leg (the collision limiter holding it in front of a wall the actor does not
+        turn from). Starts ``unstick_decisions`` of aiming along the freest beam (see
+        :meth:`_freest`).
+        """
+        p = self.params
+        if leg != self._leg:
+            self._track.clear()
+        self._track.append((float(north_m), float(east_m)))
+        if p.stuck_decisions <= 0 or len(self._track) <= p.stuck_decisions:
+            return False
+        del self._track[: -p.stuck_decisions - 1]
+        n0, e0 = self._track[0]
+        if self._unstick > 0 or math.hypot(north_m - n0, east_m - e0) >= p.stuck_m:
+            return False
+        self._unstick = p.unstick_decisions
+        self.unsticks += 1
+        self._track.clear()
+        return True
+
+    def _freest(
+        self, north_m: float, east_m: float, aim: tuple[float, float]
+    ) -> tuple[float, float]:
+        """The carrot moved to the direction of the freest beam of the last scan.
+
+        Of the beams that see at least half as far as the farthest, the one nearest the
+        direction of ``aim``; at ``aim``'s distance. ``aim`` itself when no beam is known.
+        """
+        if self._beams is None or not np.any(np.isfinite(self._beams[1])):
+            return aim
+        yaw, r, off = self._beams
+        reach = max(math.hypot(aim[0] - north_m, aim[1] - east_m), self.params.cell_m)
+        want = math.atan2(aim[1] - east_m, aim[0] - north_m)
+        ang = yaw + off
+        diff = np.abs(wrap_pi(ang - want))
+        rr = np.where(np.isfinite(r), r, -1.0)
+        cand = rr >= 0.5 * rr.max()
+        b = int(np.argmin(np.where(cand, diff, np.inf)))
+        return north_m + reach * math.cos(ang[b]), east_m + reach * math.sin(ang[b])
 
     def _centres(self, k0: int, k1: int) -> np.ndarray:
         return (self.path[k0:k1].astype(np.float64) + 0.5) * self.params.cell_m
@@ -786,20 +914,62 @@ class ExploreGuide:
         return k0 + k, float(d[k])
 
     def _carrot(self, north_m: float, east_m: float) -> tuple[float, float]:
+        """The carrot: ``carrot_m`` along the path, turned to a direction the vehicle sees.
+
+        Where the straight line to the point ``carrot_m`` along the path crosses a wall or
+        its margin on the map (the path turns a corner), the carrot keeps its distance but
+        moves to the direction of the farthest path point the vehicle sees in a line
+        (``sight_carrot``): the actor, which heads for its goal input, is not pointed across
+        the corner (where the collision limiter would hold it in front of the wall).
+        """
+        q, last = self._path_carrot(north_m, east_m)
+        p, m = self.params, self.map
+        if not p.sight_carrot:
+            return q
+        si, sj = m.cell_of(north_m, east_m)
+        gi, gj = m.cell_of(*self.goals[self._leg])
+        ends = (si, sj, gi, gj)
+
+        def farthest(pts: np.ndarray) -> int:
+            return int(
+                _farthest_seen(
+                    m._st, m._shift, m._fpar[5], p.cell_m, p.sight_step_cells * p.cell_m,
+                    float(north_m), float(east_m), pts, ends, p.end_free_cells, self._relaxed,
+                )
+            )  # fmt: skip
+
+        if farthest(np.array([q])) == 0:
+            return q
+        pts = self._centres(self._k + 1, max(self._k + 2, min(last + 1, self.path.shape[0])))
+        k = farthest(pts) if pts.shape[0] else -1
+        aim = pts[k] if k >= 0 else pts[0] if pts.shape[0] else np.array(q)
+        dn, de = aim[0] - north_m, aim[1] - east_m
+        d = math.hypot(dn, de)
+        if d < 1e-6:
+            return q
+        reach = math.hypot(q[0] - north_m, q[1] - east_m)
+        return north_m + reach * dn / d, east_m + reach * de / d
+
+    def _path_carrot(self, north_m: float, east_m: float) -> tuple[tuple[float, float], int]:
+        """The point ``carrot_m`` along the path (the leg's goal near its end).
+
+        And the index of the last path cell before it.
+        """
         p = self.params
         need = int(math.ceil(p.carrot_m / p.cell_m)) + 2
         pts = self._centres(self._k, min(self.path.shape[0], self._k + need + 1))
         pts[0] = (north_m, east_m)
         seg = np.hypot(np.diff(pts[:, 0]), np.diff(pts[:, 1]))
         walked = np.concatenate([[0.0], np.cumsum(seg)])
+        last = self._k + pts.shape[0] - 1
         if walked[-1] < p.carrot_m:
             if self._k + need + 1 >= self.path.shape[0]:
-                return self.goals[self._leg]
-            return float(pts[-1, 0]), float(pts[-1, 1])
+                return self.goals[self._leg], last
+            return (float(pts[-1, 0]), float(pts[-1, 1])), last
         k = int(np.searchsorted(walked, p.carrot_m))
         t = (p.carrot_m - walked[k - 1]) / max(seg[k - 1], 1e-9)
         q = pts[k - 1] + t * (pts[k] - pts[k - 1])
-        return float(q[0]), float(q[1])
+        return (float(q[0]), float(q[1])), self._k + k - 1
 
     def snapshot(self, bounds_m: tuple[float, float, float, float]) -> dict[str, Any]:
         """The map over ``bounds_m`` and the last path, for drawing (see ``plot_onboard_map``)."""
