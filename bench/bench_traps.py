@@ -1,10 +1,11 @@
 """Fly the trap worlds (fdm.traps) in the kinematic env with each guidance mode.
 
     python bench/bench_traps.py [--policy fast-rdpg-city] [--guidance direct,explore]
-                                [--write missions/worlds/traps] [--seeds 3]
+                                [--collision off,on] [--write missions/worlds/traps] [--seeds 3]
 
-Prints one row per trap and mode: outcome of each sensor-noise seed, steps, distance flown,
-and the onboard map's size and replans (explore). ``--write DIR`` also writes each trap
+Prints one row per trap, mode and collision prevention (off / on in the loop): outcome of
+each sensor-noise seed, steps, distance flown, and the onboard map's size and replans
+(explore). ``--write DIR`` also writes each trap
 world as GeoJSON and a mission YAML flying it (``uav-companion fly --mission DIR/NAME.yaml``).
 """
 
@@ -106,30 +107,37 @@ def main() -> None:
     ap.add_argument("--guidance", default="direct,explore")
     ap.add_argument("--seeds", type=int, default=3)
     ap.add_argument("--max-steps", type=int, default=800)
+    ap.add_argument("--collision", default="off,on", help="collision prevention: off, on or both")
     ap.add_argument("--write", default=None, help="write GeoJSON worlds and missions here")
     args = ap.parse_args()
+    modes = [c.strip() for c in args.collision.split(",") if c.strip()]
+    if not modes or any(c not in ("off", "on") for c in modes):
+        ap.error(f"--collision must list off and/or on, got {args.collision!r}")
     traps = all_traps()
     if args.write:
         write_missions(Path(args.write), traps)
     runner = load_policy(args.policy)
-    print("| trap | guidance | outcomes | steps | flown (m) | map (KiB) | replans | s |")
-    print("|---|---|---|---|---|---|---|---|")
+    cols = "trap | guidance | collision | outcomes | steps | flown (m) | map (KiB) | replans | s"
+    print(f"| {cols} |")
+    print("|---|---|---|---|---|---|---|---|---|")
     for name, trap in traps.items():
         for mode in [g.strip() for g in args.guidance.split(",") if g.strip()]:
-            t0 = time.perf_counter()
-            runs = [
-                fly_trap(runner, trap, GUIDANCE_GOALS[mode], s, args.max_steps)
-                for s in range(args.seeds)
-            ]
-            dt = time.perf_counter() - t0
-            outs = ",".join(r["outcome"] for r in runs)
-            kib = max((r.get("map_kib", math.nan) for r in runs), default=math.nan)
-            rep = max((r.get("replans", 0) for r in runs), default=0)
-            print(
-                f"| {name} | {mode} | {outs} | {np.mean([r['steps'] for r in runs]):.0f} | "
-                f"{np.mean([r['flown_m'] for r in runs]):.0f} | {kib:.0f} | {rep} | {dt:.1f} |",
-                flush=True,
-            )
+            for cp in modes:
+                t0 = time.perf_counter()
+                runs = [
+                    fly_trap(runner, trap, GUIDANCE_GOALS[mode], s, args.max_steps, cp == "on")
+                    for s in range(args.seeds)
+                ]
+                dt = time.perf_counter() - t0
+                outs = ",".join(r["outcome"] for r in runs)
+                kib = max((r.get("map_kib", math.nan) for r in runs), default=math.nan)
+                rep = max((r.get("replans", 0) for r in runs), default=0)
+                print(
+                    f"| {name} | {mode} | {cp} | {outs} | "
+                    f"{np.mean([r['steps'] for r in runs]):.0f} | "
+                    f"{np.mean([r['flown_m'] for r in runs]):.0f} | {kib:.0f} | {rep} | {dt:.1f} |",
+                    flush=True,
+                )
 
 
 if __name__ == "__main__":

@@ -199,9 +199,11 @@ def test_explore_escapes_a_u_trap_in_the_env():
     from fdm.traps import u_trap
     from policy.checkpoint import load_policy
 
-    out = fly_trap(load_policy("fast-rdpg-city"), u_trap(200.0), "explore", seed=0)
-    assert out["outcome"] == "success", out["outcome"]
-    assert out["replans"] >= 2  # the base wall was discovered and planned around
+    runner, trap = load_policy("fast-rdpg-city"), u_trap(200.0)
+    for collision in (False, True):  # and with collision prevention, as the product flies
+        out = fly_trap(runner, trap, "explore", seed=0, collision=collision)
+        assert out["outcome"] == "success", (collision, out["outcome"])
+        assert out["replans"] >= 2  # the base wall was discovered and planned around
 
 
 def test_companion_builds_the_same_map_as_the_env_from_the_same_beams():

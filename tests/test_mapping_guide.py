@@ -1,0 +1,123 @@
+"""The explore guide's carrot (fdm.mapping.ExploreGuide): line of sight, the area edge, stuck."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from fdm.errors import UsageError
+from fdm.mapping import ExploreGuide, MapParams, OnboardMap
+
+OFFSETS = np.deg2rad(np.arange(-90.0, 90.1, 22.5))
+RMAX = 100.0
+
+
+def wall(m: OnboardMap, a: tuple[float, float], b: tuple[float, float]) -> None:
+    """Mark the cells along the segment a-b (north/east metres) occupied."""
+    k = int(math.hypot(b[0] - a[0], b[1] - a[1]) / 1.0) + 1
+    pts = np.linspace(a, b, k)
+    cells = np.unique(np.floor(pts / m.params.cell_m).astype(np.int64), axis=0)
+    m.add_evidence(cells, np.full(cells.shape[0], 3.0))
+
+
+def crosses_margin(m: OnboardMap, a: tuple[float, float], b: tuple[float, float]) -> bool:
+    """Whether the straight line a-b passes a cell inside a wall margin (a's own cells aside)."""
+    start = m.cell_of(*a)
+    for t in np.linspace(0.0, 1.0, 400):
+        n, e = a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1])
+        i, j = m.cell_of(n, e)
+        if max(abs(i - start[0]), abs(j - start[1])) <= 2:  # end_free_cells of the start
+            continue
+        if m.blocked(n, e):
+            return True
+    return False
+
+
+def corner_guide(sight: bool) -> ExploreGuide:
+    """A guide whose path turns the east end of a wall just north of the vehicle."""
+    g = ExploreGuide([(400.0, 0.0)], params=MapParams(sight_carrot=sight))
+    wall(g.map, (30.0, -200.0), (30.0, 20.0))
+    return g
+
+
+def test_the_carrot_is_turned_to_a_path_point_the_vehicle_sees():
+    veh = (10.0, 0.0)
+    blind = corner_guide(sight=False)
+    q = blind.aim(0, *veh)
+    # the plain carrot (80 m along the path, round the wall's end) lies across its corner
+    assert crosses_margin(blind.map, veh, q)
+    g = corner_guide(sight=True)
+    aim = g.aim(0, *veh)
+    assert np.array_equal(g.path, blind.path)  # the same plan, only the carrot differs
+    assert not crosses_margin(g.map, veh, aim)
+    assert aim[1] > veh[1] + 5.0  # towards the open end of the wall (east)
+    # the actor sees the same distance to its goal input as with the plain carrot
+    assert math.hypot(aim[0] - veh[0], aim[1] - veh[1]) == pytest.approx(
+        math.hypot(q[0] - veh[0], q[1] - veh[1])
+    )
+
+
+def test_in_the_open_the_carrot_is_the_point_along_the_path():
+    g, blind = ExploreGuide([(300.0, 0.0)]), ExploreGuide(
+        [(300.0, 0.0)], params=MapParams(sight_carrot=False)
+    )
+    assert g.aim(0, 0.0, 0.0) == pytest.approx(blind.aim(0, 0.0, 0.0))
+
+
+BOUNDS = (-300.0, -300.0, 300.0, 300.0)
+
+
+def test_the_area_edge_band_is_used_only_where_it_is_the_way_and_never_its_last_metres():
+    # a wall from the south edge up to 35 m short of the north edge: the only way from
+    # west to east is the 35 m strip along the north edge (a courtyard opening onto it)
+    g = ExploreGuide([(0.0, 200.0)], bounds_m=BOUNDS)
+    wall(g.map, (-300.0, 0.0), (265.0, 0.0))
+    g.aim(0, 0.0, -200.0)
+    path = g.path_m()
+    assert path.shape[0] > 0
+    assert path[:, 0].max() > 265.0  # round the wall's north end, through the band
+    half = 0.5 * g.params.cell_m
+    assert path[:, 0].max() + half <= BOUNDS[2] - g.params.bounds_hard_m  # never its last 10 m
+    # with a margin as wide as the band (as before), there is no way at all
+    old = ExploreGuide(
+        [(0.0, 200.0)], bounds_m=BOUNDS, params=MapParams(bounds_hard_m=40.0, edge_cost=0.0)
+    )
+    wall(old.map, (-300.0, 0.0), (265.0, 0.0))
+    old.aim(0, 0.0, -200.0)
+    assert old.path.shape[0] == 0
+    # along the edge with nothing in the way, the path keeps out of the band
+    free = ExploreGuide([(260.0, 200.0)], bounds_m=BOUNDS)
+    free.aim(0, 260.0, -200.0)
+    p = free.path_m()
+    inside = BOUNDS[2] - free.params.bounds_margin_m
+    assert p.shape[0] > 0 and np.mean(p[:, 0] + half <= inside) > 0.9
+
+
+def test_a_stuck_vehicle_aims_along_the_freest_beam_for_a_while():
+    p = MapParams(stuck_decisions=10, stuck_m=3.0, unstick_decisions=8)
+    g = ExploreGuide([(300.0, 0.0)], params=p)
+    ranges = np.full(9, 20.0)
+    ranges[3:6] = 4.5  # a wall ahead (beams -22.5, 0, 22.5 deg)
+    ranges[6] = RMAX  # free at 45 deg to the right
+    bearings = []
+    for k in range(30):
+        g.observe(0.0, 0.0, 0.0, ranges, OFFSETS, RMAX)
+        aim = g.aim(0, 0.0, 0.01 * (k % 2))  # hovering: the estimate jitters by 1 cm
+        bearings.append(math.degrees(math.atan2(aim[1], aim[0])))
+    assert g.unsticks == 2  # after 10 decisions stuck, and 10 more after the first unstick
+    first = bearings[0]  # the path's carrot: about north
+    assert abs(first) < 10.0 and bearings[:10] == pytest.approx([first] * 10, abs=0.5)
+    assert bearings[10:18] == pytest.approx([45.0] * 8, abs=0.5)  # the freest beam
+    assert bearings[18] == pytest.approx(first, abs=2.0)  # back to the path's carrot
+    moving = ExploreGuide([(300.0, 0.0)], params=p)
+    for k in range(30):
+        moving.observe(5.0 * k, 0.0, 0.0, ranges, OFFSETS, RMAX)
+        moving.aim(0, 5.0 * k, 0.0)
+    assert moving.unsticks == 0
+
+
+def test_bounds_hard_margin_must_lie_within_the_band():
+    with pytest.raises(UsageError, match="bounds_hard_m"):
+        MapParams(bounds_hard_m=50.0)
