@@ -26,12 +26,16 @@ flips, so reading them costs nothing at planning time.
 :class:`ExploreGuide` plans under the free-space assumption (unknown = free: the classic
 complete strategy for an unknown static world): A* (8-connected, octile heuristic) over the
 cells not blocked, from the vehicle to the current destination, within the box around both
-padded by ``pad_m`` (and the mission's area less ``bounds_margin_m``, when given). It
-replans when a cell of the
+padded by ``pad_m`` and, when the mission's area is given, never its last ``bounds_hard_m``
+(the band out to ``bounds_margin_m`` costs ``edge_cost`` more: used where it is the only
+way, e.g. a courtyard opening onto the area's edge). It replans when a cell of the
 remaining path becomes blocked, when the vehicle is more than ``deviate_m`` from the path,
-every ``replan_every`` decisions, and on a new leg. The policy's goal input points at the
-*carrot*, the point ``carrot_m`` along that path (the destination once it is that close),
-as the map-aided guidance does: every heading is still the actor's.
+every ``replan_every`` decisions, on a new leg, and when the vehicle is stuck. The policy's
+goal input points at the *carrot*, the point ``carrot_m`` along that path (the destination
+once it is that close), as the map-aided guidance does, turned to the farthest path point
+the vehicle sees in a line when the path rounds a corner (``sight_carrot``); a vehicle stuck
+for ``stuck_decisions`` aims along its freest beam for ``unstick_decisions``. Every heading
+is still the actor's.
 
 Frames and units: north/east metres of the world frame; headings radians clockwise from
 north; beam offsets radians relative to the heading.
