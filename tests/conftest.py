@@ -34,6 +34,7 @@ LIVE_LINK_MODULES = frozenset(
         "test_mavsdk_sitl",
         "test_one_commander",
         "test_outputs",
+        "test_position_mode",
     }
 )
 
