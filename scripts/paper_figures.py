@@ -2,8 +2,10 @@
 
     python scripts/paper_figures.py convergence --run Fast-RDPG=runs/a --run DDPG=runs/b \
         --out docs/figures/fig7.png            # Fig. 7 from each run's eval.csv
-    python scripts/paper_figures.py sweep --agent Fast-RDPG=runs/eval-a/altitude_sweep.json \
-        --agent DDPG=runs/eval-b/altitude_sweep.json --out docs/figures/fig8.png   # Fig. 8/9
+    python scripts/paper_figures.py sweep --agent Fast-RDPG=runs/eval-a \
+        --agent DDPG=runs/eval-b --kind altitude --out docs/figures/fig8.png   # Fig. 8 (9: scale)
+    python scripts/paper_figures.py fig10 --agent "0.1; -0.6=runs/a/policy.npz" \
+        --agent "1.5; 0.0=runs/c/policy.npz" --preset paper --out docs/figures/fig10.png
     python scripts/paper_figures.py table2 --agent Fast-RDPG=runs/eval-a/table2.json ...
     python scripts/paper_figures.py table3 --agent "1.5; 0.0=runs/eval-c/table2.json" ...
 
@@ -13,10 +15,13 @@ mean discounted return and the success rate (with a 95 % Wilson band over ``--mi
 of the evaluations and the training success over the last 100 episodes, one curve per run,
 the last point of each curve labelled with its episode. ``sweep`` overlays the
 ``altitude_sweep.json`` / ``scale_sweep.json`` of ``uav-companion eval --altitudes`` /
-``--scale`` in the paper's four panels (success, stray, crash, mean flight distance of the
-successes). ``table2`` and ``table3`` print Markdown: ours per agent (rate and 95 % Wilson
-interval from ``table2.json``) next to the paper's numbers (:data:`PAPER_TABLE2`,
-:data:`PAPER_TABLE3`).
+``--scale`` (a JSON file, or an eval folder and ``--kind``) in the paper's four panels
+(success, stray, crash, mean flight distance of the successes), one line per agent, the
+world and the missions per point in the title. ``fig10`` flies the given policies on the
+same held-out missions (``--worlds``, ``--missions`` each) and draws one row per policy,
+one column per world (Fig. 10: the two reward variants in worlds I and IV). ``table2``
+and ``table3`` print Markdown: ours per agent (rate and 95 % Wilson interval from
+``table2.json``) next to the paper's numbers (:data:`PAPER_TABLE2`, :data:`PAPER_TABLE3`).
 PNGs are written atomically (``fdm.atomic``); bad input is a one-line error, exit 2.
 """
 
@@ -44,6 +49,12 @@ WORLDS = ("I", "II", "III", "IV")
 OUTCOMES = ("success", "crash", "stray")
 #: Columns of a run's eval.csv this script reads (policy/cli_train.py writes them).
 EVAL_COLUMNS = ("episode", "mean_discounted_return", "success", "crash", "stray")
+
+#: ``sweep --kind`` -> (the file ``uav-companion eval`` writes in its folder, x-axis label).
+SWEEP_KINDS = {
+    "altitude": ("altitude_sweep.json", "flight altitude (m)"),
+    "scale": ("scale_sweep.json", "times the area of the original city"),
+}
 
 #: The paper's Table II (percent): agent -> outcome -> world (and "average").
 PAPER_TABLE2: dict[str, dict[str, dict[str, float]]] = {
@@ -240,7 +251,8 @@ def sweep_points(results: dict[str, Any], source: str) -> tuple[np.ndarray, dict
     """A sweep's JSON (value -> summary) -> sorted x values and per-panel arrays.
 
     Panels: ``success``/``stray``/``crash`` rates with their Wilson bounds (``*_lo``,
-    ``*_hi``) and ``distance_m``, the mean flight distance of the successes.
+    ``*_hi``) and ``distance_m``, the mean flight distance of the successes; ``missions``:
+    the missions behind each point.
     """
     try:
         xs = sorted(results, key=float)
@@ -255,13 +267,32 @@ def sweep_points(results: dict[str, Any], source: str) -> tuple[np.ndarray, dict
                 out.setdefault(f"{k}_lo", []).append(float(s[k]["ci95"][0]))
                 out.setdefault(f"{k}_hi", []).append(float(s[k]["ci95"][1]))
             out.setdefault("distance_m", []).append(float(s["mean_success_distance_m"]))
+            out.setdefault("missions", []).append(float(s["episodes"]))
         except (KeyError, TypeError, IndexError):
             raise UsageError(f"{source}: point {x} is not an eval summary") from None
     return np.array([float(x) for x in xs]), {k: np.array(v) for k, v in out.items()}
 
 
+def sweep_file(path: Path, kind: str) -> Path:
+    """The sweep JSON an ``--agent`` path names: the file, or ``kind``'s file in an eval folder."""
+    if path.is_dir():
+        return path / SWEEP_KINDS[kind][0]
+    return path
+
+
+def sweep_title(results: list[dict[str, Any]]) -> str:
+    """A title like ``ENV IV, 100 missions per point``, naming every world and count seen."""
+    worlds = sorted({str(s.get("world", "?")) for r in results for s in r.values()})
+    counts = sorted({int(s["episodes"]) for r in results for s in r.values()})
+    n = " / ".join(str(c) for c in counts)
+    return f"ENV {', '.join(worlds)}, {n} missions per point"
+
+
 def plot_sweeps(
-    agents: list[tuple[str, np.ndarray, dict[str, np.ndarray]]], xlabel: str, path: Path
+    agents: list[tuple[str, np.ndarray, dict[str, np.ndarray]]],
+    xlabel: str,
+    path: Path,
+    title: str = "",
 ) -> None:
     """Fig. 8 / 9: success, stray, crash (with Wilson bars) and flight distance per agent."""
     plt = _pyplot()
@@ -279,9 +310,66 @@ def plot_sweeps(
         ax.set_xlabel(xlabel)
         ax.grid(alpha=0.3)
     axes[0].legend()
+    if title:
+        fig.suptitle(title)
     fig.tight_layout()
     _save(fig, path)
     plt.close(fig)
+
+
+#: One panel of :func:`plot_fig10`: the flights of one policy in one world.
+Fig10Panel = tuple[str, str, list[dict[str, Any]]]
+
+
+def fly_same_missions(
+    agents: list[tuple[str, Path]],
+    worlds: list[str],
+    missions: int,
+    seed: int,
+    env_kw: dict[str, Any],
+) -> list[list[Fig10Panel]]:
+    """Each policy flown on the same held-out missions: rows of (label, world, flights).
+
+    Missions ``0 .. missions - 1`` of ``make_missions(world, missions, eval_seed(seed))`` in
+    each world (``policy.cli_eval.evaluate_world``, every mission in its own lane), so
+    every row flies the very same departures and goals.
+    """
+    from policy.checkpoint import load_policy
+    from policy.cli_eval import evaluate_world
+
+    rows: list[list[Fig10Panel]] = []
+    for label, path in agents:
+        runner = load_policy(path)
+        row: list[Fig10Panel] = []
+        for w in worlds:
+            _, flights = evaluate_world(
+                runner, w, missions, seed, missions, env_kw, trajectories=missions
+            )
+            row.append((label, w, flights))
+        rows.append(row)
+    return rows
+
+
+def plot_fig10(rows: list[list[Fig10Panel]], altitude_m: float, path: Path) -> None:
+    """Fig. 10: one row per policy, one column per world, the flights drawn on the city."""
+    from fdm.render import new_figure, plot_world
+
+    fig, axes = new_figure(len(rows), len(rows[0]), panel_in=5.5)  # constrained layout
+    for r, row in enumerate(rows):
+        for c, (label, w, flights) in enumerate(row):
+            ok = sum(f["outcome"] == "success" for f in flights)
+            plot_world(
+                flights[0]["world"],
+                altitude_m,
+                ax=axes[r, c],
+                departure=np.array([f["path"][0] for f in flights]),
+                destination=np.array([f["goal"] for f in flights]),
+                trajectories=[np.array(f["path"]) for f in flights],
+                labels=[f"mission {f['mission_id']}: {f['outcome']}" for f in flights],
+                outcome=[f["outcome"] for f in flights],
+                title=f"{label}: ENV {w}, {ok}/{len(flights)} success",
+            )
+    _save(fig, path)
 
 
 def _cell(summary: dict[str, Any], key: str) -> str:
@@ -371,13 +459,48 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--title", default="")
     c.add_argument("--out", required=True, help="PNG path")
     s = sub.add_parser("sweep", help="Fig. 8/9 from eval's *_sweep.json")
-    s.add_argument("--agent", action="append", default=[], metavar="LABEL=SWEEP_JSON")
-    s.add_argument("--xlabel", default="flight altitude (m)")
+    s.add_argument("--agent", action="append", default=[], metavar="LABEL=SWEEP_JSON_OR_EVAL_DIR")
+    s.add_argument(
+        "--kind", choices=list(SWEEP_KINDS), default="altitude",
+        help="which sweep of an eval folder (and the default x label)",
+    )  # fmt: skip
+    s.add_argument("--xlabel", default=None, help="x-axis label (default: the kind's)")
     s.add_argument("--out", required=True, help="PNG path")
+    f = sub.add_parser("fig10", help="Fig. 10: policies flown on the same missions")
+    f.add_argument("--agent", action="append", default=[], metavar="LABEL=POLICY")
+    f.add_argument("--worlds", default="I,IV", help="comma-separated worlds (columns)")
+    f.add_argument("--missions", type=int, default=4, help="missions drawn per world")
+    f.add_argument("--seed", type=int, default=0, help="held-out mission seed (as eval)")
+    f.add_argument("--preset", default="paper", help="env preset the policies were trained in")
+    f.add_argument(
+        "--set", action="append", default=[], metavar="FIELD=VALUE", help="env option override"
+    )
+    f.add_argument("--out", required=True, help="PNG path")
     for name in ("table2", "table3"):
         t = sub.add_parser(name, help=f"{name} Markdown from eval's table2.json")
         t.add_argument("--agent", action="append", default=[], metavar="LABEL=TABLE2_JSON")
     return p
+
+
+def run_fig10(args: argparse.Namespace) -> None:
+    """``fig10``: check the options, fly the policies on the same missions, draw them."""
+    from fdm.config import make_config
+    from policy.cli_eval import WORLDS as EVAL_WORLDS
+    from policy.cli_eval import _env_overrides
+    from policy.evaluation import eval_seed
+
+    agents = parse_labelled(args.agent, "--agent")
+    worlds = [w.strip() for w in args.worlds.split(",") if w.strip()]
+    if not worlds or any(w not in EVAL_WORLDS for w in worlds):
+        raise UsageError(f"--worlds must list worlds from I, II, III, IV; got {args.worlds!r}")
+    if args.missions < 1:
+        raise UsageError(f"--missions must be >= 1, got {args.missions}")
+    eval_seed(args.seed)  # validates
+    env_kw = {"preset": args.preset, **_env_overrides(args.set)}
+    kw = {k: v for k, v in env_kw.items() if k != "preset"}
+    altitude_m = make_config(args.preset, **kw).altitude_m
+    rows = fly_same_missions(agents, worlds, args.missions, args.seed, env_kw)
+    plot_fig10(rows, altitude_m, Path(args.out))
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -395,11 +518,16 @@ def main(argv: list[str] | None = None) -> int:
                 args.title,
             )
         elif args.cmd == "sweep":
-            agents = [
-                (label, *sweep_points(read_json(p), str(p)))
-                for label, p in parse_labelled(args.agent, "--agent")
+            files = [
+                (lb, sweep_file(p, args.kind)) for lb, p in parse_labelled(args.agent, "--agent")
             ]
-            plot_sweeps(agents, args.xlabel, Path(args.out))
+            results = [(lb, p, read_json(p)) for lb, p in files]
+            agents = [(lb, *sweep_points(r, str(p))) for lb, p, r in results]
+            xlabel = args.xlabel or SWEEP_KINDS[args.kind][1]
+            title = sweep_title([r for _, _, r in results])
+            plot_sweeps(agents, xlabel, Path(args.out), title)
+        elif args.cmd == "fig10":
+            run_fig10(args)
         else:
             tables = [(lb, read_json(p)) for lb, p in parse_labelled(args.agent, "--agent")]
             md = table2_markdown(tables) if args.cmd == "table2" else table3_markdown(tables)

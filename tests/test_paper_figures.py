@@ -172,3 +172,79 @@ def test_table3_rows_and_errors(tmp_path: Path, capsys: pytest.CaptureFixture) -
     bad.write_text("[1, 2]")
     assert pf.main(["table3", "--agent", f"x={bad}"]) == 2
     assert "must hold a JSON object" in capsys.readouterr().err
+
+
+def test_sweep_reads_an_eval_folder_and_names_world_and_missions(tmp_path: Path) -> None:
+    for name, agent_n in (("fast", 10), ("ddpg", 10)):
+        folder = tmp_path / name
+        folder.mkdir()
+        res = {x: {**_summary(k, 1, agent_n, 800.0), "world": "IV"}
+               for x, k in (("1", 8), ("2", 6), ("4", 3))}  # fmt: skip
+        (folder / "scale_sweep.json").write_text(json.dumps(res))
+    results = [pf.read_json(pf.sweep_file(tmp_path / n, "scale")) for n in ("fast", "ddpg")]
+    assert pf.sweep_title(results) == "ENV IV, 10 missions per point"
+    results[1]["4"]["episodes"] = 20  # a different count is named too, not hidden
+    assert pf.sweep_title(results) == "ENV IV, 10 / 20 missions per point"
+    assert pf.sweep_file(tmp_path / "x.json", "scale") == tmp_path / "x.json"  # a file: as is
+    out = tmp_path / "fig9.png"
+    agents = [
+        "--agent",
+        f"Fast-RDPG s1={tmp_path / 'fast'}",
+        "--agent",
+        f"DDPG s1={tmp_path / 'ddpg'}",
+    ]
+    rc = pf.main(["sweep", *agents, "--kind", "scale", "--out", str(out)])
+    assert rc == 0 and _png_size(out) == (1870, 429)
+    # an eval folder without that sweep is a one-line error, exit 2
+    assert pf.main(["sweep", "--agent", f"A={tmp_path / 'fast'}", "--out", str(out)]) == 2
+
+
+def _tiny_actor(path: Path, turn: float) -> Path:
+    """An exported 4-wide actor with zero weights whose output is tanh(``turn``)."""
+    import torch
+
+    from policy.checkpoint import export_policy
+    from policy.networks import Actor
+    from policy.numpy_actor import NetConfig
+
+    cfg = NetConfig(fc1=4, fc2=4, rnn=4)
+    sd = {k: torch.zeros_like(v) for k, v in Actor(cfg).state_dict().items()}
+    out_bias = [k for k in sd if k.endswith("bias") and sd[k].numel() == 1]
+    sd[out_bias[-1]] = torch.full_like(sd[out_bias[-1]], turn)
+    export_policy(path, sd, cfg)
+    return path
+
+
+@pytest.mark.slow  # flies 8 short missions and draws 4 city panels: ~10 s of CPU
+def test_fig10_flies_every_policy_on_the_same_missions(
+    tmp_path: Path, capsys: pytest.CaptureFixture, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    straight, circle = _tiny_actor(tmp_path / "s.npz", 0.0), _tiny_actor(tmp_path / "c.npz", 5.0)
+    flown: list[Any] = []
+    fly = pf.fly_same_missions
+
+    def spy(*a: Any) -> Any:
+        flown.append(fly(*a))
+        return flown[-1]
+
+    monkeypatch.setattr(pf, "fly_same_missions", spy)
+    out = tmp_path / "fig10.png"
+    args = ["fig10", "--agent", f"straight={straight}", "--agent", f"circle={circle}",
+            "--preset", "default", "--missions", "2", "--set", "max_steps=30",
+            "--out", str(out)]  # fmt: skip
+    assert pf.main(args) == 0
+    assert _png_size(out) == (1210, 1210)  # 2 x 2 panels of 5.5 in at 110 dpi
+    (rows,) = flown
+    assert [[(lb, w) for lb, w, _ in row] for row in rows] == [
+        [("straight", "I"), ("straight", "IV")], [("circle", "I"), ("circle", "IV")]
+    ]  # fmt: skip
+    for (_, _, a), (_, _, b) in zip(rows[0], rows[1], strict=True):
+        assert [f["mission_id"] for f in a] == [f["mission_id"] for f in b] == [0, 1]
+        for fa, fb in zip(a, b, strict=True):  # the same departure and goal ...
+            assert fa["path"][0] == fb["path"][0] and list(fa["goal"]) == list(fb["goal"])
+            assert fa["path"][1:] != fb["path"][1:]  # ... flown differently
+    for bad, message in ((["--worlds", "I,V"], "--worlds"), (["--missions", "0"], "--missions")):
+        assert pf.main([*args, *bad]) == 2
+        err = capsys.readouterr().err
+        assert message in err and len(err.strip().splitlines()) == 1
+    assert len(flown) == 1  # bad input flies nothing
