@@ -354,7 +354,8 @@ def plot_fig10(rows: list[list[Fig10Panel]], altitude_m: float, path: Path) -> N
     """Fig. 10: one row per policy, one column per world, the flights drawn on the city."""
     from fdm.render import new_figure, plot_world
 
-    fig, axes = new_figure(len(rows), len(rows[0]), panel_in=5.5)  # constrained layout
+    ncols = len(rows[0])  # each panel's legend sits to its right: 2.5 in of it per column
+    fig, axes = new_figure(len(rows), ncols, panel_in=5.5, extra_width_in=2.5 * ncols)
     for r, row in enumerate(rows):
         for c, (label, w, flights) in enumerate(row):
             ok = sum(f["outcome"] == "success" for f in flights)

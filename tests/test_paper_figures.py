@@ -233,7 +233,7 @@ def test_fig10_flies_every_policy_on_the_same_missions(
             "--preset", "default", "--missions", "2", "--set", "max_steps=30",
             "--out", str(out)]  # fmt: skip
     assert pf.main(args) == 0
-    assert _png_size(out) == (1210, 1210)  # 2 x 2 panels of 5.5 in at 110 dpi
+    assert _png_size(out) == (1760, 1210)  # 2 x 2 panels of 5.5 in + 2.5 in legends, 110 dpi
     (rows,) = flown
     assert [[(lb, w) for lb, w, _ in row] for row in rows] == [
         [("straight", "I"), ("straight", "IV")], [("circle", "I"), ("circle", "IV")]
