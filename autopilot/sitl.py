@@ -1,13 +1,15 @@
 """The software-in-the-loop simulation: vehicle + world + sensors + estimator + links.
 
 :class:`WorldSensors` turns the vehicle's ground truth into a
-:class:`~autopilot.snapshot.VehicleSnapshot`: nine horizontal range finders against the
-walls taller than the vehicle, the distance to the nearest wall, collision with a building,
-noisy GPS / compass / gyro and the filterpy Kalman estimate (``fdm.estimator``). Everything
-random comes from one ``numpy.random.Generator`` seeded by the config.
+:class:`~autopilot.snapshot.VehicleSnapshot`; the sensors themselves are fdm's
+single-vehicle stack (``fdm.sensor_stack.VehicleSensors``: nine horizontal range finders
+against the walls taller than the vehicle, the distance to the nearest wall, collision with
+a building, noisy GPS / compass / gyro and the filterpy Kalman estimate), and the vehicle is
+fdm's backend by name (``fdm.multirotor.make_multirotor``). Everything random comes from
+one ``numpy.random.Generator`` seeded by the config.
 
-Injected failures (:mod:`autopilot.faults`, MAV_CMD_INJECT_FAILURE) act here on the
-sensors: GPS, range finders, compass and gyro off / stuck / wrong as PX4 SITL has them.
+Injected failures (:mod:`autopilot.faults`, MAV_CMD_INJECT_FAILURE) act on those sensors:
+GPS, range finders, compass and gyro off / stuck / wrong as PX4 SITL has them.
 
 :class:`Sitl` runs the loop: each ``control_period_s`` of simulated time it gives the
 vehicle the wind of the ``SIM_WIND_*`` parameters (:mod:`autopilot.wind`), steps it,
@@ -25,7 +27,6 @@ import selectors
 import sys
 import threading
 import time
-from bisect import bisect_right
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from typing import Any, TextIO
@@ -104,8 +105,17 @@ class SitlStatus:
     handler_errors: int = 0
 
 
+#: ``autopilot.faults`` failure types as the sensor stack names them.
+_FAILURE_MODES = {fl.OK: "ok", fl.OFF: "off", fl.STUCK: "stuck", fl.WRONG: "wrong"}
+
+
 class WorldSensors:
-    """Range finders, collision and navigation sensors of one vehicle in a world."""
+    """The vehicle's sensor stack (``fdm.sensor_stack.VehicleSensors``) as the endpoint sees it.
+
+    Adds what the autopilot owns: the injected failures of :mod:`autopilot.faults` (PX4's
+    "wrong" readings) and the :class:`~autopilot.snapshot.VehicleSnapshot` it hands the
+    endpoint.
+    """
 
     def __init__(
         self,
@@ -113,82 +123,22 @@ class WorldSensors:
         rng: np.random.Generator,
         noise: bool = True,
     ) -> None:
-        from fdm import sensors
-        from fdm.estimator import EstimatorParams, NavEstimator
+        from fdm.sensor_stack import VehicleSensors, WrongReadings
 
-        self.world = world
-        self.rng = rng
-        self.noise = noise
-        self.offsets_rad = np.asarray(sensors.RANGE_FINDER_OFFSETS_RAD, dtype=float)
-        self.range_max_m = float(sensors.RANGE_MAX_M)
-        self._heights = sorted(float(b.height_m) for b in world.buildings)
-        self._bands: dict[int, Any] = {}
-        if noise:
-            self.gps = sensors.GpsModel(1)
-            self.compass = sensors.CompassModel()
-            self.gyro = sensors.GyroModel(1)
-        else:
-            self.gps = sensors.GpsModel(1, sensors.GpsParams(sigma_m=0.0, velocity_sigma_m_s=0.0))
-            self.compass = sensors.CompassModel(sensors.CompassParams(sigma_rad=0.0))
-            self.gyro = sensors.GyroModel(1, sensors.GyroParams(0.0, 0.0))
-        self.estimator = NavEstimator(EstimatorParams())
-        self._gps_last: tuple[float, float, float, float] | None = None
-        self._gps_fused_s: float | None = None
-        self._gyro_last = 0.0
-        self._mag_last: float | None = None
-        self._ranges_last: np.ndarray | None = None
-        self._compass_next_s = 0.0
-        self._prev: tuple[float, float, float] | None = None
-
-    def _index(self, altitude_m: float) -> Any:
-        """Grid index of the walls a vehicle at ``altitude_m`` can hit (cached per band)."""
-        from fdm.geometry import PackedIndex
-
-        band = bisect_right(self._heights, altitude_m)  # buildings taller: heights[band:]
-        idx = self._bands.get(band)
-        if idx is None:
-            seg = self.world.obstacle_segments(altitude_m)
-            idx = PackedIndex.build([(seg, self.world.bounds_m)]) if len(seg) else False
-            self._bands[band] = idx
-        return idx
+        wrong = WrongReadings(
+            fl.GPS_WRONG_OFFSET_DEG, fl.GPS_WRONG_VELOCITY_NE_M_S, fl.RANGE_WRONG_M
+        )
+        self.stack = VehicleSensors(world, rng, noise=noise, wrong=wrong)
+        self.offsets_rad = self.stack.offsets_rad
+        self.range_max_m = self.stack.range_max_m
 
     def reset(self, truth: Any) -> None:
         """Start the sensors and an unconverged estimate at the vehicle's pose."""
-        self.gps.reset()
-        self.gyro.reset(np.ones(1, dtype=bool), self.rng)
-        self.estimator.reset(truth.north_m, truth.east_m, truth.yaw_rad, position_sigma_m=10.0)
-        self._gps_last = None
-        self._gps_fused_s = None
-        self._compass_next_s = 0.0
-        self._prev = (truth.north_m, truth.east_m, truth.altitude_m)
+        self.stack.reset(truth)
 
     def collided(self, truth: Any) -> bool:
         """True when the move since the last call met a wall of a building taller than us."""
-        from fdm.geometry import crosses_wall, inside_obstacle
-
-        prev = self._prev
-        self._prev = (truth.north_m, truth.east_m, truth.altitude_m)
-        if prev is None or truth.landed and truth.altitude_m <= 0.0 and prev[2] <= 0.0:
-            return False
-        idx = self._index(min(truth.altitude_m, prev[2]))
-        if idx is False:
-            return False
-        n = np.array([truth.north_m])
-        e = np.array([truth.east_m])
-        hit = crosses_wall(idx, 0, np.array([prev[0]]), np.array([prev[1]]), n, e)[0]
-        return bool(hit or inside_obstacle(idx, 0, n, e)[0])
-
-    def ranges(self, truth: Any) -> tuple[np.ndarray, float]:
-        """(9,) ranges (range_max_m when nothing is hit) and the nearest-wall distance."""
-        from fdm.geometry import cast_rays, nearest_wall
-
-        idx = self._index(truth.altitude_m)
-        if idx is False:
-            return np.full(len(self.offsets_rad), self.range_max_m), math.inf
-        n, e = np.array([truth.north_m]), np.array([truth.east_m])
-        r = cast_rays(idx, 0, n, e, np.array([truth.yaw_rad]), self.offsets_rad, self.range_max_m)
-        near = float(nearest_wall(idx, 0, n, e, self.range_max_m)[0])
-        return r[0], (near if near < self.range_max_m else math.inf)
+        return self.stack.collided(truth)
 
     def snapshot(
         self,
@@ -203,86 +153,44 @@ class WorldSensors:
         clock, which keeps running when the vehicle is reset after a crash). ``faults``
         are the injected sensor failures (:mod:`autopilot.faults`) in force.
         """
+        from fdm.sensor_stack import NO_FAILURES, SensorFailures
+
+        failures = NO_FAILURES
+        if faults is not None and faults.active:
+            mode = {unit: _FAILURE_MODES[faults.failure(unit)]
+                    for unit in (fl.GYRO, fl.MAG, fl.GPS, fl.DISTANCE_SENSOR)}  # fmt: skip
+            failures = SensorFailures(
+                gyro=mode[fl.GYRO], compass=mode[fl.MAG], gps=mode[fl.GPS],
+                ranges=mode[fl.DISTANCE_SENSOR],
+            )  # fmt: skip
         t = truth.time_s if now_s is None else now_s
-        fail = faults.failure if faults is not None else (lambda _unit: fl.OK)
-        est = self.estimator
-        gyro = float(self.gyro.measure(np.array([truth.yaw_rate_rad_s]), self.rng)[0])
-        gyro = {fl.OFF: 0.0, fl.STUCK: self._gyro_last}.get(fail(fl.GYRO), gyro)
-        self._gyro_last = gyro
-        est.predict(dt_s, gyro)
-        gps_state = fail(fl.GPS)
-        fix = self.gps.measure(
-            np.array([truth.north_m]), np.array([truth.east_m]),
-            np.array([truth.velocity_north_m_s]), np.array([truth.velocity_east_m_s]),
-            t, self.rng,
-        )  # fmt: skip
-        if bool(fix.valid[0]) and gps_state != fl.OFF:
-            g = (float(fix.north_m[0]), float(fix.east_m[0]),
-                 float(fix.velocity_north_m_s[0]), float(fix.velocity_east_m_s[0]))  # fmt: skip
-            if gps_state == fl.STUCK and self._gps_last is not None:
-                g = self._gps_last
-            elif gps_state == fl.WRONG:
-                g = self._wrong_fix(g)
-            self._gps_last = g
-            self._gps_fused_s = t
-            est.update_gps(*g)
-        if t >= self._compass_next_s:
-            self._compass_next_s = t + 0.1
-            mag = float(self.compass.measure(np.array([truth.yaw_rad]), self.rng)[0])
-            mag_state = fail(fl.MAG)
-            if mag_state == fl.STUCK and self._mag_last is not None:
-                mag = self._mag_last
-            if mag_state != fl.OFF:
-                self._mag_last = mag
-                est.update_compass(mag)
-        collided = self.collided(truth)
-        ranges, near = self.ranges(truth)
-        range_state = fail(fl.DISTANCE_SENSOR)
-        if range_state == fl.STUCK and self._ranges_last is not None:
-            ranges = self._ranges_last
-        elif range_state == fl.WRONG:
-            ranges = np.full(len(self.offsets_rad), fl.RANGE_WRONG_M)
-        elif range_state == fl.OFF:
-            ranges = np.full(len(self.offsets_rad), np.nan)
-        self._ranges_last = ranges
-        g = self._gps_last or (truth.north_m, truth.east_m, 0.0, 0.0)
-        fused = self._gps_fused_s
+        r = self.stack.step(truth, dt_s, t, failures)
+        g = r.gps or (truth.north_m, truth.east_m, 0.0, 0.0)
         return VehicleSnapshot(
             truth=truth,
-            est_north_m=est.north_m,
-            est_east_m=est.east_m,
+            est_north_m=r.est_north_m,
+            est_east_m=r.est_east_m,
             est_altitude_m=truth.altitude_m,
             est_velocity_ned_m_s=(
-                est.velocity_north_m_s,
-                est.velocity_east_m_s,
+                r.est_velocity_north_m_s,
+                r.est_velocity_east_m_s,
                 truth.velocity_down_m_s,
             ),  # fmt: skip
-            est_yaw_rad=est.yaw_rad,
-            estimator_converged=est.converged,
+            est_yaw_rad=r.est_yaw_rad,
+            estimator_converged=r.estimator_converged,
             gps_north_m=g[0],
             gps_east_m=g[1],
             gps_altitude_m=truth.altitude_m,
             gps_velocity_ned_m_s=(g[2], g[3], truth.velocity_down_m_s),
-            gps_fix=self._gps_last is not None and gps_state != fl.OFF,
-            ranges_m=ranges,
+            gps_fix=r.gps_fix,
+            ranges_m=r.ranges_m,
             beam_offsets_rad=self.offsets_rad,
             range_max_m=self.range_max_m,
-            nearest_obstacle_m=near,
-            collided=collided,
-            gps_age_s=math.inf if fused is None else max(t - fused, 0.0),
-            range_finder_ok=range_state != fl.OFF,
+            nearest_obstacle_m=r.nearest_obstacle_m,
+            collided=r.collided,
+            gps_age_s=r.gps_age_s,
+            range_finder_ok=r.range_finder_ok,
         )
-
-    def _wrong_fix(self, g: tuple[float, float, float, float]) -> tuple[float, float, float, float]:
-        """PX4's "wrong" GPS: +1 deg latitude and longitude, velocity offsets."""
-        from fdm.frames import geodetic_to_local, local_to_geodetic
-
-        lat0, lon0 = self.world.origin_lat_deg, self.world.origin_lon_deg
-        lat, lon = local_to_geodetic(g[0], g[1], lat0, lon0)
-        off = fl.GPS_WRONG_OFFSET_DEG
-        n, e = geodetic_to_local(lat + off, lon + off, lat0, lon0)
-        dvn, dve = fl.GPS_WRONG_VELOCITY_NE_M_S
-        return float(n), float(e), g[2] + dvn, g[3] + dve
 
 
 class CollisionGuard:
@@ -419,14 +327,10 @@ class CollisionGuard:
 
 
 def make_vehicle(fdm_name: str) -> Any:
-    """A ``Multirotor`` by backend name."""
-    if fdm_name == "kinematic":
-        from fdm.multirotor import KinematicMultirotor
+    """A ``Multirotor`` by backend name (``fdm.multirotor.MULTIROTORS``)."""
+    from fdm.multirotor import make_multirotor
 
-        return KinematicMultirotor(dt_s=0.02)
-    from fdm.jsbsim_backend import JSBSimMultirotor
-
-    return JSBSimMultirotor(dt_s=0.004)
+    return make_multirotor(fdm_name)
 
 
 def load_sitl_world(config: SitlConfig) -> Any:

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import enum
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from typing import Protocol, runtime_checkable
 
@@ -672,3 +673,25 @@ class KinematicMultirotor(_GuidedMultirotor):
 
     def close(self) -> None:
         """Nothing to release."""
+
+
+def _make_jsbsim(**options: float) -> Multirotor:
+    from fdm.jsbsim_backend import JSBSimMultirotor  # the only module that imports jsbsim
+
+    return JSBSimMultirotor(**options)  # type: ignore[arg-type]
+
+
+#: Single-vehicle backends by name (``uav-companion sim --fdm``); factories take keyword
+#: options such as ``dt_s`` (the physics step: 0.02 s kinematic, 0.004 s JSBSim by default).
+MULTIROTORS: dict[str, Callable[..., Multirotor]] = {
+    "jsbsim": _make_jsbsim,
+    "kinematic": KinematicMultirotor,
+}
+
+
+def make_multirotor(name: str, **options: float) -> Multirotor:
+    """A :class:`Multirotor` by backend name (``MULTIROTORS``), at its default physics step."""
+    factory = MULTIROTORS.get(name)
+    if factory is None:
+        raise UsageError(f"fdm backend {name!r}: allowed {', '.join(sorted(MULTIROTORS))}")
+    return factory(**options)

@@ -160,3 +160,69 @@ def test_range_finders_3d_set() -> None:
     assert finders.measure(pack, 0, z, z, z)[0, RANGE_AHEAD_INDEX] == pytest.approx(30.0)
     # left beam (-90 deg) points west along the slab: nothing
     assert r3[0, 0].tolist() == [80.0, 100.0, 100.0, 100.0]  # -30 deg sees the ground
+
+
+# --------------------------------------------------------------------------------------
+# the single-vehicle stack (fdm.sensor_stack) and the backend table
+# --------------------------------------------------------------------------------------
+
+
+def _box_stack(noise: bool = False):  # type: ignore[no-untyped-def]
+    from fdm.multirotor import KinematicMultirotor
+    from fdm.sensor_stack import VehicleSensors, WrongReadings
+    from fdm.world import Building, World
+
+    ring = np.array([[50.0, -10.0], [50.0, 10.0], [70.0, 10.0], [70.0, -10.0]])
+    world = World((Building((ring,), 30.0),), (-200.0, -200.0, 200.0, 200.0), kind="custom")
+    wrong = WrongReadings(1.0, (5.0, -8.0), 0.5)
+    stack = VehicleSensors(world, np.random.default_rng(3), noise=noise, wrong=wrong)
+    vehicle = KinematicMultirotor(dt_s=0.02)
+    truth = vehicle.reset(0.0, 0.0, 0.0, altitude_m=10.0)
+    stack.reset(truth)
+    return stack, vehicle, truth
+
+
+def test_vehicle_sensors_failures_act_on_the_samples() -> None:
+    from fdm.sensor_stack import SensorFailures
+
+    stack, vehicle, truth = _box_stack(noise=True)
+    r = stack.step(truth, 0.02, 0.02)
+    assert r.ranges_m[RANGE_AHEAD_INDEX] == pytest.approx(50.0, abs=1e-6)
+    assert r.nearest_obstacle_m == pytest.approx(50.0, abs=1e-6)
+    assert r.gps_fix and r.gps is not None and r.gps_age_s == 0.0 and r.range_finder_ok
+    first_fix = r.gps
+    vehicle.set_velocity_ned(2.0, 0.0, 0.0, 0.0)
+    t = 0.02
+    for _ in range(50):  # 1 s: five new fixes, all the first one again
+        t += 0.02
+        truth = vehicle.step(0.02)
+        r = stack.step(truth, 0.02, t, SensorFailures(gps="stuck", ranges="stuck"))
+    assert r.gps == first_fix and r.gps_age_s < 0.2 + 1e-9
+    assert r.ranges_m[RANGE_AHEAD_INDEX] == pytest.approx(50.0, abs=1e-6)  # stuck at the start
+    assert r.nearest_obstacle_m < 49.0  # the truth moved on
+    r = stack.step(truth, 0.02, t + 0.02, SensorFailures(gps="off", ranges="off"))
+    assert not r.gps_fix and not r.range_finder_ok and np.isnan(r.ranges_m).all()
+    r = stack.step(truth, 0.02, t + 0.04, SensorFailures(ranges="wrong"))
+    np.testing.assert_array_equal(r.ranges_m, np.full(9, 0.5))
+    with pytest.raises(ValueError, match="compass"):
+        SensorFailures(compass="wrong")
+
+
+def test_vehicle_sensors_same_seed_same_samples() -> None:
+    a, va, ta = _box_stack(noise=True)
+    b, vb, tb = _box_stack(noise=True)
+    for k in range(1, 30):
+        ra, rb = a.step(ta, 0.02, 0.02 * k), b.step(tb, 0.02, 0.02 * k)
+        assert ra.est_north_m == rb.est_north_m and ra.est_yaw_rad == rb.est_yaw_rad
+    assert ra.est_north_m != 0.0  # the noise reached the estimate
+
+
+def test_multirotor_backends_by_name_match_the_sim_choices() -> None:
+    from autopilot import FDM_CHOICES
+    from fdm.multirotor import MULTIROTORS, KinematicMultirotor, make_multirotor
+
+    assert sorted(MULTIROTORS) == sorted(FDM_CHOICES)
+    vehicle = make_multirotor("kinematic")
+    assert isinstance(vehicle, KinematicMultirotor) and vehicle.dt_s == 0.02
+    with pytest.raises(UsageError, match="allowed jsbsim, kinematic"):
+        make_multirotor("nope")
