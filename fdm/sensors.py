@@ -13,9 +13,10 @@ beams at the elevations ``RANGE_FINDER_ELEVATIONS_RAD`` = -30, -15, +15, +30 deg
 (negative = down), giving (N, 9, 4) slant ranges.
 
 ``SensorSuite`` samples GPS, compass and gyro from a ``FleetState`` and runs the
-``FleetEstimator``; it is what the environment (once per control step) and the
-autopilot (at 50 Hz) call. When every noise is zero (the paper's ideal sensors) the
-estimate is the truth, exactly.
+``FleetEstimator``; it is what the environment calls once per control step. When every
+noise is zero (the paper's ideal sensors) the estimate is the truth, exactly. The
+simulator's single vehicle (at 50 Hz) samples the same models through
+``fdm.sensor_stack.VehicleSensors``.
 """
 
 from __future__ import annotations
