@@ -22,6 +22,7 @@ from typing import Any
 from pymavlink.dialects.v20 import common as mavlink
 
 from autopilot.tlog import TlogWriter
+from link_url import LINK_KINDS, LinkUrlError, parse_link_url
 from uav_errors import UsageError
 
 #: At most this many datagrams / recv() calls per link per poll (flood protection).
@@ -41,24 +42,28 @@ class LinkSpec:
 
     @classmethod
     def parse(cls, text: str, option: str = "link") -> LinkSpec:
-        """Parse ``kind:host:port``; UsageError names ``option`` and what is allowed."""
-        parts = text.split(":")
-        kinds = ("udpout", "udpin", "tcpin", "tcpout")
-        if len(parts) != 3 or parts[0] not in kinds:
-            raise UsageError(
-                f"{option} {text!r}: expected KIND:HOST:PORT with KIND one of {', '.join(kinds)}"
-            )
-        kind, host, port_text = parts
+        """Parse ``kind:host:port`` (``link_url.parse_link_url``), loopback HOST only.
+
+        UsageError names ``option`` and what is allowed.
+        """
+        expected = (
+            f"{option} {text!r}: expected KIND:HOST:PORT with KIND one of {', '.join(LINK_KINDS)}"
+        )
         try:
-            port = int(port_text)
-        except ValueError:
-            raise UsageError(f"{option} {text!r}: port must be an integer") from None
-        if not 0 <= port <= 65535 or (port == 0 and kind in ("udpout", "tcpout")):
+            url = parse_link_url(text, port_zero_ok=True, colon_in_host_ok=False)
+        except LinkUrlError as exc:
+            if exc.reason == "port":
+                raise UsageError(f"{option} {text!r}: port must be an integer") from None
+            if exc.reason == "range":
+                raise UsageError(f"{option} {text!r}: port must be in 1..65535") from None
+            raise UsageError(expected) from None
+        kind, host, port = url.kind, url.host, url.port
+        if port == 0 and kind in ("udpout", "tcpout"):
             raise UsageError(f"{option} {text!r}: port must be in 1..65535")
         if host == "localhost":
             host = "127.0.0.1"
-        try:
-            loopback = ipaddress.ip_address(host).is_loopback
+        try:  # (a KIND://HOST:PORT URL is MAVSDK's form: refused here as a bad HOST)
+            loopback = not url.mavsdk_form and ipaddress.ip_address(host).is_loopback
         except ValueError:
             loopback = False
         if not loopback:

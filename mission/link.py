@@ -23,6 +23,7 @@ from pathlib import Path
 from urllib.parse import urlparse
 
 from fdm.errors import UsageError
+from link_url import LinkUrlError, parse_link_url
 
 
 def free_udp_port() -> int:
@@ -36,18 +37,18 @@ def parse_udp_url(url: str) -> tuple[str, str, int] | None:
     """``("udpin"|"udpout", host, port)`` for a MAVSDK UDP URL, None for serial/TCP.
 
     Accepts MAVSDK's ``udpin://HOST:PORT`` / ``udpout://HOST:PORT`` and pymavlink's
-    ``udpin:HOST:PORT`` forms. Raises :class:`UsageError` on a malformed UDP URL.
+    ``udpin:HOST:PORT`` forms (``link_url.parse_link_url``). Raises :class:`UsageError` on
+    a malformed UDP URL or an unknown connection.
     """
-    for scheme in ("udpin", "udpout"):
-        for prefix in (f"{scheme}://", f"{scheme}:"):
-            if url.startswith(prefix):
-                rest = url[len(prefix) :]
-                host, _, port = rest.rpartition(":")
-                if not port.isdigit() or not 0 < int(port) < 65536:
-                    raise UsageError(
-                        f"--connect {url}: needs a port, e.g. {scheme}://0.0.0.0:14540"
-                    )
-                return scheme, host or "0.0.0.0", int(port)
+    try:
+        udp = parse_link_url(url, kinds=("udpin", "udpout"))
+    except LinkUrlError as exc:
+        if exc.kind is not None:
+            raise UsageError(
+                f"--connect {url}: needs a port, e.g. {exc.kind}://0.0.0.0:14540"
+            ) from None
+    else:
+        return udp.kind, udp.host or "0.0.0.0", udp.port
     if url.startswith(("udp://",)):
         raise UsageError(f"--connect {url}: use udpin://0.0.0.0:PORT or udpout://HOST:PORT")
     parsed = urlparse(url)
