@@ -237,10 +237,13 @@ def range_noise(rng: np.random.Generator, sigma_m: float, n: int, num_beams: int
 
 @functools.lru_cache(maxsize=64)
 def _zeros(*shape: int) -> np.ndarray:
-    """A shared read-only array of zeros (the draws of a switched-off noise source)."""
-    z = np.zeros(shape)
-    z.flags.writeable = False
-    return z
+    """A shared array of zeros (the draws of a switched-off noise source).
+
+    Writeable, though nothing writes it (the kernels only read their noise): numba types a
+    read-only array apart from a writeable one, and would compile every fused kernel once
+    more for the settings with the noise sources off.
+    """
+    return np.zeros(shape)
 
 
 @nb.njit(cache=True, fastmath=False, inline="always")
@@ -384,25 +387,161 @@ def _limit_command(i, par, ipar, est, nav, coll, lim):  # type: ignore[no-untype
         lsteps[i] += 1
 
 
-def _agent_body(i, now, par, ipar, act, truth, sens, filt, est, nav, noise, out, offsets, grid,
-                coll, lim, gspeed):  # type: ignore[no-untyped-def]  # fmt: skip
-    north, east, alt, vn, ve, yaw, rate = truth
-    prev_yaw, gyro_bias, next_fix, last_s, dropout_until = sens
-    pos, vel, p_pp, p_pv, p_vv, f_yaw, f_bias, h_yy, h_yb, h_bb = filt
-    e_n, e_e, _, _, e_yaw, _, _ = est
-    goal, slot, bounds, steps, dist_prev, flown, min_clear, ep_return = nav[:8]
-    ranges, obs, cmd, n0, e0 = nav[8:]
-    z, z_u, z_dur, z_range = noise  # z: GPS (rows 0-3), gyro (4), compass (5)
-    reward, outcome, clearance, left_area, crossed = out
-    dt = par[P_DT]
-    v = par[P_SPEED]
-
-    # heading command (env.heading_command) from the estimate before the step
+@nb.njit(cache=True, fastmath=False, inline="always")
+def _command_heading(i, par, act, e_yaw, cmd):  # type: ignore[no-untyped-def]
+    """``env.heading_command`` for agent ``i`` from the estimate before the step, into ``cmd``."""
     a = act[i]
     if a != a:
         a = 0.0
     a = _clip(a, -1.0, 1.0)
     cmd[i] = _wrap(e_yaw[i] + a * par[P_MAX_TURN])
+
+
+@nb.njit(cache=True, fastmath=False, inline="always")
+def _gps_sample(i, now, par, truth, sens, noise):  # type: ignore[no-untyped-def]
+    """``sensors.GpsModel.measure`` for agent ``i``: (valid, north, east, v north, v east)."""
+    north, east, _, vn, ve, _, _ = truth
+    _, _, next_fix, last_s, dropout_until = sens
+    z, z_u, z_dur, _ = noise
+    if par[P_DROPOUT_RATE] > 0.0:
+        elapsed = 0.0 if last_s[i] != last_s[i] else max(now - last_s[i], 0.0)
+        if z_u[i] < -np.expm1(-par[P_DROPOUT_RATE] * elapsed) and now >= dropout_until[i]:
+            dropout_until[i] = now + z_dur[i]
+    last_s[i] = now
+    period = par[P_GPS_PERIOD]
+    due = now >= next_fix[i] - 1e-9
+    nxt = next_fix[i] + period
+    if not nxt > now + 1e-9:
+        nxt = now + period
+    if due:
+        next_fix[i] = nxt
+    valid = due and not (now < dropout_until[i])
+    fix_n = north[i] + par[P_GPS_SIGMA] * z[0, i]
+    fix_e = east[i] + par[P_GPS_SIGMA] * z[1, i]
+    fix_vn = vn[i] + par[P_GPS_VEL_SIGMA] * z[2, i]
+    fix_ve = ve[i] + par[P_GPS_VEL_SIGMA] * z[3, i]
+    return valid, fix_n, fix_e, fix_vn, fix_ve
+
+
+@nb.njit(cache=True, fastmath=False, inline="always")
+def _heading_sensors(i, par, truth, sens, z):  # type: ignore[no-untyped-def]
+    """Gyro and compass of agent ``i`` (``sensors.SensorSuite.step``): (rate, heading)."""
+    yaw = truth[5]
+    prev_yaw, gyro_bias = sens[0], sens[1]
+    rate_true = _wrap(yaw[i] - prev_yaw[i]) / par[P_DT]
+    prev_yaw[i] = yaw[i]
+    gyro = rate_true + gyro_bias[i] + par[P_GYRO_SIGMA] * z[4, i]
+    heading = _wrap(yaw[i] + par[P_COMPASS_SIGMA] * z[5, i])
+    return gyro, heading
+
+
+@nb.njit(cache=True, fastmath=False, inline="always")
+def _predict(i, par, filt, gyro):  # type: ignore[no-untyped-def]
+    """``estimator.FleetEstimator.predict`` for agent ``i``, in place."""
+    pos, vel, p_pp, p_pv, p_vv, f_yaw, f_bias, h_yy, h_yb, h_bb = filt
+    dt = par[P_DT]
+    for ax in range(2):
+        pos[ax, i] += vel[ax, i] * dt
+        pv = p_pv[ax, i]
+        p_pp[ax, i] += dt * (2.0 * pv + dt * p_vv[ax, i]) + par[P_QA]
+        p_pv[ax, i] = pv + dt * p_vv[ax, i] + par[P_QB]
+        p_vv[ax, i] = p_vv[ax, i] + par[P_QC]
+    f_yaw[i] = _wrap(f_yaw[i] + dt * (gyro - f_bias[i]))
+    yb = h_yb[i]
+    h_yy[i] = h_yy[i] - dt * (2.0 * yb - dt * h_bb[i]) + par[P_Q_YAW]
+    h_yb[i] = yb - dt * h_bb[i]
+    h_bb[i] = h_bb[i] + par[P_Q_BIAS]
+
+
+@nb.njit(cache=True, fastmath=False, inline="always")
+def _update_gps(i, par, filt, fix_n, fix_e, fix_vn, fix_ve):  # type: ignore[no-untyped-def]
+    """``FleetEstimator.update_gps`` with velocity for agent ``i``, in place."""
+    pos, vel, p_pp, p_pv, p_vv = filt[:5]
+    for ax in range(2):
+        za = fix_n if ax == 0 else fix_e
+        zv = fix_vn if ax == 0 else fix_ve
+        pa = p_pp[ax, i]
+        pb = p_pv[ax, i]
+        pc = p_vv[ax, i]
+        y0 = za - pos[ax, i]
+        y1 = zv - vel[ax, i]
+        s00 = pa + par[P_VAR_GPS]
+        s11 = pc + par[P_VAR_GPS_VEL]
+        det = s00 * s11 - pb * pb
+        k00 = (pa * s11 - pb * pb) / det
+        k01 = (pb * s00 - pa * pb) / det
+        k10 = (pb * s11 - pc * pb) / det
+        k11 = (pc * s00 - pb * pb) / det
+        pos[ax, i] = pos[ax, i] + k00 * y0 + k01 * y1
+        vel[ax, i] = vel[ax, i] + k10 * y0 + k11 * y1
+        p_pp[ax, i] = pa - (k00 * pa + k01 * pb)
+        p_pv[ax, i] = pb - (k00 * pb + k01 * pc)
+        p_vv[ax, i] = pc - (k10 * pb + k11 * pc)
+
+
+@nb.njit(cache=True, fastmath=False, inline="always")
+def _update_compass(i, par, filt, heading):  # type: ignore[no-untyped-def]
+    """``FleetEstimator.update_compass`` for agent ``i``, in place."""
+    f_yaw, f_bias, h_yy, h_yb, h_bb = filt[5:]
+    y = _wrap(heading - f_yaw[i])
+    s = h_yy[i] + par[P_VAR_COMPASS]
+    k0 = h_yy[i] / s
+    k1 = h_yb[i] / s
+    f_yaw[i] = _wrap(f_yaw[i] + k0 * y)
+    f_bias[i] = f_bias[i] + k1 * y
+    yy = h_yy[i] - k0 * h_yy[i]
+    ybn = h_yb[i] - k0 * h_yb[i]
+    bb = h_bb[i] - k1 * h_yb[i]
+    h_yy[i] = yy
+    h_yb[i] = ybn
+    h_bb[i] = bb
+
+
+@nb.njit(cache=True, fastmath=False, inline="always")
+def _reward(i, par, ipar, nav, out, crashed, arrived, left, dist):  # type: ignore[no-untyped-def]
+    """Reward eq. 9-11, the terminal terms and the outcome code of agent ``i``, in place."""
+    steps, dist_prev, _, _, ep_return, ranges = nav[3:9]
+    reward, outcome, clearance, left_area, _ = out
+    rmax = par[P_RANGE_MAX]
+    progress = dist_prev[i] - dist
+    r = par[P_SIGMA] * progress / par[P_TRANSITION]
+    r -= par[P_ALPHA] * np.exp(-par[P_BETA] * clearance[i] / par[P_OBSTACLE])
+    r += par[P_R_FREE] if ranges[i, ipar[I_AHEAD]] >= rmax else 0.0
+    r += par[P_R_STEP]
+    r += (par[P_R_SUCCESS] if arrived else 0.0) + (par[P_R_CRASH] if crashed else 0.0)
+    gone = left and not arrived and not crashed
+    left_area[i] = gone
+    r += par[P_R_LEAVE] if gone else 0.0
+    dist_prev[i] = dist
+    ep_return[i] += r
+    reward[i] = r
+    code = 0
+    if arrived:
+        code = 1
+    if crashed:
+        code = 2
+    if gone or (not arrived and not crashed and steps[i] >= ipar[I_MAX_STEPS]):
+        code = 3
+    outcome[i] = code
+
+
+def _agent_body(i, now, par, ipar, act, truth, sens, filt, est, nav, noise, out, offsets, grid,
+                coll, lim, gspeed):  # type: ignore[no-untyped-def]  # fmt: skip
+    """One control period of agent ``i``: the reference step's stages, in its order.
+
+    The vehicle and the outcome checks stay in this body (not helpers of their own): they
+    call the vehicle's, limiter's and ray index's inlined kernels, and a numba call that
+    passes this many arrays costs ~15 % of the step, an inlined one ~30 % more compile time.
+    """
+    north, east, alt, vn, ve, yaw, rate = truth
+    e_n, e_e, e_yaw = est[0], est[1], est[4]
+    goal, slot, bounds, steps, _, flown, min_clear = nav[:7]
+    ranges, obs, cmd, n0, e0 = nav[8:]
+    clearance, crossed = out[2], out[4]
+    dt = par[P_DT]
+    v = par[P_SPEED]
+
+    _command_heading(i, par, act, e_yaw, cmd)
 
     # the kinematic vehicle (vehicle.KinematicFleet.step)
     n0[i] = north[i]
@@ -428,79 +567,14 @@ def _agent_body(i, now, par, ipar, act, truth, sens, filt, est, nav, noise, out,
     vn[i] = v * np.cos(yaw[i])
     ve[i] = v * np.sin(yaw[i])
 
-    # GPS (sensors.GpsModel.measure)
-    if par[P_DROPOUT_RATE] > 0.0:
-        elapsed = 0.0 if last_s[i] != last_s[i] else max(now - last_s[i], 0.0)
-        if z_u[i] < -np.expm1(-par[P_DROPOUT_RATE] * elapsed) and now >= dropout_until[i]:
-            dropout_until[i] = now + z_dur[i]
-    last_s[i] = now
-    period = par[P_GPS_PERIOD]
-    due = now >= next_fix[i] - 1e-9
-    nxt = next_fix[i] + period
-    if not nxt > now + 1e-9:
-        nxt = now + period
-    if due:
-        next_fix[i] = nxt
-    valid = due and not (now < dropout_until[i])
-    fix_n = north[i] + par[P_GPS_SIGMA] * z[0, i]
-    fix_e = east[i] + par[P_GPS_SIGMA] * z[1, i]
-    fix_vn = vn[i] + par[P_GPS_VEL_SIGMA] * z[2, i]
-    fix_ve = ve[i] + par[P_GPS_VEL_SIGMA] * z[3, i]
-    # gyro and compass (sensors.SensorSuite.step)
-    rate_true = _wrap(yaw[i] - prev_yaw[i]) / dt
-    prev_yaw[i] = yaw[i]
-    gyro = rate_true + gyro_bias[i] + par[P_GYRO_SIGMA] * z[4, i]
-    heading = _wrap(yaw[i] + par[P_COMPASS_SIGMA] * z[5, i])
-
+    # sensors and the estimate (sensors.SensorSuite.step)
+    valid, fix_n, fix_e, fix_vn, fix_ve = _gps_sample(i, now, par, truth, sens, noise)
+    gyro, heading = _heading_sensors(i, par, truth, sens, noise[0])
     if not (ipar[I_IDEAL_POS] and ipar[I_IDEAL_HEAD]):
-        # estimator.FleetEstimator.predict
-        for ax in range(2):
-            pos[ax, i] += vel[ax, i] * dt
-            pv = p_pv[ax, i]
-            p_pp[ax, i] += dt * (2.0 * pv + dt * p_vv[ax, i]) + par[P_QA]
-            p_pv[ax, i] = pv + dt * p_vv[ax, i] + par[P_QB]
-            p_vv[ax, i] = p_vv[ax, i] + par[P_QC]
-        f_yaw[i] = _wrap(f_yaw[i] + dt * (gyro - f_bias[i]))
-        yb = h_yb[i]
-        h_yy[i] = h_yy[i] - dt * (2.0 * yb - dt * h_bb[i]) + par[P_Q_YAW]
-        h_yb[i] = yb - dt * h_bb[i]
-        h_bb[i] = h_bb[i] + par[P_Q_BIAS]
-        # FleetEstimator.update_gps with velocity
+        _predict(i, par, filt, gyro)
         if valid:
-            for ax in range(2):
-                za = fix_n if ax == 0 else fix_e
-                zv = fix_vn if ax == 0 else fix_ve
-                pa = p_pp[ax, i]
-                pb = p_pv[ax, i]
-                pc = p_vv[ax, i]
-                y0 = za - pos[ax, i]
-                y1 = zv - vel[ax, i]
-                s00 = pa + par[P_VAR_GPS]
-                s11 = pc + par[P_VAR_GPS_VEL]
-                det = s00 * s11 - pb * pb
-                k00 = (pa * s11 - pb * pb) / det
-                k01 = (pb * s00 - pa * pb) / det
-                k10 = (pb * s11 - pc * pb) / det
-                k11 = (pc * s00 - pb * pb) / det
-                pos[ax, i] = pos[ax, i] + k00 * y0 + k01 * y1
-                vel[ax, i] = vel[ax, i] + k10 * y0 + k11 * y1
-                p_pp[ax, i] = pa - (k00 * pa + k01 * pb)
-                p_pv[ax, i] = pb - (k00 * pb + k01 * pc)
-                p_vv[ax, i] = pc - (k10 * pb + k11 * pc)
-        # FleetEstimator.update_compass
-        y = _wrap(heading - f_yaw[i])
-        s = h_yy[i] + par[P_VAR_COMPASS]
-        k0 = h_yy[i] / s
-        k1 = h_yb[i] / s
-        f_yaw[i] = _wrap(f_yaw[i] + k0 * y)
-        f_bias[i] = f_bias[i] + k1 * y
-        yy = h_yy[i] - k0 * h_yy[i]
-        ybn = h_yb[i] - k0 * h_yb[i]
-        bb = h_bb[i] - k1 * h_yb[i]
-        h_yy[i] = yy
-        h_yb[i] = ybn
-        h_bb[i] = bb
-    # SensorSuite._publish
+            _update_gps(i, par, filt, fix_n, fix_e, fix_vn, fix_ve)
+        _update_compass(i, par, filt, heading)
     _publish_agent(i, ipar, truth, filt, est, valid)
 
     # outcome checks (NavCore.step)
@@ -520,30 +594,8 @@ def _agent_body(i, now, par, ipar, act, truth, sens, filt, est, nav, noise, out,
 
     # range finders on the true pose, observation from the estimate (NavCore._sense)
     _sense_agent(i, i, par, north, east, yaw, e_n, e_e, e_yaw, goal, slot, ranges, obs,
-                 z_range, offsets, grid)  # fmt: skip
-    rmax = par[P_RANGE_MAX]
-
-    # reward eq. 9-11 and the terminal terms
-    progress = dist_prev[i] - dist
-    r = par[P_SIGMA] * progress / par[P_TRANSITION]
-    r -= par[P_ALPHA] * np.exp(-par[P_BETA] * clearance[i] / par[P_OBSTACLE])
-    r += par[P_R_FREE] if ranges[i, ipar[I_AHEAD]] >= rmax else 0.0
-    r += par[P_R_STEP]
-    r += (par[P_R_SUCCESS] if arrived else 0.0) + (par[P_R_CRASH] if crashed else 0.0)
-    gone = left and not arrived and not crashed
-    left_area[i] = gone
-    r += par[P_R_LEAVE] if gone else 0.0
-    dist_prev[i] = dist
-    ep_return[i] += r
-    reward[i] = r
-    code = 0
-    if arrived:
-        code = 1
-    if crashed:
-        code = 2
-    if gone or (not arrived and not crashed and steps[i] >= ipar[I_MAX_STEPS]):
-        code = 3
-    outcome[i] = code
+                 noise[3], offsets, grid)  # fmt: skip
+    _reward(i, par, ipar, nav, out, crashed, arrived, left, dist)
 
 
 _agent = nb.njit(cache=True, fastmath=False)(_agent_body)
