@@ -411,9 +411,9 @@ def test_revisit_memory_rises_on_a_circle_and_not_on_a_straight_line() -> None:
         obs, _, term, trunc, _ = env.step(np.array([[1.0], [0.0]], np.float32))
         assert not (term | trunc).any()
         seen.append(obs[:, -1].copy())
-    seen = np.array(seen)
-    assert seen[-1, 0] > 0.3  # the circling lane keeps flying over its own track
-    assert np.all(seen[:, 1] == 0.0)  # the straight lane never does
+    revisit = np.array(seen)
+    assert revisit[-1, 0] > 0.3  # the circling lane keeps flying over its own track
+    assert np.all(revisit[:, 1] == 0.0)  # the straight lane never does
     with pytest.raises(UsageError, match="obs_revisit_radius_m"):
         make_config(obs_revisit_radius_m=-1.0)
 
