@@ -400,8 +400,8 @@ def test_configurable_range_finder_fan() -> None:
 
 
 def test_revisit_memory_rises_on_a_circle_and_not_on_a_straight_line() -> None:
-    ideal = {"gps_sigma_m": 0.0, "gps_velocity_sigma_m_s": 0.0, "compass_sigma_rad": 0.0}
-    cfg = make_config(world="I", obs_revisit_radius_m=25.0, gyro_sigma_rad_s=0.0, **ideal)
+    cfg = make_config(world="I", obs_revisit_radius_m=25.0, gyro_sigma_rad_s=0.0,
+                      gps_sigma_m=0.0, gps_velocity_sigma_m_s=0.0, compass_sigma_rad=0.0)
     assert cfg.observation_size == 13
     env = CityNavVecEnv(2, config=cfg)
     obs, _ = env.reset(seed=0)
