@@ -72,12 +72,29 @@ def _rays_3d() -> None:
         cast_rays_3d(pack, 0, z, z, z + 40.0, z, np.zeros(1), np.zeros(1), 100.0)
 
 
+def _simulator_and_companion() -> None:
+    """The simulator's start (its sensors, the collision guard) and a flight's decision."""
+    from autopilot.sitl import Sitl, SitlConfig
+    from fdm.collision import limit_velocity
+    from fdm.config import CollisionConfig
+    from fdm.mapping import ExploreGuide
+
+    for world in ("IV", "II"):
+        Sitl(SitlConfig(world=world, fdm="kinematic", links=())).open().close()
+    beams = np.deg2rad(np.arange(-90.0, 90.1, 22.5))
+    ExploreGuide([(400.0, 250.0)], bounds_m=(-650.0, -650.0, 650.0, 650.0)).prime(beams, 100.0)
+    # the companion's own limiter call (mission.companion.Companion._limited)
+    limit_velocity(np.full((1, beams.size), 50.0), beams, 0.0, np.array([[5.0, 0.0]]),
+                   CollisionConfig(enabled=True).params(100.0, 1.0))  # fmt: skip
+
+
 JOBS: dict[str, Callable[[], None]] = {
     "fused step": _env_fused,
     "composed step": _env_composed,
     "city generator": _cities,
     "batched step": _env_parallel,
     "3-D beams": _rays_3d,
+    "simulator and companion": _simulator_and_companion,
 }
 
 

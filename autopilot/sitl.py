@@ -297,6 +297,24 @@ class CollisionGuard:
         self.active = False
         return self._vehicle.reset(*args, **kwargs)
 
+    def prime(self, snapshot: VehicleSnapshot) -> None:
+        """Run the limiter once on ``snapshot`` and forget the result.
+
+        Its numba kernel compiles on the first call (seconds, or minutes on a loaded
+        machine, when the on-disk cache is cold): here, before READY, rather than at the
+        first offboard setpoint, where the stalled loop read as an offboard loss (RTL).
+        """
+        from fdm.collision import limit_velocity
+        from fdm.config import CollisionConfig
+
+        ranges = np.minimum(np.asarray(snapshot.ranges_m, dtype=float), snapshot.range_max_m)
+        now = np.array([snapshot.est_velocity_ned_m_s[:2]], dtype=float)
+        p = CollisionConfig(enabled=True, brake_accel_m_s2=self.brake_accel_m_s2).params(
+            snapshot.range_max_m, self._period_s
+        )
+        limit_velocity(ranges[None, :], snapshot.beam_offsets_rad, snapshot.est_yaw_rad,
+                       np.array([[1.0, 0.0]]), p, now)  # fmt: skip
+
     def update(self, snapshot: VehicleSnapshot) -> str | None:
         """Re-limit the standing velocity setpoint from ``snapshot``'s readings.
 
@@ -437,6 +455,7 @@ class Sitl:
             self.links.append(link)
         self.status.ports = [lk.local_port for lk in self.links]
         self._snapshot = self.sensors.snapshot(truth, 0.0, 0.0)
+        self.guard.prime(self._snapshot)
         self._wall0 = time.monotonic()
         return self
 

@@ -755,6 +755,26 @@ class ExploreGuide:
         self._unstick = 0  # decisions left of aiming along the freest beam
         self._beams: tuple[float, np.ndarray, np.ndarray] | None = None  # yaw, ranges, offsets
 
+    def prime(self, offsets_rad: np.ndarray, range_max_m: float) -> None:
+        """Fly a throwaway copy of this guide for a few decisions; this guide is untouched.
+
+        The map's and the planner's numba kernels compile on their first call (seconds, or
+        minutes on a loaded machine, when the on-disk cache is cold): a flight calls this on
+        the ground so that no decision in the air waits for the compiler. The copy sees a
+        wall ahead and does not move, so the planner, the carrot and stuck handling all run.
+        """
+        gn, ge = self.goals[0]
+        b = self.bounds_m
+        g = ExploreGuide([(gn, ge)], params=self.params,
+                         bounds_m=None if b is None else (b[0], b[1], b[2], b[3]))  # fmt: skip
+        off = np.asarray(offsets_rad, dtype=np.float64)
+        ranges = np.full(off.shape, float(range_max_m))
+        ranges[np.argmin(np.abs(off))] = 0.3 * float(range_max_m)  # something ahead
+        n, e = gn - 2.0 * float(range_max_m), ge
+        for _ in range(2 * self.params.stuck_decisions + 2):
+            g.observe(n, e, 0.0, ranges, off, float(range_max_m))
+            g.aim(0, n, e)
+
     def observe(
         self, north_m: float, east_m: float, yaw_rad: float, ranges_m: np.ndarray,
         offsets_rad: np.ndarray, range_max_m: float,

@@ -208,6 +208,18 @@ class Companion:
         #: from after the gap has confirmed yet (None: none pending)
         self._last_gap_s: tuple[float, float] | None = None
 
+    def prime(self) -> None:
+        """Run the decision's numba kernels once (limiter, onboard map, planner).
+
+        They compile on their first call, which takes seconds (minutes on a loaded machine)
+        when the on-disk cache is cold; :func:`mission.fly.fly` calls this before take-off
+        so that the first decision in the air does not stall the setpoint stream.
+        """
+        self._limited(0.0, 0.0, None)
+        prime = getattr(self.guide, "prime", None)
+        if prime is not None:
+            prime(self._beam_angles_rad, self._range_max_m)
+
     @property
     def goal_m(self) -> tuple[float, float]:
         """Current destination (north_m, east_m)."""

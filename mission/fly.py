@@ -290,6 +290,9 @@ async def fly_async(
             holder.setdefault("cores", []).append(core)
             return core
 
+        # compile the decision's kernels on the ground (a throwaway core; the guide untouched)
+        Companion(mission, route, runner, contract, bounds_m=world.bounds_m, guide=guide,
+                  limits=limits).prime()  # fmt: skip
         flight = Flight(session, make_core, route, opt)
         holder["flight"] = flight
         return await flight.run()

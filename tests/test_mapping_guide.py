@@ -121,3 +121,10 @@ def test_a_stuck_vehicle_aims_along_the_freest_beam_for_a_while():
 def test_bounds_hard_margin_must_lie_within_the_band():
     with pytest.raises(UsageError, match="bounds_hard_m"):
         MapParams(bounds_hard_m=50.0)
+
+
+def test_prime_runs_a_throwaway_copy_and_leaves_the_guide_untouched() -> None:
+    guide = ExploreGuide([(400.0, 250.0)], bounds_m=(-650.0, -650.0, 650.0, 650.0))
+    guide.prime(np.deg2rad(np.arange(-90.0, 90.1, 22.5)), 100.0)
+    assert guide.replans == 0 and guide.map.num_tiles == 0 and guide.path.shape[0] == 0
+    assert guide.unsticks == 0 and guide.goals == [(400.0, 250.0)]
