@@ -69,7 +69,7 @@ Behaviour (see the module docs for details)
   else. A STATUSTEXT says why.
 * Offboard: SET_POSITION_TARGET_LOCAL_NED (LOCAL_NED or BODY_NED; velocity+yaw or
   position+yaw). Switching needs a setpoint younger than max(COM_OF_LOSS_T, 0.5 s).
-  Setpoints older than ``COM_OF_LOSS_T`` (wall clock) trigger ``COM_OBL_RC_ACT``
+  Setpoints older than ``COM_OF_LOSS_T`` (vehicle time, as PX4) trigger ``COM_OBL_RC_ACT``
   (3 RTL, 4 Land, anything else Hold), announced by STATUSTEXT.
 * RTL climbs to ``RTL_RETURN_ALT`` (when lower), flies home at ``MPC_XY_CRUISE``, lands;
   after landing the vehicle disarms (``COM_DISARM_LAND``) and returns to Hold.

@@ -5,12 +5,13 @@ action to take; it never changes the mode itself (the endpoint executes the retu
 :class:`FailsafeEvent`: a mode switch, a warning, or flight termination). Each check keeps
 the state it needs to fire once per onset (a breach, a loss) and reads its parameters from
 the :class:`~autopilot.params.ParamTable` at every call, so a PARAM_SET takes effect at
-once. Time is passed in: ``wall_s`` for link timeouts (as the endpoint's link clock),
-``sim_s`` for flight behaviour (see :class:`~autopilot.snapshot.Clock`).
+once. Time is passed in: ``wall_s`` for the ground-station link timeout (as the endpoint's
+link clock), ``sim_s`` (the vehicle's clock) for flight behaviour and for the offboard-loss
+timeout, which PX4 measures on its own clock (see :class:`~autopilot.snapshot.Clock`).
 
 The checks and their PX4 parameters:
 
-* offboard setpoint loss: ``COM_OF_LOSS_T``, action ``COM_OBL_RC_ACT``;
+* offboard setpoint loss: ``COM_OF_LOSS_T`` of vehicle time, action ``COM_OBL_RC_ACT``;
 * geofence: the world's bounds, ``GF_MAX_HOR_DIST``, ``GF_MAX_VER_DIST``, ``GF_ACTION``;
 * ground-station link loss: ``COM_DL_LOSS_T``, action ``NAV_DLL_ACT``;
 * position loss: the estimate is valid while a GPS fix was fused within
@@ -90,6 +91,10 @@ class Failsafe:
         self._position_invalid_since_s: float | None = None
         self._position_failsafe = False
         self.battery_level = BatteryLevel.OK
+        #: the vehicle's clock as the last per-tick check saw it (see :meth:`offboard_loss`)
+        self._vehicle_s: float | None = None
+        self._setpoint_stamp_wall_s: float | None = None
+        self._setpoint_vehicle_s = 0.0
         #: the last failsafe that acted (its STATUSTEXT), for status lines and benches
         self.last_text = ""
 
@@ -99,12 +104,34 @@ class Failsafe:
         return event
 
     # -- offboard
-    def offboard_loss(self, setpoint_wall_s: float | None, wall_s: float) -> FailsafeEvent | None:
-        """In Offboard: the setpoint stream older than ``COM_OF_LOSS_T`` (or none yet)."""
-        if setpoint_wall_s is None or wall_s - setpoint_wall_s > self.params["COM_OF_LOSS_T"]:
-            action = offboard_loss_action(int(self.params["COM_OBL_RC_ACT"]))
-            return self._fired(_mode_event(action, "offboard setpoints lost"))
+    def offboard_loss(
+        self, setpoint_wall_s: float | None, wall_s: float, sim_s: float | None = None
+    ) -> FailsafeEvent | None:
+        """In Offboard: no new setpoint for ``COM_OF_LOSS_T`` of vehicle time (or none yet).
+
+        PX4 times the setpoint stream on the vehicle's clock, so a simulator at
+        ``--speedup`` 20 gives a silent companion 0.5 s of vehicle time, not 10 s.
+        ``setpoint_wall_s`` identifies the newest setpoint (its arrival on the link clock;
+        ``wall_s`` is unused); the vehicle time a setpoint was first seen at is ``sim_s``
+        when given, else the vehicle clock of the last per-tick check (:meth:`position_loss`
+        runs every tick): every stamp is then one tick late, and so is "now", so the age is
+        exact.
+        """
+        del wall_s
+        now_s = self._vehicle_s if sim_s is None else sim_s
+        if setpoint_wall_s is None:
+            return self._offboard_lost()
+        if setpoint_wall_s != self._setpoint_stamp_wall_s or now_s is None:
+            self._setpoint_stamp_wall_s = setpoint_wall_s
+            self._setpoint_vehicle_s = 0.0 if now_s is None else now_s
+            return None
+        if now_s - self._setpoint_vehicle_s > self.params["COM_OF_LOSS_T"]:
+            return self._offboard_lost()
         return None
+
+    def _offboard_lost(self) -> FailsafeEvent | None:
+        action = offboard_loss_action(int(self.params["COM_OBL_RC_ACT"]))
+        return self._fired(_mode_event(action, "offboard setpoints lost"))
 
     # -- geofence
     @property
@@ -162,6 +189,7 @@ class Failsafe:
 
     def position_loss(self, valid: bool, sim_s: float, flying: bool) -> FailsafeEvent | None:
         """Descend once the position has been invalid for ``COM_POS_FS_DELAY`` in flight."""
+        self._vehicle_s = sim_s
         if valid:
             self._position_invalid_since_s = None
             self._position_failsafe = False

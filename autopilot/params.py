@@ -60,7 +60,7 @@ PARAM_SPECS: tuple[ParamSpec, ...] = (
     _f("MPC_Z_VEL_MAX_UP", 3.0, 0.5, 8.0, "m/s", "climb rate in Mission and RTL"),
     _f("MPC_Z_VEL_MAX_DN", 1.5, 0.5, 4.0, "m/s", "descent rate in Mission and RTL"),
     _f("NAV_ACC_RAD", 2.0, 0.05, 200.0, "m", "waypoint acceptance radius"),
-    _f("COM_OF_LOSS_T", 0.5, 0.0, 60.0, "s", "offboard setpoint loss timeout (wall clock)"),
+    _f("COM_OF_LOSS_T", 0.5, 0.0, 60.0, "s", "offboard setpoint loss timeout (vehicle time)"),
     _i("COM_OBL_RC_ACT", 0, 0, 5, "offboard loss action: 0-2,5 Hold, 3 RTL, 4 Land"),
     _f("COM_DISARM_LAND", 2.0, -1.0, 20.0, "s", "auto-disarm after landing (-1 never)"),
     _i("GF_ACTION", 2, 0, 5, "geofence action: 0 none,1 warn,2 Hold,3 RTL,4 terminate,5 Land"),

@@ -171,3 +171,71 @@ def test_gps_age_past_noaid_timeout_descends_in_offboard_too():
     assert f.ep.mode is FlightMode.HOLD  # 5 s dead-reckoning + 1 s delay not yet over
     f.run(1.0)
     assert f.ep.mode is FlightMode.LAND and f.texts[-1].endswith("Descend")
+
+
+def test_offboard_loss_times_the_setpoints_on_the_vehicle_clock():
+    params = ParamTable()  # COM_OF_LOSS_T 0.5 s
+    fs = Failsafe(params, BOUNDS)
+    assert fs.offboard_loss(None, 0.0, 0.0) is not None  # Offboard without any setpoint
+    assert fs.offboard_loss(1.000, 1.000, 20.0) is None  # a setpoint, seen at 20.0 s vehicle
+    # a simulator 20x faster than the wall clock: 0.03 s of wall is 0.6 s of vehicle time
+    event = fs.offboard_loss(1.000, 1.030, 20.6)
+    assert event is not None and event.action is FailsafeAction.HOLD
+    assert event.text == "Failsafe: offboard setpoints lost, Hold"
+    # a stalled simulator: 5 s of wall, 0.4 s of vehicle time since the last setpoint
+    assert fs.offboard_loss(2.000, 2.000, 30.0) is None
+    assert fs.offboard_loss(2.000, 7.000, 30.4) is None
+    # without sim_s, the clock of the last per-tick check (position_loss) is used
+    assert fs.position_loss(True, 40.0, flying=True) is None
+    assert fs.offboard_loss(3.000, 3.000) is None
+    assert fs.position_loss(True, 40.4, flying=True) is None
+    assert fs.offboard_loss(3.000, 3.000) is None
+    assert fs.position_loss(True, 40.6, flying=True) is None
+    assert fs.offboard_loss(3.000, 3.000) is not None
+
+
+@pytest.mark.parametrize(("speedup", "setpoint_every_s"), [(20.0, 0.4), (0.1, 0.05)])
+def test_the_endpoint_times_offboard_loss_on_the_vehicle_clock(speedup, setpoint_every_s):
+    """Setpoints every 0.4 s of vehicle time at 20x (0.02 s of wall) keep Offboard; their
+    end fires COM_OF_LOSS_T (0.5 s) of vehicle time later, 25 ms of wall. At 0.1x a
+    stream 0.05 s of vehicle time apart (0.5 s of wall) also keeps Offboard."""
+    params = ParamTable()
+    params.set("COM_OBL_RC_ACT", 5)
+    f = Flight(params)
+    f.takeoff(8.0)
+    companion = mavlink.MAVLink(None, 1, 195)
+    parser = mavlink.MAVLink(None, 0, 0)
+
+    def send(msg) -> None:
+        decoded = parser.parse_buffer(msg.pack(companion))[0]
+        f.ep.handle(decoded, 1, Clock(f.t, f.t / speedup))
+
+    def setpoint() -> None:
+        send(
+            companion.set_position_target_local_ned_encode(
+                0, 1, 1, mavlink.MAV_FRAME_LOCAL_NED, 0x09C7, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0.0, 0
+            )
+        )
+
+    def run(seconds: float, dt_s: float = 0.02) -> None:
+        for _ in range(int(round(seconds / dt_s))):
+            f.vehicle.step(dt_s)
+            f.t += dt_s
+            snap = snapshot_from_truth(f.vehicle.state)
+            for _lk, msg in f.ep.tick(snap, Clock(f.t, f.t / speedup)):
+                if msg.get_type() == "STATUSTEXT":
+                    f.texts.append(msg.text)
+
+    setpoint()
+    send(companion.command_long_encode(1, 1, mavlink.MAV_CMD_DO_SET_MODE, 0, 129, 6, 0, 0, 0, 0, 0))
+    assert f.ep.mode is FlightMode.OFFBOARD
+    for _ in range(10):
+        run(setpoint_every_s)
+        setpoint()
+    assert f.ep.mode is FlightMode.OFFBOARD
+    t_last = f.t
+    while f.ep.mode is FlightMode.OFFBOARD and f.t < t_last + 2.0:
+        run(0.02)
+    assert f.ep.mode is FlightMode.HOLD
+    assert f.texts[-1] == "Failsafe: offboard setpoints lost, Hold"
+    assert 0.5 < f.t - t_last <= 0.5 + 0.05  # vehicle seconds, whatever the wall clock did
