@@ -45,6 +45,24 @@ T = TypeVar("T")
 
 #: MAVLink MAV_STATE_EMERGENCY (the endpoint reports a crash with it).
 _MAV_STATE_EMERGENCY = 6
+#: The STATUSTEXTs the vehicle (``autopilot.protocol.Endpoint``) sends when it crashes or
+#: its flight is terminated, exactly; the HEARTBEAT's MAV_STATE_EMERGENCY says it too. Other
+#: texts that mention a collision ("collision prevention engaged", PX4's "Obstacle ahead")
+#: are warnings of a vehicle still flying.
+CRASH_STATUSTEXTS = frozenset({
+    "collision with a building: vehicle crashed",
+    "motor failure: the vehicle fell and crashed",
+    "forced disarm in air: flight terminated",
+    "flight termination",
+    "Geofence breached: flight terminated",
+})  # fmt: skip
+
+
+def is_crash_statustext(text: str) -> bool:
+    """Whether a vehicle STATUSTEXT reports a crash (one of :data:`CRASH_STATUSTEXTS`)."""
+    return text.strip() in CRASH_STATUSTEXTS
+
+
 #: PX4 custom modes (main, sub) of the HEARTBEAT -> the names MAVSDK's ``FlightMode`` uses.
 PX4_MODE_NAMES = {
     (1, 0): "MANUAL", (2, 0): "ALTCTL", (3, 0): "POSCTL", (4, 1): "READY", (4, 2): "TAKEOFF",
@@ -330,8 +348,7 @@ class VehicleSession:
             text = str(getattr(s, "text", ""))
             c.status_texts.append(text)
             self.opt.progress(f"vehicle: {text}")
-            low = text.lower()
-            if ("crash" in low or "collision" in low) and not c.crashed:
+            if is_crash_statustext(text) and not c.crashed:
                 c.crashed = True
                 c.crash_text = text
 
