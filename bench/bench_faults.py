@@ -116,6 +116,8 @@ def ground_station(
     from pymavlink import mavutil
     from pymavlink.dialects.v20 import common as mavlink
 
+    from mission.driver import is_crash_statustext
+
     del speedup  # every time here is vehicle time (the simulator may run late)
     conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=255,
                                       source_component=190, dialect="common")  # fmt: skip
@@ -140,7 +142,7 @@ def ground_station(
                 obs.sim_s = max(obs.sim_s, boot_ms / 1000.0)
             if kind == "STATUSTEXT":
                 obs.texts.append(msg.text)
-                if "crash" in msg.text.lower():
+                if is_crash_statustext(msg.text):
                     obs.crashed = True
             elif kind == "COMMAND_ACK" and msg.command == mavlink.MAV_CMD_INJECT_FAILURE:
                 obs.acks.append(msg.result)
@@ -253,6 +255,8 @@ def tlog_facts(path: Path, obs: Observation) -> Observation:
     """
     from pymavlink import mavutil
 
+    from mission.driver import is_crash_statustext
+
     if not path.exists():
         return obs
     log = mavutil.mavlink_connection(str(path), dialect="common")
@@ -262,8 +266,8 @@ def tlog_facts(path: Path, obs: Observation) -> Observation:
             if msg.get_type() == "STATUSTEXT":
                 if not texts or texts[-1] != msg.text:  # one copy per link
                     texts.append(msg.text)
-                obs.crashed = obs.crashed or "crash" in msg.text.lower()
-            elif msg.get_srcSystem() == 1 and msg.system_status == 5:  # MAV_STATE_EMERGENCY
+                obs.crashed = obs.crashed or is_crash_statustext(msg.text)
+            elif msg.get_srcSystem() == 1 and msg.system_status == 6:  # MAV_STATE_EMERGENCY
                 obs.crashed = True
     finally:
         log.close()

@@ -10,11 +10,14 @@ Each trial flies a world IV delivery mission (``bench_companion.make_missions``,
 random moment of the navigation either
 
 - **kill**: SIGKILLs the companion (the vehicle is left to its offboard-loss failsafe), or
-- **blackout**: cuts the companion link for ``--blackout-s`` wall seconds (``fly
-  --inject-blackout``; the companion stays alive and watches what the failsafe did). Wall
-  seconds because the simulator's offboard-loss timeout ``COM_OF_LOSS_T`` and MAVSDK's
-  3 s heartbeat timeout both run on the wall clock; at ``--speedup 20`` 10 s is 200 s of
-  vehicle time flown by the failsafe alone.
+- **blackout**: cuts the companion link for ``--blackout-s`` seconds of vehicle time
+  (``fly --inject-blackout`` with ``--blackout-s / --speedup`` wall seconds; the companion
+  stays alive and watches what the failsafe did). The vehicle's offboard-loss timeout
+  ``COM_OF_LOSS_T`` runs on the vehicle's clock, as PX4's.
+
+Pick a ``--speedup`` the machine keeps: each trial prints the vehicle-time/wall-time
+ratio it got (``x ...``). A trial whose companion never reached the navigation (a
+take-off lost to the load) is ``lost``, counted apart from the outcomes.
 
 The outcome is read from the simulator's side, on its ground-station link (pymavlink):
 HEARTBEAT (armed, PX4 mode, ``system_status`` EMERGENCY = crashed), GLOBAL_POSITION_INT
@@ -75,13 +78,14 @@ class GroundStation:
         os.environ.setdefault("MAVLINK20", "1")
         from pymavlink import mavutil
 
-        from mission.driver import px4_mode_name
+        from mission.driver import is_crash_statustext, px4_mode_name
 
         self.link = mavutil.mavlink_connection(f"udpin:0.0.0.0:{port}", dialect="common")
         self.state = VehicleState()
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True)
         self._mode_name = px4_mode_name
+        self._is_crash = is_crash_statustext
 
     def start(self) -> GroundStation:
         """Start the reader thread."""
@@ -118,7 +122,7 @@ class GroundStation:
             elif kind == "STATUSTEXT":
                 text = str(m.text)
                 s.texts.append(text)
-                if ("crash" in text.lower() or "collision" in text.lower()) and not s.crashed:
+                if self._is_crash(text) and not s.crashed:
                     s.crashed, s.crash_text = True, text
 
 
@@ -136,6 +140,8 @@ class Trial:
     companion_outcome: str = ""
     companion_message: str = ""
     wall_s: float = 0.0
+    #: vehicle seconds per wall second from the navigation's start to the trial's end
+    ratio: float = math.nan
 
 
 def classify(st: VehicleState, moving_m_s: float = 0.5) -> str:
@@ -185,7 +191,8 @@ def run_trial(
         sim.start()
         cmd = _fly_cmd(path, run_dir / "fly", port, args)
         if kind == "blackout":
-            cmd += ["--inject-blackout", f"navigating:{args.blackout_s:g}@{at_s:g}"]
+            blackout_wall_s = args.blackout_s / args.speedup
+            cmd += ["--inject-blackout", f"navigating:{blackout_wall_s:g}@{at_s:g}"]
         log = (run_dir / "fly.log").open("w")
         fly = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                                cwd=ROOT)  # fmt: skip
@@ -201,9 +208,11 @@ def run_trial(
                 break
         if not navigating:
             fly.kill()
+            trial.outcome = "lost"
             trial.detail = "the companion never started navigating (see fly.log)"
             return trial
         modes_before = len(gcs.state.modes)
+        nav_vehicle_s, nav_wall_s0 = gcs.state.vehicle_time_s, time.monotonic()
         if kind == "kill":
             time.sleep(at_s)
             fly.kill()
@@ -217,6 +226,9 @@ def run_trial(
                 break
             time.sleep(0.1)
         trial.outcome = classify(st)
+        span_wall_s = time.monotonic() - nav_wall_s0
+        if span_wall_s > 0 and math.isfinite(nav_vehicle_s):
+            trial.ratio = round((st.vehicle_time_s - nav_vehicle_s) / span_wall_s, 1)
         trial.modes_after = st.modes[modes_before:]
         if trial.outcome == "crash":
             trial.detail = st.crash_text
@@ -249,7 +261,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--kills", type=int, default=5)
     ap.add_argument("--blackouts", type=int, default=3)
-    ap.add_argument("--blackout-s", type=float, default=10.0, help="wall seconds")
+    ap.add_argument("--blackout-s", type=float, default=10.0, help="vehicle seconds")
     ap.add_argument("--speedup", type=float, default=20.0)
     ap.add_argument("--fdm", choices=("kinematic", "jsbsim"), default="kinematic")
     ap.add_argument("--seed", type=int, default=0)
@@ -259,8 +271,13 @@ def main() -> None:
     args = ap.parse_args()
     from bench_companion import make_missions
 
+    from fdm.atomic import atomic_write_text
+
     rng = np.random.default_rng(args.seed)
-    kinds = ["kill"] * args.kills + ["blackout"] * args.blackouts
+    # alternate the two kinds, so that a campaign cut short still has some of each
+    n_pairs = min(args.kills, args.blackouts)
+    kinds = ["kill", "blackout"] * n_pairs
+    kinds += ["kill"] * (args.kills - n_pairs) + ["blackout"] * (args.blackouts - n_pairs)
     missions = make_missions(len(kinds), args.seed, kinds=("IV",))
     out = Path(args.out)
     trials: list[Trial] = []
@@ -271,20 +288,22 @@ def main() -> None:
         where = "" if math.isnan(d_home) else f"{d_home:.0f} m from home "
         print(f"{i:2d} {kind:8s} {m['name']:14s} at {t.at_wall_s:5.1f} s wall: {t.outcome:8s} "
               f"modes {'>'.join(t.modes_after) or '-'}  {where}{t.detail} "
-              f"{t.companion_outcome} ({t.wall_s:.0f} s)", flush=True)  # fmt: skip
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "results.json").write_text(json.dumps([asdict(t) for t in trials], indent=2))
+              f"{t.companion_outcome} ({t.wall_s:.0f} s, x{t.ratio:g})", flush=True)  # fmt: skip
+        out.mkdir(parents=True, exist_ok=True)  # after every trial: a cut campaign keeps its rows
+        atomic_write_text(out / "results.json", json.dumps([asdict(t) for t in trials], indent=2))
     print(f"\n{'':9s} {'n':>3s} {'landed':>7s} {'holding':>8s} {'flying':>7s} {'crash':>6s} "
-          f"{'error':>6s}")  # fmt: skip
+          f"{'error':>6s} {'lost':>5s}")  # fmt: skip
     for kind in ("kill", "blackout"):
         ts = [t for t in trials if t.kind == kind]
         if ts:
             c = {k: sum(t.outcome == k for t in ts) for k in
-                 ("landed", "holding", "flying", "crash", "error")}  # fmt: skip
+                 ("landed", "holding", "flying", "crash", "error", "lost")}  # fmt: skip
             print(f"{kind:9s} {len(ts):3d} {c['landed']:7d} {c['holding']:8d} {c['flying']:7d} "
-                  f"{c['crash']:6d} {c['error']:6d}")  # fmt: skip
-    print(f"speed-up {args.speedup:g}, fdm {args.fdm}, seed {args.seed}, "
-          f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs")
+                  f"{c['crash']:6d} {c['error']:6d} {c['lost']:5d}")  # fmt: skip
+    print(
+        f"speed-up {args.speedup:g}, fdm {args.fdm}, seed {args.seed}, "
+        f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs"
+    )
 
 
 if __name__ == "__main__":
