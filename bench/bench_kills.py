@@ -7,12 +7,13 @@
 Each trial flies a world IV delivery mission (``bench_companion.make_missions``, ends
 600-1000 m apart, 90 m cruise, the default link-loss failsafe ``rtl``) with
 ``uav-companion fly --connect`` against a ``uav-companion sim`` of its own, and at a
-random moment of the navigation either
+random moment of the navigation (5-80 % of its nominal length, in vehicle seconds) either
 
 - **kill**: SIGKILLs the companion (the vehicle is left to its offboard-loss failsafe), or
 - **blackout**: cuts the companion link for ``--blackout-s`` seconds of vehicle time
-  (``fly --inject-blackout`` with ``--blackout-s / --speedup`` wall seconds; the companion
-  stays alive and watches what the failsafe did). The vehicle's offboard-loss timeout
+  (``fly --inject-blackout`` takes wall seconds: ``--blackout-s`` over the speed ratio the
+  simulator kept in the trial before; the companion stays alive and watches what the
+  failsafe did). The vehicle's offboard-loss timeout
   ``COM_OF_LOSS_T`` runs on the vehicle's clock, as PX4's.
 
 Pick a ``--speedup`` the machine keeps: each trial prints the vehicle-time/wall-time
@@ -132,7 +133,8 @@ class Trial:
 
     kind: str
     mission: str
-    at_wall_s: float
+    #: when the kill or blackout came, in vehicle seconds after the navigation began
+    at_s: float
     outcome: str = "error"
     detail: str = ""
     landed_from_home_m: float = math.nan
@@ -142,6 +144,11 @@ class Trial:
     wall_s: float = 0.0
     #: vehicle seconds per wall second from the navigation's start to the trial's end
     ratio: float = math.nan
+    #: a blackout's wall seconds (``fly --inject-blackout`` runs on the wall clock: the
+    #: vehicle seconds asked for over the speed ratio of the trial before) and, estimated
+    #: with this trial's ratio, its vehicle seconds
+    blackout_wall_s: float = math.nan
+    blackout_vehicle_s: float = math.nan
 
 
 def classify(st: VehicleState, moving_m_s: float = 0.5) -> str:
@@ -160,9 +167,19 @@ def _fly_cmd(path: Path, out: Path, port: int, args: argparse.Namespace) -> list
 
 
 def run_trial(
-    kind: str, m: dict, run_dir: Path, args: argparse.Namespace, rng: np.random.Generator
+    kind: str,
+    m: dict,
+    run_dir: Path,
+    args: argparse.Namespace,
+    rng: np.random.Generator,
+    ratio: float,
 ) -> Trial:
-    """Fly ``m``, kill the companion or black the link out at a random time, watch."""
+    """Fly ``m``, kill the companion or black the link out at a random time, watch.
+
+    The kill waits for its moment on the vehicle's clock (the ground-station link's
+    ``time_boot_ms``); a blackout's delay and length are wall seconds for ``fly``, so
+    they are the vehicle seconds over ``ratio``, the speed the simulator kept last.
+    """
     from app.child_sim import ChildSim, sim_argv
     from mission.geo import geodetic_to_local
     from mission.link import free_udp_port
@@ -174,9 +191,9 @@ def run_trial(
         spec["policy"] = args.policy
     path = run_dir / "mission.yaml"
     path.write_text(yaml.safe_dump(spec))
-    nav_wall_s = m["_distance_m"] / spec["cruise"]["speed_m_s"] / args.speedup
-    at_s = float(rng.uniform(0.05, 0.8) * nav_wall_s)  # after navigation begins
-    trial = Trial(kind, m["name"], round(at_s, 2))
+    nav_s = m["_distance_m"] / spec["cruise"]["speed_m_s"]
+    at_s = float(rng.uniform(0.05, 0.8) * nav_s)  # vehicle seconds after navigation begins
+    trial = Trial(kind, m["name"], round(at_s, 1))
     port, gcs_port = free_udp_port(), free_udp_port()
     dep = m["departure"]
     home = f"{dep['lat_deg']:.8f},{dep['lon_deg']:.8f}"
@@ -191,8 +208,9 @@ def run_trial(
         sim.start()
         cmd = _fly_cmd(path, run_dir / "fly", port, args)
         if kind == "blackout":
-            blackout_wall_s = args.blackout_s / args.speedup
-            cmd += ["--inject-blackout", f"navigating:{blackout_wall_s:g}@{at_s:g}"]
+            trial.blackout_wall_s = round(args.blackout_s / ratio, 2)
+            delay_wall_s = round(at_s / ratio, 2)
+            cmd += ["--inject-blackout", f"navigating:{trial.blackout_wall_s:g}@{delay_wall_s:g}"]
         log = (run_dir / "fly.log").open("w")
         fly = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                                cwd=ROOT)  # fmt: skip
@@ -213,11 +231,15 @@ def run_trial(
             return trial
         modes_before = len(gcs.state.modes)
         nav_vehicle_s, nav_wall_s0 = gcs.state.vehicle_time_s, time.monotonic()
-        if kind == "kill":
-            time.sleep(at_s)
-            fly.kill()
         drain = threading.Thread(target=lambda: log.writelines(fly.stdout), daemon=True)  # type: ignore[arg-type]
         drain.start()
+        if kind == "kill":
+            wait_end = time.monotonic() + at_s + 120.0  # a vehicle clock that stopped
+            while time.monotonic() < wait_end and fly.poll() is None:
+                if gcs.state.vehicle_time_s - nav_vehicle_s >= at_s:
+                    break
+                time.sleep(0.02)
+            fly.kill()
         deadline = time.monotonic() + args.watch_s / args.speedup + 30.0
         st = gcs.state
         while time.monotonic() < deadline:  # until it crashed, or landed after the event
@@ -228,7 +250,9 @@ def run_trial(
         trial.outcome = classify(st)
         span_wall_s = time.monotonic() - nav_wall_s0
         if span_wall_s > 0 and math.isfinite(nav_vehicle_s):
-            trial.ratio = round((st.vehicle_time_s - nav_vehicle_s) / span_wall_s, 1)
+            trial.ratio = round((st.vehicle_time_s - nav_vehicle_s) / span_wall_s, 2)
+            if kind == "blackout":
+                trial.blackout_vehicle_s = round(trial.blackout_wall_s * trial.ratio, 1)
         trial.modes_after = st.modes[modes_before:]
         if trial.outcome == "crash":
             trial.detail = st.crash_text
@@ -281,12 +305,16 @@ def main() -> None:
     missions = make_missions(len(kinds), args.seed, kinds=("IV",))
     out = Path(args.out)
     trials: list[Trial] = []
+    ratio = args.speedup  # the speed the simulator kept in the last trial
     for i, (kind, m) in enumerate(zip(kinds, missions, strict=True)):
-        t = run_trial(kind, m, out / f"{i:02d}-{kind}-{m['name']}", args, rng)
+        t = run_trial(kind, m, out / f"{i:02d}-{kind}-{m['name']}", args, rng, ratio)
         trials.append(t)
+        if math.isfinite(t.ratio) and t.ratio > 0.1:
+            ratio = min(t.ratio, args.speedup)
         d_home = t.landed_from_home_m
         where = "" if math.isnan(d_home) else f"{d_home:.0f} m from home "
-        print(f"{i:2d} {kind:8s} {m['name']:14s} at {t.at_wall_s:5.1f} s wall: {t.outcome:8s} "
+        black = f"{t.blackout_vehicle_s:g} s " if kind == "blackout" else ""
+        print(f"{i:2d} {kind:8s} {m['name']:14s} {black}at {t.at_s:5.1f} s: {t.outcome:8s} "
               f"modes {'>'.join(t.modes_after) or '-'}  {where}{t.detail} "
               f"{t.companion_outcome} ({t.wall_s:.0f} s, x{t.ratio:g})", flush=True)  # fmt: skip
         out.mkdir(parents=True, exist_ok=True)  # after every trial: a cut campaign keeps its rows
