@@ -26,6 +26,11 @@ STATUSTEXT, else the companion's own abort message. After an abort the simulator
 until the vehicle has landed and disarmed (or crashed, or 240 s of sim time passed), so a
 failsafe that lands on a roof counts. Missions end holding at the destination
 (``on_arrival: hold``) to keep the campaign short.
+
+Flights run mission by mission, every fault in turn (a campaign cut short still covers
+each fault), and ``results.json`` is rewritten after each. Each line ends with the flight's
+wall seconds and the vehicle-time/wall-time ratio over it (the simulator's start included):
+below ``--speedup`` the machine did not keep up.
 """
 
 from __future__ import annotations
@@ -303,7 +308,7 @@ def classify(summary_path: Path, obs: Observation, rc: int) -> dict[str, object]
     return {
         "verdict": verdict, "outcome": outcome, "failsafe": acted[:90], "rc": rc,
         "injected": bool(obs.injected), "inject_acks": obs.acks,
-        "flight_time_s": summary.get("flight_time_s"),
+        "flight_time_s": summary.get("flight_time_s"), "sim_s": round(obs.sim_s, 1),
     }  # fmt: skip
 
 
@@ -330,15 +335,18 @@ def main(argv: list[str] | None = None) -> int:
         print(f"bench_faults: --faults from {','.join(FAULTS)}, --n >= 1, --speedup > 0",
               file=sys.stderr)  # fmt: skip
         return 2
+    from fdm.atomic import atomic_write_text
     from fdm.geojson import load_world
 
     world = load_world("IV", np.random.default_rng(WORLD_SEED))
     out_root = Path(args.out)
     out_root.mkdir(parents=True, exist_ok=True)
     rows: list[dict[str, object]] = []
-    for fault in faults:
-        rng = np.random.default_rng([args.seed, FAULTS.index(fault)])
-        for i in range(args.n):
+    rngs = {fault: np.random.default_rng([args.seed, FAULTS.index(fault)]) for fault in faults}
+    # mission by mission, every fault in turn: a campaign cut short still covers each fault
+    for i in range(args.n):
+        for fault in faults:
+            rng = rngs[fault]
             out = out_root / f"{fault}-{i:02d}"
             out.mkdir(parents=True, exist_ok=True)
             mission = out / "mission.yaml"
@@ -349,11 +357,13 @@ def main(argv: list[str] | None = None) -> int:
                 row = fly_one(mission, home, fault, args, out, rng)
             except Exception as exc:  # noqa: BLE001 - one broken run must not stop the campaign
                 row = {"verdict": "error", "failsafe": f"{exc!r}"[:90]}
-            row.update(fault=fault, mission=i, wall_s=round(time.monotonic() - t0, 1))
+            wall_s = time.monotonic() - t0
+            row.update(fault=fault, mission=i, wall_s=round(wall_s, 1))
             rows.append(row)
-            print(f"{fault:<12} #{i:02d} {row['verdict']:<11} {row.get('failsafe', '')}",
-                  flush=True)  # fmt: skip
-    (out_root / "results.json").write_text(json.dumps(rows, indent=1))
+            ratio = float(row.get("sim_s") or 0.0) / max(wall_s, 1e-6)  # type: ignore[arg-type]
+            print(f"{fault:<12} #{i:02d} {row['verdict']:<11} {row.get('failsafe', '')} "
+                  f"({wall_s:.0f} s, x{ratio:.1f})", flush=True)  # fmt: skip
+            atomic_write_text(out_root / "results.json", json.dumps(rows, indent=1))
     print_table(rows, faults)
     return 0
 
