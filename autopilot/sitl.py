@@ -663,8 +663,8 @@ class Sitl:
         """Run until ``stop_event`` is set or ``duration_s`` of simulated time has passed.
 
         With ``speedup`` > 0 simulated time is paced against the wall clock (a loop that
-        falls more than 0.25 s behind drops the backlog instead of bursting); with 0 it
-        runs as fast as it can. Incoming traffic is served while waiting.
+        falls behind by more than :func:`max_backlog_wall_s` drops the backlog instead of
+        bursting); with 0 it runs as fast as it can. Incoming traffic is served while waiting.
         """
         cfg = self.config
         next_status = 0.0
@@ -680,8 +680,9 @@ class Sitl:
             if cfg.speedup > 0:
                 target = self.status.sim_s / cfg.speedup
                 wall = self._wall()
-                if wall > target + 0.25:
-                    self._wall0 += wall - target - 0.25
+                backlog_s = max_backlog_wall_s(cfg.speedup)
+                if wall > target + backlog_s:
+                    self._wall0 += wall - target - backlog_s
                 while (wall := self._wall()) < target:
                     self._service_links(target - wall, Clock(self.status.sim_s, wall))
             self.step(0.0)
@@ -691,6 +692,22 @@ class Sitl:
             if stop_event is not None and stop_event.is_set():
                 break
         return self.status
+
+
+#: The most vehicle time a late loop may catch up on in one burst (s). A burst runs the
+#: vehicle faster than any peer can answer; it must stay well inside the vehicle-time
+#: timeouts of the peers' streams (``COM_OF_LOSS_T`` 0.5 s: a 0.75 s burst at speed-up 3
+#: fired the offboard-loss failsafe on a companion that was streaming, 2026-12-17).
+MAX_BURST_VEHICLE_S = 0.1
+
+
+def max_backlog_wall_s(speedup: float) -> float:
+    """Wall seconds a paced loop may lag before it drops the backlog (at most 0.25 s).
+
+    At most :data:`MAX_BURST_VEHICLE_S` of vehicle time: the simulation runs late rather
+    than bursting (as a lockstep simulator under load does).
+    """
+    return min(0.25, MAX_BURST_VEHICLE_S / speedup)
 
 
 def run_sitl(

@@ -239,3 +239,16 @@ def test_the_endpoint_times_offboard_loss_on_the_vehicle_clock(speedup, setpoint
     assert f.ep.mode is FlightMode.HOLD
     assert f.texts[-1] == "Failsafe: offboard setpoints lost, Hold"
     assert 0.5 < f.t - t_last <= 0.5 + 0.05  # vehicle seconds, whatever the wall clock did
+
+
+@pytest.mark.parametrize("speedup", [0.1, 1.0, 3.0, 20.0, 1000.0])
+def test_a_late_simulator_never_bursts_past_the_offboard_loss_timeout(speedup):
+    """A paced SITL that fell behind catches up at most MAX_BURST_VEHICLE_S of vehicle
+    time at once (it used to be 0.25 s of wall: 0.75 s of vehicle time at 3x, 5 s at 20x,
+    past COM_OF_LOSS_T, so a streaming companion was declared lost)."""
+    from autopilot.sitl import MAX_BURST_VEHICLE_S, max_backlog_wall_s
+
+    backlog_vehicle_s = max_backlog_wall_s(speedup) * speedup
+    assert backlog_vehicle_s <= MAX_BURST_VEHICLE_S + 1e-12
+    assert backlog_vehicle_s < ParamTable()["COM_OF_LOSS_T"] / 4
+    assert 0.0 < max_backlog_wall_s(speedup) <= 0.25
