@@ -190,7 +190,8 @@ def _fly_offboard(peer: RawPeer, sitl, altitude_m: float = 4.0) -> None:
 def test_offboard_loss_on_loopback_within_com_of_loss_t():
     peer = RawPeer(1, 195)
     th, stop, sitl = start_sitl_thread(
-        SitlConfig(fdm="kinematic", speedup=10.0, links=(f"udpout:127.0.0.1:{peer.port}",), seed=2)
+        # speed-up 1: COM_OF_LOSS_T is vehicle time (as PX4's), here also the wall time timed
+        SitlConfig(fdm="kinematic", speedup=1.0, links=(f"udpout:127.0.0.1:{peer.port}",), seed=2)
     )
     try:
         _fly_offboard(peer, sitl)
@@ -237,6 +238,8 @@ def test_flying_into_a_building_crashes(tmp_path):
             links=(f"udpout:127.0.0.1:{peer.port}",),
             seed=4,
             tlog=str(tlog),
+            # a crash test: the 20 Hz stream is 1 s of vehicle time apart at 20x
+            params=(("COM_OF_LOSS_T", 5.0),),
         )  # fmt: skip
     )
     try:
