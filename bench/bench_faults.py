@@ -26,6 +26,11 @@ STATUSTEXT, else the companion's own abort message. After an abort the simulator
 until the vehicle has landed and disarmed (or crashed, or 240 s of sim time passed), so a
 failsafe that lands on a roof counts. Missions end holding at the destination
 (``on_arrival: hold``) to keep the campaign short.
+
+Flights run mission by mission, every fault in turn (a campaign cut short still covers
+each fault), and ``results.json`` is rewritten after each. Each line ends with the flight's
+wall seconds and the vehicle-time/wall-time ratio over it (the simulator's start included):
+below ``--speedup`` the machine did not keep up.
 """
 
 from __future__ import annotations
@@ -116,6 +121,8 @@ def ground_station(
     from pymavlink import mavutil
     from pymavlink.dialects.v20 import common as mavlink
 
+    from mission.driver import is_crash_statustext
+
     del speedup  # every time here is vehicle time (the simulator may run late)
     conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=255,
                                       source_component=190, dialect="common")  # fmt: skip
@@ -140,7 +147,7 @@ def ground_station(
                 obs.sim_s = max(obs.sim_s, boot_ms / 1000.0)
             if kind == "STATUSTEXT":
                 obs.texts.append(msg.text)
-                if "crash" in msg.text.lower():
+                if is_crash_statustext(msg.text):
                     obs.crashed = True
             elif kind == "COMMAND_ACK" and msg.command == mavlink.MAV_CMD_INJECT_FAILURE:
                 obs.acks.append(msg.result)
@@ -253,6 +260,8 @@ def tlog_facts(path: Path, obs: Observation) -> Observation:
     """
     from pymavlink import mavutil
 
+    from mission.driver import is_crash_statustext
+
     if not path.exists():
         return obs
     log = mavutil.mavlink_connection(str(path), dialect="common")
@@ -262,8 +271,8 @@ def tlog_facts(path: Path, obs: Observation) -> Observation:
             if msg.get_type() == "STATUSTEXT":
                 if not texts or texts[-1] != msg.text:  # one copy per link
                     texts.append(msg.text)
-                obs.crashed = obs.crashed or "crash" in msg.text.lower()
-            elif msg.get_srcSystem() == 1 and msg.system_status == 5:  # MAV_STATE_EMERGENCY
+                obs.crashed = obs.crashed or is_crash_statustext(msg.text)
+            elif msg.get_srcSystem() == 1 and msg.system_status == 6:  # MAV_STATE_EMERGENCY
                 obs.crashed = True
     finally:
         log.close()
@@ -299,7 +308,7 @@ def classify(summary_path: Path, obs: Observation, rc: int) -> dict[str, object]
     return {
         "verdict": verdict, "outcome": outcome, "failsafe": acted[:90], "rc": rc,
         "injected": bool(obs.injected), "inject_acks": obs.acks,
-        "flight_time_s": summary.get("flight_time_s"),
+        "flight_time_s": summary.get("flight_time_s"), "sim_s": round(obs.sim_s, 1),
     }  # fmt: skip
 
 
@@ -326,15 +335,18 @@ def main(argv: list[str] | None = None) -> int:
         print(f"bench_faults: --faults from {','.join(FAULTS)}, --n >= 1, --speedup > 0",
               file=sys.stderr)  # fmt: skip
         return 2
+    from fdm.atomic import atomic_write_text
     from fdm.geojson import load_world
 
     world = load_world("IV", np.random.default_rng(WORLD_SEED))
     out_root = Path(args.out)
     out_root.mkdir(parents=True, exist_ok=True)
     rows: list[dict[str, object]] = []
-    for fault in faults:
-        rng = np.random.default_rng([args.seed, FAULTS.index(fault)])
-        for i in range(args.n):
+    rngs = {fault: np.random.default_rng([args.seed, FAULTS.index(fault)]) for fault in faults}
+    # mission by mission, every fault in turn: a campaign cut short still covers each fault
+    for i in range(args.n):
+        for fault in faults:
+            rng = rngs[fault]
             out = out_root / f"{fault}-{i:02d}"
             out.mkdir(parents=True, exist_ok=True)
             mission = out / "mission.yaml"
@@ -345,11 +357,13 @@ def main(argv: list[str] | None = None) -> int:
                 row = fly_one(mission, home, fault, args, out, rng)
             except Exception as exc:  # noqa: BLE001 - one broken run must not stop the campaign
                 row = {"verdict": "error", "failsafe": f"{exc!r}"[:90]}
-            row.update(fault=fault, mission=i, wall_s=round(time.monotonic() - t0, 1))
+            wall_s = time.monotonic() - t0
+            row.update(fault=fault, mission=i, wall_s=round(wall_s, 1))
             rows.append(row)
-            print(f"{fault:<12} #{i:02d} {row['verdict']:<11} {row.get('failsafe', '')}",
-                  flush=True)  # fmt: skip
-    (out_root / "results.json").write_text(json.dumps(rows, indent=1))
+            ratio = float(row.get("sim_s") or 0.0) / max(wall_s, 1e-6)  # type: ignore[arg-type]
+            print(f"{fault:<12} #{i:02d} {row['verdict']:<11} {row.get('failsafe', '')} "
+                  f"({wall_s:.0f} s, x{ratio:.1f})", flush=True)  # fmt: skip
+            atomic_write_text(out_root / "results.json", json.dumps(rows, indent=1))
     print_table(rows, faults)
     return 0
 

@@ -7,14 +7,18 @@
 Each trial flies a world IV delivery mission (``bench_companion.make_missions``, ends
 600-1000 m apart, 90 m cruise, the default link-loss failsafe ``rtl``) with
 ``uav-companion fly --connect`` against a ``uav-companion sim`` of its own, and at a
-random moment of the navigation either
+random moment of the navigation (5-80 % of its nominal length, in vehicle seconds) either
 
 - **kill**: SIGKILLs the companion (the vehicle is left to its offboard-loss failsafe), or
-- **blackout**: cuts the companion link for ``--blackout-s`` wall seconds (``fly
-  --inject-blackout``; the companion stays alive and watches what the failsafe did). Wall
-  seconds because the simulator's offboard-loss timeout ``COM_OF_LOSS_T`` and MAVSDK's
-  3 s heartbeat timeout both run on the wall clock; at ``--speedup 20`` 10 s is 200 s of
-  vehicle time flown by the failsafe alone.
+- **blackout**: cuts the companion link for ``--blackout-s`` seconds of vehicle time
+  (``fly --inject-blackout`` takes wall seconds: ``--blackout-s`` over the speed ratio the
+  simulator kept in the trial before; the companion stays alive and watches what the
+  failsafe did). The vehicle's offboard-loss timeout
+  ``COM_OF_LOSS_T`` runs on the vehicle's clock, as PX4's.
+
+Pick a ``--speedup`` the machine keeps: each trial prints the vehicle-time/wall-time
+ratio it got (``x ...``). A trial whose companion never reached the navigation (a
+take-off lost to the load) is ``lost``, counted apart from the outcomes.
 
 The outcome is read from the simulator's side, on its ground-station link (pymavlink):
 HEARTBEAT (armed, PX4 mode, ``system_status`` EMERGENCY = crashed), GLOBAL_POSITION_INT
@@ -75,13 +79,14 @@ class GroundStation:
         os.environ.setdefault("MAVLINK20", "1")
         from pymavlink import mavutil
 
-        from mission.driver import px4_mode_name
+        from mission.driver import is_crash_statustext, px4_mode_name
 
         self.link = mavutil.mavlink_connection(f"udpin:0.0.0.0:{port}", dialect="common")
         self.state = VehicleState()
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True)
         self._mode_name = px4_mode_name
+        self._is_crash = is_crash_statustext
 
     def start(self) -> GroundStation:
         """Start the reader thread."""
@@ -118,7 +123,7 @@ class GroundStation:
             elif kind == "STATUSTEXT":
                 text = str(m.text)
                 s.texts.append(text)
-                if ("crash" in text.lower() or "collision" in text.lower()) and not s.crashed:
+                if self._is_crash(text) and not s.crashed:
                     s.crashed, s.crash_text = True, text
 
 
@@ -128,7 +133,8 @@ class Trial:
 
     kind: str
     mission: str
-    at_wall_s: float
+    #: when the kill or blackout came, in vehicle seconds after the navigation began
+    at_s: float
     outcome: str = "error"
     detail: str = ""
     landed_from_home_m: float = math.nan
@@ -136,6 +142,13 @@ class Trial:
     companion_outcome: str = ""
     companion_message: str = ""
     wall_s: float = 0.0
+    #: vehicle seconds per wall second from the navigation's start to the trial's end
+    ratio: float = math.nan
+    #: a blackout's wall seconds (``fly --inject-blackout`` runs on the wall clock: the
+    #: vehicle seconds asked for over the speed ratio of the trial before) and, estimated
+    #: with this trial's ratio, its vehicle seconds
+    blackout_wall_s: float = math.nan
+    blackout_vehicle_s: float = math.nan
 
 
 def classify(st: VehicleState, moving_m_s: float = 0.5) -> str:
@@ -154,9 +167,19 @@ def _fly_cmd(path: Path, out: Path, port: int, args: argparse.Namespace) -> list
 
 
 def run_trial(
-    kind: str, m: dict, run_dir: Path, args: argparse.Namespace, rng: np.random.Generator
+    kind: str,
+    m: dict,
+    run_dir: Path,
+    args: argparse.Namespace,
+    rng: np.random.Generator,
+    ratio: float,
 ) -> Trial:
-    """Fly ``m``, kill the companion or black the link out at a random time, watch."""
+    """Fly ``m``, kill the companion or black the link out at a random time, watch.
+
+    The kill waits for its moment on the vehicle's clock (the ground-station link's
+    ``time_boot_ms``); a blackout's delay and length are wall seconds for ``fly``, so
+    they are the vehicle seconds over ``ratio``, the speed the simulator kept last.
+    """
     from app.child_sim import ChildSim, sim_argv
     from mission.geo import geodetic_to_local
     from mission.link import free_udp_port
@@ -168,9 +191,9 @@ def run_trial(
         spec["policy"] = args.policy
     path = run_dir / "mission.yaml"
     path.write_text(yaml.safe_dump(spec))
-    nav_wall_s = m["_distance_m"] / spec["cruise"]["speed_m_s"] / args.speedup
-    at_s = float(rng.uniform(0.05, 0.8) * nav_wall_s)  # after navigation begins
-    trial = Trial(kind, m["name"], round(at_s, 2))
+    nav_s = m["_distance_m"] / spec["cruise"]["speed_m_s"]
+    at_s = float(rng.uniform(0.05, 0.8) * nav_s)  # vehicle seconds after navigation begins
+    trial = Trial(kind, m["name"], round(at_s, 1))
     port, gcs_port = free_udp_port(), free_udp_port()
     dep = m["departure"]
     home = f"{dep['lat_deg']:.8f},{dep['lon_deg']:.8f}"
@@ -185,7 +208,9 @@ def run_trial(
         sim.start()
         cmd = _fly_cmd(path, run_dir / "fly", port, args)
         if kind == "blackout":
-            cmd += ["--inject-blackout", f"navigating:{args.blackout_s:g}@{at_s:g}"]
+            trial.blackout_wall_s = round(args.blackout_s / ratio, 2)
+            delay_wall_s = round(at_s / ratio, 2)
+            cmd += ["--inject-blackout", f"navigating:{trial.blackout_wall_s:g}@{delay_wall_s:g}"]
         log = (run_dir / "fly.log").open("w")
         fly = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                                cwd=ROOT)  # fmt: skip
@@ -201,14 +226,20 @@ def run_trial(
                 break
         if not navigating:
             fly.kill()
+            trial.outcome = "lost"
             trial.detail = "the companion never started navigating (see fly.log)"
             return trial
         modes_before = len(gcs.state.modes)
-        if kind == "kill":
-            time.sleep(at_s)
-            fly.kill()
+        nav_vehicle_s, nav_wall_s0 = gcs.state.vehicle_time_s, time.monotonic()
         drain = threading.Thread(target=lambda: log.writelines(fly.stdout), daemon=True)  # type: ignore[arg-type]
         drain.start()
+        if kind == "kill":
+            wait_end = time.monotonic() + at_s + 120.0  # a vehicle clock that stopped
+            while time.monotonic() < wait_end and fly.poll() is None:
+                if gcs.state.vehicle_time_s - nav_vehicle_s >= at_s:
+                    break
+                time.sleep(0.02)
+            fly.kill()
         deadline = time.monotonic() + args.watch_s / args.speedup + 30.0
         st = gcs.state
         while time.monotonic() < deadline:  # until it crashed, or landed after the event
@@ -217,6 +248,11 @@ def run_trial(
                 break
             time.sleep(0.1)
         trial.outcome = classify(st)
+        span_wall_s = time.monotonic() - nav_wall_s0
+        if span_wall_s > 0 and math.isfinite(nav_vehicle_s):
+            trial.ratio = round((st.vehicle_time_s - nav_vehicle_s) / span_wall_s, 2)
+            if kind == "blackout":
+                trial.blackout_vehicle_s = round(trial.blackout_wall_s * trial.ratio, 1)
         trial.modes_after = st.modes[modes_before:]
         if trial.outcome == "crash":
             trial.detail = st.crash_text
@@ -249,7 +285,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--kills", type=int, default=5)
     ap.add_argument("--blackouts", type=int, default=3)
-    ap.add_argument("--blackout-s", type=float, default=10.0, help="wall seconds")
+    ap.add_argument("--blackout-s", type=float, default=10.0, help="vehicle seconds")
     ap.add_argument("--speedup", type=float, default=20.0)
     ap.add_argument("--fdm", choices=("kinematic", "jsbsim"), default="kinematic")
     ap.add_argument("--seed", type=int, default=0)
@@ -259,32 +295,43 @@ def main() -> None:
     args = ap.parse_args()
     from bench_companion import make_missions
 
+    from fdm.atomic import atomic_write_text
+
     rng = np.random.default_rng(args.seed)
-    kinds = ["kill"] * args.kills + ["blackout"] * args.blackouts
+    # alternate the two kinds, so that a campaign cut short still has some of each
+    n_pairs = min(args.kills, args.blackouts)
+    kinds = ["kill", "blackout"] * n_pairs
+    kinds += ["kill"] * (args.kills - n_pairs) + ["blackout"] * (args.blackouts - n_pairs)
     missions = make_missions(len(kinds), args.seed, kinds=("IV",))
     out = Path(args.out)
     trials: list[Trial] = []
+    ratio = args.speedup  # the speed the simulator kept in the last trial
     for i, (kind, m) in enumerate(zip(kinds, missions, strict=True)):
-        t = run_trial(kind, m, out / f"{i:02d}-{kind}-{m['name']}", args, rng)
+        t = run_trial(kind, m, out / f"{i:02d}-{kind}-{m['name']}", args, rng, ratio)
         trials.append(t)
+        if math.isfinite(t.ratio) and t.ratio > 0.1:
+            ratio = min(t.ratio, args.speedup)
         d_home = t.landed_from_home_m
         where = "" if math.isnan(d_home) else f"{d_home:.0f} m from home "
-        print(f"{i:2d} {kind:8s} {m['name']:14s} at {t.at_wall_s:5.1f} s wall: {t.outcome:8s} "
+        black = f"{t.blackout_vehicle_s:g} s " if kind == "blackout" else ""
+        print(f"{i:2d} {kind:8s} {m['name']:14s} {black}at {t.at_s:5.1f} s: {t.outcome:8s} "
               f"modes {'>'.join(t.modes_after) or '-'}  {where}{t.detail} "
-              f"{t.companion_outcome} ({t.wall_s:.0f} s)", flush=True)  # fmt: skip
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "results.json").write_text(json.dumps([asdict(t) for t in trials], indent=2))
+              f"{t.companion_outcome} ({t.wall_s:.0f} s, x{t.ratio:g})", flush=True)  # fmt: skip
+        out.mkdir(parents=True, exist_ok=True)  # after every trial: a cut campaign keeps its rows
+        atomic_write_text(out / "results.json", json.dumps([asdict(t) for t in trials], indent=2))
     print(f"\n{'':9s} {'n':>3s} {'landed':>7s} {'holding':>8s} {'flying':>7s} {'crash':>6s} "
-          f"{'error':>6s}")  # fmt: skip
+          f"{'error':>6s} {'lost':>5s}")  # fmt: skip
     for kind in ("kill", "blackout"):
         ts = [t for t in trials if t.kind == kind]
         if ts:
             c = {k: sum(t.outcome == k for t in ts) for k in
-                 ("landed", "holding", "flying", "crash", "error")}  # fmt: skip
+                 ("landed", "holding", "flying", "crash", "error", "lost")}  # fmt: skip
             print(f"{kind:9s} {len(ts):3d} {c['landed']:7d} {c['holding']:8d} {c['flying']:7d} "
-                  f"{c['crash']:6d} {c['error']:6d}")  # fmt: skip
-    print(f"speed-up {args.speedup:g}, fdm {args.fdm}, seed {args.seed}, "
-          f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs")
+                  f"{c['crash']:6d} {c['error']:6d} {c['lost']:5d}")  # fmt: skip
+    print(
+        f"speed-up {args.speedup:g}, fdm {args.fdm}, seed {args.seed}, "
+        f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs"
+    )
 
 
 if __name__ == "__main__":
