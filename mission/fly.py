@@ -587,7 +587,11 @@ class FlightRun:
         if self.checkpoints is not None:
             self.checkpoints.close()
         self.extra["wall_time_s"] = round(time.monotonic() - t_wall, 2)
-        used = self.holder.get("mission", self.setup.mission)
+        # a --from-vehicle run that ended before its download flew no mission: its settings
+        # file has no route (resolving it would hide why the run ended behind "departure:
+        # required field is missing")
+        planned = self.setup.mission if self.setup.route is not None else None
+        used = self.holder.get("mission", planned)
         if used is None:
             if self.checkpoints is not None:  # keep a record of why nothing was flown
                 write_summary(self.out / "summary.json", {

@@ -245,7 +245,9 @@ def _loc(loc: tuple[Any, ...]) -> str:
         if isinstance(p, int):
             parts.append(f"[{p}]")
         else:
-            parts.append(("." if parts else "") + str(p))
+            name = str(p)  # a key with a newline or other control character is quoted,
+            name = name if name.isprintable() and name else repr(name)  # so one line stays one
+            parts.append(("." if parts else "") + name)
     return "".join(parts) or "(top level)"
 
 

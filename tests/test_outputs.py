@@ -27,7 +27,7 @@ from mission.outputs import (
     previous_partial_run,
     set_aside,
 )
-from tests.test_fly_e2e import ROOT, SHORT, SPEEDUP, _sim_available
+from tests.test_fly_e2e import ROOT, SHORT, SPEEDUP, _home_of, _sim_available
 
 
 def _row(t: float, phase: str = "navigating", n: float = 0.0) -> dict:
@@ -176,6 +176,39 @@ def test_signal_mid_flight_leaves_a_partial_record(tmp_path, sig):
     assert (out / "flight.png").stat().st_size > 0
     assert (out / "companion.tlog").stat().st_size > 0
     assert "INTERRUPTED" in rest
+
+
+@pytest.mark.slow
+@needs_sim
+def test_a_from_vehicle_run_stopped_before_its_download_says_so(tmp_path):
+    # its settings file has no departure: the final outputs must not resolve it as a route
+    # (which replaced the real reason with "departure: required field is missing")
+    settings = {k: v for k, v in SHORT.items() if k not in ("departure", "destinations")}
+    mpath = tmp_path / "settings.yaml"
+    dest = [{"north_m": 0.0, "east_m": 0.0}]
+    mpath.write_text(yaml.safe_dump({**settings, "destinations": dest}))
+    out = tmp_path / "out"
+    home = _home_of(SHORT)
+    cmd = [sys.executable, "-m", "app.cli", "fly", "--from-vehicle", "--mission", str(mpath),
+           "--home", home, "--speedup", SPEEDUP, "--fdm", "kinematic", "--out", str(out),
+           "--timeout", "100"]  # fmt: skip
+    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                         cwd=ROOT)  # fmt: skip
+    assert p.stdout is not None
+    seen: list[str] = []
+    end = time.monotonic() + 90
+    while time.monotonic() < end and not any("waiting for a ground station" in x for x in seen):
+        line = p.stdout.readline()
+        if not line and p.poll() is not None:
+            break
+        seen.append(line)
+    assert any("waiting for a ground station" in x for x in seen), "".join(seen)[-2000:]
+    p.send_signal(signal.SIGTERM)
+    rest, _ = p.communicate(timeout=40)
+    assert p.returncode == 128 + signal.SIGTERM, "".join(seen)[-1500:] + rest[-1500:]
+    assert "departure" not in rest, rest[-1500:]
+    s = json.loads((out / "summary.json").read_text())
+    assert s["outcome"] == "interrupted" and s["partial"] is True, s
 
 
 @pytest.mark.slow
