@@ -226,10 +226,13 @@ def test_sigkill_mid_flight_leaves_csv_and_summary_and_no_orphan_sim(tmp_path):
     assert s["partial"] is True and s["outcome"] == "in_flight"
     assert "taking off" in s["partial_reason"], s["partial_reason"]
     assert (out / "companion.tlog").stat().st_size > 0  # flushed while flying
-    end = time.monotonic() + 15
-    while any(_alive(pid) for pid in sims) and time.monotonic() < end:
+    # (SIGTERM from PR_SET_PDEATHSIG, then the simulator's clean stop; on a 2-core machine
+    # running the other test worker that stop once took more than 15 s)
+    t_kill = time.monotonic()
+    while any(_alive(pid) for pid in sims) and time.monotonic() < t_kill + 45:
         time.sleep(0.2)
-    assert not any(_alive(pid) for pid in sims), "the child simulator outlived fly"
+    left = [pid for pid in sims if _alive(pid)]
+    assert not left, f"the child simulator outlived fly by {time.monotonic() - t_kill:.0f} s"
 
 
 @pytest.mark.parametrize("same_folder", [False, True])
