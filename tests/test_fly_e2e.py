@@ -248,13 +248,23 @@ def test_from_vehicle_ground_station_upload(tmp_path):
                 system = await gs.first_autopilot(timeout_s=60)
                 assert system is not None
                 mr = MissionRawAsync(system)
-                await asyncio.sleep(2.0)  # let the companion subscribe to mission-changed
                 items = [item(0, 16, lat, lon, 90.0), item(1, 21, lat, lon, 0.0)]
                 await asyncio.wait_for(mr.upload_mission(items), 30)
                 mr.destroy()
 
+        # upload only once the companion waits for it (subscribed to mission changes): a
+        # fixed head start lost the race on a loaded machine and the change went unseen
+        assert fly.stdout is not None
+        seen: list[str] = []
+        end = time.monotonic() + 90
+        while time.monotonic() < end and not any("waiting for a ground station" in x for x in seen):
+            line = fly.stdout.readline()
+            if not line and fly.poll() is not None:
+                break
+            seen.append(line)
         asyncio.run(upload())
-        stdout, _ = fly.communicate(timeout=100)
+        rest, _ = fly.communicate(timeout=100)
+        stdout = "".join(seen) + rest
     finally:
         if fly.poll() is None:
             fly.kill()
