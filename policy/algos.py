@@ -64,6 +64,7 @@ FIELD_BOUNDS: dict[str, dict[str, float]] = {
     "target_noise": {"ge": 0},
     "target_noise_clip": {"ge": 0},
     "actor_delay": {"ge": 1},
+    "actor_frozen_updates": {"ge": 0},
     "privileged_dim": {"ge": 0},
     "bc_weight": {"ge": 0},
     "bc_turn_rad": {"gt": 0},
@@ -113,6 +114,10 @@ class AlgoConfig:
         target_noise_clip: clip of that noise.
         actor_delay: update the actor and the target networks every ``actor_delay``
             critic updates (TD3: 2; paper: 1).
+        actor_frozen_updates: the first this many updates train the critic only (the
+            actor and its target stay as they are; the critic's target follows the
+            critic): a fresh critic learns the values of a given actor before that actor
+            moves, as when fine-tuning a shipped actor. 0 (paper): off.
         privileged_dim: entries of privileged state the critic reads after the
             observation (an asymmetric critic; the city env's ``privileged_obs``: geodesic
             distance and the shortest path's direction). The actor never sees them, so
@@ -152,6 +157,7 @@ class AlgoConfig:
     target_noise: float = 0.0
     target_noise_clip: float = 0.5
     actor_delay: int = 1
+    actor_frozen_updates: int = 0
     privileged_dim: int = 0
     bc_weight: float = 0.0
     bc_turn_rad: float = math.pi / 4
@@ -190,8 +196,9 @@ class AlgoConfig:
                     raise UsageError(f"learner.{name} must be a number, got {value!r}")
                 if not ok(value, bound):
                     raise UsageError(f"learner.{name} must be {word} {bound:g}, got {value!r}")
-        if not isinstance(self.privileged_dim, int) or not isinstance(self.actor_delay, int):
-            raise UsageError("learner.privileged_dim and learner.actor_delay must be integers")
+        for name in ("privileged_dim", "actor_delay", "actor_frozen_updates"):
+            if not isinstance(getattr(self, name), int):
+                raise UsageError(f"learner.{name} must be an integer")
         if self.bc_weight > 0 and self.privileged_dim != 3:
             raise UsageError("learner.bc_weight needs learner.privileged_dim: 3 (the path)")
         if (self.twin_critics or self.target_noise > 0) and self.critic_layout != "fig4":
@@ -295,6 +302,12 @@ class RecurrentDPG:
         q, memory, critic_loss = self._critic_loss(batch, y)
         self._step(self.critic_opt, critic_loss)
 
+        if self.num_updates < c.actor_frozen_updates:  # the critic learns the given actor
+            self._soft_update(self.critic, self.critic_target)
+            if self.critic2 is not None and self.critic2_target is not None:
+                self._soft_update(self.critic2, self.critic2_target)
+            self.num_updates += 1
+            return self._losses(critic_loss, self._last_actor_loss, q, mask)
         if self.num_updates % c.actor_delay != 0:  # TD3: the actor waits for the critic
             self.num_updates += 1  # targets move with the actor, as in TD3
             return self._losses(critic_loss, self._last_actor_loss, q, mask)

@@ -344,6 +344,18 @@ def load_policy(name_or_path: str | Path) -> PolicyRunner:
         contract = stored_contract(trainer, f"policy {path}")
         meta = {"algo": cfg.algo.algo}
         return PolicyRunner(cfg.algo.net, weights, offset, scale, meta, contract)
+    net, weights, offset, scale, meta = read_policy_file(path)
+    contract = stored_contract(meta, f"policy {path}")
+    return PolicyRunner(net, weights, offset, scale, meta, contract)
+
+
+def read_policy_file(
+    path: Path,
+) -> tuple[NetConfig, dict[str, np.ndarray], np.ndarray, np.ndarray, dict[str, Any]]:
+    """An exported ``.npz`` policy's net config, weights, observation offset, scale and meta.
+
+    Checked to be a policy file with finite values (UsageError otherwise).
+    """
     try:
         with np.load(path, allow_pickle=False) as data:
             meta = json.loads(str(data["meta"]))
@@ -356,11 +368,10 @@ def load_policy(name_or_path: str | Path) -> PolicyRunner:
         raise UsageError(
             f"policy file {path} is corrupt or not a policy ({type(exc).__name__})"
         ) from None
-    if meta.get("format") != POLICY_FORMAT:
+    if not isinstance(meta, dict) or meta.get("format") != POLICY_FORMAT:
         raise UsageError(f"{path} is not a uav-companion policy file")
     _check_finite(path, weights, offset, scale)
-    contract = stored_contract(meta, f"policy {path}")
-    return PolicyRunner(net, weights, offset, scale, meta, contract)
+    return net, weights, offset, scale, meta
 
 
 def _check_finite(

@@ -58,7 +58,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", required=True, help="run folder, e.g. runs/NAME")
     p.add_argument("--config", default=None, help="YAML config (see configs/; base: FILE inherits)")
     p.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint.pt")
-    p.add_argument("--init-from", default=None, help="start from this checkpoint's networks")
+    p.add_argument(
+        "--init-from",
+        default=None,
+        help="start from a checkpoint's networks, or from a policy file's actor (a shipped "
+        "name or .npz; the critic starts fresh)",
+    )
     p.add_argument(
         "--set",
         action="append",
@@ -291,6 +296,38 @@ def roll_back_csv(path: Path, last_episode: int) -> int:
     return dropped
 
 
+def init_networks(trainer: Trainer, source: str) -> None:
+    """Start ``trainer``'s networks from a checkpoint or a policy file.
+
+    A checkpoint gives all four networks; a policy file the actor and its target (the
+    critic starts fresh). UsageError when the networks do not fit this run.
+    """
+    import numpy as np
+    import torch
+
+    from policy.checkpoint import load_checkpoint, read_policy_file, resolve_policy_path
+
+    path = resolve_policy_path(source)
+    learner = trainer.learner
+    try:
+        if path.suffix == ".pt":
+            init = load_checkpoint(path)["learner"]
+            for name in ("actor", "critic", "actor_target", "critic_target"):
+                getattr(learner, name).load_state_dict(init[name])
+            return
+        net, weights, offset, scale, _ = read_policy_file(path)
+        if not (np.all(offset == 0) and np.all(scale == 1)):
+            raise UsageError(f"--init-from {path}: a policy with an observation scaling")
+        actor = {k: torch.from_numpy(np.array(v, np.float32)) for k, v in weights.items()}
+        learner.actor.load_state_dict(actor)
+        learner.actor_target.load_state_dict(actor)
+    except (RuntimeError, KeyError) as exc:
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise UsageError(
+            f"--init-from {path}: its networks do not fit this run ({first})"
+        ) from None
+
+
 def _on_sigterm(signum: int, _frame: object) -> None:
     raise KeyboardInterrupt
 
@@ -348,11 +385,7 @@ def run(args: argparse.Namespace) -> int:
         )
         trainer.load_state_dict(state)
     elif args.init_from:
-        init = load_checkpoint(args.init_from)["learner"]
-        trainer.learner.actor.load_state_dict(init["actor"])
-        trainer.learner.critic.load_state_dict(init["critic"])
-        trainer.learner.actor_target.load_state_dict(init["actor_target"])
-        trainer.learner.critic_target.load_state_dict(init["critic_target"])
+        init_networks(trainer, args.init_from)
     # the run's settings as a config file: ``--config runs/NAME/config.yaml`` repeats it
     (out / "config.yaml").write_text(yaml.safe_dump(raw, sort_keys=False))
     meta = {"algo": cfg.algo.algo, "env": env_kwargs, "seed": cfg.seed}

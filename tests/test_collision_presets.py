@@ -14,6 +14,7 @@ from tests.test_config_files import DIGESTS, ROOT, _resolved
 WITH_LIMITER = {
     "configs/experiments/fast-rdpg-city-explore-brake.yaml",
     "configs/experiments/fast-rdpg-city-brake-finetune.yaml",
+    "configs/experiments/fast-rdpg-city-explore-brake-finetune.yaml",
 }
 
 

@@ -551,3 +551,27 @@ def test_learner_bounds_are_one_table_for_the_file_and_the_config(name: str) -> 
         with pytest.raises(UsageError, match=f"learner.{name}"):
             replace(AlgoConfig(), **{name: bad}).validate()
         parse_run({"learner": {name: bound + (kind == "gt")}}, "f.yaml")  # within
+
+
+def test_actor_frozen_updates_train_the_critic_only_then_release_the_actor() -> None:
+    net = NetConfig(obs_dim=2, fc1=8, fc2=8, rnn=8)
+    cfg = replace(AlgoConfig(net=net), learning_starts=0, actor_frozen_updates=3)
+    learner = RecurrentDPG(cfg, seed=0)
+    rng = np.random.default_rng(0)
+    replay = EpisodeReplay(2, 40, 2, 1)
+    fill_replay(replay, 30, rng)
+    batch = learner.sample(replay, rng)
+    actor0 = [p.detach().clone() for p in learner.actor.parameters()]
+    target0 = [p.detach().clone() for p in learner.actor_target.parameters()]
+    ctarget0 = [p.detach().clone() for p in learner.critic_target.parameters()]
+    for _ in range(3):
+        learner.update(batch)
+    same = lambda a, m: all(torch.equal(x, y) for x, y in zip(a, m.parameters(), strict=True))  # noqa: E731
+    assert same(actor0, learner.actor) and same(target0, learner.actor_target)
+    assert not same(ctarget0, learner.critic_target)  # the critic's target follows the critic
+    learner.update(batch)  # update 3: the actor is released
+    assert not same(actor0, learner.actor)
+    with pytest.raises(UsageError, match="actor_frozen_updates"):
+        AlgoConfig.from_dict({**cfg.to_dict(), "actor_frozen_updates": -1})
+    with pytest.raises(UsageError, match="actor_frozen_updates"):
+        AlgoConfig.from_dict({**cfg.to_dict(), "actor_frozen_updates": 2.5})

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 
@@ -43,6 +44,28 @@ def test_train_toy_then_resume_and_bad_input(tmp_path: Path, capsys: pytest.Capt
     runner = load_policy(out / "policy.npz")
     runner.reset()
     assert -1.0 <= runner.act([0.5, 0.0]) <= 1.0
+
+
+def test_train_init_from_a_policy_file_with_the_actor_frozen(
+    tmp_path: Path, capsys: pytest.CaptureFixture
+) -> None:
+    base = ["train", "--world", "toy", "--num-envs", "4", "--no-progress", *SMALL]
+    base += ["--set", "learner.learning_starts=50"]
+    src = tmp_path / "src"
+    assert main([*base, "--episodes", "10", "--out", str(src)]) == 0
+    # a fine-tune from the exported actor, the critic learning alone: the actor stays put
+    tuned = tmp_path / "tuned"
+    frozen = ["--set", "learner.actor_frozen_updates=1000000", "--episodes", "20"]
+    assert main([*base, *frozen, "--init-from", str(src / "policy.npz"), "--out", str(tuned)]) == 0
+    with np.load(src / "policy.npz") as a, np.load(tuned / "policy.npz") as b:
+        names = [k for k in a.files if k.startswith("w/")]
+        assert names and all(np.array_equal(a[k], b[k]) for k in names)
+    # an actor of another size does not fit: one line, exit 2
+    other = [*base, "--set", "net.rnn=8", "--episodes", "2", "--out", str(tmp_path / "x")]
+    capsys.readouterr()
+    assert main([*other, "--init-from", str(src / "policy.npz")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "do not fit" in err and len(err.splitlines()) == 1
 
 
 @pytest.mark.parametrize(
