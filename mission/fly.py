@@ -227,15 +227,21 @@ async def _download_vehicle_mission(
     session: VehicleSession, base: Mission | None, args: argparse.Namespace, opt: DriverOptions
 ) -> Mission:
     c = session.cache
-    opt.progress("waiting for a ground station to upload a mission to the vehicle ...")
-    start = c.mission_changed
-    end = time.perf_counter() + opt.mission_wait_s
-    while c.mission_changed == start:
-        if time.perf_counter() > end:
-            raise FlightAbort(f"no mission uploaded within {opt.mission_wait_s:.0f} s")
-        await asyncio.sleep(0.05)
+    start = c.mission_changed  # before the first download: an upload during it is not lost
     items = await _command(session.mission_raw.download_mission(), 20.0, "download the mission")
-    opt.progress(f"mission changed: downloaded {len(items)} items")
+    if items:  # uploaded before this companion connected (PX4 keeps it until replaced)
+        opt.progress(f"the vehicle holds a mission: downloaded {len(items)} items")
+    else:
+        opt.progress("waiting for a ground station to upload a mission to the vehicle ...")
+        end = time.perf_counter() + opt.mission_wait_s
+        while c.mission_changed == start:
+            if time.perf_counter() > end:
+                raise FlightAbort(f"no mission uploaded within {opt.mission_wait_s:.0f} s")
+            await asyncio.sleep(0.05)
+        items = await _command(
+            session.mission_raw.download_mission(), 20.0, "download the mission"
+        )
+        opt.progress(f"mission changed: downloaded {len(items)} items")
     extra: dict[str, Any] = {}
     if base is not None:
         extra = {

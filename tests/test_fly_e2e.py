@@ -214,44 +214,56 @@ def test_companion_restart_mid_flight_resumes(tmp_path):
         _stop(sim)
 
 
-@pytest.mark.slow
-def test_from_vehicle_ground_station_upload(tmp_path):
+def _upload_short_mission(gcs: int) -> None:
+    """A ground station (MAVSDK) uploads SHORT's destination as a two-item mission."""
     from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
     from mavsdk.asyncio.plugins.mission_raw import MissionItem, MissionRawAsync
 
     from mission.geo import local_to_geodetic
+
+    dep, dst = SHORT["departure"], SHORT["destinations"][0]
+    goal = (dep["north_m"] + dst["north_m"], dep["east_m"] + dst["east_m"])
+    lat, lon = local_to_geodetic(*goal, 47.3769, 8.5417)
+
+    def item(seq: int, cmd: int, la: float, lo: float, alt: float) -> MissionItem:
+        return MissionItem(seq, 6, cmd, 1 if seq == 0 else 0, 1, 0.0, 0.0, 0.0, 0.0,
+                           int(round(la * 1e7)), int(round(lo * 1e7)), alt, 0)  # fmt: skip
+
+    async def upload() -> None:
+        cfg = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
+        async with Mavsdk(cfg) as gs:
+            await gs.add_any_connection(f"udpin://0.0.0.0:{gcs}")
+            system = await gs.first_autopilot(timeout_s=60)
+            assert system is not None
+            mr = MissionRawAsync(system)
+            items = [item(0, 16, lat, lon, 90.0), item(1, 21, lat, lon, 0.0)]
+            await asyncio.wait_for(mr.upload_mission(items), 30)
+            mr.destroy()
+
+    asyncio.run(upload())
+
+
+def _settings_file(tmp_path: Path) -> Path:
+    """SHORT without its route: what a --from-vehicle run takes from the mission file."""
+    base = {k: v for k, v in SHORT.items() if k not in ("departure", "destinations")}
+    mpath = tmp_path / "settings.yaml"
+    mpath.write_text(yaml.safe_dump({**base, "destinations": [{"north_m": 0.0, "east_m": 0.0}]}))
+    return mpath
+
+
+@pytest.mark.slow
+def test_from_vehicle_ground_station_upload(tmp_path):
     from mission.link import free_udp_port
 
     gcs = free_udp_port()
     out = tmp_path / "out"
-    base = {k: v for k, v in SHORT.items() if k not in ("departure", "destinations")}
-    mpath = tmp_path / "settings.yaml"
-    mpath.write_text(yaml.safe_dump({**base, "destinations": [{"north_m": 0.0, "east_m": 0.0}]}))
-    cmd = [sys.executable, "-m", "app.cli", "fly", "--from-vehicle", "--mission", str(mpath),
-           "--home", _home_of(SHORT), "--gcs-port", str(gcs), "--speedup", SPEEDUP, "--fdm",
-           "kinematic", "--out", str(out), "--timeout", "100"]  # fmt: skip
+    cmd = [sys.executable, "-m", "app.cli", "fly", "--from-vehicle", "--mission",
+           str(_settings_file(tmp_path)), "--home", _home_of(SHORT), "--gcs-port", str(gcs),
+           "--speedup", SPEEDUP, "--fdm", "kinematic", "--out", str(out),
+           "--timeout", "100"]  # fmt: skip
     fly = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                            cwd=ROOT)  # fmt: skip
     try:
-        dep, dst = SHORT["departure"], SHORT["destinations"][0]
-        goal = (dep["north_m"] + dst["north_m"], dep["east_m"] + dst["east_m"])
-        lat, lon = local_to_geodetic(*goal, 47.3769, 8.5417)
-
-        def item(seq: int, cmd: int, la: float, lo: float, alt: float) -> MissionItem:
-            return MissionItem(seq, 6, cmd, 1 if seq == 0 else 0, 1, 0.0, 0.0, 0.0, 0.0,
-                               int(round(la * 1e7)), int(round(lo * 1e7)), alt, 0)  # fmt: skip
-
-        async def upload() -> None:
-            cfg = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
-            async with Mavsdk(cfg) as gs:
-                await gs.add_any_connection(f"udpin://0.0.0.0:{gcs}")
-                system = await gs.first_autopilot(timeout_s=60)
-                assert system is not None
-                mr = MissionRawAsync(system)
-                items = [item(0, 16, lat, lon, 90.0), item(1, 21, lat, lon, 0.0)]
-                await asyncio.wait_for(mr.upload_mission(items), 30)
-                mr.destroy()
-
         # upload only once the companion waits for it (subscribed to mission changes): a
         # fixed head start lost the race on a loaded machine and the change went unseen
         assert fly.stdout is not None
@@ -262,7 +274,7 @@ def test_from_vehicle_ground_station_upload(tmp_path):
             if not line and fly.poll() is not None:
                 break
             seen.append(line)
-        asyncio.run(upload())
+        _upload_short_mission(gcs)
         rest, _ = fly.communicate(timeout=100)
         stdout = "".join(seen) + rest
     finally:
@@ -272,6 +284,29 @@ def test_from_vehicle_ground_station_upload(tmp_path):
     assert "downloaded 2 items" in stdout, stdout[-2000:]
     assert fly.returncode == 0 and s["outcome"] == "success", stdout[-2000:]
     assert s["source"] == "mission from the vehicle"
+
+
+@pytest.mark.slow
+def test_from_vehicle_flies_a_mission_uploaded_before_it_connected(tmp_path):
+    from mission.link import free_udp_port
+
+    port, gcs = free_udp_port(), free_udp_port()
+    sim = _start_sim(tmp_path, port, gcs, _home_of(SHORT))
+    try:
+        _upload_short_mission(gcs)  # the ground station first, the companion later
+        out = tmp_path / "out"
+        r = subprocess.run(
+            [sys.executable, "-m", "app.cli", "fly", "--from-vehicle", "--mission",
+             str(_settings_file(tmp_path)), "--connect", f"udpin://0.0.0.0:{port}",
+             "--speedup", SPEEDUP, "--out", str(out), "--timeout", "100"],  # fmt: skip
+            capture_output=True, text=True, timeout=110, cwd=ROOT,
+        )  # fmt: skip
+        s = json.loads((out / "summary.json").read_text())
+        assert "the vehicle holds a mission: downloaded 2 items" in r.stdout, r.stdout[-2000:]
+        assert r.returncode == 0 and s["outcome"] == "success", r.stdout[-2000:]
+        assert s["source"] == "mission from the vehicle"
+    finally:
+        _stop(sim)
 
 
 @pytest.mark.slow
