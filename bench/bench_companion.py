@@ -270,6 +270,8 @@ def _table(title: str, results: list[tuple[dict, dict]]) -> None:
 def bench_missions(args: argparse.Namespace) -> None:
     from mavsdk import log_subscribe
 
+    from fdm.atomic import atomic_write_text
+
     log_subscribe(lambda *_a: True)  # MAVSDK's own log would drown the table
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -285,6 +287,9 @@ def bench_missions(args: argparse.Namespace) -> None:
         print(f"{m['name']}: {s['outcome']:8s} {s.get('distance_flown_m', float('nan')):7.0f} m "
               f"flown ({m['_distance_m']:.0f} m straight), wall {s['wall_s']:.0f} s, "
               f"p99 {p99} ms  {s.get('message', '')[:80]}", flush=True)  # fmt: skip
+        # rewritten after every flight: a campaign cut short keeps its rows
+        rows = [{"mission": m, "result": r} for m, r in comp]
+        atomic_write_text(out / "results.json", json.dumps(rows, indent=1, default=str))
     if comp:
         _table(
             f"companion (policy {args.policy or 'fast-rdpg-city'}, guidance {args.guidance}, "
@@ -306,9 +311,6 @@ def bench_missions(args: argparse.Namespace) -> None:
         _table("baseline: the endpoint's Mission mode (straight line)", base)
         rows = [{"mission": m, "result": r} for m, r in base]
         (out / "baseline.json").write_text(json.dumps(rows, indent=1, default=str))
-    if comp:
-        rows = [{"mission": m, "result": r} for m, r in comp]
-        (out / "results.json").write_text(json.dumps(rows, indent=1, default=str))
 
 
 def main() -> None:
