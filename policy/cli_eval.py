@@ -246,6 +246,7 @@ class _FlightRecorder:
         self.ring = np.zeros((n, ORBIT_STEPS, 2))
         self.count = np.zeros(n, dtype=np.int64)
         self.strays: dict[int, str] = {}
+        self.classified: set[int] = set()  # missions whose first flight has ended
         self.clearance: dict[int, float] = {}
         self.limiter: dict[int, tuple[int, int]] = {}  # mission -> (limited steps, steps)
         self.lanes = np.arange(n)
@@ -271,7 +272,12 @@ class _FlightRecorder:
     def classify(self, i: int, info: dict[str, Any]) -> None:
         """The kind of stray that lane ``i``'s ended mission was (left the map, stalled, ...)."""
         mid = int(info["mission_id"][i])
-        if str(info["outcome"][i]) != "stray" or not 0 <= mid < self.episodes or mid in self.strays:
+        # the first flight of a mission is its record (run_missions): the lanes go on to
+        # fly the list again from its start while the last missions end
+        if not 0 <= mid < self.episodes or mid in self.classified:
+            return
+        self.classified.add(mid)
+        if str(info["outcome"][i]) != "stray":
             return
         if int(info["episode_length"][i]) < self.max_steps:
             self.strays[mid] = "left_map"
@@ -324,7 +330,7 @@ class _FlightRecorder:
                     guide = self.env.core.ended_explorers[i]  # explore: the map it flew with
                     if guide is not None:
                         fl["map"] = guide.snapshot(fl["world"].bounds_m)
-                    self.flights[fl["mission_id"]] = fl
+                    self.flights.setdefault(fl["mission_id"], fl)  # its first flight
                 else:
                     fl["path"].append((float(s.north_m[i]), float(s.east_m[i])))
             if done[i]:
