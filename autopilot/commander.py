@@ -329,7 +329,9 @@ class Commander:
         """
         fs, clock, out = self.failsafe, self.status.clock, []
         if self.status.mode is FlightMode.OFFBOARD:
-            out += self.execute(fs.offboard_loss(self.offboard.last_wall_s, clock.wall_s))
+            out += self.execute(
+                fs.offboard_loss(self.offboard.last_wall_s, clock.wall_s, clock.sim_s)
+            )
         elif self.status.mode is FlightMode.POSCTL:
             out += self.execute(fs.rc_loss(self.manual.last_wall_s, clock.wall_s))
         ln, le = self.status.local(truth.north_m, truth.east_m)
