@@ -196,6 +196,109 @@ def _json(msg: Any) -> dict[str, Any]:
     return out if isinstance(out, dict) else {}
 
 
+class CacheUpdater:
+    """What each subscribed message or telemetry value writes into the cache.
+
+    Every method takes the value and its wall arrival time ``t`` (``time.perf_counter``),
+    and runs on the event loop's thread.
+    """
+
+    def __init__(
+        self,
+        cache: TelemetryCache,
+        position_event: asyncio.Event,
+        progress: Callable[[str], None],
+    ) -> None:
+        self.c = cache
+        self.position_event = position_event
+        self.progress = progress
+
+    def global_position_int(self, msg: Any, t: float) -> None:
+        f = _json(msg)
+        if not f:
+            return
+        c = self.c
+        c.lat_deg = f.get("lat", 0) * 1e-7
+        c.lon_deg = f.get("lon", 0) * 1e-7
+        c.relative_alt_m = f.get("relative_alt", 0) * 1e-3
+        hdg = f.get("hdg")
+        if hdg is not None and hdg != 65535:
+            c.heading_rad = math.radians(hdg / 100.0)
+        c.vehicle_time_s = f.get("time_boot_ms", 0) * 1e-3
+        c.pos_rx_s = t
+        c.pos_handled_s = time.perf_counter()
+        self.position_event.set()
+
+    def distance_sensor(self, msg: Any, t: float) -> None:
+        f = _json(msg)
+        i = f.get("id")
+        if not isinstance(i, int) or not 0 <= i < NUM_BEAMS:
+            return
+        cur, mx = f.get("current_distance"), f.get("max_distance")
+        if cur is None:
+            return
+        r = cur * 0.01
+        if mx and cur >= mx:
+            r = mx * 0.01
+        self.c.ranges_m[i] = r
+        self.c.range_rx_s[i] = t
+
+    def heartbeat(self, msg: Any, t: float) -> None:
+        f = _json(msg)
+        if msg.component_id not in (0, 1) and f.get("autopilot") == 8:
+            return  # MAV_AUTOPILOT_INVALID: another peer's heartbeat
+        c = self.c
+        c.status_known = True
+        if f.get("autopilot") == _MAV_AUTOPILOT_PX4:
+            # the mode straight from the heartbeat, stamped with its arrival: the core
+            # must know whether the mode it reads came before or after a link gap
+            mode = px4_mode_name(int(f.get("base_mode", 0)), int(f.get("custom_mode", 0)))
+            if mode is not None:
+                c.flight_mode = mode
+            c.mode_rx_s = t
+        if f.get("system_status") == _MAV_STATE_EMERGENCY and not c.crashed:
+            c.crashed = True
+            c.crash_text = c.crash_text or "vehicle status EMERGENCY"
+
+    def flight_mode(self, mode: Any, _t: float) -> None:
+        self.c.flight_mode = getattr(mode, "name", str(mode))
+
+    def armed(self, armed: Any, _t: float) -> None:
+        self.c.armed = bool(armed)
+        self.c.armed_known = True
+
+    def in_air(self, v: Any, _t: float) -> None:
+        self.c.in_air = bool(v)
+        self.c.in_air_known = True
+
+    def landed_state(self, v: Any, _t: float) -> None:
+        self.c.landed_state = getattr(v, "name", str(v))
+
+    def health(self, h: Any, _t: float) -> None:
+        self.c.global_ok = bool(h.is_global_position_ok)
+        self.c.home_ok = bool(h.is_home_position_ok)
+
+    def home(self, h: Any, _t: float) -> None:
+        self.c.home_lat_deg = float(h.latitude_deg)
+        self.c.home_lon_deg = float(h.longitude_deg)
+
+    def status_text(self, s: Any, _t: float) -> None:
+        text = str(getattr(s, "text", ""))
+        c = self.c
+        c.status_texts.append(text)
+        self.progress(f"vehicle: {text}")
+        if is_crash_statustext(text) and not c.crashed:
+            c.crashed = True
+            c.crash_text = text
+
+    def connection(self, v: Any, t: float) -> None:
+        self.c.connected = bool(v)
+        self.c.disconnected_since_s = math.inf if self.c.connected else t
+
+    def mission_changed(self, _v: Any, _t: float) -> None:
+        self.c.mission_changed += 1
+
+
 class VehicleSession:
     """One MAVSDK connection to one autopilot, with telemetry feeding a cache.
 
@@ -275,7 +378,7 @@ class VehicleSession:
         self._plugins = (direct, tel, mraw)
         loop = self._loop
         assert loop is not None
-        c = self.cache
+        up = CacheUpdater(self.cache, self.position_event, self.opt.progress)
 
         def stamped(handler: Callable[[Any, float], None]) -> Callable[[Any, Any], None]:
             def cb(data: Any, _ud: Any = None) -> None:
@@ -284,111 +387,29 @@ class VehicleSession:
 
             return cb
 
-        def on_gpi(msg: Any, t: float) -> None:
-            f = _json(msg)
-            if not f:
-                return
-            c.lat_deg = f.get("lat", 0) * 1e-7
-            c.lon_deg = f.get("lon", 0) * 1e-7
-            c.relative_alt_m = f.get("relative_alt", 0) * 1e-3
-            hdg = f.get("hdg")
-            if hdg is not None and hdg != 65535:
-                c.heading_rad = math.radians(hdg / 100.0)
-            c.vehicle_time_s = f.get("time_boot_ms", 0) * 1e-3
-            c.pos_rx_s = t
-            c.pos_handled_s = time.perf_counter()
-            self.position_event.set()
-
-        def on_dist(msg: Any, t: float) -> None:
-            f = _json(msg)
-            i = f.get("id")
-            if not isinstance(i, int) or not 0 <= i < NUM_BEAMS:
-                return
-            cur, mx = f.get("current_distance"), f.get("max_distance")
-            if cur is None:
-                return
-            r = cur * 0.01
-            if mx and cur >= mx:
-                r = mx * 0.01
-            c.ranges_m[i] = r
-            c.range_rx_s[i] = t
-
-        def on_hb(msg: Any, t: float) -> None:
-            f = _json(msg)
-            if msg.component_id not in (0, 1) and f.get("autopilot") == 8:
-                return  # MAV_AUTOPILOT_INVALID: another peer's heartbeat
-            c.status_known = True
-            if f.get("autopilot") == _MAV_AUTOPILOT_PX4:
-                # the mode straight from the heartbeat, stamped with its arrival: the core
-                # must know whether the mode it reads came before or after a link gap
-                mode = px4_mode_name(int(f.get("base_mode", 0)), int(f.get("custom_mode", 0)))
-                if mode is not None:
-                    c.flight_mode = mode
-                c.mode_rx_s = t
-            if f.get("system_status") == _MAV_STATE_EMERGENCY and not c.crashed:
-                c.crashed = True
-                c.crash_text = c.crash_text or "vehicle status EMERGENCY"
-
-        def on_mode(mode: Any, _t: float) -> None:
-            c.flight_mode = getattr(mode, "name", str(mode))
-
-        def on_armed(armed: Any, _t: float) -> None:
-            c.armed = bool(armed)
-            c.armed_known = True
-
-        def on_in_air(v: Any, _t: float) -> None:
-            c.in_air = bool(v)
-            c.in_air_known = True
-
-        def on_landed(v: Any, _t: float) -> None:
-            c.landed_state = getattr(v, "name", str(v))
-
-        def on_health(h: Any, _t: float) -> None:
-            c.global_ok = bool(h.is_global_position_ok)
-            c.home_ok = bool(h.is_home_position_ok)
-
-        def on_home(h: Any, _t: float) -> None:
-            c.home_lat_deg = float(h.latitude_deg)
-            c.home_lon_deg = float(h.longitude_deg)
-
-        def on_text(s: Any, _t: float) -> None:
-            text = str(getattr(s, "text", ""))
-            c.status_texts.append(text)
-            self.opt.progress(f"vehicle: {text}")
-            if is_crash_statustext(text) and not c.crashed:
-                c.crashed = True
-                c.crash_text = text
-
-        def on_conn(v: Any, t: float) -> None:
-            c.connected = bool(v)
-            c.disconnected_since_s = math.inf if c.connected else t
-
-        def on_mission_changed(_v: Any, _t: float) -> None:
-            c.mission_changed += 1
-
         def direct_sub(name: str) -> Callable[[Any], Any]:
             return lambda cb: direct.subscribe_message(name, cb)
 
         un_direct = direct.unsubscribe_message
         subs: list[tuple[Callable[..., Any], Callable[..., Any], Callable[[Any, float], None]]] = [
-            (direct_sub("GLOBAL_POSITION_INT"), un_direct, on_gpi),
-            (direct_sub("DISTANCE_SENSOR"), un_direct, on_dist),
-            (direct_sub("HEARTBEAT"), un_direct, on_hb),
-            (tel.subscribe_flight_mode, tel.unsubscribe_flight_mode, on_mode),
-            (tel.subscribe_armed, tel.unsubscribe_armed, on_armed),
-            (tel.subscribe_in_air, tel.unsubscribe_in_air, on_in_air),
-            (tel.subscribe_landed_state, tel.unsubscribe_landed_state, on_landed),
-            (tel.subscribe_health, tel.unsubscribe_health, on_health),
-            (tel.subscribe_home, tel.unsubscribe_home, on_home),
-            (tel.subscribe_status_text, tel.unsubscribe_status_text, on_text),
-            (mraw.subscribe_mission_changed, mraw.unsubscribe_mission_changed, on_mission_changed),
+            (direct_sub("GLOBAL_POSITION_INT"), un_direct, up.global_position_int),
+            (direct_sub("DISTANCE_SENSOR"), un_direct, up.distance_sensor),
+            (direct_sub("HEARTBEAT"), un_direct, up.heartbeat),
+            (tel.subscribe_flight_mode, tel.unsubscribe_flight_mode, up.flight_mode),
+            (tel.subscribe_armed, tel.unsubscribe_armed, up.armed),
+            (tel.subscribe_in_air, tel.unsubscribe_in_air, up.in_air),
+            (tel.subscribe_landed_state, tel.unsubscribe_landed_state, up.landed_state),
+            (tel.subscribe_health, tel.unsubscribe_health, up.health),
+            (tel.subscribe_home, tel.unsubscribe_home, up.home),
+            (tel.subscribe_status_text, tel.unsubscribe_status_text, up.status_text),
+            (mraw.subscribe_mission_changed, mraw.unsubscribe_mission_changed, up.mission_changed),
         ]
         self._callbacks: list[Callable[[Any, Any], None]] = []  # kept alive for ctypes
         for sub, unsub, handler in subs:
             cb = stamped(handler)
             self._callbacks.append(cb)
             self._unsubs.append(functools.partial(unsub, sub(cb)))
-        cb = stamped(on_conn)
+        cb = stamped(up.connection)
         self._callbacks.append(cb)
         self._unsubs.append(
             functools.partial(raw_sys.unsubscribe_is_connected, raw_sys.subscribe_is_connected(cb))
