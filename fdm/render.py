@@ -131,14 +131,43 @@ def plot_world(
         Draw the buildings lower than the altitude, the legend, the scale bar.
 
     """
-    from matplotlib.lines import Line2D
-    from matplotlib.patches import Patch, PathPatch, Rectangle
-
     if ax is None:
         fig, axes = new_figure(extra_width_in=2.0 if legend else 0.0)
         ax = axes[0, 0]
     else:
         fig = ax.figure  # type: ignore[assignment]
+
+    handles, n_obstacles = _draw_buildings(ax, world, altitude_m, show_low_buildings)
+    per_traj = None if outcome is None or isinstance(outcome, str) else list(outcome)
+    handles += _draw_trajectories(ax, trajectories, labels, per_traj)
+    handles += _draw_endpoints(ax, departure, destination)
+    if title is None:
+        title = (
+            (world.name or f"type {world.kind} city")
+            + (f", seed {world.seed}" if world.seed is not None else "")
+            + f", at {altitude_m:g} m: {n_obstacles}/{len(world.buildings)} obstacles"
+        )
+    if isinstance(outcome, str):
+        title = f"{title} [{outcome}]"
+    _frame_axes(ax, world.bounds_m, title)
+    if legend and handles:
+        ax.legend(
+            handles=handles, loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, frameon=False
+        )
+    if scale_bar:
+        n0, e0, n1, e1 = world.bounds_m
+        _add_scale_bar(ax, e1 - e0)
+    return fig  # type: ignore[return-value]
+
+
+def _draw_buildings(
+    ax: Axes, world: World, altitude_m: float, show_low_buildings: bool
+) -> tuple[list[Any], int]:
+    """Draw the map area, the low buildings and the obstacles.
+
+    Returns their legend handles and the number of obstacles.
+    """
+    from matplotlib.patches import Patch, PathPatch, Rectangle
 
     n0, e0, n1, e1 = world.bounds_m
     obstacles = [b for b in world.buildings if b.height_m > altitude_m]
@@ -159,8 +188,16 @@ def plot_world(
             PathPatch(_compound_path(obstacles), facecolor=OBSTACLE_COLOR, edgecolor="none")
         )
         handles.append(Patch(facecolor=OBSTACLE_COLOR, label=f"> {altitude_m:g} m (obstacle)"))
+    return handles, len(obstacles)
 
-    per_traj = None if outcome is None or isinstance(outcome, str) else list(outcome)
+
+def _draw_trajectories(
+    ax: Axes, trajectories: Sequence[Any], labels: Sequence[str], per_traj: list[str] | None
+) -> list[Any]:
+    """The flown lines, each ending in its outcome's marker; their legend handles."""
+    from matplotlib.lines import Line2D
+
+    handles: list[Any] = []
     color_cycle = ["#1f77b4", "#e377c2", "#17becf", "#bcbd22", "#8c564b", "#ff7f0e"]
     for k, traj in enumerate(trajectories):
         xy = _point(traj, f"trajectory {k}")
@@ -179,7 +216,14 @@ def plot_world(
             handles.append(
                 Line2D([], [], ls="none", marker=marker, color=color, mec="black", label=name)
             )
+    return handles
 
+
+def _draw_endpoints(ax: Axes, departure: Any, destination: Any) -> list[Any]:
+    """Departure circles and destination stars; their legend handles."""
+    from matplotlib.lines import Line2D
+
+    handles: list[Any] = []
     if departure is not None:
         p = _point(departure, "departure")
         ax.plot(p[:, 1], p[:, 0], "o", ms=10, color=DEPARTURE_COLOR, mec="black", zorder=5)
@@ -194,29 +238,19 @@ def plot_world(
                 [], [], ls="none", marker="*", ms=12, color=DESTINATION_COLOR, label="destination"
             )
         )
+    return handles
 
+
+def _frame_axes(ax: Axes, bounds_m: tuple[float, float, float, float], title: str) -> None:
+    """Limits with a 2 % margin, equal aspect, axis labels and the title."""
+    n0, e0, n1, e1 = bounds_m
     pad = 0.02 * max(n1 - n0, e1 - e0)
     ax.set_xlim(e0 - pad, e1 + pad)
     ax.set_ylim(n0 - pad, n1 + pad)
     ax.set_aspect("equal")
     ax.set_xlabel("east [m]")
     ax.set_ylabel("north [m]")
-    if title is None:
-        title = (
-            (world.name or f"type {world.kind} city")
-            + (f", seed {world.seed}" if world.seed is not None else "")
-            + f", at {altitude_m:g} m: {len(obstacles)}/{len(world.buildings)} obstacles"
-        )
-    if isinstance(outcome, str):
-        title = f"{title} [{outcome}]"
     ax.set_title(title, fontsize=10)
-    if legend and handles:
-        ax.legend(
-            handles=handles, loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, frameon=False
-        )
-    if scale_bar:
-        _add_scale_bar(ax, e1 - e0)
-    return fig  # type: ignore[return-value]
 
 
 def _add_scale_bar(ax: Axes, width_m: float) -> None:
