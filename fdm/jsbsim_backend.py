@@ -491,10 +491,6 @@ class JSBSimMultirotor(_GuidedMultirotor):
         Written for speed (it runs at 50 Hz between JSBSim steps): cached nodes, constants
         precomputed in ``_precompute``, position read only in the phases that use it.
         """
-        g = self.guidance
-        c = self._c
-        T = c.period_s
-        phase = g.phase
         alt = self._n_agl.get_double_value() * FT_M - _GROUND_CG_HEIGHT_M
         vn = self._n_vn.get_double_value() * FT_M
         ve = self._n_ve.get_double_value() * FT_M
@@ -502,11 +498,28 @@ class JSBSimMultirotor(_GuidedMultirotor):
         psi = self._n_psi.get_double_value()
         cpsi = math.cos(psi)
         spsi = math.sin(psi)
+        setpoints = self._guidance_setpoints(alt, vd, psi, cpsi, spsi)
+        if setpoints is None:  # landed
+            if self._throttle != 0.0:
+                self._idle_motors()
+            return
+        vn_sp, ve_sp, vd_sp, r_sp = setpoints
+        if self._throttle == 0.0:  # motors were idle: engage the rate loops at hover thrust
+            self._n_scas.set_double_value(1.0)
+            self._throttle = _HOVER_THROTTLE
+        an, ae, ad = self._velocity_loop(vn_sp, ve_sp, vn_sp - vn, ve_sp - ve, vd_sp - vd)
+        self._attitude_loop(an, ae, ad, r_sp, cpsi, spsi)
+
+    def _guidance_setpoints(
+        self, alt: float, vd: float, psi: float, cpsi: float, spsi: float
+    ) -> tuple[float, float, float, float] | None:
+        """Velocity NED and yaw-rate setpoints from the guidance; None once landed."""
+        g = self.guidance
+        c = self._c
+        phase = g.phase
         if phase is FlightPhase.CRUISE and alt > 1.0:
             # Fast path, identical to SetpointGuidance.update in CRUISE when airborne.
             speed = g.cruise_speed_m_s
-            vn_sp = speed * cpsi
-            ve_sp = speed * spsi
             climb = c.kz_alt * (g.target_altitude_m - alt)
             climb = c.max_climb if climb > c.max_climb else climb
             vd_sp = c.max_descent if climb < -c.max_descent else -climb
@@ -517,28 +530,21 @@ class JSBSimMultirotor(_GuidedMultirotor):
             lim_r = c.max_yaw_rate
             r_sp = lim_r if r_sp > lim_r else (-lim_r if r_sp < -lim_r else r_sp)
             g._ground_time_s = 0.0
+            return speed * cpsi, speed * spsi, vd_sp, r_sp
+        if phase is FlightPhase.VELOCITY:
+            north = east = 0.0  # unused by guidance in this phase
         else:
-            if phase is FlightPhase.VELOCITY:
-                north = east = 0.0  # unused by guidance in this phase
-            else:
-                north = (
-                    self._north0_m + (self._n_lat.get_double_value() - c.lat0_rad) * c.m_per_rad_n
-                )
-                east = self._east0_m + (self._n_lon.get_double_value() - c.lon0_rad) * c.m_per_rad_e
-            on_ground = alt < 0.05 or self._n_wow.get_double_value() > 0.5
-            vn_sp, ve_sp, vd_sp, r_sp = g.update(north, east, alt, vd, psi, on_ground, T)
-            if g.phase is FlightPhase.LANDED:
-                if self._throttle != 0.0:
-                    self._idle_motors()
-                return
-        if self._throttle == 0.0:  # motors were idle: engage the rate loops at hover thrust
-            self._n_scas.set_double_value(1.0)
-            self._throttle = _HOVER_THROTTLE
-        phi = self._n_phi.get_double_value()
-        theta = self._n_theta.get_double_value()
-        # Velocity loop (PI + setpoint-rate feed-forward) -> acceleration setpoints.
-        en = vn_sp - vn
-        ee = ve_sp - ve
+            north = self._north0_m + (self._n_lat.get_double_value() - c.lat0_rad) * c.m_per_rad_n
+            east = self._east0_m + (self._n_lon.get_double_value() - c.lon0_rad) * c.m_per_rad_e
+        on_ground = alt < 0.05 or self._n_wow.get_double_value() > 0.5
+        setpoints = g.update(north, east, alt, vd, psi, on_ground, c.period_s)
+        return None if g.phase is FlightPhase.LANDED else setpoints
+
+    def _velocity_loop(
+        self, vn_sp: float, ve_sp: float, en: float, ee: float, ed: float
+    ) -> tuple[float, float, float]:
+        """Velocity PI + setpoint-rate feed-forward: errors → acceleration setpoints NED."""
+        c = self._c
         if en * en + ee * ee < c.i_band2:  # integrate only near the setpoint
             ilim = c.i_lim
             i_n = self._i_n + c.ki_T * en
@@ -561,14 +567,25 @@ class JSBSimMultirotor(_GuidedMultirotor):
             scale = c.a_max / math.sqrt(a2)
             an *= scale
             ae *= scale
-        ed = vd_sp - vd
         vlim = c.iz_lim
         iz = self._i_d + c.kiz_T * ed
         self._i_d = iz = vlim if iz > vlim else (-vlim if iz < -vlim else iz)
         ad = c.kpz * ed + iz
         az = c.az_max
         ad = az if ad > az else (-az if ad < -az else ad)
-        # Acceleration -> tilt in the heading frame, and collective thrust.
+        return an, ae, ad
+
+    def _attitude_loop(
+        self, an: float, ae: float, ad: float, r_sp: float, cpsi: float, spsi: float
+    ) -> None:
+        """Acceleration → tilt and thrust → Euler rates → body-rate commands.
+
+        Tilt in the heading frame and collective thrust from the acceleration setpoints;
+        the attitude loop's Euler rates as body rates in rate-command units.
+        """
+        c = self._c
+        phi = self._n_phi.get_double_value()
+        theta = self._n_theta.get_double_value()
         up = GRAVITY_M_S2 - ad
         tilt = c.tilt
         pitch_sp = math.atan2(-(an * cpsi + ae * spsi), up)
@@ -582,7 +599,6 @@ class JSBSimMultirotor(_GuidedMultirotor):
         ratio = up * c.inv_g / (tilt_cos if tilt_cos > 0.5 else 0.5)
         thr = _HOVER_THROTTLE * math.sqrt(ratio) if ratio > 0.0025 else 0.02
         self._throttle = thr = 0.95 if thr > 0.95 else (0.05 if thr < 0.05 else thr)
-        # Attitude loop -> Euler rates -> body rates (in rate-command units) -> rate loops.
         thd = c.k_att * (pitch_sp - theta)
         rc = r_sp * c.inv_rate
         self._n_ail.set_double_value(c.k_att * (roll_sp - phi) - rc * math.sin(theta))
