@@ -342,32 +342,33 @@ def _sigterm_as_interrupt() -> Any:
     return signal.signal(signal.SIGTERM, _on_sigterm)
 
 
-def run(args: argparse.Namespace) -> int:
-    """Entry point of ``uav-companion train``."""
+def _limit_threads(threads: int) -> None:
+    """Give torch and the env's numba kernels the same thread budget.
+
+    Both use libgomp here, and idle OpenMP workers spin, so two trainings with 2 numba
+    threads each on 2 cores slowed each other from ~25 to 0.4 updates/s.
+    """
     import torch
-    import yaml
 
-    from policy.checkpoint import (
-        check_compatible,
-        export_policy,
-        load_checkpoint,
-        save_checkpoint,
-        stored_contract,
-    )
-    from policy.trainer import Trainer
-
-    cfg, env_kwargs, threads, raw = resolve(args)
     torch.set_num_threads(threads)
-    # The env's numba kernels get the same budget: both use libgomp here, and idle OpenMP
-    # workers spin, so two trainings with 2 numba threads each on 2 cores slowed each other
-    # from ~25 to 0.4 updates/s.
     import numba
 
     cores = numba.config.NUMBA_NUM_THREADS  # type: ignore[attr-defined]
     numba.set_num_threads(min(threads, cores))
-    make_env, make_eval_env, obs_dim = env_factories(env_kwargs, cfg)
-    algo = dataclasses.replace(cfg.algo, net=dataclasses.replace(cfg.algo.net, obs_dim=obs_dim))
-    cfg = dataclasses.replace(cfg, algo=algo)
+
+
+def _start_trainer(
+    args: argparse.Namespace,
+    cfg: TrainConfig,
+    env_kwargs: dict[str, Any],
+    make_env: Any,
+    make_eval_env: Any,
+    obs_dim: int,
+) -> Trainer:
+    """The run folder checked and made; the trainer, resumed or initialised as asked."""
+    from policy.checkpoint import check_compatible, load_checkpoint
+    from policy.trainer import Trainer
+
     out = Path(args.out)
     ckpt = out / "checkpoint.pt"
     if ckpt.exists() and not args.resume:
@@ -386,48 +387,84 @@ def run(args: argparse.Namespace) -> int:
         trainer.load_state_dict(state)
     elif args.init_from:
         init_networks(trainer, args.init_from)
-    # the run's settings as a config file: ``--config runs/NAME/config.yaml`` repeats it
-    (out / "config.yaml").write_text(yaml.safe_dump(raw, sort_keys=False))
-    meta = {"algo": cfg.algo.algo, "env": env_kwargs, "seed": cfg.seed}
-    # what the companion needs to fly the actor, written into every policy file saved below
-    # (derived from the env config exactly as load_policy derives it for older files)
-    contract = stored_contract({"env": env_kwargs}, "the run's env config")
+    return trainer
 
-    def snapshot(tr: Trainer, summary: dict[str, Any]) -> None:
-        # keep the actor of every Fig. 7 evaluation: model selection on these missions
-        # (seeds 2**31 + 10**6 + seed) never touches the Table II seeds (2**31 + seed)
+
+class RunOutputs:
+    """What a run saves: the Fig. 7 snapshots, the checkpoint and the policy file.
+
+    Every policy file carries the observation contract the companion needs to fly the
+    actor (derived from the env config exactly as load_policy derives it for older files).
+    """
+
+    def __init__(
+        self, out: Path, cfg: TrainConfig, env_kwargs: dict[str, Any], threads: int
+    ) -> None:
+        from policy.checkpoint import stored_contract
+
+        self.out = out
+        self.env_kwargs = env_kwargs
+        self.threads = threads
+        self.meta = {"algo": cfg.algo.algo, "env": env_kwargs, "seed": cfg.seed}
+        self.contract = stored_contract({"env": env_kwargs}, "the run's env config")
+
+    def snapshot(self, tr: Trainer, summary: dict[str, Any]) -> None:
+        """Keep the actor of every Fig. 7 evaluation.
+
+        Model selection on these missions (seeds 2**31 + 10**6 + seed) never touches the
+        Table II seeds (2**31 + seed).
+        """
+        from policy.checkpoint import export_policy
+
         export_policy(
-            out / "snapshots" / f"policy_ep{tr.episodes}.npz",
+            self.out / "snapshots" / f"policy_ep{tr.episodes}.npz",
             tr.learner.actor.state_dict(),
             tr.cfg.algo.net,
-            {**meta, "episodes": tr.episodes, "env_steps": tr.env_steps, "fig7": summary},
-            contract=contract,
+            {**self.meta, "episodes": tr.episodes, "env_steps": tr.env_steps, "fig7": summary},
+            contract=self.contract,
         )
 
+    def checkpoint(self, tr: Trainer, logger: RunLogger) -> None:
+        """The logs flushed, then ``checkpoint.pt`` and ``policy.npz`` (atomic writes)."""
+        from policy.checkpoint import export_policy, save_checkpoint
+
+        logger.flush()
+        observation = self.contract.to_dict() if self.contract is not None else None
+        state = {**tr.state_dict(), "env": self.env_kwargs, "threads": self.threads}
+        save_checkpoint(self.out / "checkpoint.pt", {**state, "observation": observation})
+        export_policy(
+            self.out / "policy.npz",
+            tr.learner.actor.state_dict(),
+            tr.cfg.algo.net,
+            {**self.meta, "episodes": tr.episodes, "env_steps": tr.env_steps},
+            contract=self.contract,
+        )
+
+
+def run(args: argparse.Namespace) -> int:
+    """Entry point of ``uav-companion train``."""
+    import yaml
+
+    cfg, env_kwargs, threads, raw = resolve(args)
+    _limit_threads(threads)
+    make_env, make_eval_env, obs_dim = env_factories(env_kwargs, cfg)
+    algo = dataclasses.replace(cfg.algo, net=dataclasses.replace(cfg.algo.net, obs_dim=obs_dim))
+    cfg = dataclasses.replace(cfg, algo=algo)
+    trainer = _start_trainer(args, cfg, env_kwargs, make_env, make_eval_env, obs_dim)
+    out = Path(args.out)
+    # the run's settings as a config file: ``--config runs/NAME/config.yaml`` repeats it
+    (out / "config.yaml").write_text(yaml.safe_dump(raw, sort_keys=False))
+    outputs = RunOutputs(out, cfg, env_kwargs, threads)
     logger = RunLogger(
-        out, cfg.episodes, trainer.episodes, not args.no_progress, snapshot,
+        out, cfg.episodes, trainer.episodes, not args.no_progress, outputs.snapshot,
         resume_from=trainer if args.resume else None,
     )  # fmt: skip
     if args.resume and logger.rolled_back:
         print(f"resume: dropped {logger.rolled_back} log rows after episode {trainer.episodes} "
               "(trained after the last checkpoint)")  # fmt: skip
-
-    def checkpoint(tr: Trainer) -> None:
-        logger.flush()
-        observation = contract.to_dict() if contract is not None else None
-        state = {**tr.state_dict(), "env": env_kwargs, "threads": threads}
-        save_checkpoint(ckpt, {**state, "observation": observation})
-        export_policy(
-            out / "policy.npz",
-            tr.learner.actor.state_dict(),
-            tr.cfg.algo.net,
-            {**meta, "episodes": tr.episodes, "env_steps": tr.env_steps},
-            contract=contract,
-        )
-
     previous = _sigterm_as_interrupt()
     try:
-        trainer.run(logger=logger, checkpoint=checkpoint)
+        trainer.run(logger=logger, checkpoint=lambda tr: outputs.checkpoint(tr, logger))
     finally:
         logger.close()
         if previous is not None:
