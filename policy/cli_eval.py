@@ -675,8 +675,8 @@ def _memory_sweep(
     return results
 
 
-def run(args: argparse.Namespace) -> int:
-    """Entry point of ``uav-companion eval``."""
+def _checked_worlds_and_memory(args: argparse.Namespace) -> tuple[list[str], list[int]]:
+    """The worlds and the memory sweep's step counts; UsageError on bad options."""
     worlds = [w.strip() for w in args.world.split(",") if w.strip()]
     bad = [w for w in worlds if w not in (*WORLDS, "mixed")]
     if bad or not worlds:
@@ -694,12 +694,13 @@ def run(args: argparse.Namespace) -> int:
             ) from None
         if not memory_steps or memory_steps[0] < 1:
             raise UsageError(f"--memory step counts must be >= 1; got {args.memory!r}")
-    runner = load_policy(args.policy)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    env_kw = {"preset": args.preset, "fdm": args.fdm, **_env_overrides(args.set)}
-    if args.guidance is not None:
-        env_kw["obs_goal"] = GUIDANCE_GOALS[args.guidance]
+    return worlds, memory_steps
+
+
+def _evaluate_worlds(
+    runner: Any, worlds: list[str], args: argparse.Namespace, env_kw: dict[str, Any]
+) -> tuple[dict[str, dict[str, Any]], dict[str, list[dict[str, Any]]]]:
+    """Each world's summary and drawn flights, a line printed per world."""
     per_world: dict[str, dict[str, Any]] = {}
     flights: dict[str, list[dict[str, Any]]] = {}
     for w in worlds:
@@ -720,6 +721,13 @@ def run(args: argparse.Namespace) -> int:
             f"stray {s['stray']['rate']:.3f} ({s['episodes']} missions)",
             flush=True,
         )
+    return per_world, flights
+
+
+def _write_table2(
+    out: Path, args: argparse.Namespace, env_kw: dict[str, Any], per_world: dict[str, Any]
+) -> None:
+    """``table2.md`` and ``table2.json`` (with the average over several worlds); printed."""
     table = dict(per_world)
     if len(per_world) > 1:
         table["average"] = _average(per_world)
@@ -731,8 +739,51 @@ def run(args: argparse.Namespace) -> int:
     meta = {"policy": str(args.policy), "fdm": args.fdm, "seed": args.seed, "env": env_kw}
     (out / "table2.json").write_text(json.dumps({"meta": meta, "table": table}, indent=1))
     print(md)
+
+
+def _train_logs(args: argparse.Namespace) -> list[Path]:
+    """The training runs' eval.csv files for Fig. 7 (``--train-log`` or the policy's own)."""
+    if args.train_log:
+        return [Path(x) for x in args.train_log.split(",") if x.strip()]
+    p = resolve_policy_path(args.policy)
+    logs = [p.with_suffix(".eval.csv") if p.suffix == ".npz" else p.parent / "eval.csv"]
+    if not logs[0].is_file():
+        logs = [p.parent / "eval.csv"]
+    return logs
+
+
+def _run_sweeps(
+    runner: Any,
+    args: argparse.Namespace,
+    env_kw: dict[str, Any],
+    memory_steps: list[int],
+    out: Path,
+) -> None:
+    """The altitude (Fig. 8), map scale (Fig. 9) and memory sweeps that were asked for."""
+    if args.altitudes:
+        altitudes = _floats(args.altitudes, "--altitudes")
+        _sweep(runner, args, env_kw, "altitude_m", altitudes, "altitude_sweep", out)
+    if args.scale:
+        _sweep(
+            runner, args, env_kw, "world_scale", _floats(args.scale, "--scale"), "scale_sweep", out
+        )
+    if args.memory:
+        _memory_sweep(runner, args, env_kw, memory_steps, out)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Entry point of ``uav-companion eval``."""
     from fdm.config import make_config
 
+    worlds, memory_steps = _checked_worlds_and_memory(args)
+    runner = load_policy(args.policy)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    env_kw = {"preset": args.preset, "fdm": args.fdm, **_env_overrides(args.set)}
+    if args.guidance is not None:
+        env_kw["obs_goal"] = GUIDANCE_GOALS[args.guidance]
+    per_world, flights = _evaluate_worlds(runner, worlds, args, env_kw)
+    _write_table2(out, args, env_kw, per_world)
     altitude_m = make_config(
         args.preset, **{k: v for k, v in env_kw.items() if k != "preset"}
     ).altitude_m
@@ -740,29 +791,6 @@ def run(args: argparse.Namespace) -> int:
         plot_trajectories(flights, altitude_m, out / "trajectories.png")
     if args.failures:
         plot_failures(flights, altitude_m, out / "failures.png")
-    logs: list[Path] = []
-    if args.train_log:
-        logs = [Path(x) for x in args.train_log.split(",") if x.strip()]
-    else:
-        p = resolve_policy_path(args.policy)
-        logs = [p.with_suffix(".eval.csv") if p.suffix == ".npz" else p.parent / "eval.csv"]
-        if not logs[0].is_file():
-            logs = [p.parent / "eval.csv"]
-    plot_convergence(logs, out / "convergence.png")
-    if args.altitudes:
-        _sweep(
-            runner,
-            args,
-            env_kw,
-            "altitude_m",
-            _floats(args.altitudes, "--altitudes"),
-            "altitude_sweep",
-            out,
-        )
-    if args.scale:
-        _sweep(
-            runner, args, env_kw, "world_scale", _floats(args.scale, "--scale"), "scale_sweep", out
-        )
-    if args.memory:
-        _memory_sweep(runner, args, env_kw, memory_steps, out)
+    plot_convergence(_train_logs(args), out / "convergence.png")
+    _run_sweeps(runner, args, env_kw, memory_steps, out)
     return 0
