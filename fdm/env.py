@@ -88,6 +88,17 @@ def proximity_radius_m(cfg: EnvConfig, negligible: float = 1e-3) -> float:
     return float(min(cfg.range_max_m, max(r, cfg.collision_distance_m + 1.0)))
 
 
+def _fleet_backend(cfg: EnvConfig, n: int) -> FlightBackend:
+    """The flight backend of ``cfg.fdm`` for ``n`` agents (kinematic limits from ``cfg``)."""
+    options = dict(cfg.fdm_options)
+    if cfg.fdm == "kinematic":
+        options.setdefault("turn_time_constant_s", cfg.kinematic_turn_time_constant_s)
+        options.setdefault("max_yaw_rate_rad_s", cfg.kinematic_max_yaw_rate_rad_s)
+        options.setdefault("accel_max_m_s2", cfg.kinematic_accel_max_m_s2)
+        options.setdefault("lateral_accel_max_m_s2", cfg.kinematic_lateral_accel_max_m_s2)
+    return make_backend(cfg.fdm, n, altitude_m=cfg.altitude_m, speed_m_s=cfg.speed_m_s, **options)
+
+
 class NavCore:
     """N agents navigating cities: the pure batched step behind both gymnasium envs.
 
@@ -123,18 +134,15 @@ class NavCore:
         self.offsets_rad = cfg.range_finder_offsets_rad
         self.ahead = int(np.argmin(np.abs(self.offsets_rad)))  # the free-space reward's beam
         self.proximity_radius_m = proximity_radius_m(cfg)
-        options = dict(cfg.fdm_options)
-        if cfg.fdm == "kinematic":
-            options.setdefault("turn_time_constant_s", cfg.kinematic_turn_time_constant_s)
-            options.setdefault("max_yaw_rate_rad_s", cfg.kinematic_max_yaw_rate_rad_s)
-            options.setdefault("accel_max_m_s2", cfg.kinematic_accel_max_m_s2)
-            options.setdefault("lateral_accel_max_m_s2", cfg.kinematic_lateral_accel_max_m_s2)
-        self.backend: FlightBackend = make_backend(
-            cfg.fdm, self.n, altitude_m=cfg.altitude_m, speed_m_s=cfg.speed_m_s, **options
-        )
+        self.backend: FlightBackend = _fleet_backend(cfg, self.n)
         self.sensors = SensorSuite.from_config(cfg, self.n)
         self.rng = np.random.default_rng(0)
-        n = self.n
+        self._init_agent_state()
+        self._init_step_state()
+
+    def _init_agent_state(self) -> None:
+        """Per-agent episode arrays: mission, counters, observation, guidance."""
+        cfg, n = self.cfg, self.n
         self.slot = np.full(n, -1, dtype=np.int64)
         self.goal = np.zeros((n, 2))
         self.steps = np.zeros(n, dtype=np.int64)
@@ -162,6 +170,10 @@ class NavCore:
         self.ended_explorers: list[Any] = [None] * n  # each agent's previous mission's
         self.map_params: Any = None
         self.map_prior: Any = None
+
+    def _init_step_state(self) -> None:
+        """The clock, collision prevention's counters and the fused step's scratch."""
+        cfg, n = self.cfg, self.n
         self.time_s = 0.0
         # collision prevention (fdm.collision): where it acted at the last step, and on how
         # many steps of the current episode
@@ -224,39 +236,9 @@ class NavCore:
         dep = np.zeros((self.n, 2))
         yaw0 = np.zeros(self.n)
         if self.missions is not None:
-            for i in idx:
-                m = self.missions[self.next_mission % len(self.missions)]
-                self.mission_id[i] = m.mission_id
-                self.next_mission += 1
-                slot = self.pool.add((m.world_kind, m.world_seed), self.capacity)
-                self.slot[i] = slot
-                self.pool.refcount[slot] += 1
-                dep[i] = m.departure_ne_m
-                self.goal[i] = m.destination_ne_m
-                yaw0[i] = m.initial_yaw_rad
-            self.pool.index()
+            self._next_fixed_missions(idx, dep, yaw0)
         else:
-            self._resets_since_refresh += idx.size
-            self._refresh()
-            if len(self._active) > 1:
-                choice = self.rng.integers(len(self._active), size=idx.size)
-            else:  # the same: a draw from a range of one consumes no random bits
-                choice = np.zeros(idx.size, dtype=np.int64)
-            for i, c in zip(idx, choice, strict=True):
-                slot = self.pool.add(self._active[int(c)], self.capacity, self._active)
-                self.slot[i] = slot
-                self.pool.refcount[slot] += 1
-            self.pool.index()
-            lo, hi = self.cfg.mission_min_distance_m, self.cfg.mission_max_distance_m
-            slots = self.slot[idx]
-            for slot in np.unique(slots):
-                agents = idx[slots == slot]
-                pts = self.pool.free_points[int(slot)]
-                d, g = sample_mission_batch(pts, self.rng, lo, hi, agents.size)
-                dep[agents], self.goal[agents] = d, g
-                if self.cfg.mission_enclosed_fraction > 0:
-                    self._enclosed_departures(int(slot), agents, dep)
-            yaw0[idx] = self.rng.uniform(-math.pi, math.pi, idx.size)
+            self._draw_missions(idx, dep, yaw0)
         if self.fused and self.fused_ok():
             self._reset_fused(idx, dep, yaw0)
             return
@@ -270,6 +252,54 @@ class NavCore:
         self.dist_prev[idx] = np.hypot(
             self.goal[idx, 0] - truth.north_m[idx], self.goal[idx, 1] - truth.east_m[idx]
         )
+        self._start_guidance(idx)
+        self._sense(idx)
+
+    def _next_fixed_missions(self, idx: np.ndarray, dep: np.ndarray, yaw0: np.ndarray) -> None:
+        """The agents ``idx`` take the next missions of the fixed list, in turn."""
+        assert self.missions is not None
+        for i in idx:
+            m = self.missions[self.next_mission % len(self.missions)]
+            self.mission_id[i] = m.mission_id
+            self.next_mission += 1
+            slot = self.pool.add((m.world_kind, m.world_seed), self.capacity)
+            self.slot[i] = slot
+            self.pool.refcount[slot] += 1
+            dep[i] = m.departure_ne_m
+            self.goal[i] = m.destination_ne_m
+            yaw0[i] = m.initial_yaw_rad
+        self.pool.index()
+
+    def _draw_missions(self, idx: np.ndarray, dep: np.ndarray, yaw0: np.ndarray) -> None:
+        """The agents ``idx`` draw a city of the pool, a mission in it and a heading."""
+        self._resets_since_refresh += idx.size
+        self._refresh()
+        if len(self._active) > 1:
+            choice = self.rng.integers(len(self._active), size=idx.size)
+        else:  # the same: a draw from a range of one consumes no random bits
+            choice = np.zeros(idx.size, dtype=np.int64)
+        for i, c in zip(idx, choice, strict=True):
+            slot = self.pool.add(self._active[int(c)], self.capacity, self._active)
+            self.slot[i] = slot
+            self.pool.refcount[slot] += 1
+        self.pool.index()
+        lo, hi = self.cfg.mission_min_distance_m, self.cfg.mission_max_distance_m
+        slots = self.slot[idx]
+        for slot in np.unique(slots):
+            agents = idx[slots == slot]
+            pts = self.pool.free_points[int(slot)]
+            d, g = sample_mission_batch(pts, self.rng, lo, hi, agents.size)
+            dep[agents], self.goal[agents] = d, g
+            if self.cfg.mission_enclosed_fraction > 0:
+                self._enclosed_departures(int(slot), agents, dep)
+        yaw0[idx] = self.rng.uniform(-math.pi, math.pi, idx.size)
+
+    def _start_guidance(self, idx: np.ndarray) -> None:
+        """Start the per-mission guidance state of the agents ``idx``.
+
+        The geodesic fields (progress reward, privileged inputs), the oracle's carrot
+        field, or a fresh explorer.
+        """
         if self.geodesic or self.cfg.privileged_obs:
             for i in idx:
                 grid = self.pool.grid(int(self.slot[i]))
@@ -292,7 +322,6 @@ class NavCore:
                 self.explorers[i] = ExploreGuide(
                     [tuple(self.goal[i])], bounds_m=bounds, params=self.map_params, prior=prior
                 )
-        self._sense(idx)
 
     def _map_prior(self, world: World) -> Any:
         """The onboard map a mission in ``world`` starts from (None: an empty one).
