@@ -18,6 +18,7 @@ import sys
 from typing import Any
 
 import numpy as np
+from trace_compare import save_and_compare
 
 from fdm.env import CityNavVecEnv
 
@@ -63,19 +64,8 @@ def main(argv: list[str] | None = None) -> int:
     for name, (lanes, options) in SETTINGS.items():
         for key, arr in rollout(lanes, options, args.steps, args.seed).items():
             arrays[f"{name}/{key}"] = arr
-    np.savez(args.out, **arrays)  # type: ignore[arg-type]
     print(f"{len(arrays)} arrays, {sum(a.size for a in arrays.values())} values")
-    if args.compare is None:
-        return 0
-    ref = np.load(args.compare)
-    bad = sorted(set(ref.files) ^ set(arrays))
-    for name in sorted(set(ref.files) & set(arrays)):
-        if ref[name].shape != arrays[name].shape or not np.array_equal(
-            ref[name], arrays[name], equal_nan=True
-        ):
-            bad.append(name)
-    print("identical" if not bad else f"DIFFERENT: {', '.join(bad)}")
-    return 1 if bad else 0
+    return save_and_compare(arrays, args.out, args.compare)
 
 
 if __name__ == "__main__":

@@ -19,6 +19,7 @@ import sys
 from typing import Any
 
 import numpy as np
+from trace_compare import save_and_compare
 
 from autopilot import faults as fl
 from autopilot.sitl import Sitl, SitlConfig
@@ -94,20 +95,9 @@ def main(argv: list[str] | None = None) -> int:
     for fdm in args.fdm:
         for name, arr in trace(fdm, args.steps, args.seed, args.world).items():
             arrays[f"{fdm}/{name}"] = arr
-    np.savez(args.out, **arrays)  # type: ignore[arg-type]
     for name, arr in arrays.items():
         print(f"{name}: {arr.shape}")
-    if args.compare is None:
-        return 0
-    ref = np.load(args.compare)
-    bad = sorted(set(ref.files) ^ set(arrays))
-    for name in sorted(set(ref.files) & set(arrays)):
-        if ref[name].shape != arrays[name].shape or not np.array_equal(
-            ref[name], arrays[name], equal_nan=True
-        ):
-            bad.append(name)
-    print("identical" if not bad else f"DIFFERENT: {', '.join(bad)}")
-    return 1 if bad else 0
+    return save_and_compare(arrays, args.out, args.compare)
 
 
 if __name__ == "__main__":
