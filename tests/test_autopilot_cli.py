@@ -8,6 +8,7 @@ import sys
 from pymavlink import mavutil
 
 from app.cli import main
+from tests.harness import read_until
 
 
 def test_bad_options_exit_2_with_one_line(capsys):
@@ -47,7 +48,6 @@ def test_sim_prints_ready_and_status_and_writes_a_tlog(tmp_path):
 
 def test_sigint_and_sigterm_stop_the_sim_cleanly(tmp_path):
     import signal
-    import time
 
     for sig in (signal.SIGINT, signal.SIGTERM):
         tlog = tmp_path / f"{sig}.tlog"
@@ -55,12 +55,7 @@ def test_sigint_and_sigterm_stop_the_sim_cleanly(tmp_path):
                "--companion", "udpout:127.0.0.1:9", "--tlog", str(tlog)]  # fmt: skip
         p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
         try:
-            end = time.monotonic() + 60
-            while time.monotonic() < end:
-                line = p.stdout.readline()
-                if line.startswith("READY") or not line:
-                    break
-            assert line.startswith("READY")
+            assert read_until(p, lambda line: line.startswith("READY"), 60)
             p.send_signal(sig)
             assert p.wait(10) == 0
         finally:

@@ -22,6 +22,8 @@ from pathlib import Path
 import pytest
 import yaml
 
+from tests.harness import read_until
+
 ROOT = Path(__file__).resolve().parent.parent
 SPEEDUP = "20"
 
@@ -123,7 +125,7 @@ def test_short_flight_end_to_end(tmp_path):
     assert _param_sets(out / "companion.tlog") >= {
         ("GF_MAX_HOR_DIST", 400.0), ("GF_MAX_VER_DIST", 120.0), ("GF_ACTION", 3.0),
         ("CP_DIST", 4.0), ("CP_GO_NO_DATA", 0.0),  # the mission's brake, also on the vehicle
-    }
+    }  # fmt: skip
 
 
 @pytest.mark.slow
@@ -146,14 +148,8 @@ def _start_sim(tmp_path: Path, port: int, gcs: int, home: str) -> subprocess.Pop
          "--gcs", f"udpout:127.0.0.1:{gcs}", "--tlog", str(tmp_path / "v.tlog")],  # fmt: skip
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=ROOT,
     )  # fmt: skip
-    end = time.monotonic() + 60
-    assert p.stdout is not None
-    while time.monotonic() < end:
-        line = p.stdout.readline()
-        if line.startswith("READY"):
-            return p
-        if p.poll() is not None:
-            break
+    if read_until(p, lambda line: line.startswith("READY"), 60):
+        return p
     p.kill()
     raise AssertionError("simulator did not start")
 
@@ -190,15 +186,13 @@ def test_companion_restart_mid_flight_resumes(tmp_path):
                 "--connect", f"udpin://0.0.0.0:{port}", "--speedup", SPEEDUP]  # fmt: skip
         first = subprocess.Popen(base + ["--out", str(tmp_path / "first")], stdout=subprocess.PIPE,
                                  stderr=subprocess.STDOUT, text=True, cwd=ROOT)  # fmt: skip
-        assert first.stdout is not None
-        end = time.monotonic() + 60
-        seen = []
-        while time.monotonic() < end:
-            line = first.stdout.readline()
-            seen.append(line)
+        seen: list[str] = []
+
+        def a_third_of_the_way(line: str) -> bool:
             m = re.search(r"to go\s+(\d+) m", line)
-            if m and int(m.group(1)) < 190:  # a third of the way: kill the companion hard
-                break
+            return bool(m and int(m.group(1)) < 190)
+
+        read_until(first, a_third_of_the_way, 60, seen)  # then kill the companion hard
         first.kill()
         first.wait(5)
         assert any("to go" in ln for ln in seen), "".join(seen)[-2000:]
@@ -254,14 +248,8 @@ def test_from_vehicle_ground_station_upload(tmp_path):
 
         # upload only once the companion waits for it (subscribed to mission changes): a
         # fixed head start lost the race on a loaded machine and the change went unseen
-        assert fly.stdout is not None
         seen: list[str] = []
-        end = time.monotonic() + 90
-        while time.monotonic() < end and not any("waiting for a ground station" in x for x in seen):
-            line = fly.stdout.readline()
-            if not line and fly.poll() is not None:
-                break
-            seen.append(line)
+        read_until(fly, lambda line: "waiting for a ground station" in line, 90, seen)
         asyncio.run(upload())
         rest, _ = fly.communicate(timeout=100)
         stdout = "".join(seen) + rest
@@ -334,14 +322,10 @@ def test_ground_station_takes_the_mode_companion_stops(tmp_path):
                 await gs.add_any_connection(f"udpin://0.0.0.0:{gcs}")
                 system = await gs.first_autopilot(timeout_s=60)
                 assert system is not None
-                assert fly.stdout is not None
                 loop = asyncio.get_running_loop()
-                end = time.monotonic() + 60
-                while time.monotonic() < end:
-                    line = await loop.run_in_executor(None, fly.stdout.readline)
-                    lines.append(line)
-                    if "to go" in line:
-                        break
+                await loop.run_in_executor(
+                    None, read_until, fly, lambda line: "to go" in line, 60, lines
+                )
                 action = ActionAsync(system)
                 await asyncio.wait_for(action.hold(), 10)  # the ground station takes over
                 action.destroy()
