@@ -3,24 +3,18 @@
 from __future__ import annotations
 
 import asyncio
-import math
-import socket
 
 import pytest
 
 from autopilot.params import PARAM_SPECS
-from autopilot.sitl import SitlConfig, start_sitl_thread
+from autopilot.sitl import SitlConfig
+from mission.link import free_udp_port
+from tests.harness import run_with_sitl, waypoint
 
 mavsdk = pytest.importorskip("mavsdk")
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk  # noqa: E402
-from mavsdk.asyncio.plugins.mission_raw import MissionItem, MissionRawAsync  # noqa: E402
+from mavsdk.asyncio.plugins.mission_raw import MissionRawAsync  # noqa: E402
 from mavsdk.asyncio.plugins.param import ParamAsync  # noqa: E402
-
-
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -35,12 +29,7 @@ def test_gcs_params_and_mission_with_companion_mission_changed():
         fdm="kinematic", speedup=5.0, seed=11,
         links=(f"udpout:127.0.0.1:{gcs_port}", f"udpout:127.0.0.1:{comp_port}"),
     )  # fmt: skip
-    th, stop, sitl = start_sitl_thread(cfg)
-    try:
-        asyncio.run(asyncio.wait_for(_session(gcs_port, comp_port, sitl), 60.0))
-    finally:
-        stop.set()
-        th.join(10.0)
+    run_with_sitl(cfg, lambda sitl: _session(gcs_port, comp_port, sitl), 60.0)
 
 
 async def _session(gcs_port: int, comp_port: int, sitl) -> None:
@@ -78,23 +67,7 @@ async def _session(gcs_port: int, comp_port: int, sitl) -> None:
         items = []
         for k in range(4):
             lat, lon, _ = origin.to_geodetic(ep.home_north_m + 25.0 * k, ep.home_east_m, 0.0)
-            items.append(
-                MissionItem(
-                    k,
-                    6,
-                    16,
-                    int(k == 0),
-                    1,
-                    0.0,
-                    2.0,
-                    0.0,
-                    math.nan,
-                    int(round(lat * 1e7)),
-                    int(round(lon * 1e7)),
-                    20.0 + k,
-                    0,
-                )  # fmt: skip
-            )
+            items.append(waypoint(k, lat, lon, 20.0 + k, 2.0))
         gmission = MissionRawAsync(gsys)
         await gmission.upload_mission(items)
         await asyncio.wait_for(changed.wait(), 10.0)

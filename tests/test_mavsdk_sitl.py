@@ -5,27 +5,22 @@ from __future__ import annotations
 import asyncio
 import json
 import math
-import socket
 
 import pytest
 
-from autopilot.sitl import SitlConfig, start_sitl_thread
+from autopilot.sitl import SitlConfig
+from mission.link import free_udp_port
+from tests.harness import run_with_sitl, waypoint
 
 mavsdk = pytest.importorskip("mavsdk")
 from mavsdk.asyncio import Mavsdk  # noqa: E402
 from mavsdk.asyncio.plugins.action import ActionAsync  # noqa: E402
 from mavsdk.asyncio.plugins.mavlink_direct import MavlinkDirectAsync  # noqa: E402
-from mavsdk.asyncio.plugins.mission_raw import MissionItem, MissionRawAsync  # noqa: E402
+from mavsdk.asyncio.plugins.mission_raw import MissionRawAsync  # noqa: E402
 from mavsdk.asyncio.plugins.offboard import OffboardAsync  # noqa: E402
 from mavsdk.asyncio.plugins.telemetry import FlightMode, TelemetryAsync  # noqa: E402
 
 SPEEDUP = 10.0
-
-
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -68,12 +63,7 @@ def test_mavsdk_offboard_flight_end_to_end(fdm):
         seed=3,
         sensor_noise=True,
     )
-    th, stop, sitl = start_sitl_thread(cfg)
-    try:
-        asyncio.run(asyncio.wait_for(_flight(port, sitl), 90.0))
-    finally:
-        stop.set()
-        th.join(10.0)
+    run_with_sitl(cfg, lambda sitl: _flight(port, sitl), 90.0)
 
 
 async def _flight(port: int, sitl) -> None:
@@ -156,12 +146,7 @@ async def _flight(port: int, sitl) -> None:
 def test_mavsdk_mission_flight_near_home():
     port = free_udp_port()
     cfg = SitlConfig(fdm="kinematic", speedup=SPEEDUP, links=(f"udpout:127.0.0.1:{port}",), seed=5)
-    th, stop, sitl = start_sitl_thread(cfg)
-    try:
-        asyncio.run(asyncio.wait_for(_mission(port, sitl), 60.0))
-    finally:
-        stop.set()
-        th.join(10.0)
+    run_with_sitl(cfg, lambda sitl: _mission(port, sitl), 60.0)
 
 
 async def _mission(port: int, sitl) -> None:
@@ -182,23 +167,7 @@ async def _mission(port: int, sitl) -> None:
         items = []
         for k, (dn, de) in enumerate(pts):
             lat, lon, _ = ep.config.origin.to_geodetic(home_n + dn, home_e + de, 0)
-            items.append(
-                MissionItem(
-                    k,
-                    6,
-                    16,
-                    int(k == 0),
-                    1,
-                    0.0,
-                    1.0,
-                    0.0,
-                    math.nan,
-                    int(round(lat * 1e7)),
-                    int(round(lon * 1e7)),
-                    5.0,
-                    0,
-                )  # fmt: skip
-            )
+            items.append(waypoint(k, lat, lon, 5.0, 1.0))
         await mission.upload_mission(items)
         await action.arm()
         await mission.start_mission()
