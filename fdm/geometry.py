@@ -374,6 +374,41 @@ def _dda_start(rn, re, dn, de, t0, inv_n, inv_e, cell, nx, ny):  # type: ignore[
 
 
 @nb.njit(cache=True, fastmath=False, inline="always")
+def _dda_reenter(rn, re, dn, de, t_cur, inv_n, inv_e, cell, nx, ny, tx, ty):  # type: ignore[no-untyped-def]
+    """The cell at ``t_cur`` along the beam after a jump, and where it leaves that cell.
+
+    ``tx`` / ``ty`` stay as they are along an axis the beam does not move on. Shared by
+    the 2-D and the 3-D traversal.
+    """
+    ix = min(nx - 1, max(0, int(np.floor((rn + t_cur * dn) / cell))))
+    iy = min(ny - 1, max(0, int(np.floor((re + t_cur * de) / cell))))
+    if dn != 0.0:
+        tx = ((ix + (1 if dn > 0.0 else 0)) * cell - rn) * inv_n
+    if de != 0.0:
+        ty = ((iy + (1 if de > 0.0 else 0)) * cell - re) * inv_e
+    return ix, iy, tx, ty
+
+
+@nb.njit(cache=True, fastmath=False, inline="always")
+def _dda_next(ix, iy, sx, sy, tx, ty, rn, re, dn, de, inv_n, inv_e, cell, nx, ny):  # type: ignore[no-untyped-def]
+    """Step into the next cell along the beam; the last entry False once it left the grid.
+
+    Shared by the 2-D and the 3-D traversal.
+    """
+    if tx <= ty:
+        ix += sx
+        if ix < 0 or ix >= nx:
+            return ix, iy, tx, ty, False
+        tx = ((ix + (1 if dn > 0.0 else 0)) * cell - rn) * inv_n
+    else:
+        iy += sy
+        if iy < 0 or iy >= ny:
+            return ix, iy, tx, ty, False
+        ty = ((iy + (1 if de > 0.0 else 0)) * cell - re) * inv_e
+    return ix, iy, tx, ty, True
+
+
+@nb.njit(cache=True, fastmath=False, inline="always")
 def _cast_one(pn, pe, dn, de, t_max, cseg, cell_start, clear, gx0, gy0, cell, nx, ny, base):  # type: ignore[no-untyped-def]
     """Distance to the first wall along a unit ray within ``t_max``; inf if none.
 
@@ -386,23 +421,16 @@ def _cast_one(pn, pe, dn, de, t_max, cseg, cell_start, clear, gx0, gy0, cell, nx
         return np.inf
     ix, iy, sx, sy, tx, ty = _dda_start(rn, re, dn, de, t0, inv_n, inv_e, cell, nx, ny)
     best = np.inf
-    row = base + ix * ny
     t_cur = t0
     while True:
-        c = row + iy
+        c = base + ix * ny + iy
         free = clear[c]
         if free > 0.0:
             # no wall within ``free`` of this cell: jump along the beam
             t_cur += free
             if t_cur >= t1:
                 break
-            ix = min(nx - 1, max(0, int(np.floor((rn + t_cur * dn) / cell))))
-            iy = min(ny - 1, max(0, int(np.floor((re + t_cur * de) / cell))))
-            row = base + ix * ny
-            if dn != 0.0:
-                tx = ((ix + (1 if dn > 0.0 else 0)) * cell - rn) * inv_n
-            if de != 0.0:
-                ty = ((iy + (1 if de > 0.0 else 0)) * cell - re) * inv_e
+            ix, iy, tx, ty = _dda_reenter(rn, re, dn, de, t_cur, inv_n, inv_e, cell, nx, ny, tx, ty)
             continue
         for q in range(cell_start[c], cell_start[c + 1]):
             t = _ray_segment(pn, pe, dn, de, cseg[q, 0], cseg[q, 1], cseg[q, 2], cseg[q, 3])
@@ -412,17 +440,11 @@ def _cast_one(pn, pe, dn, de, t_max, cseg, cell_start, clear, gx0, gy0, cell, nx
         if best <= t_exit or t_exit >= t1:
             break
         t_cur = t_exit
-        if tx <= ty:
-            ix += sx
-            if ix < 0 or ix >= nx:
-                break
-            row += sx * ny
-            tx = ((ix + (1 if dn > 0.0 else 0)) * cell - rn) * inv_n
-        else:
-            iy += sy
-            if iy < 0 or iy >= ny:
-                break
-            ty = ((iy + (1 if de > 0.0 else 0)) * cell - re) * inv_e
+        ix, iy, tx, ty, inside = _dda_next(
+            ix, iy, sx, sy, tx, ty, rn, re, dn, de, inv_n, inv_e, cell, nx, ny
+        )
+        if not inside:
+            break
     if best > t_max:
         return np.inf
     return best
@@ -989,9 +1011,61 @@ def _inside_building(pn, pe, seg, s0, s1):  # type: ignore[no-untyped-def]
 
 
 @nb.njit(cache=True, fastmath=False, inline="always")
+def _cast_down_3d(pn, pe, alt, max_range, w, grid3):  # type: ignore[no-untyped-def]
+    """A beam straight down: the roof below or the ground (inf beyond ``max_range``)."""
+    (_cseg, _cseg_h, _cell_start, _clear_all, b_start, b_items, b_seg0, b_h, seg,
+     gx0_, gy0_, cell_, nx_, ny_, base_, _h_max, _clear_walls) = grid3  # fmt: skip
+    cell = cell_[w]
+    nx = nx_[w]
+    ny = ny_[w]
+    base = base_[w]
+    best = alt
+    ix = int(np.floor((pn - gx0_[w]) / cell))
+    iy = int(np.floor((pe - gy0_[w]) / cell))
+    if ix >= 0 and ix < nx and iy >= 0 and iy < ny:
+        c = base + ix * ny + iy
+        for q in range(b_start[c], b_start[c + 1]):
+            b = b_items[q]
+            if b_h[b] < alt and alt - b_h[b] < best:
+                if _inside_building(pn, pe, seg, b_seg0[b], b_seg0[b + 1]):
+                    best = alt - b_h[b]
+    return best if best <= max_range else np.inf
+
+
+@nb.njit(cache=True, fastmath=False, inline="always")
+def _hit_in_cell_3d(best, c, pn, pe, alt, dn, de, el, tan_el, t_cur, s_exit, grid3):  # type: ignore[no-untyped-def]
+    """The nearest hit (horizontal distance) so far, after the tests in cell ``c``.
+
+    The cell's walls where the beam passes below their tops and, for a descending beam,
+    the roofs it reaches within the cell.
+    """
+    (cseg, cseg_h, cell_start, _clear_all, b_start, b_items, b_seg0, b_h, seg,
+     _gx0, _gy0, _cell, _nx, _ny, _base, _h_max, _clear_walls) = grid3  # fmt: skip
+    for q in range(cell_start[c], cell_start[c + 1]):
+        t = _ray_segment(pn, pe, dn, de, cseg[q, 0], cseg[q, 1], cseg[q, 2], cseg[q, 3])
+        if t < best:
+            z = alt + t * tan_el
+            if z >= -1e-9 and z < cseg_h[q]:
+                best = t
+    if el < 0.0:
+        for q in range(b_start[c], b_start[c + 1]):
+            b = b_items[q]
+            h = b_h[b]
+            if h >= alt:
+                continue
+            t = (alt - h) / (-tan_el)
+            # test each roof once, in the cell where the beam reaches its height
+            if t >= best or t < t_cur - 1e-6 or t > s_exit + 1e-6:
+                continue
+            if _inside_building(pn + t * dn, pe + t * de, seg, b_seg0[b], b_seg0[b + 1]):
+                best = t
+    return best
+
+
+@nb.njit(cache=True, fastmath=False, inline="always")
 def _cast_one_3d(pn, pe, alt, psi, el, max_range, w, grid3):  # type: ignore[no-untyped-def]
     """Slant range along one 3-D beam of an agent in world ``w`` (inf if none in range)."""
-    (cseg, cseg_h, cell_start, clear_all, b_start, b_items, b_seg0, b_h, seg,
+    (_cseg, _cseg_h, _cell_start, clear_all, _b_start, _b_items, _b_seg0, _b_h, _seg,
      gx0_, gy0_, cell_, nx_, ny_, base_, h_max_, clear_walls) = grid3  # fmt: skip
     # only a descending beam can meet a roof, so only it must stop at footprint cells
     clear = clear_all if el < 0.0 else clear_walls
@@ -1009,17 +1083,7 @@ def _cast_one_3d(pn, pe, alt, psi, el, max_range, w, grid3):  # type: ignore[no-
     if ce < 1e-9:  # straight up or down: only a roof below or the ground
         if el > 0.0:
             return np.inf
-        best = alt
-        ix = int(np.floor(rn / cell))
-        iy = int(np.floor(re / cell))
-        if ix >= 0 and ix < nx and iy >= 0 and iy < ny:
-            c = base + ix * ny + iy
-            for q in range(b_start[c], b_start[c + 1]):
-                b = b_items[q]
-                if b_h[b] < alt and alt - b_h[b] < best:
-                    if _inside_building(pn, pe, seg, b_seg0[b], b_seg0[b + 1]):
-                        best = alt - b_h[b]
-        return best if best <= max_range else np.inf
+        return _cast_down_3d(pn, pe, alt, max_range, w, grid3)
     dn = np.cos(psi)
     de = np.sin(psi)
     s_end = max_range * ce
@@ -1041,45 +1105,20 @@ def _cast_one_3d(pn, pe, alt, psi, el, max_range, w, grid3):  # type: ignore[no-
                 t_cur += free
                 if t_cur >= t1:
                     break
-                ix = min(nx - 1, max(0, int(np.floor((rn + t_cur * dn) / cell))))
-                iy = min(ny - 1, max(0, int(np.floor((re + t_cur * de) / cell))))
-                if dn != 0.0:
-                    tx = ((ix + (1 if dn > 0.0 else 0)) * cell - rn) * inv_n
-                if de != 0.0:
-                    ty = ((iy + (1 if de > 0.0 else 0)) * cell - re) * inv_e
+                ix, iy, tx, ty = _dda_reenter(
+                    rn, re, dn, de, t_cur, inv_n, inv_e, cell, nx, ny, tx, ty
+                )
                 continue
             s_exit = min(tx, ty)
-            for q in range(cell_start[c], cell_start[c + 1]):
-                t = _ray_segment(pn, pe, dn, de, cseg[q, 0], cseg[q, 1], cseg[q, 2], cseg[q, 3])
-                if t < best:
-                    z = alt + t * tan_el
-                    if z >= -1e-9 and z < cseg_h[q]:
-                        best = t
-            if el < 0.0:
-                for q in range(b_start[c], b_start[c + 1]):
-                    b = b_items[q]
-                    h = b_h[b]
-                    if h >= alt:
-                        continue
-                    t = (alt - h) / (-tan_el)
-                    # test each roof once, in the cell where the beam reaches its height
-                    if t >= best or t < t_cur - 1e-6 or t > s_exit + 1e-6:
-                        continue
-                    if _inside_building(pn + t * dn, pe + t * de, seg, b_seg0[b], b_seg0[b + 1]):
-                        best = t
+            best = _hit_in_cell_3d(best, c, pn, pe, alt, dn, de, el, tan_el, t_cur, s_exit, grid3)
             if best <= s_exit or s_exit >= t1:
                 break
             t_cur = s_exit
-            if tx <= ty:
-                ix += sx
-                if ix < 0 or ix >= nx:
-                    break
-                tx = ((ix + (1 if dn > 0.0 else 0)) * cell - rn) * inv_n
-            else:
-                iy += sy
-                if iy < 0 or iy >= ny:
-                    break
-                ty = ((iy + (1 if de > 0.0 else 0)) * cell - re) * inv_e
+            ix, iy, tx, ty, inside = _dda_next(
+                ix, iy, sx, sy, tx, ty, rn, re, dn, de, inv_n, inv_e, cell, nx, ny
+            )
+            if not inside:
+                break
     best = min(best, s_ground)
     slant = best / ce
     if slant > max_range:
