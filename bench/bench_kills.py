@@ -41,6 +41,7 @@ import threading
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import yaml
@@ -166,6 +167,96 @@ def _fly_cmd(path: Path, out: Path, port: int, args: argparse.Namespace) -> list
             "--timeout", "600"]  # fmt: skip
 
 
+def _write_mission(m: dict, run_dir: Path, args: argparse.Namespace) -> tuple[Path, dict]:
+    """The trial's mission file (RTL on link loss, the policy override); path and spec."""
+    run_dir.mkdir(parents=True, exist_ok=True)
+    spec = {k: v for k, v in m.items() if not k.startswith("_")}
+    spec["on_fault"] = {"link_loss": "rtl"}  # the default, said out loud
+    if args.policy:
+        spec["policy"] = args.policy
+    path = run_dir / "mission.yaml"
+    path.write_text(yaml.safe_dump(spec))
+    return path, spec
+
+
+def _navigating(fly: subprocess.Popen[str], log: Any, timeout_s: float) -> bool:
+    """Copy ``fly``'s output to ``log`` until its first "to go" line; False if none came."""
+    assert fly.stdout is not None
+    end = time.monotonic() + timeout_s
+    for line in fly.stdout:
+        log.write(line)
+        if "to go" in line:
+            return True
+        if time.monotonic() > end:
+            break
+    return False
+
+
+def _kill_at(
+    fly: subprocess.Popen[str], gcs: GroundStation, nav_vehicle_s: float, at_s: float
+) -> None:
+    """SIGKILL ``fly`` ``at_s`` vehicle seconds after navigation began (or when it stopped)."""
+    wait_end = time.monotonic() + at_s + 120.0  # a vehicle clock that stopped
+    while time.monotonic() < wait_end and fly.poll() is None:
+        if gcs.state.vehicle_time_s - nav_vehicle_s >= at_s:
+            break
+        time.sleep(0.02)
+    fly.kill()
+
+
+def _watch(st: VehicleState, modes_before: int, deadline: float) -> None:
+    """Wait until the vehicle crashed, or landed after the event, or the deadline."""
+    while time.monotonic() < deadline:
+        landed = not st.armed and st.relative_alt_m < 1.0
+        if st.crashed or (landed and st.modes[modes_before:]):
+            break
+        time.sleep(0.1)
+
+
+def _record_outcome(
+    trial: Trial,
+    st: VehicleState,
+    nav: tuple[float, float, int],
+    dep: dict,
+) -> None:
+    """Record what the vehicle did after the event.
+
+    ``nav``: the vehicle clock, the wall clock and the number of modes seen when
+    navigation began.
+    """
+    from mission.geo import geodetic_to_local
+
+    nav_vehicle_s, nav_wall_s0, modes_before = nav
+    trial.outcome = classify(st)
+    span_wall_s = time.monotonic() - nav_wall_s0
+    if span_wall_s > 0 and math.isfinite(nav_vehicle_s):
+        trial.ratio = round((st.vehicle_time_s - nav_vehicle_s) / span_wall_s, 2)
+        if trial.kind == "blackout":
+            trial.blackout_vehicle_s = round(trial.blackout_wall_s * trial.ratio, 1)
+    trial.modes_after = st.modes[modes_before:]
+    if trial.outcome == "crash":
+        trial.detail = st.crash_text
+    if trial.outcome == "landed" and math.isfinite(st.lat_deg):
+        n, e = geodetic_to_local(st.lat_deg, st.lon_deg, dep["lat_deg"], dep["lon_deg"])
+        trial.landed_from_home_m = round(math.hypot(n, e), 1)
+
+
+def _companion_verdict(
+    trial: Trial, fly: subprocess.Popen[str], drain: threading.Thread, run_dir: Path
+) -> None:
+    """After a blackout: ``fly``'s own outcome and message from its summary."""
+    try:
+        fly.wait(60)
+    except subprocess.TimeoutExpired:
+        fly.kill()
+    drain.join(5)
+    try:
+        s = json.loads((run_dir / "fly" / "summary.json").read_text())
+        trial.companion_outcome, trial.companion_message = s["outcome"], s["message"]
+    except (OSError, ValueError, KeyError):
+        trial.companion_outcome = "no summary"
+
+
 def run_trial(
     kind: str,
     m: dict,
@@ -181,16 +272,9 @@ def run_trial(
     they are the vehicle seconds over ``ratio``, the speed the simulator kept last.
     """
     from app.child_sim import ChildSim, sim_argv
-    from mission.geo import geodetic_to_local
     from mission.link import free_udp_port
 
-    run_dir.mkdir(parents=True, exist_ok=True)
-    spec = {k: v for k, v in m.items() if not k.startswith("_")}
-    spec["on_fault"] = {"link_loss": "rtl"}  # the default, said out loud
-    if args.policy:
-        spec["policy"] = args.policy
-    path = run_dir / "mission.yaml"
-    path.write_text(yaml.safe_dump(spec))
+    path, spec = _write_mission(m, run_dir, args)
     nav_s = m["_distance_m"] / spec["cruise"]["speed_m_s"]
     at_s = float(rng.uniform(0.05, 0.8) * nav_s)  # vehicle seconds after navigation begins
     trial = Trial(kind, m["name"], round(at_s, 1))
@@ -214,62 +298,20 @@ def run_trial(
         log = (run_dir / "fly.log").open("w")
         fly = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                                cwd=ROOT)  # fmt: skip
-        assert fly.stdout is not None
-        navigating = False
-        end = time.monotonic() + 180
-        for line in fly.stdout:
-            log.write(line)
-            if "to go" in line:
-                navigating = True
-                break
-            if time.monotonic() > end:
-                break
-        if not navigating:
+        if not _navigating(fly, log, 180):
             fly.kill()
             trial.outcome = "lost"
             trial.detail = "the companion never started navigating (see fly.log)"
             return trial
-        modes_before = len(gcs.state.modes)
-        nav_vehicle_s, nav_wall_s0 = gcs.state.vehicle_time_s, time.monotonic()
+        nav = (gcs.state.vehicle_time_s, time.monotonic(), len(gcs.state.modes))
         drain = threading.Thread(target=lambda: log.writelines(fly.stdout), daemon=True)  # type: ignore[arg-type]
         drain.start()
         if kind == "kill":
-            wait_end = time.monotonic() + at_s + 120.0  # a vehicle clock that stopped
-            while time.monotonic() < wait_end and fly.poll() is None:
-                if gcs.state.vehicle_time_s - nav_vehicle_s >= at_s:
-                    break
-                time.sleep(0.02)
-            fly.kill()
-        deadline = time.monotonic() + args.watch_s / args.speedup + 30.0
-        st = gcs.state
-        while time.monotonic() < deadline:  # until it crashed, or landed after the event
-            landed = not st.armed and st.relative_alt_m < 1.0
-            if st.crashed or (landed and st.modes[modes_before:]):
-                break
-            time.sleep(0.1)
-        trial.outcome = classify(st)
-        span_wall_s = time.monotonic() - nav_wall_s0
-        if span_wall_s > 0 and math.isfinite(nav_vehicle_s):
-            trial.ratio = round((st.vehicle_time_s - nav_vehicle_s) / span_wall_s, 2)
-            if kind == "blackout":
-                trial.blackout_vehicle_s = round(trial.blackout_wall_s * trial.ratio, 1)
-        trial.modes_after = st.modes[modes_before:]
-        if trial.outcome == "crash":
-            trial.detail = st.crash_text
-        if trial.outcome == "landed" and math.isfinite(st.lat_deg):
-            n, e = geodetic_to_local(st.lat_deg, st.lon_deg, dep["lat_deg"], dep["lon_deg"])
-            trial.landed_from_home_m = round(math.hypot(n, e), 1)
+            _kill_at(fly, gcs, nav[0], at_s)
+        _watch(gcs.state, nav[2], time.monotonic() + args.watch_s / args.speedup + 30.0)
+        _record_outcome(trial, gcs.state, nav, dep)
         if kind == "blackout":
-            try:
-                fly.wait(60)
-            except subprocess.TimeoutExpired:
-                fly.kill()
-            drain.join(5)
-            try:
-                s = json.loads((run_dir / "fly" / "summary.json").read_text())
-                trial.companion_outcome, trial.companion_message = s["outcome"], s["message"]
-            except (OSError, ValueError, KeyError):
-                trial.companion_outcome = "no summary"
+            _companion_verdict(trial, fly, drain, run_dir)
         log.close()
         return trial
     finally:
