@@ -451,8 +451,17 @@ def _cast_one(pn, pe, dn, de, t_max, cseg, cell_start, clear, gx0, gy0, cell, nx
 
 
 @nb.njit(cache=True, fastmath=False, inline="always")
-def _cast_rays_agent(i, out, world_idx, pn, pe, yaw, offsets, max_range, grid):  # type: ignore[no-untyped-def]
+def _cast_in_world(pn, pe, dn, de, t_max, w, grid):  # type: ignore[no-untyped-def]
+    """:func:`_cast_one` in world ``w`` of the packed 2-D index ``grid``."""
     cseg, cell_start, clear, gx0, gy0, cell, nx, ny, base = grid
+    return _cast_one(
+        pn, pe, dn, de, t_max, cseg, cell_start, clear,
+        gx0[w], gy0[w], cell[w], nx[w], ny[w], base[w],
+    )  # fmt: skip
+
+
+@nb.njit(cache=True, fastmath=False, inline="always")
+def _cast_rays_agent(i, out, world_idx, pn, pe, yaw, offsets, max_range, grid):  # type: ignore[no-untyped-def]
     w = world_idx[i]
     cy = np.cos(yaw[i])
     sy = np.sin(yaw[i])
@@ -460,50 +469,19 @@ def _cast_rays_agent(i, out, world_idx, pn, pe, yaw, offsets, max_range, grid): 
         # heading yaw + offset by rotating the beam's offset direction (no trig per beam)
         co = offsets[k, 0]
         so = offsets[k, 1]
-        t = _cast_one(
-            pn[i],
-            pe[i],
-            cy * co - sy * so,
-            sy * co + cy * so,
-            max_range,
-            cseg,
-            cell_start,
-            clear,
-            gx0[w],
-            gy0[w],
-            cell[w],
-            nx[w],
-            ny[w],
-            base[w],
-        )
+        t = _cast_in_world(pn[i], pe[i], cy * co - sy * so, sy * co + cy * so, max_range, w, grid)
         out[i, k] = t if t < max_range else max_range
 
 
 @nb.njit(cache=True, fastmath=False, inline="always")
 def _crosses_agent(i, out, world_idx, n0, e0, n1, e1, grid):  # type: ignore[no-untyped-def]
-    cseg, cell_start, clear, gx0, gy0, cell, nx, ny, base = grid
     w = world_idx[i]
     dn = n1[i] - n0[i]
     de = e1[i] - e0[i]
     length = np.sqrt(dn * dn + de * de)
     out[i] = False
     if length > 0.0:
-        t = _cast_one(
-            n0[i],
-            e0[i],
-            dn / length,
-            de / length,
-            length + _T_EPS_M,
-            cseg,
-            cell_start,
-            clear,
-            gx0[w],
-            gy0[w],
-            cell[w],
-            nx[w],
-            ny[w],
-            base[w],
-        )
+        t = _cast_in_world(n0[i], e0[i], dn / length, de / length, length + _T_EPS_M, w, grid)
         out[i] = t <= length + _T_EPS_M  # ending exactly on a wall counts
 
 
