@@ -300,6 +300,38 @@ def divergence(ref, other) -> tuple[np.ndarray, np.ndarray]:
     return pos, head
 
 
+def _divergence_figures(key: str, pos: np.ndarray, head: np.ndarray) -> dict[str, float]:
+    """A model's position error after 10 and 25 steps and its mean heading error."""
+    return {
+        f"{key}_pos_err_m_at_10": float(pos[10]),
+        f"{key}_pos_err_m_at_25": float(pos[25]),
+        f"{key}_mean_heading_err_deg": float(head[1:].mean()),
+    }
+
+
+def _plot_divergence(
+    path: Path,
+    curves: dict[str, tuple[np.ndarray, ...]],
+    ylabels: tuple[str, ...],
+    title: str,
+    width_in: float,
+) -> None:
+    """One panel per error (``ylabels``), one line per model, over the control steps."""
+    plt = _plt()
+    fig, ax = plt.subplots(1, len(ylabels), figsize=(width_in, 3.8))
+    for name, ys in curves.items():
+        for a, y in zip(ax, ys, strict=True):
+            a.plot(y, label=name)
+    for a, ylabel in zip(ax, ylabels, strict=True):
+        a.set_xlabel("control step (1 s)")
+        a.set_ylabel(ylabel)
+    ax[0].legend()
+    ax[0].set_title(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def alignment(out: Path, seed: int) -> dict[str, float]:
     fit_cmds = command_sequences(24, 25, seed)
     ref = fly_jsbsim(fit_cmds)
@@ -322,24 +354,18 @@ def alignment(out: Path, seed: int) -> dict[str, float]:
         "eq8": KinematicParams(),
     }
     res: dict[str, float] = {"fit_turn_time_constant_s": tau, "fit_max_yaw_rate_rad_s": rate}
-    plt = _plt()
-    fig, ax = plt.subplots(1, 2, figsize=(10, 3.8))
+    curves: dict[str, tuple[np.ndarray, ...]] = {}
     for name, p in models.items():
         pos, head = divergence(ref, fly_kinematic(val_cmds, p))
-        res[f"{name}_pos_err_m_at_10"] = float(pos[10])
-        res[f"{name}_pos_err_m_at_25"] = float(pos[25])
-        res[f"{name}_mean_heading_err_deg"] = float(head[1:].mean())
-        ax[0].plot(pos, label=name)
-        ax[1].plot(head, label=name)
-    ax[0].set_xlabel("control step (1 s)")
-    ax[0].set_ylabel("mean position error vs JSBSim (m)")
-    ax[1].set_xlabel("control step (1 s)")
-    ax[1].set_ylabel("mean |heading error| (deg)")
-    ax[0].legend()
-    ax[0].set_title("kinematic model vs JSBSim, same commands")
-    fig.tight_layout()
-    fig.savefig(out / "alignment.png", dpi=110)
-    plt.close(fig)
+        res.update(_divergence_figures(name, pos, head))
+        curves[name] = (pos, head)
+    _plot_divergence(
+        out / "alignment.png",
+        curves,
+        ("mean position error vs JSBSim (m)", "mean |heading error| (deg)"),
+        "kinematic model vs JSBSim, same commands",
+        width_in=10,
+    )
     return res
 
 
@@ -373,29 +399,23 @@ def speed_alignment(out: Path, seed: int) -> dict[str, float]:
     val = (command_sequences(24, 25, seed + 11), speed_sequences(24, 25, seed + 11))
     ref = fly_jsbsim(*val)
     res: dict[str, float] = {"fit_accel_max_m_s2": accel, "fit_lateral_accel_max_m_s2": lateral}
-    plt = _plt()
-    fig, ax = plt.subplots(1, 3, figsize=(14, 3.8))
+    curves: dict[str, tuple[np.ndarray, ...]] = {}
     for name, p in models.items():
         other = fly_kinematic(val[0], p, val[1])
         pos, head = divergence(ref, other)
         speed = np.abs(ref[3] - other[3]).mean(axis=0)
         key = name.replace(" ", "_")
-        res[f"{key}_pos_err_m_at_10"] = float(pos[10])
-        res[f"{key}_pos_err_m_at_25"] = float(pos[25])
-        res[f"{key}_mean_heading_err_deg"] = float(head[1:].mean())
+        res.update(_divergence_figures(key, pos, head))
         res[f"{key}_mean_speed_err_m_s"] = float(speed[1:].mean())
-        ax[0].plot(pos, label=name)
-        ax[1].plot(head, label=name)
-        ax[2].plot(speed, label=name)
-    for a, what in zip(ax, ("position error (m)", "|heading error| (deg)",
-                            "|ground-speed error| (m/s)"), strict=True):  # fmt: skip
-        a.set_xlabel("control step (1 s)")
-        a.set_ylabel(f"mean {what} vs JSBSim")
-    ax[0].legend()
-    ax[0].set_title("kinematic speed state vs JSBSim, braking commands")
-    fig.tight_layout()
-    fig.savefig(out / "speed_alignment.png", dpi=110)
-    plt.close(fig)
+        curves[name] = (pos, head, speed)
+    whats = ("position error (m)", "|heading error| (deg)", "|ground-speed error| (m/s)")
+    _plot_divergence(
+        out / "speed_alignment.png",
+        curves,
+        tuple(f"mean {what} vs JSBSim" for what in whats),
+        "kinematic speed state vs JSBSim, braking commands",
+        width_in=14,
+    )
     return res
 
 
