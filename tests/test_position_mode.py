@@ -107,30 +107,25 @@ def _param_set(peer: RawPeer, name: str, value: float, during) -> None:
     assert got == pytest.approx(value)
 
 
-def test_gcs_in_position_mode_pushed_at_a_wall_is_stopped_by_cp_dist() -> None:
-    """A pymavlink GCS holds full forward stick towards the wall ahead of home (seed 4).
+class _StickPusher:
+    """A ground station's full-forward stick and what it hears back over the link."""
 
-    With CP_DIST 4 m the vehicle stops at least CP_DIST - 0.5 m short of it (the forward
-    DISTANCE_SENSOR and LOCAL_POSITION_NED, read from the link); with CP_DIST set to -1
-    in the air, the same stick takes it closer than CP_DIST (or into the wall). The SITL
-    runs unpaced (``speedup`` 0: as fast as the CPU allows, streams at their wall rates);
-    the flight is timed on the vehicle's clock as the link reports it (``time_boot_ms``).
-    """
-    peer = RawPeer(245, 190)
-    cfg = SitlConfig(fdm="kinematic", speedup=0.0, links=(f"udpout:127.0.0.1:{peer.port}",), seed=4)
-    th, stop, sitl = start_sitl_thread(cfg)
-    seen: dict[str, list] = {
-        k: [] for k in ("ahead_m", "speed_m_s", "ne", "boot_ms", "texts", "states")
-    }
-    sticks_due = [0.0]
+    def __init__(self, peer: RawPeer) -> None:
+        self.peer = peer
+        self.seen: dict[str, list] = {
+            k: [] for k in ("ahead_m", "speed_m_s", "ne", "boot_ms", "texts", "states")
+        }
+        self._sticks_due = 0.0
 
-    def stream() -> None:  # full forward, throttle centred, at 20 Hz of wall time
-        if time.monotonic() >= sticks_due[0]:
-            sticks_due[0] = time.monotonic() + 0.05
-            peer.send(peer.mav.manual_control_encode(1, 1000, 0, 500, 0, 0))
+    def stream(self) -> None:
+        """Full forward, throttle centred, at 20 Hz of wall time."""
+        if time.monotonic() >= self._sticks_due:
+            self._sticks_due = time.monotonic() + 0.05
+            self.peer.send(self.peer.mav.manual_control_encode(1, 1000, 0, 500, 0, 0))
 
-    def watch(m) -> bool:
-        kind = m.get_type()
+    def watch(self, m) -> bool:
+        """Record the forward beam, position, texts and states; never a match."""
+        seen, kind = self.seen, m.get_type()
         if kind == "DISTANCE_SENSOR" and m.id == 4:  # the beam along the nose
             seen["ahead_m"].append(m.current_distance / 100.0)
         elif kind == "LOCAL_POSITION_NED":
@@ -143,33 +138,51 @@ def test_gcs_in_position_mode_pushed_at_a_wall_is_stopped_by_cp_dist() -> None:
             seen["states"].append(m.system_status)
         return False
 
-    def push(sim_s: float) -> None:
+    def push(self, sim_s: float) -> None:
         """Stream the sticks for ``sim_s`` of the vehicle's time (LOCAL_POSITION_NED's clock)."""
-        start_ms, end = seen["boot_ms"][-1], time.monotonic() + 10.0 * sim_s + 5.0
-        while seen["boot_ms"][-1] - start_ms < sim_s * 1000 and time.monotonic() < end:
-            stream()
-            for m in peer.poll():
-                watch(m)
-        assert seen["boot_ms"][-1] - start_ms >= sim_s * 1000, "the SITL stalled"
+        boot_ms = self.seen["boot_ms"]
+        start_ms, end = boot_ms[-1], time.monotonic() + 10.0 * sim_s + 5.0
+        while boot_ms[-1] - start_ms < sim_s * 1000 and time.monotonic() < end:
+            self.stream()
+            for m in self.peer.poll():
+                self.watch(m)
+        assert boot_ms[-1] - start_ms >= sim_s * 1000, "the SITL stalled"
 
+
+def test_gcs_in_position_mode_pushed_at_a_wall_is_stopped_by_cp_dist() -> None:
+    """A pymavlink GCS holds full forward stick towards the wall ahead of home (seed 4).
+
+    With CP_DIST 4 m the vehicle stops at least CP_DIST - 0.5 m short of it (the forward
+    DISTANCE_SENSOR and LOCAL_POSITION_NED, read from the link); with CP_DIST set to -1
+    in the air, the same stick takes it closer than CP_DIST (or into the wall). The SITL
+    runs unpaced (``speedup`` 0: as fast as the CPU allows, streams at their wall rates);
+    the flight is timed on the vehicle's clock as the link reports it (``time_boot_ms``).
+    """
+    peer = RawPeer(245, 190)
+    cfg = SitlConfig(fdm="kinematic", speedup=0.0, links=(f"udpout:127.0.0.1:{peer.port}",), seed=4)
+    th, stop, sitl = start_sitl_thread(cfg)
+    gcs = _StickPusher(peer)
+    seen = gcs.seen
     try:
         _ready(peer, sitl)
         for name, value in (("CP_DIST", 4.0), ("CP_DELAY", 0.7), ("COM_RC_LOSS_T", 5.0)):
             _param_set(peer, name, value, None)  # (CP_DELAY: the point mass's 0.45 s lag)
         assert peer.command(400, 1) == 0
         assert peer.command(22, *[NAN] * 6, 10.0) == 0
-        peer.wait(lambda m: watch(m) or m.get_type() == "LOCAL_POSITION_NED" and m.z < -9.5, 20.0)
+        peer.wait(
+            lambda m: gcs.watch(m) or m.get_type() == "LOCAL_POSITION_NED" and m.z < -9.5, 20.0
+        )
         first = peer.wait(lambda m: m.get_type() == "DISTANCE_SENSOR" and m.id == 4, 5.0)
         assert 20.0 < first.current_distance / 100.0 < 60.0, "seed 4 has a wall ahead of home"
-        push(0.5)  # the sticks stream before Position is asked for
-        assert peer.command(176, *POSCTL, during=stream) == 0
-        push(10.0)  # 35 m at up to 10 m/s and the stop
+        gcs.push(0.5)  # the sticks stream before Position is asked for
+        assert peer.command(176, *POSCTL, during=gcs.stream) == 0
+        gcs.push(10.0)  # 35 m at up to 10 m/s and the stop
         ep = sitl.endpoint
         assert ep is not None and ep.mode is FlightMode.POSCTL and not ep.crashed
         seen["ahead_m"].clear()
         seen["speed_m_s"].clear()
         seen["ne"].clear()
-        push(3.0)  # still pushing: stopped, short of the wall
+        gcs.push(3.0)  # still pushing: stopped, short of the wall
         stopped_m = min(seen["ahead_m"])
         assert stopped_m >= 4.0 - 0.5
         assert max(seen["speed_m_s"]) < 0.5  # (the estimate's velocity; noisy)
@@ -178,9 +191,9 @@ def test_gcs_in_position_mode_pushed_at_a_wall_is_stopped_by_cp_dist() -> None:
         assert any(t.startswith("Obstacle ahead: slowing") for t in seen["texts"])
         assert mavlink.MAV_STATE_EMERGENCY not in seen["states"]
 
-        _param_set(peer, "CP_DIST", -1.0, stream)  # collision prevention off: it goes on
+        _param_set(peer, "CP_DIST", -1.0, gcs.stream)  # collision prevention off: it goes on
         seen["ahead_m"].clear()
-        push(5.0)
+        gcs.push(5.0)
         crashed = mavlink.MAV_STATE_EMERGENCY in seen["states"]
         closest_m = min(seen["ahead_m"], default=math.inf)
         print(f"CP_DIST 4: stopped {stopped_m:.2f} m short; off: {closest_m:.2f} m, {crashed=}")
