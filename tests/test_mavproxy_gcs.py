@@ -28,7 +28,6 @@ import os
 import re
 import shutil
 import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -42,6 +41,7 @@ import pytest
 from autopilot.modes import FlightMode
 from autopilot.params import PARAM_SPECS
 from autopilot.sitl import Sitl, SitlConfig, start_sitl_thread
+from mission.link import free_udp_port
 
 MAVPROXY = shutil.which("mavproxy.py") or shutil.which(
     "mavproxy.py", path=os.path.dirname(sys.executable)
@@ -70,12 +70,6 @@ PROMPT_RX = re.compile(
     r"(?:MAV|MANUAL|ACRO|RATTITUDE|STABILIZED|ALTCTL|POSCTL|OFFBOARD|MISSION|TAKEOFF|LOITER"
     r"|FOLLOWME|RTL|LAND|RTGS|UNKNOWN)> ?"
 )
-
-
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 class MavProxy:
