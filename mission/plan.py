@@ -61,6 +61,41 @@ class Item:
     altitude_m: float
 
 
+def _checked_item(it: Item, where: str) -> bool:
+    """Whether the item has a position; UsageError for a bad command or position."""
+    if it.command not in (
+        MAV_CMD_NAV_WAYPOINT,
+        MAV_CMD_NAV_LAND,
+        MAV_CMD_NAV_TAKEOFF,
+        MAV_CMD_NAV_RETURN_TO_LAUNCH,
+    ):
+        raise UsageError(
+            f"{where}: unsupported command (allowed: 16 waypoint, 20 RTL, 21 land, 22 takeoff)"
+        )
+    has_pos = math.isfinite(it.lat_deg) and math.isfinite(it.lon_deg)
+    if has_pos and (abs(it.lat_deg) > 90 or abs(it.lon_deg) > 180):
+        raise UsageError(f"{where}: latitude/longitude out of range")
+    return has_pos
+
+
+def _item_altitude_m(it: Item, where: str) -> float | None:
+    """The cruise altitude a waypoint or take-off gives (None: none); UsageError if bad."""
+    if it.command not in (MAV_CMD_NAV_WAYPOINT, MAV_CMD_NAV_TAKEOFF):
+        return None
+    if not math.isfinite(it.altitude_m):
+        return None
+    if it.frame in _GLOBAL_FRAMES:
+        raise UsageError(
+            f"{where}: AMSL altitude frame {it.frame} not supported "
+            "(allowed: relative-altitude frames 3, 6, 10, 11)"
+        )
+    # a take-off's 0 m is "no altitude given"; anything else must be above home
+    takeoff_default = it.command == MAV_CMD_NAV_TAKEOFF and it.altitude_m == 0
+    if it.altitude_m <= 0 and not takeoff_default:
+        raise UsageError(f"{where}: altitude {it.altitude_m:g} m: must be > 0 m above home")
+    return None if takeoff_default else float(it.altitude_m)
+
+
 def mission_from_items(
     items: Sequence[Item],
     *,
@@ -79,33 +114,11 @@ def mission_from_items(
         where = f"{source}: mission item {i + 1} (command {it.command})"
         if it.command in _IGNORED_COMMANDS:
             continue
-        if it.command not in (
-            MAV_CMD_NAV_WAYPOINT,
-            MAV_CMD_NAV_LAND,
-            MAV_CMD_NAV_TAKEOFF,
-            MAV_CMD_NAV_RETURN_TO_LAUNCH,
-        ):
-            raise UsageError(
-                f"{where}: unsupported command (allowed: 16 waypoint, 20 RTL, 21 land, 22 takeoff)"
-            )
+        has_pos = _checked_item(it, where)
         last_cmd = it.command
-        has_pos = math.isfinite(it.lat_deg) and math.isfinite(it.lon_deg)
-        if has_pos and (abs(it.lat_deg) > 90 or abs(it.lon_deg) > 180):
-            raise UsageError(f"{where}: latitude/longitude out of range")
-        if it.command in (MAV_CMD_NAV_WAYPOINT, MAV_CMD_NAV_TAKEOFF) and math.isfinite(
-            it.altitude_m
-        ):
-            if it.frame in _GLOBAL_FRAMES:
-                raise UsageError(
-                    f"{where}: AMSL altitude frame {it.frame} not supported "
-                    "(allowed: relative-altitude frames 3, 6, 10, 11)"
-                )
-            # a take-off's 0 m is "no altitude given"; anything else must be above home
-            takeoff_default = it.command == MAV_CMD_NAV_TAKEOFF and it.altitude_m == 0
-            if it.altitude_m <= 0 and not takeoff_default:
-                raise UsageError(f"{where}: altitude {it.altitude_m:g} m: must be > 0 m above home")
-            if altitude_m is None and not takeoff_default:
-                altitude_m = float(it.altitude_m)
+        item_altitude_m = _item_altitude_m(it, where)
+        if altitude_m is None:
+            altitude_m = item_altitude_m
         if it.command == MAV_CMD_NAV_WAYPOINT:
             if not has_pos:
                 raise UsageError(f"{where}: waypoint without latitude/longitude")
