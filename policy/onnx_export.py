@@ -53,66 +53,93 @@ def _need(module: str) -> Any:
         raise UsageError(f"ONNX support needs {module}: {_INSTALL}") from None
 
 
+class _GraphBuilder:
+    """The nodes and initialisers of an ONNX graph under construction, in one dtype."""
+
+    def __init__(self, dtype: str) -> None:
+        from onnx import TensorProto
+
+        self.np_t = np.float32 if dtype == "float32" else np.float64
+        self.elem = TensorProto.FLOAT if dtype == "float32" else TensorProto.DOUBLE
+        self.inits: list[Any] = []
+        self.nodes: list[Any] = []
+
+    def const(self, name: str, value: np.ndarray) -> str:
+        """An initialiser in the graph's dtype; its name."""
+        from onnx import numpy_helper
+
+        self.inits.append(
+            numpy_helper.from_array(np.ascontiguousarray(value, dtype=self.np_t), name)
+        )
+        return name
+
+    def op(self, kind: str, inputs: list[str], output: str, **attrs: Any) -> str:
+        """A node with one output named ``output`` (also the node's name)."""
+        from onnx import helper
+
+        self.nodes.append(helper.make_node(kind, inputs, [output], name=output, **attrs))
+        return output
+
+    def dense(self, x: str, w: np.ndarray, b: np.ndarray, name: str) -> str:
+        """``x @ w.T + b``."""
+        y = self.op("MatMul", [x, self.const(f"{name}.weight_t", w.T)], f"{name}.matmul")
+        return self.op("Add", [y, self.const(f"{name}.bias", b)], f"{name}.out")
+
+    def tensor(self, name: str, width: int) -> Any:
+        """A graph input or output of shape (N, ``width``)."""
+        from onnx import helper
+
+        return helper.make_tensor_value_info(name, self.elem, ["N", width])
+
+
+def _lstm_cell(g: _GraphBuilder, z: str, actor: Any, net: NetConfig) -> str:
+    """One LSTM step from ``z`` and the inputs ``h``, ``c``: outputs ``h_out``, ``c_out``."""
+    from onnx import helper, numpy_helper
+
+    ih = g.op("MatMul", [z, g.const("cell.weight_ih_t", actor.w_ih.T)], "cell.ih")
+    hh = g.op("MatMul", ["h", g.const("cell.weight_hh_t", actor.w_hh.T)], "cell.hh")
+    summed = g.op("Add", [ih, hh], "cell.sum")
+    gates = g.op("Add", [summed, g.const("cell.bias", actor.b_cell)], "g")
+    g.inits.append(numpy_helper.from_array(np.full(4, net.rnn, np.int64), "cell.split"))
+    names = ["gate.i", "gate.f", "gate.g", "gate.o"]
+    g.nodes.append(helper.make_node("Split", [gates, "cell.split"], names, axis=-1))
+    si = g.op("Sigmoid", ["gate.i"], "gate.i.sigmoid")
+    sf = g.op("Sigmoid", ["gate.f"], "gate.f.sigmoid")
+    tg = g.op("Tanh", ["gate.g"], "gate.g.tanh")
+    so = g.op("Sigmoid", ["gate.o"], "gate.o.sigmoid")
+    keep = g.op("Mul", [sf, "c"], "cell.keep")
+    write = g.op("Mul", [si, tg], "cell.write")
+    g.op("Add", [keep, write], "c_out")
+    return g.op("Mul", [so, g.op("Tanh", ["c_out"], "c_out.tanh")], "h_out")
+
+
 def build_model(runner: Any, dtype: str = "float32") -> Any:
     """The ``onnx.ModelProto`` of a :class:`policy.checkpoint.PolicyRunner`'s actor."""
     onnx = _need("onnx")
-    from onnx import TensorProto, helper, numpy_helper
+    from onnx import helper
 
     if dtype not in ("float32", "float64"):
         raise UsageError(f"--dtype: must be float32 or float64, got {dtype!r}")
-    np_t = np.float32 if dtype == "float32" else np.float64
-    elem = TensorProto.FLOAT if dtype == "float32" else TensorProto.DOUBLE
     net: NetConfig = runner.net
     actor = runner._actor
-    inits: list[Any] = []
-
-    def const(name: str, value: np.ndarray) -> str:
-        inits.append(numpy_helper.from_array(np.ascontiguousarray(value, dtype=np_t), name))
-        return name
-
-    nodes: list[Any] = []
-
-    def op(kind: str, inputs: list[str], output: str, **attrs: Any) -> str:
-        nodes.append(helper.make_node(kind, inputs, [output], name=output, **attrs))
-        return output
-
-    def dense(x: str, w: np.ndarray, b: np.ndarray, name: str) -> str:
-        y = op("MatMul", [x, const(f"{name}.weight_t", w.T)], f"{name}.matmul")
-        return op("Add", [y, const(f"{name}.bias", b)], f"{name}.out")
-
-    def tensor(name: str, width: int) -> Any:
-        return helper.make_tensor_value_info(name, elem, ["N", width])
-
-    x = op("Sub", ["obs", const("obs_offset", runner.obs_offset)], "obs.centred")
-    x = op("Div", [x, const("obs_scale", runner.obs_scale)], "obs.normalised")
-    inputs = [tensor("obs", net.obs_dim)]
-    outputs = [tensor("action", net.act_dim)]
+    g = _GraphBuilder(dtype)
+    x = g.op("Sub", ["obs", g.const("obs_offset", runner.obs_offset)], "obs.centred")
+    x = g.op("Div", [x, g.const("obs_scale", runner.obs_scale)], "obs.normalised")
+    inputs = [g.tensor("obs", net.obs_dim)]
+    outputs = [g.tensor("action", net.act_dim)]
     if net.recurrent:
-        inputs += [tensor("prev_action", net.act_dim), tensor("h", net.rnn), tensor("c", net.rnn)]
-        x = op("Concat", [x, "prev_action"], "fc1.in", axis=-1)
-    z = op("Relu", [dense(x, actor.w1, actor.b1, "fc1")], "fc1.relu")
-    z = op("Relu", [dense(z, actor.w2, actor.b2, "fc2")], "fc2.relu")
+        inputs += [g.tensor("prev_action", net.act_dim), g.tensor("h", net.rnn)]
+        inputs += [g.tensor("c", net.rnn)]
+        x = g.op("Concat", [x, "prev_action"], "fc1.in", axis=-1)
+    z = g.op("Relu", [g.dense(x, actor.w1, actor.b1, "fc1")], "fc1.relu")
+    z = g.op("Relu", [g.dense(z, actor.w2, actor.b2, "fc2")], "fc2.relu")
     if net.recurrent:
-        ih = op("MatMul", [z, const("cell.weight_ih_t", actor.w_ih.T)], "cell.ih")
-        hh = op("MatMul", ["h", const("cell.weight_hh_t", actor.w_hh.T)], "cell.hh")
-        gates = op("Add", [op("Add", [ih, hh], "cell.sum"), const("cell.bias", actor.b_cell)], "g")
-        inits.append(numpy_helper.from_array(np.full(4, net.rnn, np.int64), "cell.split"))
-        names = ["gate.i", "gate.f", "gate.g", "gate.o"]
-        nodes.append(helper.make_node("Split", [gates, "cell.split"], names, axis=-1))
-        si = op("Sigmoid", ["gate.i"], "gate.i.sigmoid")
-        sf = op("Sigmoid", ["gate.f"], "gate.f.sigmoid")
-        tg = op("Tanh", ["gate.g"], "gate.g.tanh")
-        so = op("Sigmoid", ["gate.o"], "gate.o.sigmoid")
-        keep = op("Mul", [sf, "c"], "cell.keep")
-        write = op("Mul", [si, tg], "cell.write")
-        op("Add", [keep, write], "c_out")
-        op("Mul", [so, op("Tanh", ["c_out"], "c_out.tanh")], "h_out")
-        z = "h_out"
-        outputs += [tensor("h_out", net.rnn), tensor("c_out", net.rnn)]
+        z = _lstm_cell(g, z, actor, net)
+        outputs += [g.tensor("h_out", net.rnn), g.tensor("c_out", net.rnn)]
     else:
-        z = op("Relu", [dense(z, actor.w3, actor.b3, "fc3")], "fc3.relu")
-    op("Tanh", [dense(z, actor.wo, actor.bo, "out")], "action")
-    graph = helper.make_graph(nodes, "uav_companion_actor", inputs, outputs, inits)
+        z = g.op("Relu", [g.dense(z, actor.w3, actor.b3, "fc3")], "fc3.relu")
+    g.op("Tanh", [g.dense(z, actor.wo, actor.bo, "out")], "action")
+    graph = helper.make_graph(g.nodes, "uav_companion_actor", inputs, outputs, g.inits)
     model = helper.make_model(
         graph,
         opset_imports=[helper.make_opsetid("", OPSET)],
