@@ -1,6 +1,7 @@
 """Explore with a prior map: none, exact, and wrong (buildings missing and phantom ones).
 
-    python bench/bench_prior.py [--world IV] [--missions 100] [--seed 0] [--error 0.1]
+    python bench/bench_prior.py [--world IV|I,II,III,IV] [--missions 100] [--seed 0] [--error 0.1]
+        [--priors none,exact,wrong]
 
 Flies the held-out missions of ``world`` with the shipped actor (kinematic env,
 ``guidance: explore``) three times: from an empty onboard map; from a prior made of the
@@ -70,7 +71,8 @@ def main() -> None:
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--policy", default="fast-rdpg-city")
-    ap.add_argument("--world", default="IV")
+    ap.add_argument("--world", default="IV", help="comma-separated worlds, e.g. I,II,III,IV")
+    ap.add_argument("--priors", default="none,exact,wrong", help="which of none, exact, wrong")
     ap.add_argument("--missions", type=int, default=100)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--error", type=float, default=0.1)
@@ -90,16 +92,32 @@ def main() -> None:
         m.add_prior(wrong_world(w, alt, args.error, rng), alt)
         return m
 
-    print(f"| prior (world {args.world}, {args.missions} missions) | success | crash | stray |")
-    print("|---|---|---|---|")
-    for name, prior in (("none", None), ("exact", exact), (f"wrong ({args.error:.0%})", wrong)):
-        c = run(runner, args.world, args.missions, args.seed, prior)
-        tot = sum(c.values())
-        print(
-            f"| {name} | {100 * c['success'] / tot:.1f} % | {100 * c['crash'] / tot:.1f} % | "
-            f"{100 * c['stray'] / tot:.1f} % |",
-            flush=True,
-        )
+    modes = {"none": None, "exact": exact, "wrong": wrong}
+    chosen = [m.strip() for m in args.priors.split(",") if m.strip()]
+    if not chosen or any(m not in modes for m in chosen):
+        raise SystemExit(f"bench_prior: --priors takes none, exact, wrong; got {args.priors!r}")
+    worlds = [w.strip() for w in args.world.split(",") if w.strip()]
+    print(f"| prior ({args.missions} missions per world) | world | success | crash | stray |")
+    print("|---|---|---|---|---|")
+    for name in chosen:
+        label = f"wrong ({args.error:.0%})" if name == "wrong" else name
+        total = {"success": 0, "crash": 0, "stray": 0}
+        for world in worlds:
+            c = run(runner, world, args.missions, args.seed, modes[name])
+            for k in total:
+                total[k] += c[k]
+            _row(label, world, c)
+        if len(worlds) > 1:
+            _row(label, "all", total)
+
+
+def _row(label: str, world: str, c: dict[str, int]) -> None:
+    tot = sum(c.values())
+    print(
+        f"| {label} | {world} | {100 * c['success'] / tot:.2f} % | "
+        f"{100 * c['crash'] / tot:.2f} % | {100 * c['stray'] / tot:.2f} % |",
+        flush=True,
+    )
 
 
 if __name__ == "__main__":
