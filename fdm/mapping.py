@@ -23,19 +23,25 @@ the occupied cells within ``block_cells`` (its hard wall margin) and within ``so
 (a soft cost that keeps paths in the middle of a street); the counts change only when a cell
 flips, so reading them costs nothing at planning time.
 
-:class:`ExploreGuide` plans under the free-space assumption (unknown = free: the classic
-complete strategy for an unknown static world): A* (8-connected, octile heuristic) over the
-cells not blocked, from the vehicle to the current destination, within the box around both
+:class:`ExploreGuide` plans under the free-space assumption (unknown = passable: the
+classic complete strategy for an unknown static world), a cell never seen costing
+``unknown_cost`` more than one seen free (so that a seen way beats a slightly shorter unseen
+one, such as the next of a row of dead-end slots): A* (8-connected, octile heuristic) over
+the cells not blocked, from the vehicle to the current destination, within the box around both
 padded by ``pad_m`` and, when the mission's area is given, never its last ``bounds_hard_m``
 (the band out to ``bounds_margin_m`` costs ``edge_cost`` more: used where it is the only
-way, e.g. a courtyard opening onto the area's edge). It replans when a cell of the
-remaining path becomes blocked, when the vehicle is more than ``deviate_m`` from the path,
-every ``replan_every`` decisions, on a new leg, and when the vehicle is stuck. The policy's
+way, e.g. a courtyard opening onto the area's edge). The cells within ``behind_m`` behind
+the vehicle cost ``behind_cost`` more, so that a replan turns it round (which it cannot do
+in a strip between a building and the area's edge) only where that is clearly shorter. It
+replans when a cell of the remaining path becomes blocked, when the vehicle is more than
+``deviate_m`` from the path, every ``replan_every`` decisions, on a new leg, and when the
+vehicle is stuck. The policy's
 goal input points at the *carrot*, the point ``carrot_m`` along that path (the destination
 once it is that close), as the map-aided guidance does, turned to the farthest path point
 the vehicle sees in a line when the path rounds a corner (``sight_carrot``); a vehicle stuck
-for ``stuck_decisions`` aims along its freest beam for ``unstick_decisions``. Every heading
-is still the actor's.
+for ``stuck_decisions`` aims along its freest beam for ``unstick_decisions`` (stuck again in
+the same place, away from its nearest return: ``unstick_away``). Every heading is still the
+actor's.
 
 Frames and units: north/east metres of the world frame; headings radians clockwise from
 north; beam offsets radians relative to the heading.
@@ -87,11 +93,15 @@ class MapParams:
     bounds_margin_m: float = 40.0
     bounds_hard_m: float = 10.0
     edge_cost: float = 3.0
+    unknown_cost: float = 0.5
     sight_carrot: bool = True
     sight_step_cells: float = 0.25
     stuck_decisions: int = 10
     stuck_m: float = 3.0
     unstick_decisions: int = 8
+    unstick_away: bool = True
+    behind_m: float = 20.0
+    behind_cost: float = 3.0
 
     def __post_init__(self) -> None:
         t = self.tile_cells
@@ -322,82 +332,59 @@ def _passable(st, shift, thr, i, j, ends, free_cells, relaxed):  # type: ignore[
     return near_start or (abs(i - gi) <= free_cells and abs(j - gj) <= free_cells)
 
 
-@nb.njit(cache=True)
-def _astar(st, shift, thr, costs, hw, ends, window, inner, hard, free_cells, relaxed, max_exp):  # type: ignore[no-untyped-def]
-    """Cells (k, 2) of the cheapest path from the start to the goal of ``ends``.
+@nb.njit(cache=True, inline="always")
+def _outside(box, i, j):  # type: ignore[no-untyped-def]
+    """Whether cell (i, j) lies outside ``box = (i_min, j_min, i_max, j_max)``."""
+    return i < box[0] or j < box[1] or i > box[2] or j > box[3]
 
-    Within ``window = (i0, j0, nx, ny)``; 8-connected (diagonals only between two passable
-    cells), a step costs its length times (1 + soft_cost) near a wall (and ``waived_cost``
-    more inside a waived margin), ``costs = (soft_cost, waived_cost, edge_cost)``; times
-    (1 + edge_cost) in a cell outside the box ``inner = (i_min, j_min, i_max, j_max)`` (the
-    band along the mission area's edge) and ``waived_cost`` more outside the box ``hard``
-    (only the start's or goal's row or column can lie there); the octile heuristic
-    weighted by ``hw`` (1: optimal). Empty when there is no path (or ``max_exp``
-    expansions did not find it).
-    """
-    soft_cost, waived_cost, edge_cost = costs
-    si, sj, gi, gj = ends
-    i0, j0, nx, ny = window
-    size = nx * ny
-    g = np.full(size, np.inf)
-    parent = np.full(size, -1, dtype=np.int64)
-    closed = np.zeros(size, dtype=np.bool_)
-    s = (si - i0) * ny + (sj - j0)
-    goal = (gi - i0) * ny + (gj - j0)
-    g[s] = 0.0
-    heap = [(0.0, s)]
-    sq2 = math.sqrt(2.0)
-    expansions = 0
-    found = False
-    while len(heap) > 0:
-        _, u = heapq.heappop(heap)
-        if closed[u]:
-            continue
-        if u == goal:
-            found = True
-            break
-        closed[u] = True
-        expansions += 1
-        if expansions > max_exp:
-            break
-        ui = u // ny + i0
-        uj = u % ny + j0
-        for di in range(-1, 2):
-            for dj in range(-1, 2):
-                if di == 0 and dj == 0:
-                    continue
-                a = ui + di
-                b = uj + dj
-                if a < i0 or b < j0 or a >= i0 + nx or b >= j0 + ny:
-                    continue
-                v = (a - i0) * ny + (b - j0)
-                if closed[v] or not _passable(st, shift, thr, a, b, ends, free_cells, relaxed):
-                    continue
-                if di != 0 and dj != 0 and not (
-                    _passable(st, shift, thr, ui + di, uj, ends, free_cells, relaxed)
-                    and _passable(st, shift, thr, ui, uj + dj, ends, free_cells, relaxed)
-                ):
-                    continue
-                _, nblk, nnear = _read(st, shift, a, b)
-                step = sq2 if (di != 0 and dj != 0) else 1.0
-                if nnear > 0:
-                    step *= 1.0 + soft_cost
-                if nblk > 0:  # only where the margin is waived: relaxed, or by the ends
-                    step *= waived_cost
-                if a < inner[0] or b < inner[1] or a > inner[2] or b > inner[3]:
-                    step *= 1.0 + edge_cost
-                    if a < hard[0] or b < hard[1] or a > hard[2] or b > hard[3]:
-                        step *= waived_cost
-                cand = g[u] + step
-                if cand < g[v]:
-                    g[v] = cand
-                    parent[v] = u
-                    hi = abs(gi - a)
-                    hj = abs(gj - b)
-                    h = max(hi, hj) + (sq2 - 1.0) * min(hi, hj)
-                    heapq.heappush(heap, (cand + hw * h, v))
-    if not found:
-        return np.empty((0, 2), dtype=np.int64)
+
+@nb.njit(cache=True, inline="always")
+def _octile(i, j, gi, gj):  # type: ignore[no-untyped-def]
+    """The octile distance (cells) from (i, j) to (gi, gj): A*'s heuristic."""
+    hi = abs(gi - i)
+    hj = abs(gj - j)
+    return max(hi, hj) + (math.sqrt(2.0) - 1.0) * min(hi, hj)
+
+
+@nb.njit(cache=True, inline="always")
+def _step_cost(st, shift, costs, inner, hard, back, a, b, diagonal):  # type: ignore[no-untyped-def]
+    """The cost of a step into cell (a, b) (see :func:`_astar`)."""
+    soft_cost, waived_cost, edge_cost, unknown_cost = costs
+    lo, nblk, nnear = _read(st, shift, a, b)
+    step = math.sqrt(2.0) if diagonal else 1.0
+    if back[4] > 0.0:  # behind the vehicle, near it
+        dn = a - back[0]
+        de = b - back[1]
+        if dn * dn + de * de <= back[4] * back[4] and dn * back[2] + de * back[3] < 0.0:
+            step *= 1.0 + back[5]
+    if lo == 0.0:  # never seen
+        step *= 1.0 + unknown_cost
+    if nnear > 0:
+        step *= 1.0 + soft_cost
+    if nblk > 0:  # only where the margin is waived: relaxed, or by the ends
+        step *= waived_cost
+    if _outside(inner, a, b):
+        step *= 1.0 + edge_cost
+        if _outside(hard, a, b):
+            step *= waived_cost
+    return step
+
+
+@nb.njit(cache=True, inline="always")
+def _can_step(st, shift, thr, ui, uj, di, dj, ends, free_cells, relaxed):  # type: ignore[no-untyped-def]
+    """Whether the planner may step from (ui, uj) by (di, dj): diagonals pass two cells."""
+    if not _passable(st, shift, thr, ui + di, uj + dj, ends, free_cells, relaxed):
+        return False
+    if di == 0 or dj == 0:
+        return True
+    return _passable(st, shift, thr, ui + di, uj, ends, free_cells, relaxed) and _passable(
+        st, shift, thr, ui, uj + dj, ends, free_cells, relaxed
+    )
+
+
+@nb.njit(cache=True)
+def _trace(parent, goal, i0, j0, ny):  # type: ignore[no-untyped-def]
+    """The cells (k, 2) from the start to ``goal`` along ``parent`` (window indices)."""
     k = 0
     u = goal
     while u != -1:
@@ -410,6 +397,65 @@ def _astar(st, shift, thr, costs, hw, ends, window, inner, hard, free_cells, rel
         out[r, 1] = u % ny + j0
         u = parent[u]
     return out
+
+
+@nb.njit(cache=True)
+def _astar(  # type: ignore[no-untyped-def]
+    st, shift, thr, costs, hw, ends, window, inner, hard, back, free_cells, relaxed, max_exp
+):
+    """Cells (k, 2) of the cheapest path from the start to the goal of ``ends``.
+
+    Within ``window = (i0, j0, nx, ny)``; 8-connected (diagonals only between two passable
+    cells), a step costs its length times (1 + unknown_cost) into a cell never seen, times
+    (1 + soft_cost) near a wall (and ``waived_cost`` more inside a waived margin),
+    ``costs = (soft_cost, waived_cost, edge_cost, unknown_cost)``; times (1 + edge_cost) in
+    a cell outside the box ``inner = (i_min, j_min, i_max, j_max)`` (the band along the
+    mission area's edge) and ``waived_cost`` more outside the box ``hard`` (only the
+    start's or goal's row or column can lie there); times (1 + cost) within ``radius``
+    cells behind the vehicle, ``back = (si, sj, cos, sin, radius, cost)`` (its heading;
+    radius 0: off). The octile heuristic weighted by ``hw`` (1: optimal). Empty when there
+    is no path (or ``max_exp`` expansions did not find it).
+    """
+    si, sj, gi, gj = ends
+    i0, j0, nx, ny = window
+    g = np.full(nx * ny, np.inf)
+    parent = np.full(nx * ny, -1, dtype=np.int64)
+    closed = np.zeros(nx * ny, dtype=np.bool_)
+    s = (si - i0) * ny + (sj - j0)
+    goal = (gi - i0) * ny + (gj - j0)
+    g[s] = 0.0
+    heap = [(0.0, s)]
+    expansions = 0
+    while len(heap) > 0:
+        _, u = heapq.heappop(heap)
+        if closed[u]:
+            continue
+        if u == goal:
+            return _trace(parent, goal, i0, j0, ny)
+        closed[u] = True
+        expansions += 1
+        if expansions > max_exp:
+            break
+        ui = u // ny + i0
+        uj = u % ny + j0
+        for di in range(-1, 2):
+            for dj in range(-1, 2):
+                a = ui + di
+                b = uj + dj
+                if (di == 0 and dj == 0) or _outside((i0, j0, i0 + nx - 1, j0 + ny - 1), a, b):
+                    continue
+                v = (a - i0) * ny + (b - j0)
+                if closed[v] or not _can_step(
+                    st, shift, thr, ui, uj, di, dj, ends, free_cells, relaxed
+                ):
+                    continue
+                diagonal = di != 0 and dj != 0
+                cand = g[u] + _step_cost(st, shift, costs, inner, hard, back, a, b, diagonal)
+                if cand < g[v]:
+                    g[v] = cand
+                    parent[v] = u
+                    heapq.heappush(heap, (cand + hw * _octile(a, b, gi, gj), v))
+    return np.empty((0, 2), dtype=np.int64)
 
 
 @nb.njit(cache=True)
@@ -754,6 +800,9 @@ class ExploreGuide:
         self._track: list[tuple[float, float]] = []  # the last estimated positions
         self._unstick = 0  # decisions left of aiming along the freest beam
         self._beams: tuple[float, np.ndarray, np.ndarray] | None = None  # yaw, ranges, offsets
+        self.aim_ne_m: tuple[float, float] | None = None  # the last point :meth:`aim` gave
+        self._stuck_at: tuple[float, float] | None = None  # where it last got stuck
+        self._stuck_again = False  # stuck there before: unstick away from the nearest wall
 
     def prime(self, offsets_rad: np.ndarray, range_max_m: float) -> None:
         """Fly a throwaway copy of this guide for a few decisions; this guide is untouched.
@@ -828,11 +877,26 @@ class ExploreGuide:
         p, m = self.params, self.map
         i0, j0, nx, ny = self._window(si, sj, gi, gj, int(math.ceil(pad_m / p.cell_m)))
         return _astar(
-            m._st, m._shift, m._fpar[5], (p.soft_cost, p.waived_cost, p.edge_cost),
+            m._st, m._shift, m._fpar[5], (p.soft_cost, p.waived_cost, p.edge_cost, p.unknown_cost),
             p.heuristic_weight, (si, sj, gi, gj), (i0, j0, nx, ny),
             self._area_box(p.bounds_margin_m), self._area_box(p.bounds_hard_m),
-            p.end_free_cells, relaxed, p.max_expansions,
+            self._behind(si, sj), p.end_free_cells, relaxed, p.max_expansions,
         )  # fmt: skip
+
+    def _behind(self, si: int, sj: int) -> tuple[float, float, float, float, float, float]:
+        """The planner's cells behind the vehicle: (start cell, heading, radius cells, cost).
+
+        Within ``behind_m`` of the vehicle and behind it (its last scan's heading), a step
+        costs ``behind_cost`` more: a replan turns the vehicle round (which it cannot do in
+        a narrow street or an edge strip) only where that is clearly the shorter way.
+        Radius 0 (off) before the first scan.
+        """
+        p = self.params
+        if self._beams is None or p.behind_m <= 0.0:
+            return 0.0, 0.0, 1.0, 0.0, 0.0, 0.0
+        yaw = self._beams[0]
+        return (float(si), float(sj), math.cos(yaw), math.sin(yaw), p.behind_m / p.cell_m,
+                p.behind_cost)  # fmt: skip
 
     def _plan(self, si: int, sj: int, gi: int, gj: int) -> tuple[np.ndarray, bool]:
         """A path and whether it needed the relaxed margin (empty if none was found).
@@ -866,8 +930,14 @@ class ExploreGuide:
                 dev > p.deviate_m
                 or (p.replan_every > 0 and self._since >= p.replan_every)
                 or not _path_clear(
-                    m._st, m._shift, m._fpar[5], self.path, self._k, (si, sj, gi, gj),
-                    p.end_free_cells, self._relaxed,
+                    m._st,
+                    m._shift,
+                    m._fpar[5],
+                    self.path,
+                    self._k,
+                    (si, sj, gi, gj),
+                    p.end_free_cells,
+                    self._relaxed,
                 )  # fmt: skip
             )
         stuck = self._stuck(leg, north_m, east_m)
@@ -880,7 +950,8 @@ class ExploreGuide:
         aim = (gn, ge) if self.path.shape[0] == 0 else self._carrot(north_m, east_m)
         if self._unstick > 0:  # no way known: aim at the destination itself (above)
             self._unstick -= 1
-            return self._freest(north_m, east_m, aim)
+            aim = self._freest(north_m, east_m, aim)
+        self.aim_ne_m = aim
         return aim
 
     def _stuck(self, leg: int, north_m: float, east_m: float) -> bool:
@@ -904,6 +975,10 @@ class ExploreGuide:
         self._unstick = p.unstick_decisions
         self.unsticks += 1
         self._track.clear()
+        last = self._stuck_at
+        again = last is not None and math.hypot(north_m - last[0], east_m - last[1]) < p.stuck_m
+        self._stuck_again = again and not self._stuck_again  # every second time in one place
+        self._stuck_at = (float(north_m), float(east_m))
         return True
 
     def _freest(
@@ -913,6 +988,9 @@ class ExploreGuide:
 
         Of the beams that see at least half as far as the farthest, the one nearest the
         direction of ``aim``; at ``aim``'s distance. ``aim`` itself when no beam is known.
+        Stuck a second time in one place (the freest beam did not free it: the limiter
+        holds the vehicle at a wall's end), with ``unstick_away``: straight away from the
+        nearest return instead, and the time after that the freest beam again.
         """
         if self._beams is None or not np.any(np.isfinite(self._beams[1])):
             return aim
@@ -920,6 +998,10 @@ class ExploreGuide:
         reach = max(math.hypot(aim[0] - north_m, aim[1] - east_m), self.params.cell_m)
         want = math.atan2(aim[1] - east_m, aim[0] - north_m)
         ang = yaw + off
+        if self._stuck_again and self.params.unstick_away:
+            b = int(np.argmin(np.where(np.isfinite(r), r, np.inf)))
+            away = ang[b] + math.pi
+            return north_m + reach * math.cos(away), east_m + reach * math.sin(away)
         diff = np.abs(wrap_pi(ang - want))
         rr = np.where(np.isfinite(r), r, -1.0)
         cand = rr >= 0.5 * rr.max()

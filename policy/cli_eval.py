@@ -271,7 +271,7 @@ class _FlightRecorder:
     def classify(self, i: int, info: dict[str, Any]) -> None:
         """The kind of stray that lane ``i``'s ended mission was (left the map, stalled, ...)."""
         mid = int(info["mission_id"][i])
-        if str(info["outcome"][i]) != "stray" or not 0 <= mid < self.episodes or mid in self.strays:
+        if str(info["outcome"][i]) != "stray" or not 0 <= mid < self.episodes or self.ended(mid):
             return
         if int(info["episode_length"][i]) < self.max_steps:
             self.strays[mid] = "left_map"
@@ -284,25 +284,39 @@ class _FlightRecorder:
         else:
             self.strays[mid] = "orbiting" if full and spread < ORBIT_RADIUS_M else "other"
 
+    def ended(self, mid: int) -> bool:
+        """Whether mission ``mid`` ended before.
+
+        Lanes fly missions again once all are out; only a mission's first flight counts, as
+        in ``run_missions``.
+        """
+        return mid in self.clearance
+
     def start(self, i: int) -> None:
         """Begin recording the mission lane ``i`` now flies, when it is one to draw."""
         c = self.env.core
         mid = int(c.mission_id[i])
         if 0 <= mid < self.drawn:
-            s = c.backend.state
-            self.current[i] = {
+            fl: dict[str, Any] = {
                 "mission_id": mid,
                 "world": c.world_of(i),
                 "goal": c.goal[i].copy(),
-                "path": [(float(s.north_m[i]), float(s.east_m[i]))],
+                "path": [],
             }
+            self.current[i] = fl
+            self.sample(i, fl)
         else:
             self.current[i] = None
+
+    def sample(self, i: int, fl: dict[str, Any]) -> None:
+        """Extend lane ``i``'s recorded flight ``fl`` by the current step (its true position)."""
+        s = self.env.core.backend.state
+        fl["path"].append((float(s.north_m[i]), float(s.east_m[i])))
 
     def tally(self, i: int, info: dict[str, Any]) -> None:
         """Minimum clearance and limited steps of lane ``i``'s ended mission."""
         mid = int(info["mission_id"][i])
-        if 0 <= mid < self.episodes and mid not in self.clearance:
+        if 0 <= mid < self.episodes and not self.ended(mid):
             self.clearance[mid] = float(info["min_clearance_m"][i])
             active = info.get("limiter_active_steps")
             limited = int(active[i]) if active is not None else 0
@@ -310,7 +324,6 @@ class _FlightRecorder:
 
     def on_step(self, done: np.ndarray, info: dict[str, Any]) -> None:
         """After every env step: ended missions classified and stored, paths extended."""
-        s = self.env.core.backend.state
         for j in np.flatnonzero(done):
             self.classify(int(j), info)
             self.tally(int(j), info)
@@ -324,9 +337,9 @@ class _FlightRecorder:
                     guide = self.env.core.ended_explorers[i]  # explore: the map it flew with
                     if guide is not None:
                         fl["map"] = guide.snapshot(fl["world"].bounds_m)
-                    self.flights[fl["mission_id"]] = fl
+                    self.flights.setdefault(fl["mission_id"], fl)  # its first flight
                 else:
-                    fl["path"].append((float(s.north_m[i]), float(s.east_m[i])))
+                    self.sample(i, fl)
             if done[i]:
                 self.start(i)
 
@@ -483,7 +496,7 @@ def plot_failures(flights: dict[str, list[dict[str, Any]]], altitude_m: float, p
     One row per world, the end of each flight marked by its outcome. False if no flight
     failed (no file written).
     """
-    from fdm.render import new_figure, plot_onboard_map, plot_world, save_png
+    from fdm.render import new_figure, save_png
 
     rows = [(w, [f for f in fl if f.get("failure")]) for w, fl in flights.items()]
     rows = [(w, fl) for w, fl in rows if fl]
@@ -493,35 +506,45 @@ def plot_failures(flights: dict[str, list[dict[str, Any]]], altitude_m: float, p
     fig, axes = new_figure(len(rows), ncols, panel_in=3.6)
     for r, (w, fl) in enumerate(rows):
         for c in range(ncols):
-            ax = axes[r, c]
             if c >= len(fl):
-                ax.axis("off")
+                axes[r, c].axis("off")
                 continue
-            f = fl[c]
-            p = np.array(f["path"])
-            tail = p[-FAILURE_TAIL_STEPS:]
-            what = f.get("stray", f["outcome"]).replace("_", " ")
-            plot_world(
-                f["world"],
-                altitude_m,
-                ax=ax,
-                departure=p[0],
-                destination=f["goal"],
-                trajectories=[p],
-                title=f"ENV {w}, mission {f['mission_id']}: {what}",
-                outcome=[f["outcome"]],
-                legend=False,
-                scale_bar=False,
-            )
-            if "map" in f:
-                plot_onboard_map(ax, **f["map"])
-            span = max(float(np.ptp(tail[:, 0])), float(np.ptp(tail[:, 1])), 60.0) / 2 + 60.0
-            mid = (tail.max(axis=0) + tail.min(axis=0)) / 2
-            ax.set_xlim(mid[1] - span, mid[1] + span)
-            ax.set_ylim(mid[0] - span, mid[0] + span)
-            ax.title.set_fontsize(8)
+            draw_failure(axes[r, c], fl[c], w, altitude_m)
     save_png(fig, path)
     return True
+
+
+def draw_failure(ax: Any, f: dict[str, Any], world: str, altitude_m: float) -> np.ndarray:
+    """One failed flight ``f`` (see :func:`evaluate_world`) on ``ax``, zoomed on its end.
+
+    The city, the true track, the onboard map and last plan (explore); the view spans the
+    last ``FAILURE_TAIL_STEPS`` positions. Returns the track (k, 2).
+    """
+    from fdm.render import plot_onboard_map, plot_world
+
+    p = np.array(f["path"])
+    tail = p[-FAILURE_TAIL_STEPS:]
+    what = f.get("stray", f["outcome"]).replace("_", " ")
+    plot_world(
+        f["world"],
+        altitude_m,
+        ax=ax,
+        departure=p[0],
+        destination=f["goal"],
+        trajectories=[p],
+        title=f"ENV {world}, mission {f['mission_id']}: {what}",
+        outcome=[f["outcome"]],
+        legend=False,
+        scale_bar=False,
+    )
+    if "map" in f:
+        plot_onboard_map(ax, **f["map"])
+    span = max(float(np.ptp(tail[:, 0])), float(np.ptp(tail[:, 1])), 60.0) / 2 + 60.0
+    mid = (tail.max(axis=0) + tail.min(axis=0)) / 2
+    ax.set_xlim(mid[1] - span, mid[1] + span)
+    ax.set_ylim(mid[0] - span, mid[0] + span)
+    ax.title.set_fontsize(8)
+    return p
 
 
 def plot_convergence(csv_paths: list[Path], path: Path) -> bool:
