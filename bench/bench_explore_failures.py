@@ -152,7 +152,7 @@ def map_params(items: list[str]) -> Any:
 def save_flight(f: dict[str, Any], path: Path) -> None:
     """The flight's signals and the guide's map and plan as ``.npz`` (to look at numbers)."""
     keys = ("path", "est", "carrot", "speed", "limited", "goal")
-    arrays = {k: np.asarray(f[k]) for k in keys}
+    arrays: dict[str, Any] = {k: np.asarray(f[k]) for k in keys}
     arrays.update({f"map_{k}": np.asarray(v) for k, v in f.get("map", {}).items()})
     np.savez_compressed(path, **arrays)
 
