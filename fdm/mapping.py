@@ -51,7 +51,7 @@ from __future__ import annotations
 
 import heapq
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import Any
 
@@ -104,6 +104,10 @@ class MapParams:
     behind_cost: float = 3.0
 
     def __post_init__(self) -> None:
+        for f in fields(self):  # an integer for a float constant would compile a second
+            v = getattr(self, f.name)  # numba specialisation, seconds inside a flight
+            if isinstance(f.default, float) and isinstance(v, int) and not isinstance(v, bool):
+                object.__setattr__(self, f.name, float(v))
         t = self.tile_cells
         if t < 4 or t & (t - 1):
             raise UsageError(f"map tile_cells must be a power of two >= 4, got {t}")

@@ -121,3 +121,12 @@ def test_a_seen_way_beats_a_slightly_shorter_unseen_one():
 
     assert guide(0.0).path_m()[:, 0].min() < -60.0  # unknown = free: the shorter, south
     assert guide(0.5).path_m()[:, 0].max() > 80.0  # unknown costs more: the seen, north
+
+
+def test_an_integer_given_for_a_float_map_constant_becomes_a_float():
+    # YAML's `unknown_cost: 0` is an int: passed on, numba would compile the planner again
+    # for the new argument types inside a flight (seconds for one decision)
+    p = MapParams(unknown_cost=0, behind_m=20, tile_cells=16)
+    assert type(p.unknown_cost) is float and type(p.behind_m) is float
+    assert type(p.tile_cells) is int
+    assert p.floats().dtype == np.float64
