@@ -286,7 +286,8 @@ def bench_missions(args: argparse.Namespace) -> None:
             lat_p99.append(p99)
         print(f"{m['name']}: {s['outcome']:8s} {s.get('distance_flown_m', float('nan')):7.0f} m "
               f"flown ({m['_distance_m']:.0f} m straight), wall {s['wall_s']:.0f} s, "
-              f"p99 {p99} ms  {s.get('message', '')[:80]}", flush=True)  # fmt: skip
+              f"decision p99 {f'{p99:.1f}' if isinstance(p99, float) else '-'} ms  "
+              f"{s.get('message', '')[:80]}", flush=True)  # fmt: skip
         # rewritten after every flight: a campaign cut short keeps its rows
         rows = [{"mission": m, "result": r} for m, r in comp]
         atomic_write_text(out / "results.json", json.dumps(rows, indent=1, default=str))
