@@ -3,7 +3,8 @@
 ::
 
     python bench/bench_faults.py [--n 20] [--faults wind,gps,rangefinder] [--speedup 10]
-                                 [--fdm kinematic] [--seed 0] [--out runs/bench-faults]
+                                 [--fdm kinematic] [--guidance explore] [--seed 0]
+                                 [--out runs/bench-faults]
                                  [--sim-param CP_DIST=4 ...]
 
 For each fault and each of N missions (world IV, departure and destination drawn from
@@ -84,7 +85,9 @@ def _free_port() -> int:
         return int(s.getsockname()[1])
 
 
-def write_mission(path: Path, world: Any, rng: np.random.Generator, index: int) -> str:
+def write_mission(
+    path: Path, world: Any, rng: np.random.Generator, index: int, guidance: str = "explore"
+) -> str:
     """A world-IV mission of 300-500 m between points free down to the ground.
 
     Returns its departure as ``LAT,LON`` (the simulator's ``--home``).
@@ -107,6 +110,7 @@ def write_mission(path: Path, world: Any, rng: np.random.Generator, index: int) 
         f"cruise: {{altitude_m: {CRUISE_ALT_M}, speed_m_s: 5.0}}\n"
         "acceptance_radius_m: 15.0\n"
         "policy: fast-rdpg-city\n"
+        f"guidance: {guidance}\n"
         "on_arrival: hold\n"
         "time_limit_s: 600\n"
     )
@@ -321,6 +325,10 @@ def main(argv: list[str] | None = None) -> int:
     )
     ap.add_argument("--speedup", type=float, default=10.0, help="sim speedup (default 10)")
     ap.add_argument("--fdm", default="kinematic", choices=("kinematic", "jsbsim"))
+    ap.add_argument(
+        "--guidance", default="explore", choices=("direct", "map", "explore"),
+        help="the missions' guidance (default explore, as the shipped missions fly)",
+    )  # fmt: skip
     ap.add_argument("--seed", type=int, default=0, help="missions and injection times")
     ap.add_argument("--timeout", type=float, default=300.0, help="wall limit per flight (s)")
     ap.add_argument("--out", default="runs/bench-faults", help="output folder")
@@ -351,7 +359,7 @@ def main(argv: list[str] | None = None) -> int:
             out.mkdir(parents=True, exist_ok=True)
             mission = out / "mission.yaml"
             mrng = np.random.default_rng([args.seed, i])  # the same missions for every fault
-            home = write_mission(mission, world, mrng, i)
+            home = write_mission(mission, world, mrng, i, args.guidance)
             t0 = time.monotonic()
             try:
                 row = fly_one(mission, home, fault, args, out, rng)

@@ -2,7 +2,7 @@
 
     python bench/bench_kills.py [--kills 5] [--blackouts 3] [--blackout-s 10]
                                 [--speedup 20] [--fdm kinematic] [--seed 0]
-                                [--policy NAME] [--out runs/bench-kills]
+                                [--policy NAME] [--guidance explore] [--out runs/bench-kills]
 
 Each trial flies a world IV delivery mission (``bench_companion.make_missions``, ends
 600-1000 m apart, 90 m cruise, the default link-loss failsafe ``rtl``) with
@@ -174,6 +174,7 @@ def _write_mission(m: dict, run_dir: Path, args: argparse.Namespace) -> tuple[Pa
     spec["on_fault"] = {"link_loss": "rtl"}  # the default, said out loud
     if args.policy:
         spec["policy"] = args.policy
+    spec["guidance"] = args.guidance
     path = run_dir / "mission.yaml"
     path.write_text(yaml.safe_dump(spec))
     return path, spec
@@ -332,6 +333,10 @@ def main() -> None:
     ap.add_argument("--fdm", choices=("kinematic", "jsbsim"), default="kinematic")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--policy", help="override the missions' policy (default fast-rdpg-city)")
+    ap.add_argument(
+        "--guidance", default="explore", choices=("direct", "map", "explore"),
+        help="the missions' guidance (default explore, as the shipped missions fly)",
+    )  # fmt: skip
     ap.add_argument("--watch-s", type=float, default=900.0, help="vehicle seconds to watch")
     ap.add_argument("--out", default="runs/bench-kills")
     args = ap.parse_args()

@@ -501,6 +501,86 @@ def _farthest_seen(st, shift, thr, cell, step, pn, pe, pts, ends, free_cells, re
 
 
 @nb.njit(cache=True)
+def _nearest_cell(path, k0, cell, pn, pe):  # type: ignore[no-untyped-def]
+    """The cell of ``path[k0:k0 + 64]`` nearest (pn, pe): index and distance (m).
+
+    The first such cell on a tie, as ``np.argmin``.
+    """
+    best, best_d = k0, math.inf
+    for k in range(k0, min(path.shape[0], k0 + 64)):
+        d = math.hypot((path[k, 0] + 0.5) * cell - pn, (path[k, 1] + 0.5) * cell - pe)
+        if d < best_d:
+            best, best_d = k, d
+    return best, best_d
+
+
+@nb.njit(cache=True)
+def _along_path(path, k0, cell, carrot_m, gn, ge, pn, pe):  # type: ignore[no-untyped-def]
+    """The point ``carrot_m`` along the path, and the index of the last path cell before it.
+
+    The path runs from (pn, pe) through the centres of ``path[k0 + 1:]``. Short of
+    ``carrot_m``: the leg's goal (gn, ge) when the path ends within the look-ahead, else the
+    last centre looked at.
+    """
+    n = path.shape[0]
+    need = int(math.ceil(carrot_m / cell)) + 2
+    k1 = min(n, k0 + need + 1)
+    an, ae = pn, pe
+    walked = 0.0
+    for k in range(k0 + 1, k1):
+        bn = (path[k, 0] + 0.5) * cell
+        be = (path[k, 1] + 0.5) * cell
+        seg = math.hypot(bn - an, be - ae)
+        if walked + seg >= carrot_m:
+            t = (carrot_m - walked) / max(seg, 1e-9)
+            return an + t * (bn - an), ae + t * (be - ae), k - 1
+        walked += seg
+        an, ae = bn, be
+    if k0 + need + 1 >= n:
+        return gn, ge, k1 - 1
+    return an, ae, k1 - 1
+
+
+@nb.njit(cache=True)
+def _sight_carrot(  # type: ignore[no-untyped-def]
+    path, k0, cell, carrot_m, gn, ge, pn, pe, sight, st, shift, thr, step, ends, free_cells,
+    relaxed,
+):  # fmt: skip
+    """The carrot ``carrot_m`` along the path, turned to a direction the vehicle sees.
+
+    With ``sight``, where the straight line to the point along the path (:func:`_along_path`)
+    is not seen (:func:`_farthest_seen`: it crosses a wall or its margin, the path turns a
+    corner), the carrot keeps its distance but moves to the direction of the farthest cell
+    centre of ``path[k0 + 1:]`` up to that point the vehicle sees in a line (the nearest one
+    when none is seen).
+    """
+    qn, qe, last = _along_path(path, k0, cell, carrot_m, gn, ge, pn, pe)
+    if not sight:
+        return qn, qe
+    q = np.empty((1, 2))
+    q[0, 0], q[0, 1] = qn, qe
+    if _farthest_seen(st, shift, thr, cell, step, pn, pe, q, ends, free_cells, relaxed) == 0:
+        return qn, qe
+    n = path.shape[0]
+    k1 = min(max(k0 + 2, min(last + 1, n)), n)
+    pts = np.empty((max(k1 - k0 - 1, 0), 2))
+    for r in range(pts.shape[0]):
+        pts[r, 0] = (path[k0 + 1 + r, 0] + 0.5) * cell
+        pts[r, 1] = (path[k0 + 1 + r, 1] + 0.5) * cell
+    if pts.shape[0] == 0:
+        an, ae = qn, qe
+    else:
+        k = _farthest_seen(st, shift, thr, cell, step, pn, pe, pts, ends, free_cells, relaxed)
+        an, ae = pts[max(k, 0), 0], pts[max(k, 0), 1]
+    dn, de = an - pn, ae - pe
+    d = math.hypot(dn, de)
+    if d < 1e-6:
+        return qn, qe
+    reach = math.hypot(qn - pn, qe - pe)
+    return pn + reach * dn / d, pe + reach * de / d
+
+
+@nb.njit(cache=True)
 def _cells_window(st, shift, thr, i0, j0, nx, ny):  # type: ignore[no-untyped-def]
     """(nx, ny) int8 states of a window: -1 unknown, 0 seen free, 1 occupied."""
     keys, vals, lo, _, _, _ = st
@@ -1012,16 +1092,10 @@ class ExploreGuide:
         b = int(np.argmin(np.where(cand, diff, np.inf)))
         return north_m + reach * math.cos(ang[b]), east_m + reach * math.sin(ang[b])
 
-    def _centres(self, k0: int, k1: int) -> np.ndarray:
-        return (self.path[k0:k1].astype(np.float64) + 0.5) * self.params.cell_m
-
     def _nearest(self, north_m: float, east_m: float) -> tuple[int, float]:
         """Index of the path cell nearest the vehicle (searched ahead of the last one)."""
-        k0 = self._k
-        pts = self._centres(k0, min(self.path.shape[0], k0 + 64))
-        d = np.hypot(pts[:, 0] - north_m, pts[:, 1] - east_m)
-        k = int(np.argmin(d))
-        return k0 + k, float(d[k])
+        k, d = _nearest_cell(self.path, self._k, self.params.cell_m, north_m, east_m)
+        return int(k), float(d)
 
     def _carrot(self, north_m: float, east_m: float) -> tuple[float, float]:
         """The carrot: ``carrot_m`` along the path, turned to a direction the vehicle sees.
@@ -1030,56 +1104,19 @@ class ExploreGuide:
         its margin on the map (the path turns a corner), the carrot keeps its distance but
         moves to the direction of the farthest path point the vehicle sees in a line
         (``sight_carrot``): the actor, which heads for its goal input, is not pointed across
-        the corner (where the collision limiter would hold it in front of the wall).
+        the corner (where the collision limiter would hold it in front of the wall). One
+        numba kernel (:func:`_sight_carrot`): it runs at every decision of every lane.
         """
-        q, last = self._path_carrot(north_m, east_m)
         p, m = self.params, self.map
-        if not p.sight_carrot:
-            return q
         si, sj = m.cell_of(north_m, east_m)
-        gi, gj = m.cell_of(*self.goals[self._leg])
-        ends = (si, sj, gi, gj)
-
-        def farthest(pts: np.ndarray) -> int:
-            return int(
-                _farthest_seen(
-                    m._st, m._shift, m._fpar[5], p.cell_m, p.sight_step_cells * p.cell_m,
-                    float(north_m), float(east_m), pts, ends, p.end_free_cells, self._relaxed,
-                )
-            )  # fmt: skip
-
-        if farthest(np.array([q])) == 0:
-            return q
-        pts = self._centres(self._k + 1, max(self._k + 2, min(last + 1, self.path.shape[0])))
-        k = farthest(pts) if pts.shape[0] else -1
-        aim = pts[k] if k >= 0 else pts[0] if pts.shape[0] else np.array(q)
-        dn, de = aim[0] - north_m, aim[1] - east_m
-        d = math.hypot(dn, de)
-        if d < 1e-6:
-            return q
-        reach = math.hypot(q[0] - north_m, q[1] - east_m)
-        return north_m + reach * dn / d, east_m + reach * de / d
-
-    def _path_carrot(self, north_m: float, east_m: float) -> tuple[tuple[float, float], int]:
-        """The point ``carrot_m`` along the path (the leg's goal near its end).
-
-        And the index of the last path cell before it.
-        """
-        p = self.params
-        need = int(math.ceil(p.carrot_m / p.cell_m)) + 2
-        pts = self._centres(self._k, min(self.path.shape[0], self._k + need + 1))
-        pts[0] = (north_m, east_m)
-        seg = np.hypot(np.diff(pts[:, 0]), np.diff(pts[:, 1]))
-        walked = np.concatenate([[0.0], np.cumsum(seg)])
-        last = self._k + pts.shape[0] - 1
-        if walked[-1] < p.carrot_m:
-            if self._k + need + 1 >= self.path.shape[0]:
-                return self.goals[self._leg], last
-            return (float(pts[-1, 0]), float(pts[-1, 1])), last
-        k = int(np.searchsorted(walked, p.carrot_m))
-        t = (p.carrot_m - walked[k - 1]) / max(seg[k - 1], 1e-9)
-        q = pts[k - 1] + t * (pts[k] - pts[k - 1])
-        return (float(q[0]), float(q[1])), self._k + k - 1
+        gn, ge = self.goals[self._leg]
+        gi, gj = m.cell_of(gn, ge)
+        qn, qe = _sight_carrot(
+            self.path, self._k, p.cell_m, p.carrot_m, gn, ge, float(north_m), float(east_m),
+            p.sight_carrot, m._st, m._shift, m._fpar[5], p.sight_step_cells * p.cell_m,
+            (si, sj, gi, gj), p.end_free_cells, self._relaxed,
+        )  # fmt: skip
+        return float(qn), float(qe)
 
     def snapshot(self, bounds_m: tuple[float, float, float, float]) -> dict[str, Any]:
         """The map over ``bounds_m`` and the last path, for drawing (see ``plot_onboard_map``)."""
@@ -1091,4 +1128,4 @@ class ExploreGuide:
 
     def path_m(self) -> np.ndarray:
         """The last planned path, (k, 2) north/east metres of cell centres."""
-        return self._centres(0, self.path.shape[0])
+        return (self.path.astype(np.float64) + 0.5) * self.params.cell_m

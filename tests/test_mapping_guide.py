@@ -60,8 +60,9 @@ def test_the_carrot_is_turned_to_a_path_point_the_vehicle_sees():
 
 
 def test_in_the_open_the_carrot_is_the_point_along_the_path():
-    g, blind = ExploreGuide([(300.0, 0.0)]), ExploreGuide(
-        [(300.0, 0.0)], params=MapParams(sight_carrot=False)
+    g, blind = (
+        ExploreGuide([(300.0, 0.0)]),
+        ExploreGuide([(300.0, 0.0)], params=MapParams(sight_carrot=False)),
     )
     assert g.aim(0, 0.0, 0.0) == pytest.approx(blind.aim(0, 0.0, 0.0))
 
@@ -128,3 +129,40 @@ def test_prime_runs_a_throwaway_copy_and_leaves_the_guide_untouched() -> None:
     guide.prime(np.deg2rad(np.arange(-90.0, 90.1, 22.5)), 100.0)
     assert guide.replans == 0 and guide.map.num_tiles == 0 and guide.path.shape[0] == 0
     assert guide.unsticks == 0 and guide.goals == [(400.0, 250.0)]
+
+
+def _along_path_reference(path, k0, cell, carrot_m, goal, pn, pe):  # type: ignore[no-untyped-def]
+    """The look-ahead point by its definition, in numpy (the guide's code before 2026-12-22)."""
+    need = int(math.ceil(carrot_m / cell)) + 2
+    pts = (path[k0 : min(path.shape[0], k0 + need + 1)].astype(np.float64) + 0.5) * cell
+    pts[0] = (pn, pe)
+    seg = np.hypot(np.diff(pts[:, 0]), np.diff(pts[:, 1]))
+    walked = np.concatenate([[0.0], np.cumsum(seg)])
+    last = k0 + pts.shape[0] - 1
+    if walked[-1] < carrot_m:
+        if k0 + need + 1 >= path.shape[0]:
+            return goal[0], goal[1], last
+        return pts[-1, 0], pts[-1, 1], last
+    k = int(np.searchsorted(walked, carrot_m))
+    t = (carrot_m - walked[k - 1]) / max(seg[k - 1], 1e-9)
+    q = pts[k - 1] + t * (pts[k] - pts[k - 1])
+    return q[0], q[1], k0 + k - 1
+
+
+def test_the_look_ahead_kernel_gives_the_definition_bit_for_bit():
+    from fdm.mapping import _along_path, _nearest_cell
+
+    rng = np.random.default_rng(7)
+    for _ in range(300):
+        steps = rng.integers(-1, 2, size=(int(rng.integers(1, 60)), 2))
+        path = np.cumsum(steps, axis=0) + rng.integers(-50, 50, size=2)
+        k0 = int(rng.integers(0, path.shape[0]))
+        pn, pe = (path[k0] + 0.5 + rng.normal(0.0, 1.5, 2)) * 5.0
+        carrot = float(rng.choice([12.0, 40.0, 80.0]))
+        goal = (float(rng.normal(0, 300)), float(rng.normal(0, 300)))
+        got = _along_path(path, k0, 5.0, carrot, goal[0], goal[1], pn, pe)
+        assert got == _along_path_reference(path, k0, 5.0, carrot, goal, pn, pe)
+        d = np.hypot(
+            (path[k0 : k0 + 64, 0] + 0.5) * 5.0 - pn, (path[k0 : k0 + 64, 1] + 0.5) * 5.0 - pe
+        )
+        assert _nearest_cell(path, k0, 5.0, pn, pe) == (k0 + int(np.argmin(d)), float(d.min()))
