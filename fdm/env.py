@@ -419,9 +419,18 @@ class NavCore:
             aim = self._carrots(idx)
         else:
             aim = self._explore(idx, ranges)
+        seen = ranges
+        if self.cfg.obs_goal in ("explore", "explore_prior"):
+            from fdm.mapping import MapParams, policy_ranges
+
+            if (self.map_params or MapParams()).fence_beams:  # the area's edge as a wall
+                seen = policy_ranges(
+                    ranges, est.north_m[sel], est.east_m[sel], est.yaw_rad[sel],
+                    self.offsets_rad, self.pool.bounds_m[self.slot[sel]], self.cfg.range_max_m,
+                )  # fmt: skip
         base = build_observation(
             est.yaw_rad[sel],
-            ranges,
+            seen,
             est.north_m[sel],
             est.east_m[sel],
             aim[:, 0],

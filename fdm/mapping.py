@@ -59,7 +59,7 @@ import numba as nb
 import numpy as np
 
 from fdm.errors import UsageError
-from fdm.geometry import wrap_pi
+from fdm.geometry import fence_ranges, wrap_pi
 
 _KEY_OFFSET = 1 << 30
 
@@ -102,6 +102,7 @@ class MapParams:
     unstick_away: bool = True
     behind_m: float = 20.0
     behind_cost: float = 3.0
+    fence_beams: bool = True
 
     def __post_init__(self) -> None:
         for f in fields(self):  # an integer for a float constant would compile a second
@@ -130,6 +131,28 @@ class MapParams:
         """The integer constants the kernels read, in their order."""
         shift = int(self.tile_cells).bit_length() - 1
         return np.array([shift, self.block_cells, self.soft_cells], dtype=np.int64)
+
+
+def policy_ranges(
+    ranges_m: np.ndarray,
+    north_m: np.ndarray,
+    east_m: np.ndarray,
+    yaw_rad: np.ndarray,
+    offsets_rad: np.ndarray,
+    bounds_m: np.ndarray,
+    range_max_m: float,
+) -> np.ndarray:
+    """The beams the policy reads (N, B): what the range finders report, and the area's edge.
+
+    Each reading is shortened to the distance along its beam, from the *estimated* pose
+    (N,), to the edge of the guide's area ``bounds_m`` (N, 4) (:func:`fdm.geometry.fence_ranges`,
+    the fence as a wall); a NaN reading reads the edge's distance. The actor keeps away
+    from the walls it sees, and no range finder sees the area's edge: without this it drifts
+    out of the strips between a building and the edge (2026-12-22 note). The onboard map
+    gets the range finders' readings only.
+    """
+    fence = fence_ranges(north_m, east_m, yaw_rad, offsets_rad, bounds_m, range_max_m)
+    return np.fmin(np.asarray(ranges_m, dtype=np.float64), fence)
 
 
 # --------------------------------------------------------------------------- tile store
@@ -926,6 +949,22 @@ class ExploreGuide:
         self._beams = (float(yaw_rad), np.where(ok, r, last),
                        np.asarray(offsets_rad, dtype=np.float64))  # fmt: skip
         return self.map.update(north_m, east_m, yaw_rad, ranges_m, offsets_rad, range_max_m)
+
+    def seen_ranges(
+        self, north_m: float, east_m: float, yaw_rad: float, ranges_m: np.ndarray,
+        offsets_rad: np.ndarray, range_max_m: float,
+    ) -> np.ndarray:  # fmt: skip
+        """The scan ``ranges_m`` (B,) as the policy reads it (see :func:`policy_ranges`).
+
+        The readings themselves without an area (``bounds_m`` None) or ``fence_beams``.
+        """
+        r = np.asarray(ranges_m, dtype=np.float64)
+        if self.bounds_m is None or not self.params.fence_beams:
+            return r
+        return policy_ranges(
+            r[None, :], np.array([north_m]), np.array([east_m]), np.array([yaw_rad]),
+            offsets_rad, np.array([self.bounds_m]), range_max_m,
+        )[0]  # fmt: skip
 
     def _area_box(self, margin_m: float) -> tuple[int, int, int, int]:
         """Cells (i_min, j_min, i_max, j_max) of the mission area less ``margin_m``.

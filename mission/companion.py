@@ -56,6 +56,13 @@ class Guide(Protocol):
         """The point the goal input refers to on leg ``leg``."""
         ...
 
+    def seen_ranges(
+        self, north_m: float, east_m: float, yaw_rad: float, ranges_m: np.ndarray,
+        offsets_rad: np.ndarray, range_max_m: float,
+    ) -> np.ndarray:  # fmt: skip
+        """The beams the policy reads, from the range finders' ``ranges_m`` (B,)."""
+        ...
+
 
 class SteeringPolicy(Protocol):
     """What the companion needs from a policy: carried state, one action per step.
@@ -491,14 +498,17 @@ class Companion:
     def _act(self, tel: Telemetry, fresh_beams: np.ndarray) -> float:
         """The policy's action in [-1, 1] (the guide fed first); raises on a policy error."""
         aim_n, aim_e = self.goal_m
+        seen = self._last_ranges
         if self.guide is not None:
             scan = np.where(fresh_beams, self._last_ranges, np.nan)  # what arrived since the last
             self.guide.observe(tel.north_m, tel.east_m, tel.yaw_rad, scan,
                                self._beam_angles_rad, self._range_max_m)  # fmt: skip
             aim_n, aim_e = self.guide.aim(self.leg, tel.north_m, tel.east_m)
+            seen = self.guide.seen_ranges(tel.north_m, tel.east_m, tel.yaw_rad, seen,
+                                          self._beam_angles_rad, self._range_max_m)  # fmt: skip
         obs = self.contract.observe(
             np.array([tel.yaw_rad]),
-            self._last_ranges[None, :],
+            seen[None, :],
             np.array([tel.north_m]),
             np.array([tel.east_m]),
             np.array([aim_n]),

@@ -382,6 +382,9 @@ class FixedGuide:
         self.calls.append((leg, n, e))
         return self.aim_ne
 
+    def seen_ranges(self, n, e, yaw, ranges, offsets, range_max):
+        return ranges
+
 
 def test_guidance_moves_only_the_goal_input_and_gets_every_scan():
     guide = FixedGuide((10.0, 60.0))  # a carrot east of the vehicle

@@ -166,3 +166,62 @@ def test_the_look_ahead_kernel_gives_the_definition_bit_for_bit():
             (path[k0 : k0 + 64, 0] + 0.5) * 5.0 - pn, (path[k0 : k0 + 64, 1] + 0.5) * 5.0 - pe
         )
         assert _nearest_cell(path, k0, 5.0, pn, pe) == (k0 + int(np.argmin(d)), float(d.min()))
+
+
+BEAMS_RAD = np.deg2rad(np.arange(-90.0, 90.1, 22.5))
+
+
+def test_the_policy_reads_the_area_edge_as_a_wall_and_the_map_does_not():
+    from fdm.mapping import policy_ranges
+
+    bounds = np.array([[-500.0, -500.0, 500.0, 500.0]])
+    ranges = np.full((1, 9), 100.0)
+    ranges[0, 3] = 10.0  # a real return left of ahead
+    ranges[0, 8] = np.nan  # no data on the right
+    got = policy_ranges(ranges, np.array([470.0]), np.array([0.0]), np.array([0.0]),
+                        BEAMS_RAD, bounds, 100.0)[0]  # fmt: skip
+    assert got[4] == pytest.approx(30.0)  # 30 m to the northern edge straight ahead
+    assert got[5] == pytest.approx(30.0 / math.cos(math.radians(22.5)))
+    assert got[3] == 10.0 and got[0] == 100.0 and got[8] == 100.0  # edge beyond range
+    outside = policy_ranges(ranges, np.array([510.0]), np.array([0.0]), np.array([0.0]),
+                            BEAMS_RAD, bounds, 100.0)  # fmt: skip
+    assert np.all(outside == 0.0)
+    g = ExploreGuide([(0.0, 0.0)], bounds_m=(-500.0, -500.0, 500.0, 500.0))
+    np.testing.assert_array_equal(g.seen_ranges(470.0, 0.0, 0.0, ranges[0], BEAMS_RAD, 100.0), got)
+    g.observe(470.0, 0.0, 0.0, ranges[0], BEAMS_RAD, 100.0)
+    assert not g.map.occupied(499.0, 0.0)  # the edge is not a wall on the map
+    off = ExploreGuide([(0.0, 0.0)], bounds_m=(-500.0, -500.0, 500.0, 500.0),
+                       params=MapParams(fence_beams=False))  # fmt: skip
+    free = ExploreGuide([(0.0, 0.0)])
+    for h in (off, free):
+        r = h.seen_ranges(470.0, 0.0, 0.0, ranges[0], BEAMS_RAD, 100.0)
+        np.testing.assert_array_equal(r, ranges[0])
+
+
+def test_env_and_companion_give_the_policy_the_same_beams_near_the_area_edge():
+    from fdm.env import CityNavEnv, MissionSpec
+    from mission.companion import Telemetry
+    from tests.test_companion_core import Recorder, core, mission
+    from tests.test_env import corridor_world
+
+    spec = MissionSpec(0, "geojson", 0, (0.0, 460.0), (-400.0, 460.0), 0.0)  # along the edge
+    env = CityNavEnv(world=corridor_world(), missions=[spec], obs_goal="explore")
+    env.reset(seed=3)
+    c, est = env.core, env.core.sensors.estimate
+    guide = ExploreGuide([(-400.0, 460.0)], bounds_m=c.explorers[0].bounds_m)
+    pol = Recorder()
+    comp = core(pol, m=mission(destinations=[{"north_m": -400.0, "east_m": 460.0}]),
+                guide=guide)  # fmt: skip
+    comp.start(0.0)
+    shortened = 0
+    for k in range(30):
+        if k:
+            env.step(np.zeros(1, dtype=np.float32))
+        tel = Telemetry(
+            time_s=float(k), north_m=float(est.north_m[0]), east_m=float(est.east_m[0]),
+            altitude_m=90.0, yaw_rad=float(est.yaw_rad[0]), ranges_m=c.ranges_m[0].copy(),
+        )  # fmt: skip
+        assert comp.step(tel).verdict == "fly"
+        np.testing.assert_array_equal(pol.obs[-1][1:10], c.obs[0, 1:10])
+        shortened += int(np.sum(c.obs[0, 1:10] < np.clip(c.ranges_m[0] / 100.0, 0, 1) - 1e-6))
+    assert shortened > 0  # the edge 40 m east was in the beams
