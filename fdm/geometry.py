@@ -1269,31 +1269,3 @@ def cast_rays_3d(
     kernel = _cast_3d_par if pn.shape[0] >= PARALLEL_MIN_AGENTS else _cast_3d_ser
     kernel(out, widx, pn, pe, alt, yaw, az, el, float(max_range_m), pack3d.kernel_args)
     return out
-
-
-def fence_ranges(
-    north_m: np.ndarray,
-    east_m: np.ndarray,
-    yaw_rad: np.ndarray,
-    offsets_rad: np.ndarray,
-    bounds_m: np.ndarray,
-    range_max_m: float,
-) -> np.ndarray:
-    """Distance (m) along each beam to the edge of a rectangular area, from inside it.
-
-    Positions and headings (N,), beam offsets (B,), ``bounds_m`` (N, 4) rows of (north_min,
-    east_min, north_max, east_max). Returns (N, B), at most ``range_max_m``; 0 outside the
-    area. The area's edge as a wall the range finders would see (ArduPilot's fence
-    avoidance treats the fence as an obstacle in the same way).
-    """
-    pn = np.asarray(north_m, dtype=np.float64)[:, None]
-    pe = np.asarray(east_m, dtype=np.float64)[:, None]
-    ang = np.asarray(yaw_rad, dtype=np.float64)[:, None] + np.asarray(offsets_rad)[None, :]
-    b = np.asarray(bounds_m, dtype=np.float64)
-    c, s = np.cos(ang), np.sin(ang)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        tn = np.where(c > 0, (b[:, 2:3] - pn) / c, np.where(c < 0, (b[:, 0:1] - pn) / c, np.inf))
-        te = np.where(s > 0, (b[:, 3:4] - pe) / s, np.where(s < 0, (b[:, 1:2] - pe) / s, np.inf))
-    t = np.clip(np.minimum(tn, te), 0.0, range_max_m)
-    inside = (pn >= b[:, 0:1]) & (pn <= b[:, 2:3]) & (pe >= b[:, 1:2]) & (pe <= b[:, 3:4])
-    return np.where(inside, t, 0.0)

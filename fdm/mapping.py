@@ -59,7 +59,7 @@ import numba as nb
 import numpy as np
 
 from fdm.errors import UsageError
-from fdm.geometry import fence_ranges, wrap_pi
+from fdm.geometry import wrap_pi
 
 _KEY_OFFSET = 1 << 30
 
@@ -144,14 +144,26 @@ def policy_ranges(
 ) -> np.ndarray:
     """The beams the policy reads (N, B): what the range finders report, and the area's edge.
 
-    Each reading is shortened to the distance along its beam, from the *estimated* pose
-    (N,), to the edge of the guide's area ``bounds_m`` (N, 4) (:func:`fdm.geometry.fence_ranges`,
-    the fence as a wall); a NaN reading reads the edge's distance. The actor keeps away
-    from the walls it sees, and no range finder sees the area's edge: without this it drifts
-    out of the strips between a building and the edge (2026-12-22 note). The onboard map
-    gets the range finders' readings only.
+    Each reading of ``ranges_m`` (N, B) is shortened to the distance along its beam, from the
+    *estimated* pose (N,) at body-frame ``offsets_rad`` (B,), to the edge of the guide's area
+    (``bounds_m`` (N, 4) rows of north_min, east_min, north_max, east_max; at most
+    ``range_max_m``, 0 outside the area); a NaN reading reads the edge's distance. The fence as
+    a wall, as ArduPilot's fence avoidance treats it: the actor keeps away from the walls it
+    sees, and no range finder sees the area's edge — without this it drifts out of the strips
+    between a building and the edge (2026-12-22 notes). The onboard map gets the range
+    finders' readings only.
     """
-    fence = fence_ranges(north_m, east_m, yaw_rad, offsets_rad, bounds_m, range_max_m)
+    pn = np.asarray(north_m, dtype=np.float64)[:, None]
+    pe = np.asarray(east_m, dtype=np.float64)[:, None]
+    ang = np.asarray(yaw_rad, dtype=np.float64)[:, None] + np.asarray(offsets_rad)[None, :]
+    b = np.asarray(bounds_m, dtype=np.float64)
+    c, s = np.cos(ang), np.sin(ang)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        tn = np.where(c > 0, (b[:, 2:3] - pn) / c, np.where(c < 0, (b[:, 0:1] - pn) / c, np.inf))
+        te = np.where(s > 0, (b[:, 3:4] - pe) / s, np.where(s < 0, (b[:, 1:2] - pe) / s, np.inf))
+    t = np.clip(np.minimum(tn, te), 0.0, range_max_m)
+    inside = (pn >= b[:, 0:1]) & (pn <= b[:, 2:3]) & (pe >= b[:, 1:2]) & (pe <= b[:, 3:4])
+    fence = np.where(inside, t, 0.0)
     return np.fmin(np.asarray(ranges_m, dtype=np.float64), fence)
 
 

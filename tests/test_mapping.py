@@ -206,9 +206,28 @@ def test_explore_escapes_a_u_trap_in_the_env():
         assert out["replans"] >= 2  # the base wall was discovered and planned around
 
 
+def lockstep(env, comp, steps):  # type: ignore[no-untyped-def]
+    """Feed the companion core ``comp`` each scan of a one-lane ``env``, at its estimate.
+
+    Yields the decision's index after each companion step (the env stands still at 0 and
+    steps with a zero action before every later one); each decision must be to fly.
+    """
+    from mission.companion import Telemetry
+
+    c, est = env.core, env.core.sensors.estimate
+    for k in range(steps):
+        if k:
+            env.step(np.zeros(1, dtype=np.float32))
+        tel = Telemetry(
+            time_s=float(k), north_m=float(est.north_m[0]), east_m=float(est.east_m[0]),
+            altitude_m=90.0, yaw_rad=float(est.yaw_rad[0]), ranges_m=c.ranges_m[0].copy(),
+        )  # fmt: skip
+        assert comp.step(tel).verdict == "fly"
+        yield k
+
+
 def test_companion_builds_the_same_map_as_the_env_from_the_same_beams():
     from fdm.env import CityNavEnv, MissionSpec
-    from mission.companion import Telemetry
     from tests.test_companion_core import Recorder, core, mission
     from tests.test_env import corridor_world
 
@@ -219,16 +238,9 @@ def test_companion_builds_the_same_map_as_the_env_from_the_same_beams():
     comp = core(Recorder(), m=mission(destinations=[{"north_m": 5000.0, "east_m": 0.0}]),
                 guide=guide)  # fmt: skip
     comp.start(0.0)
-    c, est = env.core, env.core.sensors.estimate
-    for k in range(56):  # the scan at reset and after each of 55 steps
-        if k:
-            env.step(np.zeros(1, dtype=np.float32))
-        tel = Telemetry(
-            time_s=float(k), north_m=float(est.north_m[0]), east_m=float(est.east_m[0]),
-            altitude_m=90.0, yaw_rad=float(est.yaw_rad[0]), ranges_m=c.ranges_m[0].copy(),
-        )  # fmt: skip
-        assert comp.step(tel).verdict == "fly"
-    theirs = c.explorers[0].map
+    for _ in lockstep(env, comp, 56):  # the scan at reset and after each of 55 steps
+        pass
+    theirs = env.core.explorers[0].map
     assert guide.map.scans == theirs.scans == 56
     a, b = theirs.tiles(), guide.map.tiles()
     assert np.array_equal(a[0], b[0]) and np.array_equal(a[1], b[1])

@@ -200,28 +200,21 @@ def test_the_policy_reads_the_area_edge_as_a_wall_and_the_map_does_not():
 
 def test_env_and_companion_give_the_policy_the_same_beams_near_the_area_edge():
     from fdm.env import CityNavEnv, MissionSpec
-    from mission.companion import Telemetry
     from tests.test_companion_core import Recorder, core, mission
     from tests.test_env import corridor_world
+    from tests.test_mapping import lockstep
 
     spec = MissionSpec(0, "geojson", 0, (0.0, 460.0), (-400.0, 460.0), 0.0)  # along the edge
     env = CityNavEnv(world=corridor_world(), missions=[spec], obs_goal="explore")
     env.reset(seed=3)
-    c, est = env.core, env.core.sensors.estimate
+    c = env.core
     guide = ExploreGuide([(-400.0, 460.0)], bounds_m=c.explorers[0].bounds_m)
     pol = Recorder()
     comp = core(pol, m=mission(destinations=[{"north_m": -400.0, "east_m": 460.0}]),
                 guide=guide)  # fmt: skip
     comp.start(0.0)
     shortened = 0
-    for k in range(30):
-        if k:
-            env.step(np.zeros(1, dtype=np.float32))
-        tel = Telemetry(
-            time_s=float(k), north_m=float(est.north_m[0]), east_m=float(est.east_m[0]),
-            altitude_m=90.0, yaw_rad=float(est.yaw_rad[0]), ranges_m=c.ranges_m[0].copy(),
-        )  # fmt: skip
-        assert comp.step(tel).verdict == "fly"
+    for _ in lockstep(env, comp, 30):
         np.testing.assert_array_equal(pol.obs[-1][1:10], c.obs[0, 1:10])
         shortened += int(np.sum(c.obs[0, 1:10] < np.clip(c.ranges_m[0] / 100.0, 0, 1) - 1e-6))
     assert shortened > 0  # the edge 40 m east was in the beams
