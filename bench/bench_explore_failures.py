@@ -29,9 +29,8 @@ from policy.cli_eval import (  # noqa: E402
     GUIDANCE_GOALS,
     _env_overrides,
     _FlightRecorder,
-    _world_config,
-    _world_summary,
     draw_failure,
+    evaluate_world,
 )
 
 CARROT_TAIL_STEPS = 30  # the last carrots drawn, as lines from the estimated position
@@ -68,27 +67,10 @@ def fly(
 
     ``map_params``: the guide's ``fdm.mapping.MapParams`` (None: its defaults, as eval).
     """
-    from fdm.gym_env import CityNavVecEnv
-    from fdm.world_pool import make_missions
-    from policy.evaluation import eval_seed, run_missions
-
-    cfg = _world_config(runner, world, env_kw)
-    missions = make_missions(world, episodes, eval_seed(seed), cfg)
-    n = max(1, min(num_envs, episodes))
-    env = CityNavVecEnv(n, config=cfg, missions=missions)
-    env.core.map_params = map_params  # read when the missions start (run_missions resets)
-    rec = DetailRecorder(env, episodes, 0, episodes, cfg.max_steps)
-    batch = runner.batch(n, 0)
-
-    def policy(obs: np.ndarray, reset: np.ndarray) -> np.ndarray:
-        rec.begin()
-        return batch(obs, reset)
-
-    try:
-        records = run_missions(env, policy, episodes, eval_seed(seed), on_step=rec.on_step)
-    finally:
-        env.close()
-    return _world_summary(records, world, cfg, rec), rec.kept_flights(0, episodes)
+    return evaluate_world(
+        runner, world, episodes, seed, num_envs, env_kw, failures=episodes,
+        recorder=DetailRecorder, map_params=map_params,
+    )  # fmt: skip
 
 
 def describe(f: dict[str, Any], tail: int = 100) -> str:

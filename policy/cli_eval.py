@@ -140,6 +140,8 @@ def evaluate_world(
     trajectories: int = 0,
     history_steps: int = 0,
     failures: int = 0,
+    recorder: type[_FlightRecorder] | None = None,
+    map_params: Any = None,
 ) -> tuple[dict[str, Any], list[dict[str, Any]]]:
     """Summary of ``episodes`` held-out missions in ``world``, and flights.
 
@@ -147,6 +149,9 @@ def evaluate_world(
     failed missions (by mission id), each a dict with ``mission_id``, ``world``, ``goal``,
     ``path`` (true positions), ``outcome``, ``first`` (one of the first ``trajectories``)
     and, for the failures, ``failure`` and (strays) ``stray``, the stray's kind.
+    ``recorder``: a :class:`_FlightRecorder` subclass that samples more per step (default
+    the class itself); ``map_params``: the explore guide's ``fdm.mapping.MapParams`` (None:
+    its defaults).
     """
     from fdm.gym_env import CityNavVecEnv
     from fdm.world_pool import make_missions
@@ -155,7 +160,8 @@ def evaluate_world(
     missions = make_missions(world, episodes, eval_seed(seed), cfg)
     n = max(1, min(num_envs, episodes))
     env = CityNavVecEnv(n, config=cfg, missions=missions)
-    rec = _FlightRecorder(env, episodes, trajectories, failures, cfg.max_steps)
+    env.core.map_params = map_params  # read when the missions start (run_missions resets)
+    rec = (recorder or _FlightRecorder)(env, episodes, trajectories, failures, cfg.max_steps)
     batch = runner.batch(n, history_steps)
 
     def policy(obs: np.ndarray, reset: np.ndarray) -> np.ndarray:
