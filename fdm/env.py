@@ -413,21 +413,13 @@ class NavCore:
             ranges = np.clip(noisy, 0.0, self.cfg.range_max_m)
         self.ranges_m[sel] = ranges
         est = self.sensors.estimate
+        seen = ranges  # the beams the policy reads
         if self.cfg.obs_goal == "destination":
             aim = self.goal[sel]
         elif self.cfg.obs_goal == "carrot":
             aim = self._carrots(idx)
         else:
-            aim = self._explore(idx, ranges)
-        seen = ranges
-        if self.cfg.obs_goal in ("explore", "explore_prior"):
-            from fdm.mapping import MapParams, policy_ranges
-
-            if (self.map_params or MapParams()).fence_beams:  # the area's edge as a wall
-                seen = policy_ranges(
-                    ranges, est.north_m[sel], est.east_m[sel], est.yaw_rad[sel],
-                    self.offsets_rad, self.pool.bounds_m[self.slot[sel]], self.cfg.range_max_m,
-                )  # fmt: skip
+            aim, seen = self._explore(idx, ranges)
         base = build_observation(
             est.yaw_rad[sel],
             seen,
@@ -457,11 +449,15 @@ class NavCore:
             out[k] = carrot_point(grid, field, est.north_m[i], est.east_m[i], tuple(self.goal[i]))
         return out
 
-    def _explore(self, idx: np.ndarray | None, ranges_m: np.ndarray) -> np.ndarray:
-        """Onboard-map carrots (k, 2) of agents ``idx`` (all if None).
+    def _explore(
+        self, idx: np.ndarray | None, ranges_m: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Onboard-map carrots (k, 2) of agents ``idx`` (all if None), and the beams they read.
 
         Each agent's scan ``ranges_m`` (k, B), as its range finders report it, goes into its
         map at its *estimated* pose first (``fdm.mapping``: nothing of the world's geometry).
+        The policy reads the scan with the area's edge as a wall (``MapParams.fence_beams``:
+        :func:`fdm.mapping.policy_ranges`, as the companion's guide), the map does not.
         """
         agents = np.arange(self.n) if idx is None else idx
         est = self.sensors.estimate
@@ -472,7 +468,15 @@ class NavCore:
             guide.observe(n, e, float(est.yaw_rad[i]), ranges_m[k], self.offsets_rad,
                           self.cfg.range_max_m)  # fmt: skip
             out[k] = guide.aim(0, n, e)
-        return out
+        if agents.size == 0 or not self.explorers[agents[0]].params.fence_beams:
+            return out, ranges_m
+        from fdm.mapping import policy_ranges
+
+        seen = policy_ranges(
+            ranges_m, est.north_m[agents], est.east_m[agents], est.yaw_rad[agents],
+            self.offsets_rad, self.pool.bounds_m[self.slot[agents]], self.cfg.range_max_m,
+        )  # fmt: skip
+        return out, seen
 
     def _privileged(self, idx: np.ndarray) -> None:
         """``self.priv`` of agents ``idx`` from the true pose (see ``privileged_obs``)."""
