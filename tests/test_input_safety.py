@@ -44,10 +44,11 @@ def test_a_crafted_pickle_checkpoint_is_refused_before_it_runs(
     marker = tmp_path / "pwned"
     evil = tmp_path / "evil.pt"
     _crafted_checkpoint(evil, marker)
-    # what weights_only=False would have done: the file gets created
-    torch.load(evil, weights_only=False)
-    assert marker.exists()
-    marker.unlink()
+    # the file is really hostile: unpickled without weights_only it would call open() (read
+    # from the archive's pickle, nothing run)
+    unsafe = torch.serialization.get_unsafe_globals_in_checkpoint(str(evil))
+    assert any(g.endswith(".open") for g in unsafe)
+    assert not marker.exists()
     for load in (load_policy, lambda p: load_runner(str(p), 0.5), load_checkpoint):
         with pytest.raises(UsageError, match="refused") as err:
             load(evil)
