@@ -217,11 +217,12 @@ class RunLogger:
         self.bar.update(1)
 
     def step(self, tr: Trainer, losses: dict[str, float] | None) -> None:
-        """After every vec-env step: refresh the bar now and then."""
+        """After every vec-env step: now and then refresh the bar and flush episodes.csv."""
         now = time.perf_counter()
         if now - self._last_post < 1.0:
             return
         self._last_post = now
+        self._ep_fh.flush()  # episodes.csv readable while the run goes (~1 s behind)
         ret = sum(tr.recent_returns) / max(1, len(tr.recent_returns))
         self.bar.set_postfix(
             succ=f"{tr.success_rate:.2f}",

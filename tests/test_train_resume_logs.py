@@ -86,3 +86,19 @@ def test_roll_back_csv_keeps_the_header_and_drops_rows_after_the_episode(tmp_pat
     assert path.read_text() == "episode,x\n1,a\n2,b\n3,c\n"
     assert roll_back_csv(path, 3) == 0
     assert roll_back_csv(tmp_path / "missing.csv", 3) == 0
+
+
+def test_episodes_csv_is_on_disk_before_the_first_checkpoint(tmp_path: Path) -> None:
+    """A run watched in its first minutes shows its episodes (not only after a checkpoint)."""
+    from types import SimpleNamespace
+
+    logger = cli_train.RunLogger(tmp_path, total=10, initial=0, progress=False)
+    tr = SimpleNamespace(episodes=1, env_steps=12, learner=SimpleNamespace(num_updates=3),
+                         success_rate=0.0, recent_returns=[1.5],
+                         speed={"env_steps_s": 100.0, "updates_s": 1.0})  # fmt: skip
+    try:
+        logger.episode(tr, "crash", 1.5, 12)  # type: ignore[arg-type]
+        logger.step(tr, None)  # type: ignore[arg-type]
+        assert _episodes(tmp_path / "episodes.csv") == [1]
+    finally:
+        logger.close()
