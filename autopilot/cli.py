@@ -9,7 +9,6 @@ from __future__ import annotations
 import argparse
 import signal
 import sys
-import threading
 from pathlib import Path
 
 from autopilot import FDM_CHOICES
@@ -86,6 +85,25 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     return p
 
 
+class _SignalStop:
+    """The stop request a signal handler sets: a plain flag, no lock.
+
+    ``threading.Event.set`` takes a lock; a second signal arriving while the first handler
+    is inside it runs the handler again in the same thread, which then waits for that lock
+    for ever (a burst of SIGTERMs, or the parent-death SIGTERM of a killed ``fly``, hung the
+    simulator). The loop reads the flag after every step.
+    """
+
+    def __init__(self) -> None:
+        self._set = False
+
+    def set(self) -> None:
+        self._set = True
+
+    def is_set(self) -> bool:
+        return self._set
+
+
 def run(args: argparse.Namespace) -> int:
     """Run the simulator until interrupted (or ``--duration``)."""
     from autopilot.sitl import SitlConfig, run_sitl
@@ -105,7 +123,7 @@ def run(args: argparse.Namespace) -> int:
         duration_s=args.duration,
         params=tuple(_param(text) for text in args.param),
     )
-    stop = threading.Event()
+    stop = _SignalStop()
 
     def on_signal(signum: int, _frame: object) -> None:
         stop.set()

@@ -29,7 +29,7 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
-from typing import Any, TextIO
+from typing import Any, Protocol, TextIO
 
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
@@ -46,6 +46,15 @@ from autopilot.tlog import TlogWriter
 from autopilot.transport import Link, LinkSpec
 from autopilot.wind import WindField, WindParams
 from uav_errors import UsageError
+
+
+class StopRequest(Protocol):
+    """What :meth:`Sitl.run` polls after every step to stop.
+
+    A ``threading.Event``, or the lock-free flag a signal handler sets (``autopilot.cli``).
+    """
+
+    def is_set(self) -> bool: ...
 
 
 @dataclass(frozen=True)
@@ -585,7 +594,7 @@ class Sitl:
 
     def run(
         self,
-        stop_event: threading.Event | None = None,
+        stop_event: StopRequest | None = None,
         on_ready: Callable[[Sitl], None] | None = None,
     ) -> SitlStatus:
         """Run until ``stop_event`` is set or ``duration_s`` of simulated time has passed.
@@ -640,7 +649,7 @@ def max_backlog_wall_s(speedup: float) -> float:
 
 def run_sitl(
     config: SitlConfig,
-    stop_event: threading.Event | None = None,
+    stop_event: StopRequest | None = None,
     out: TextIO | None = sys.stdout,
     on_ready: Callable[[Sitl], None] | None = None,
 ) -> SitlStatus:

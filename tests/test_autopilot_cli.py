@@ -64,3 +64,27 @@ def test_sigint_and_sigterm_stop_the_sim_cleanly(tmp_path):
                 p.wait(5)
         log = mavutil.mavlink_connection(str(tlog))
         assert log.recv_match(type="HEARTBEAT") is not None
+
+
+def test_a_burst_of_sigterms_still_stops_the_sim(tmp_path):
+    """Signals arriving inside the handler must not deadlock it (``threading.Event.set``
+    takes a lock: nested in itself it waited for ever; a SIGKILLed ``fly``'s parent-death
+    SIGTERM hung its simulator that way, 2026-12-22). Hung 4 of 5 times before the fix."""
+    import os
+    import signal
+
+    cmd = [sys.executable, "-m", "app.cli", "sim", "--fdm", "kinematic", "--gcs", "none",
+           "--companion", "udpout:127.0.0.1:9", "--no-tlog", "--speedup", "20"]  # fmt: skip
+    for _ in range(2):
+        p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+        try:
+            assert read_until(p, lambda line: line.startswith("READY"), 60)
+            for _ in range(2000):
+                if p.poll() is not None:
+                    break
+                os.kill(p.pid, signal.SIGTERM)
+            assert p.wait(15) == 0
+        finally:
+            if p.poll() is None:
+                p.kill()
+                p.wait(5)
