@@ -66,7 +66,7 @@ def test_sigint_and_sigterm_stop_the_sim_cleanly(tmp_path):
         assert log.recv_match(type="HEARTBEAT") is not None
 
 
-def test_a_burst_of_sigterms_still_stops_the_sim(tmp_path):
+def test_a_burst_of_sigterms_still_stops_the_sim():
     """Signals arriving inside the handler must not deadlock it (``threading.Event.set``
     takes a lock: nested in itself it waited for ever; a SIGKILLed ``fly``'s parent-death
     SIGTERM hung its simulator that way, 2026-12-22). Hung 4 of 5 times before the fix."""
@@ -83,7 +83,9 @@ def test_a_burst_of_sigterms_still_stops_the_sim(tmp_path):
                 if p.poll() is not None:
                     break
                 os.kill(p.pid, signal.SIGTERM)
-            assert p.wait(15) == 0
+            # stopped, not hung: 0, or SIGTERM's own code when the burst's last signals
+            # arrive after the clean stop has put the default handlers back
+            assert p.wait(15) in (0, -signal.SIGTERM)
         finally:
             if p.poll() is None:
                 p.kill()
