@@ -3,10 +3,11 @@
 Writes into ``--out`` (e.g. ``runs/NAME``): ``config.yaml`` (the resolved run),
 ``checkpoint.pt`` (atomic; ``--resume`` continues from it), ``policy.npz`` (the exported
 actor, loadable by ``load_policy``), ``episodes.csv`` (one row per training episode),
-``eval.csv`` (Fig. 7: mean discounted return over fresh missions every
-``eval_every_episodes``), ``snapshots/policy_epN.npz`` (the actor at each of those
-evaluations, for model selection) and ``tb/`` (TensorBoard: episode-indexed scalars in
-``tb/``, losses by update in ``tb/updates/``, speeds by env step in ``tb/env_steps/``).
+``eval.csv`` (Fig. 7: mean discounted return over fresh missions at every multiple of
+``eval_every_episodes`` and at the run's last episode), ``snapshots/policy_epN.npz`` (the
+actor at each of those evaluations, for model selection) and ``tb/`` (TensorBoard:
+episode-indexed scalars in ``tb/``, losses by update in ``tb/updates/``, speeds by env step
+in ``tb/env_steps/``).
 
 Resume after a kill: the episodes trained after the last checkpoint are lost with the
 process, so ``--resume`` first rolls ``episodes.csv`` and ``eval.csv`` back to the

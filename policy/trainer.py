@@ -46,7 +46,7 @@ class TrainConfig:
         num_envs: lanes of the batched env (= replay lanes).
         episodes: stop after this many finished training episodes.
         seed: run seed (< 2**31; evaluation seeds are >= 2**31).
-        eval_every_episodes: Fig. 7 evaluation period (0 = never).
+        eval_every_episodes: Fig. 7 evaluation period (0 = never); also at the last episode.
         eval_missions: missions per Fig. 7 evaluation (paper: 200).
         eval_num_envs: lanes of the evaluation env.
         checkpoint_every_episodes: checkpoint period (0 = only at the end).
@@ -339,18 +339,29 @@ class Trainer:
             lanes.t0, lanes.steps0 = now, self.env_steps
             lanes.updates0 = self.learner.num_updates
 
+    def _eval_due(self) -> bool:
+        """Whether the Fig. 7 evaluation is due now.
+
+        At the first vec-env step on or past each multiple of ``eval_every_episodes`` (lanes
+        end episodes together, so the count can jump past one: the next is still due at the
+        next multiple, not ``eval_every_episodes`` after the late one), and at the run's last
+        episode when that was not evaluated yet.
+        """
+        cfg, every = self.cfg, self.cfg.eval_every_episodes
+        if self.make_eval_env is None or every <= 0 or self.episodes == self.last_eval_episode:
+            return False
+        return self.episodes // every > self.last_eval_episode // every or (
+            self.episodes >= cfg.episodes
+        )
+
     def _evaluate_if_due(self, eval_env: Any, logger: TrainLogger | None, eval_seed: int) -> Any:
-        """Every ``eval_every_episodes``: the Fig. 7 evaluation; returns the eval env."""
-        cfg = self.cfg
-        if (
-            self.make_eval_env is None
-            or cfg.eval_every_episodes <= 0
-            or self.episodes - self.last_eval_episode < cfg.eval_every_episodes
-        ):
+        """When due (:meth:`_eval_due`): the Fig. 7 evaluation; returns the eval env."""
+        cfg, make = self.cfg, self.make_eval_env
+        if make is None or not self._eval_due():
             return eval_env
         self.last_eval_episode = self.episodes
         if eval_env is None:
-            eval_env = self.make_eval_env(cfg.eval_num_envs)
+            eval_env = make(cfg.eval_num_envs)
         summary = summarize(self.evaluate(eval_env, cfg.eval_missions, eval_seed))
         summary["episode"] = self.episodes
         summary["env_steps"] = self.env_steps

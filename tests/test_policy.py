@@ -575,3 +575,19 @@ def test_actor_frozen_updates_train_the_critic_only_then_release_the_actor() -> 
         AlgoConfig.from_dict({**cfg.to_dict(), "actor_frozen_updates": -1})
     with pytest.raises(UsageError, match="actor_frozen_updates"):
         AlgoConfig.from_dict({**cfg.to_dict(), "actor_frozen_updates": 2.5})
+
+
+def test_fig7_evaluations_stay_on_their_multiples_and_the_last_episode_gets_one() -> None:
+    # three lanes end their episodes together, so the count steps past 10, 20, ...: each
+    # evaluation falls at the first step on or past its multiple (no drift from a late one),
+    # and the run's last episode (42, no multiple) is evaluated too
+    cfg = replace(toy_config("fast-rdpg", 42), num_envs=3, eval_every_episodes=10,
+                  eval_missions=6, eval_num_envs=3)  # fmt: skip
+    cfg = replace(cfg, algo=replace(cfg.algo, learning_starts=10**6))
+    tr = Trainer(cfg, lambda n: CueCorridorVecEnv(n), obs_dim=2,
+                 make_eval_env=lambda n: CueCorridorVecEnv(n))  # fmt: skip
+    tr.run()
+    at = [h["episode"] for h in tr.eval_history]
+    assert at[-1] == 42
+    assert [e // 10 for e in at] == [1, 2, 3, 4]  # 42 is also the one past 40 here
+    assert all(k * 10 <= e < k * 10 + cfg.num_envs for k, e in enumerate(at[:-1], start=1))
