@@ -201,13 +201,12 @@ class RunLogger:
         self.tb_updates = SummaryWriter(str(out / "tb" / "updates"), purge_step=purge["updates"])
         self.tb_steps = SummaryWriter(str(out / "tb" / "env_steps"), purge_step=purge["env_steps"])
         self.bar = tqdm(total=total, initial=initial, unit="ep", disable=not progress)
-        self.t0 = time.perf_counter()
         self._last_post = 0.0
         self._on_evaluation = on_evaluation
 
     def episode(self, tr: Trainer, outcome: str, ret: float, length: int) -> None:
-        """One finished training episode."""
-        wall = time.perf_counter() - self.t0
+        """One finished training episode (``wall_s``: the run's, over every resume)."""
+        wall = tr.wall_s
         sr = tr.success_rate
         self.ep.writerow(
             [tr.episodes, tr.env_steps, tr.learner.num_updates, outcome, f"{ret:.4f}", length,
@@ -239,7 +238,7 @@ class RunLogger:
 
     def evaluation(self, tr: Trainer, s: dict[str, Any]) -> None:
         """One Fig. 7 evaluation."""
-        wall = time.perf_counter() - self.t0
+        wall = tr.wall_s
         self.ev.writerow(
             [tr.episodes, tr.env_steps, tr.learner.num_updates,
              f"{s['mean_discounted_return']:.4f}", f"{s['mean_return']:.4f}",
@@ -473,7 +472,7 @@ def run(args: argparse.Namespace) -> int:
             signal.signal(signal.SIGTERM, previous)
     print(
         f"trained {trainer.episodes} episodes, {trainer.env_steps} env steps, "
-        f"{trainer.learner.num_updates} updates in {time.perf_counter() - logger.t0:.0f} s; "
+        f"{trainer.learner.num_updates} updates in {trainer.wall_s:.0f} s; "
         f"success (last {cfg.success_window}) {trainer.success_rate:.3f} -> {out}"
     )
     return 0

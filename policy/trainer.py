@@ -167,6 +167,8 @@ class Trainer:
         self.last_eval_episode = 0
         self.last_ckpt_episode = 0
         self.speed = {"env_steps_s": 0.0, "updates_s": 0.0}
+        self._wall_before_s = 0.0  # training seconds of the processes before (a resumed run)
+        self._run_t0: float | None = None  # ``clock()`` when :meth:`run` began
 
     def _privileged(self, info: dict[str, Any], key: str, obs: np.ndarray) -> np.ndarray | None:
         """The privileged critic's entries ``info[key]`` (N, privileged_dim), or None if off."""
@@ -211,6 +213,7 @@ class Trainer:
         finished episodes, update the learner; then measure the speed, and evaluate and
         checkpoint when due. A final checkpoint after the last episode.
         """
+        self._run_t0 = self.clock()
         env = self.make_env(self.cfg.num_envs)
         eval_env: Any = None
         try:
@@ -397,6 +400,16 @@ class Trainer:
         return losses
 
     @property
+    def wall_s(self) -> float:
+        """Seconds of training so far, over every resume (to the last checkpoint of each).
+
+        A killed process's time after its last checkpoint is not counted: its episodes are
+        trained again.
+        """
+        now = 0.0 if self._run_t0 is None else self.clock() - self._run_t0
+        return self._wall_before_s + now
+
+    @property
     def success_rate(self) -> float:
         """Success rate over the last ``success_window`` training episodes."""
         return sum(o == "success" for o in self.recent) / max(1, len(self.recent))
@@ -416,6 +429,7 @@ class Trainer:
                 "restarts": self.restarts,
                 "last_eval_episode": self.last_eval_episode,
                 "last_ckpt_episode": self.last_ckpt_episode,
+                "wall_s": self.wall_s,
             },
             "recent": list(self.recent),
             "recent_returns": list(self.recent_returns),
@@ -433,6 +447,8 @@ class Trainer:
         self.restarts = int(c["restarts"])
         self.last_eval_episode = int(c["last_eval_episode"])
         self.last_ckpt_episode = int(c["last_ckpt_episode"])
+        self._wall_before_s = float(c.get("wall_s", 0.0))  # absent in older checkpoints
+        self._run_t0 = None
         self.recent.extend(state["recent"])
         self.recent_returns.extend(state["recent_returns"])
         self.eval_history = list(state["eval_history"])

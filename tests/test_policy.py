@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
 
@@ -591,3 +592,25 @@ def test_fig7_evaluations_stay_on_their_multiples_and_the_last_episode_gets_one(
     assert at[-1] == 42
     assert [e // 10 for e in at] == [1, 2, 3, 4]  # 42 is also the one past 40 here
     assert all(k * 10 <= e < k * 10 + cfg.num_envs for k, e in enumerate(at[:-1], start=1))
+
+
+def test_training_wall_time_continues_across_a_resume(tmp_path: Path) -> None:
+    # a clock that advances 1 s per call: the resumed run's wall time starts where the
+    # checkpoint's stopped, not at zero (eval.csv / episodes.csv wall_s over the whole run)
+    def ticking() -> Callable[[], float]:
+        t = iter(range(10**9))
+        return lambda: float(next(t))
+
+    path = tmp_path / "ckpt.pt"
+    cfg = toy_config("fast-rdpg", 24)
+    tr = Trainer(cfg, lambda n: CueCorridorVecEnv(n), obs_dim=2, clock=ticking())
+    assert tr.wall_s == 0.0
+    tr.run(checkpoint=lambda t: save_checkpoint(path, t.state_dict()))
+    first = load_checkpoint(path)["counters"]["wall_s"]
+    assert first > 0.0
+    resumed = Trainer(replace(cfg, episodes=48), lambda n: CueCorridorVecEnv(n), obs_dim=2,
+                      clock=ticking())  # fmt: skip
+    resumed.load_state_dict(load_checkpoint(path))
+    assert resumed.wall_s == first
+    resumed.run(checkpoint=lambda t: save_checkpoint(path, t.state_dict()))
+    assert load_checkpoint(path)["counters"]["wall_s"] > first

@@ -64,6 +64,9 @@ def test_resume_after_a_kill_past_the_checkpoint_logs_each_episode_once(
     evals = _episodes(out / "eval.csv")
     assert evals == sorted(set(evals)) and evals[-1] <= 62
     assert load_checkpoint(out / "checkpoint.pt")["counters"]["episodes"] == 62
+    with (out / "episodes.csv").open() as fh:  # the run's wall clock goes on after a resume
+        wall = [float(row["wall_s"]) for row in csv.DictReader(fh)]
+    assert wall == sorted(wall)
     # TensorBoard: the re-trained episodes replace the lost ones (purge_step)
     assert _tb_steps(out / "tb", "train/return") == list(range(1, 63))
     for axis in ("updates", "env_steps"):
@@ -94,7 +97,7 @@ def test_episodes_csv_is_on_disk_before_the_first_checkpoint(tmp_path: Path) -> 
 
     logger = cli_train.RunLogger(tmp_path, total=10, initial=0, progress=False)
     tr = SimpleNamespace(episodes=1, env_steps=12, learner=SimpleNamespace(num_updates=3),
-                         success_rate=0.0, recent_returns=[1.5],
+                         success_rate=0.0, recent_returns=[1.5], wall_s=0.5,
                          speed={"env_steps_s": 100.0, "updates_s": 1.0})  # fmt: skip
     try:
         logger.episode(tr, "crash", 1.5, 12)  # type: ignore[arg-type]
