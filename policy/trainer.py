@@ -213,7 +213,7 @@ class Trainer:
         finished episodes, update the learner; then measure the speed, and evaluate and
         checkpoint when due. A final checkpoint after the last episode.
         """
-        self._run_t0 = self.clock()
+        self._wall_before_s, self._run_t0 = self.wall_s, self.clock()  # a second run() adds on
         env = self.make_env(self.cfg.num_envs)
         eval_env: Any = None
         try:
@@ -351,7 +351,7 @@ class Trainer:
         episode when that was not evaluated yet.
         """
         cfg, every = self.cfg, self.cfg.eval_every_episodes
-        if self.make_eval_env is None or every <= 0 or self.episodes == self.last_eval_episode:
+        if every <= 0 or self.episodes == self.last_eval_episode:
             return False
         return self.episodes // every > self.last_eval_episode // every or (
             self.episodes >= cfg.episodes
