@@ -35,6 +35,8 @@ import yaml
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from mission.schema import DEFAULT_POLICIES  # noqa: E402  (after the path set-up)
+
 
 def _runner(name: str):
     from uav_errors import UsageError
@@ -153,7 +155,6 @@ def make_missions(
                 "departure": {"lat_deg": lat, "lon_deg": lon},
                 "destinations": [{"lat_deg": dlat, "lon_deg": dlon}],
                 "cruise": {"altitude_m": 90.0, "speed_m_s": 5.0},
-                "policy": "fast-rdpg-city",
                 "on_arrival": "land",
                 "_distance_m": float(math.dist(dep, dst)),
             }
@@ -293,8 +294,8 @@ def bench_missions(args: argparse.Namespace) -> None:
         atomic_write_text(out / "results.json", json.dumps(rows, indent=1, default=str))
     if comp:
         _table(
-            f"companion (policy {args.policy or 'fast-rdpg-city'}, guidance {args.guidance}, "
-            f"speedup {args.speedup})",
+            f"companion (policy {args.policy or DEFAULT_POLICIES[args.guidance]}, "
+            f"guidance {args.guidance}, speedup {args.speedup})",
             comp,
         )
     if lat_p99:

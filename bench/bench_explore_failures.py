@@ -1,7 +1,7 @@
 """Why explore flights fail: the eval's missions, one picture per failed flight.
 
     python bench/bench_explore_failures.py [--world IV] [--episodes 200] [--seed 1000000]
-        [--policy fast-rdpg-city] [--guidance explore] [--set FIELD=VALUE ...] --out DIR
+        [--policy fast-rdpg-city-explore] [--guidance explore] [--set FIELD=VALUE ...] --out DIR
 
 Flies the missions ``uav-companion eval --world W --episodes N --seed S`` flies (the same
 env, lanes and flight recorder, so the same outcomes) and records, per step of every flight,
@@ -25,6 +25,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
+from mission.schema import DEFAULT_POLICIES  # noqa: E402
 from policy.cli_eval import (  # noqa: E402
     GUIDANCE_GOALS,
     _env_overrides,
@@ -146,7 +147,7 @@ def main() -> int:
     from policy.evaluation import eval_seed
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--policy", default="fast-rdpg-city")
+    ap.add_argument("--policy", default=DEFAULT_POLICIES["explore"])
     ap.add_argument("--world", default="IV")
     ap.add_argument("--episodes", type=int, default=200)
     ap.add_argument("--seed", type=int, default=1000000)

@@ -3,7 +3,7 @@
 ::
 
     python bench/bench_faults.py [--n 20] [--faults wind,gps,rangefinder] [--speedup 10]
-                                 [--fdm kinematic] [--guidance explore] [--seed 0]
+                                 [--fdm kinematic] [--guidance explore] [--policy NAME] [--seed 0]
                                  [--out runs/bench-faults]
                                  [--sim-param CP_DIST=4 ...]
 
@@ -86,7 +86,8 @@ def _free_port() -> int:
 
 
 def write_mission(
-    path: Path, world: Any, rng: np.random.Generator, index: int, guidance: str = "explore"
+    path: Path, world: Any, rng: np.random.Generator, index: int, guidance: str = "explore",
+    policy: str | None = None,
 ) -> str:
     """A world-IV mission of 300-500 m between points free down to the ground.
 
@@ -99,6 +100,9 @@ def write_mission(
         world, rng, altitude_m=0.0, min_distance_m=300.0, max_distance_m=500.0,
         clearance_m=15.0,
     )  # fmt: skip
+    from mission.schema import DEFAULT_POLICIES
+
+    policy = policy or DEFAULT_POLICIES[guidance]
     lat0, lon0 = world.origin_lat_deg, world.origin_lon_deg
     d_lat, d_lon = local_to_geodetic(float(dep[0]), float(dep[1]), lat0, lon0)
     g_lat, g_lon = local_to_geodetic(float(dst[0]), float(dst[1]), lat0, lon0)
@@ -109,7 +113,7 @@ def write_mission(
         f"destinations:\n  - {{lat_deg: {g_lat:.8f}, lon_deg: {g_lon:.8f}}}\n"
         f"cruise: {{altitude_m: {CRUISE_ALT_M}, speed_m_s: 5.0}}\n"
         "acceptance_radius_m: 15.0\n"
-        "policy: fast-rdpg-city\n"
+        f"policy: {policy}\n"
         f"guidance: {guidance}\n"
         "on_arrival: hold\n"
         "time_limit_s: 600\n"
@@ -329,6 +333,10 @@ def main(argv: list[str] | None = None) -> int:
         "--guidance", default="explore", choices=("direct", "map", "explore"),
         help="the missions' guidance (default explore, as the shipped missions fly)",
     )  # fmt: skip
+    ap.add_argument(
+        "--policy", default=None,
+        help="the missions' policy (default: the shipped actor for the guidance)",
+    )  # fmt: skip
     ap.add_argument("--seed", type=int, default=0, help="missions and injection times")
     ap.add_argument("--timeout", type=float, default=300.0, help="wall limit per flight (s)")
     ap.add_argument("--out", default="runs/bench-faults", help="output folder")
@@ -359,7 +367,7 @@ def main(argv: list[str] | None = None) -> int:
             out.mkdir(parents=True, exist_ok=True)
             mission = out / "mission.yaml"
             mrng = np.random.default_rng([args.seed, i])  # the same missions for every fault
-            home = write_mission(mission, world, mrng, i, args.guidance)
+            home = write_mission(mission, world, mrng, i, args.guidance, args.policy)
             t0 = time.monotonic()
             try:
                 row = fly_one(mission, home, fault, args, out, rng)

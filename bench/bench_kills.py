@@ -332,7 +332,9 @@ def main() -> None:
     ap.add_argument("--speedup", type=float, default=20.0)
     ap.add_argument("--fdm", choices=("kinematic", "jsbsim"), default="kinematic")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--policy", help="override the missions' policy (default fast-rdpg-city)")
+    ap.add_argument(
+        "--policy", help="override the missions' policy (default: the guidance's shipped actor)"
+    )
     ap.add_argument(
         "--guidance", default="explore", choices=("direct", "map", "explore"),
         help="the missions' guidance (default explore, as the shipped missions fly)",

@@ -17,6 +17,8 @@ from typing import Any
 
 import numpy as np
 
+from mission.schema import DEFAULT_POLICIES
+
 
 def fly(
     runner: Any,
@@ -94,7 +96,7 @@ def main() -> None:
     from policy.checkpoint import load_policy
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--policy", default="fast-rdpg-city")
+    ap.add_argument("--policy", default=DEFAULT_POLICIES["explore"])
     ap.add_argument("--world", default="IV")
     ap.add_argument("--missions", type=int, default=20)
     ap.add_argument("--scale", default="1")

@@ -18,6 +18,8 @@ from typing import Any
 
 import numpy as np
 
+from mission.schema import DEFAULT_POLICIES
+
 
 def wrong_world(world: Any, altitude_m: float, share: float, rng: np.random.Generator) -> Any:
     """``world`` with ``share`` of its tall buildings removed and as many phantoms added."""
@@ -70,7 +72,7 @@ def main() -> None:
     from policy.checkpoint import load_policy
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--policy", default="fast-rdpg-city")
+    ap.add_argument("--policy", default=DEFAULT_POLICIES["explore"])
     ap.add_argument("--world", default="IV", help="comma-separated worlds, e.g. I,II,III,IV")
     ap.add_argument("--priors", default="none,exact,wrong", help="which of none, exact, wrong")
     ap.add_argument("--missions", type=int, default=100)

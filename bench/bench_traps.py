@@ -1,11 +1,12 @@
 """Fly the trap worlds (fdm.traps) in the kinematic env with each guidance mode.
 
-    python bench/bench_traps.py [--policy fast-rdpg-city] [--guidance direct,explore]
+    python bench/bench_traps.py [--policy NAME] [--guidance direct,explore]
                                 [--collision off,on] [--write missions/worlds/traps] [--seeds 3]
 
 Prints one row per trap, mode and collision prevention (off / on in the loop): outcome of
 each sensor-noise seed, steps, distance flown, and the onboard map's size and replans
-(explore). ``--write DIR`` also writes each trap
+(explore). Each mode flies the shipped actor made for it (``mission.schema.DEFAULT_POLICIES``)
+unless ``--policy`` names one for all. ``--write DIR`` also writes each trap
 world as GeoJSON and a mission YAML flying it (``uav-companion fly --mission DIR/NAME.yaml``).
 """
 
@@ -20,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from fdm.traps import Trap, all_traps
+from mission.schema import DEFAULT_POLICIES
 
 GUIDANCE_GOALS = {"direct": "destination", "explore": "explore"}
 
@@ -94,7 +96,7 @@ def write_missions(out_dir: Path, traps: dict[str, Trap], altitude_m: float = 90
             f"destinations:\n  - {{lat_deg: {pts[1][0]}, lon_deg: {pts[1][1]}}}\n"
             f"cruise: {{altitude_m: {altitude_m}, speed_m_s: 5.0}}\n"
             "time_limit_s: 900.0   # the way out of a trap is far longer than the straight line\n"
-            "acceptance_radius_m: 15.0\npolicy: fast-rdpg-city\nguidance: explore\n"
+            f"acceptance_radius_m: 15.0\npolicy: {DEFAULT_POLICIES['explore']}\nguidance: explore\n"
             "on_arrival: land\non_fault: {link_loss: rtl, policy_failure: hold, stray: hold}\n"
         )
 
@@ -103,7 +105,7 @@ def main() -> None:
     from policy.checkpoint import load_policy
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--policy", default="fast-rdpg-city")
+    ap.add_argument("--policy", default=None, help="one policy for every mode")
     ap.add_argument("--guidance", default="direct,explore")
     ap.add_argument("--seeds", type=int, default=3)
     ap.add_argument("--max-steps", type=int, default=800)
@@ -116,16 +118,19 @@ def main() -> None:
     traps = all_traps()
     if args.write:
         write_missions(Path(args.write), traps)
-    runner = load_policy(args.policy)
+    guidances = [g.strip() for g in args.guidance.split(",") if g.strip()]
+    runners = {g: load_policy(args.policy or DEFAULT_POLICIES[g]) for g in guidances}
     cols = "trap | guidance | collision | outcomes | steps | flown (m) | map (KiB) | replans | s"
     print(f"| {cols} |")
     print("|---|---|---|---|---|---|---|---|---|")
     for name, trap in traps.items():
-        for mode in [g.strip() for g in args.guidance.split(",") if g.strip()]:
+        for mode in guidances:
             for cp in modes:
                 t0 = time.perf_counter()
                 runs = [
-                    fly_trap(runner, trap, GUIDANCE_GOALS[mode], s, args.max_steps, cp == "on")
+                    fly_trap(
+                        runners[mode], trap, GUIDANCE_GOALS[mode], s, args.max_steps, cp == "on"
+                    )
                     for s in range(args.seeds)
                 ]
                 dt = time.perf_counter() - t0

@@ -30,6 +30,7 @@ from typing import Any, TypeVar
 
 import numpy as np
 
+from fdm.geometry import wrap_pi
 from mission.companion import (
     NUM_BEAMS,
     Companion,
@@ -1046,7 +1047,8 @@ class Flight:
         """Before landing: hover onto the destination itself (not just its radius).
 
         The acceptance radius ends navigation up to 15 m away, where lower buildings may
-        stand under the vehicle; the destination was checked free down to the ground.
+        stand under the vehicle; the destination was checked free down to the ground. The
+        nose turns towards the destination when it lies far off it (:func:`approach_yaw`).
         """
         s = self.s
         self._phase = "approach"
@@ -1060,6 +1062,7 @@ class Flight:
                 raise FlightAbort("could not approach the destination (crash, link or mode)")
             if time.perf_counter() > end:
                 raise FlightAbort("timed out approaching the destination before landing")
+            yaw = approach_yaw(here.north_m, here.east_m, goal_m, yaw)
             vn, ve = approach_velocity(here.north_m, here.east_m, goal_m, 2.0)
             await self._setpoint(vn, ve, 0.0, yaw)
             await asyncio.sleep(0.1 / max(self.opt.speedup, 1.0))
@@ -1142,6 +1145,27 @@ def approach_velocity(
     dist = math.hypot(dn, de)
     speed = min(0.5 * dist, max_speed_m_s)
     return (speed * dn / dist, speed * de / dist) if dist > 1e-6 else (0.0, 0.0)
+
+
+#: The approach turns the nose to the destination when it lies more than this off the nose.
+APPROACH_TURN_RAD = math.radians(60.0)
+
+
+def approach_yaw(
+    north_m: float, east_m: float, goal_m: tuple[float, float], yaw_rad: float
+) -> float:
+    """The approach's yaw: ``yaw_rad``, or the bearing to ``goal_m`` if far off the nose.
+
+    Far: more than :data:`APPROACH_TURN_RAD`. The range finders look -90..+90 deg from
+    the nose, and the vehicle's collision prevention (PX4's default ``CP_GO_NO_DATA`` 0)
+    allows no motion where none looks: an approach flown sideways or backwards is held in
+    place until it times out.
+    """
+    dn, de = goal_m[0] - north_m, goal_m[1] - east_m
+    if math.hypot(dn, de) < 1e-6:
+        return yaw_rad
+    bearing = math.atan2(de, dn)
+    return bearing if abs(float(wrap_pi(bearing - yaw_rad))) > APPROACH_TURN_RAD else yaw_rad
 
 
 def summarize_latency(values_s: list[float]) -> dict[str, float]:

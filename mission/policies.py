@@ -2,8 +2,9 @@
 
 A trained policy brings its :class:`fdm.observation.ObservationContract` (written by the
 trainer, or derived from the env config stored with it: ``policy.load_policy``); the
-mission must fly it as it was trained -- the same cruise speed, control period and
-range-finder beams -- or :func:`load_runner` refuses with a one-line :class:`UsageError`.
+mission must fly it as it was trained -- the same cruise speed, control period,
+range-finder beams and goal input (a carrot-trained actor needs a map) -- or
+:func:`load_runner` refuses with a one-line :class:`UsageError`.
 The hand-written development policies (``reactive``, ``direct``) fly the paper's
 observation at the mission's own speed and period.
 """
@@ -18,7 +19,7 @@ import numpy as np
 from fdm.observation import ObservationContract
 from mission.companion import BEAM_ANGLES_RAD, SteeringPolicy
 from mission.fallback import DirectPolicy, ReactivePolicy
-from mission.schema import Mission
+from mission.schema import DEFAULT_POLICIES, Mission
 from uav_errors import UsageError
 
 #: Name of the hand-written development policy (never the shipped flight).
@@ -81,7 +82,10 @@ def check_contract(contract: ObservationContract, mission: Mission, policy: str)
 
     The companion feeds the vehicle's nine DISTANCE_SENSOR beams (-90..+90 deg) and
     nothing else, decides every ``mission.control_period_s`` and cruises at
-    ``mission.cruise.speed_m_s``: all three must be what the policy was trained with.
+    ``mission.cruise.speed_m_s``: all three must be what the policy was trained with. A
+    policy trained to follow the onboard map's carrot needs a map: ``guidance: direct``
+    (the destination in its goal input) is refused. One trained on the destination may
+    fly the carrot (the carrot is a nearer destination).
     """
     where = mission.source or mission.name
     paper = [round(math.degrees(a), 6) for a in BEAM_ANGLES_RAD]
@@ -99,6 +103,12 @@ def check_contract(contract: ObservationContract, mission: Mission, policy: str)
             f"policy {policy!r} reads {contract.size} observation values "
             f"({', '.join(contract.layout[3 + contract.num_beams :])} too); the companion "
             f"builds the paper's {3 + contract.num_beams}"
+        )
+    if mission.guidance == "direct" and contract.obs_goal != "destination":
+        raise UsageError(
+            f"{where}: guidance is direct but policy {policy!r} was trained to follow the "
+            f"onboard map's carrot (obs_goal {contract.obs_goal}); fly it with guidance: "
+            f"explore or map, or choose policy: {DEFAULT_POLICIES['direct']}"
         )
     checks = (
         ("cruise.speed_m_s", mission.cruise.speed_m_s, contract.speed_m_s, "m/s"),

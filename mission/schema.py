@@ -35,6 +35,15 @@ from pydantic import (
 from fdm.errors import UsageError
 from fdm.yaml_load import load_yaml_text
 
+#: The shipped actor a mission flies when it names no ``policy``, by its ``guidance``: the
+#: one trained on the paper's observation for ``direct``, the one trained to follow the
+#: onboard map's carrot for ``explore`` and ``map`` (``policy/shipped/README.md``).
+DEFAULT_POLICIES = {
+    "direct": "fast-rdpg-city",
+    "explore": "fast-rdpg-city-explore",
+    "map": "fast-rdpg-city-explore",
+}
+
 #: World types the procedural city generator knows.
 WORLD_TYPES = ("I", "II", "III", "IV", "mixed")
 
@@ -205,7 +214,7 @@ class Mission(_Strict):
     destinations: tuple[Point, ...] = Field(min_length=1, max_length=50)
     cruise: Cruise = Cruise()
     acceptance_radius_m: StrictFloat = Field(default=15.0, gt=0.0, le=200.0)
-    policy: str = Field(default="fast-rdpg-city", min_length=1)
+    policy: str = Field(default=DEFAULT_POLICIES["direct"], min_length=1)
     on_arrival: SafeAction = "land"
     on_fault: Faults = Faults()
     time_limit_s: StrictFloat = Field(default=0.0, ge=0.0, le=36000.0)
@@ -215,6 +224,16 @@ class Mission(_Strict):
     collision: Collision = Collision()
     geofence: Geofence | None = None
     _source: str = PrivateAttr(default="")
+
+    @model_validator(mode="before")
+    @classmethod
+    def _policy_for_the_guidance(cls, data: Any) -> Any:
+        """A mission that names no policy flies the shipped actor made for its guidance."""
+        if isinstance(data, dict) and "policy" not in data:
+            guidance = data.get("guidance", "direct")
+            if isinstance(guidance, str) and guidance in DEFAULT_POLICIES:
+                return {**data, "policy": DEFAULT_POLICIES[guidance]}
+        return data
 
     @model_validator(mode="after")
     def _cruise_under_the_fence(self) -> Mission:

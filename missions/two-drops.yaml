@@ -10,7 +10,7 @@ destinations:
   - {lat_deg: 47.3807176, lon_deg: 8.5440185}   # world frame (424, 175) m
 cruise: {altitude_m: 90.0, speed_m_s: 5.0}
 acceptance_radius_m: 15.0
-policy: fast-rdpg-city
+policy: fast-rdpg-city-explore
 guidance: explore
 on_arrival: land
 on_fault: {link_loss: rtl, policy_failure: hold, stray: hold, sensor_loss: hold}

@@ -80,6 +80,8 @@ def pick(kind: str, seed: int, lo: float, hi: float, stops: int) -> tuple[list, 
 def main() -> None:
     import pymap3d
 
+    from mission.schema import DEFAULT_POLICIES
+
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default="missions")
     args = ap.parse_args()
@@ -107,7 +109,7 @@ def main() -> None:
             f"destinations:\n{dests}\n"
             f"cruise: {{altitude_m: {ALTITUDE_M:.1f}, speed_m_s: 5.0}}\n"
             "acceptance_radius_m: 15.0\n"
-            "policy: fast-rdpg-city\n"
+            f"policy: {DEFAULT_POLICIES['explore']}\n"
             "guidance: explore\n"
             "on_arrival: land\n"
             "on_fault: {link_loss: rtl, policy_failure: hold, stray: hold, sensor_loss: hold}\n"

@@ -359,6 +359,19 @@ def test_a_mission_that_disagrees_with_the_policy_is_refused(change, field):
     assert "\n" not in str(err.value) and "was trained with" in str(err.value)
 
 
+def test_a_carrot_trained_actor_needs_the_map_and_the_paper_actor_may_follow_it():
+    from mission.policies import load_runner
+
+    with pytest.raises(UsageError, match="guidance is direct but policy") as err:
+        load_runner("fast-rdpg-city-explore", mission())
+    assert "\n" not in str(err.value) and "choose policy: fast-rdpg-city" in str(err.value)
+    for guidance in ("explore", "map"):
+        _, contract = load_runner("fast-rdpg-city-explore", mission(guidance=guidance))
+        assert contract.obs_goal == "explore" and contract.size == 12
+        _, contract = load_runner("fast-rdpg-city", mission(guidance=guidance))
+        assert contract.obs_goal == "destination"
+
+
 def test_fallback_policies_fly_the_mission_speed_and_period():
     from mission.policies import load_runner
 

@@ -197,9 +197,10 @@ def test_env_map_equals_a_map_fed_the_same_beams():
 def test_explore_escapes_a_u_trap_in_the_env():
     from bench.bench_traps import fly_trap
     from fdm.traps import u_trap
+    from mission.schema import DEFAULT_POLICIES
     from policy.checkpoint import load_policy
 
-    runner, trap = load_policy("fast-rdpg-city"), u_trap(200.0)
+    runner, trap = load_policy(DEFAULT_POLICIES["explore"]), u_trap(200.0)  # what missions fly
     for collision in (False, True):  # and with collision prevention, as the product flies
         out = fly_trap(runner, trap, "explore", seed=0, collision=collision)
         assert out["outcome"] == "success", (collision, out["outcome"])

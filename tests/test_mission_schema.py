@@ -8,7 +8,7 @@ import yaml
 
 from fdm.errors import UsageError
 from mission.plan import load_plan, write_plan
-from mission.schema import load_mission
+from mission.schema import load_mission, mission_from_dict
 
 GOOD = {
     "name": "t1",
@@ -35,6 +35,20 @@ def test_good_mission_and_defaults(tmp_path):
     assert m.destinations[0].north_m == 600.0
     # derived time limit: 3x route / speed + 120
     assert m.effective_time_limit_s(1000.0) == pytest.approx(3 * 1000 / 5 + 120)
+
+
+@pytest.mark.parametrize(
+    ("guidance", "policy"),
+    [(None, "fast-rdpg-city"), ("direct", "fast-rdpg-city"),
+     ("explore", "fast-rdpg-city-explore"), ("map", "fast-rdpg-city-explore")],
+)  # fmt: skip
+def test_a_mission_without_a_policy_flies_the_shipped_actor_for_its_guidance(guidance, policy):
+    given = {} if guidance is None else {"guidance": guidance}
+    assert mission_from_dict({**GOOD, **given}, "t.yaml").policy == policy
+    named = mission_from_dict({**GOOD, **given, "policy": "reactive"}, "t.yaml")
+    assert named.policy == "reactive"  # a named one is kept
+    with pytest.raises(UsageError, match="guidance: must be one of"):
+        mission_from_dict({**GOOD, "guidance": "carrot"}, "t.yaml")  # and still validated
 
 
 def test_shipped_delivery_mission_is_valid():

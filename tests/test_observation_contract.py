@@ -124,5 +124,12 @@ def test_fly_refuses_a_mission_the_policy_was_not_trained_for(tmp_path, capsys):
     assert main(["fly", "--mission", str(path), "--out", str(tmp_path / "out")]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "Traceback" not in err
-    assert "cruise.speed_m_s is 3 m/s" in err and "'fast-rdpg-city' was trained with 5 m/s" in err
+    assert "cruise.speed_m_s is 3 m/s" in err
+    assert "'fast-rdpg-city-explore' was trained with 5 m/s" in err
     assert not (tmp_path / "out").exists()  # refused before anything started
+    mission["cruise"]["speed_m_s"], mission["guidance"] = 5.0, "direct"  # its actor needs the map
+    path.write_text(yaml.safe_dump(mission))
+    assert main(["fly", "--mission", str(path), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "guidance is direct but policy" in err
+    assert not (tmp_path / "out").exists()

@@ -7,7 +7,7 @@ destinations:
 cruise: {altitude_m: 90.0, speed_m_s: 5.0}
 time_limit_s: 900.0   # the way out of a trap is far longer than the straight line
 acceptance_radius_m: 15.0
-policy: fast-rdpg-city
+policy: fast-rdpg-city-explore
 guidance: explore
 on_arrival: land
 on_fault: {link_loss: rtl, policy_failure: hold, stray: hold}
