@@ -63,6 +63,7 @@ def fly(
     env_kw: dict[str, Any],
     num_envs: int,
     map_params: Any = None,
+    paired: bool = False,
 ) -> tuple[dict[str, Any], list[dict[str, Any]]]:
     """The eval's missions of ``world``: its summary and every failed flight, detailed.
 
@@ -70,7 +71,7 @@ def fly(
     """
     return evaluate_world(
         runner, world, episodes, seed, num_envs, env_kw, failures=episodes,
-        recorder=DetailRecorder, map_params=map_params,
+        recorder=DetailRecorder, map_params=map_params, paired=paired,
     )  # fmt: skip
 
 
@@ -153,6 +154,7 @@ def main() -> int:
     ap.add_argument("--seed", type=int, default=1000000)
     ap.add_argument("--guidance", choices=list(GUIDANCE_GOALS), default="explore")
     ap.add_argument("--num-envs", type=int, default=50, help="as eval's (same missions, noise)")
+    ap.add_argument("--paired", action="store_true", help="as eval's --paired")
     ap.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE")
     ap.add_argument("--map", action="append", default=[], metavar="FIELD=VALUE",
                     help="a fdm.mapping.MapParams field for the guide (tuning)")  # fmt: skip
@@ -168,7 +170,7 @@ def main() -> int:
         params = map_params(args.map)
         runner = load_policy(args.policy)
         summary, failed = fly(runner, args.world, args.episodes, args.seed, env_kw,
-                              args.num_envs, params)  # fmt: skip
+                              args.num_envs, params, args.paired)  # fmt: skip
     except UsageError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

@@ -105,6 +105,14 @@ class NavCore:
     State lives in arrays; randomness comes from the ``rng`` passed to ``reset``. Not
     a gymnasium object itself: ``reset_agents(mask)`` and ``step(actions)`` are all
     there is.
+
+    ``paired_noise`` (set before the seeded reset; for evaluations with a mission list, one
+    lane per mission): the starts of episodes draw from a generator of their own, so the
+    step's draws -- the same shapes every step, all lanes -- give lane ``i`` the same noise
+    at step ``t`` whatever the other lanes did. Mission ``i`` flown from the first reset in
+    lane ``i`` then meets the same noise under any policy or guide: two evaluations differ
+    mission by mission only by what they change (paired A/B tests). Lanes that start again
+    after the list is out fly it again with mission id -1 (not a listed mission).
     """
 
     def __init__(
@@ -137,6 +145,8 @@ class NavCore:
         self.backend: FlightBackend = _fleet_backend(cfg, self.n)
         self.sensors = SensorSuite.from_config(cfg, self.n)
         self.rng = np.random.default_rng(0)
+        self.paired_noise = False
+        self._reset_rng = np.random.default_rng(1)  # the episode starts' (``paired_noise``)
         self._init_agent_state()
         self._init_step_state()
 
@@ -223,12 +233,23 @@ class NavCore:
     def seed(self, seed: int | None) -> None:
         """Reseed the core's generator (mission, world and sensor randomness)."""
         self.rng = np.random.default_rng(seed)
+        self._reset_rng = np.random.default_rng(None if seed is None else [seed, 1])
 
     def reset_agents(self, mask: np.ndarray) -> None:
         """Start new episodes for the agents in ``mask`` (N,) bool."""
         idx = np.flatnonzero(mask)
         if idx.size == 0:
             return
+        if self.paired_noise:  # the starts draw from their own generator (class docstring)
+            steps_rng, self.rng = self.rng, self._reset_rng
+            try:
+                self._reset_agents(mask, idx)
+            finally:
+                self.rng = steps_rng
+        else:
+            self._reset_agents(mask, idx)
+
+    def _reset_agents(self, mask: np.ndarray, idx: np.ndarray) -> None:
         self.limiter_steps[idx] = 0
         for i in idx:
             if self.slot[i] >= 0:
@@ -260,7 +281,8 @@ class NavCore:
         assert self.missions is not None
         for i in idx:
             m = self.missions[self.next_mission % len(self.missions)]
-            self.mission_id[i] = m.mission_id
+            again = self.paired_noise and self.next_mission >= len(self.missions)
+            self.mission_id[i] = -1 if again else m.mission_id
             self.next_mission += 1
             slot = self.pool.add((m.world_kind, m.world_seed), self.capacity)
             self.slot[i] = slot

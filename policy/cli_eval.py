@@ -73,6 +73,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="lanes flown at once (default 50; the lanes share one sensor-noise stream, so "
         "the figures for a seed are those of this lane count)",
     )
+    p.add_argument(
+        "--paired",
+        action="store_true",
+        help="one lane per mission, each with noise of its own: two evaluations that differ in "
+        "policy, guidance or --set differ mission by mission only by that (paired A/B "
+        "tests; other figures than the default lanes', and slower)",
+    )
     p.add_argument("--altitudes", default=None, help="e.g. 50,60,70,80,90 (Fig. 8)")
     p.add_argument("--scale", default=None, help="e.g. 1,2,4 (Fig. 9)")
     p.add_argument(
@@ -142,6 +149,7 @@ def evaluate_world(
     failures: int = 0,
     recorder: type[_FlightRecorder] | None = None,
     map_params: Any = None,
+    paired: bool = False,
 ) -> tuple[dict[str, Any], list[dict[str, Any]]]:
     """Summary of ``episodes`` held-out missions in ``world``, and flights.
 
@@ -151,15 +159,18 @@ def evaluate_world(
     and, for the failures, ``failure`` and (strays) ``stray``, the stray's kind.
     ``recorder``: a :class:`_FlightRecorder` subclass that samples more per step (default
     the class itself); ``map_params``: the explore guide's ``fdm.mapping.MapParams`` (None:
-    its defaults).
+    its defaults). ``paired``: one lane per mission, each meeting noise of its own
+    (``NavCore.paired_noise``; ``num_envs`` is then ignored), so two evaluations that differ
+    in policy, guide or limiter differ mission by mission only by that.
     """
     from fdm.gym_env import CityNavVecEnv
     from fdm.world_pool import make_missions
 
     cfg = _world_config(runner, world, env_kw)
     missions = make_missions(world, episodes, eval_seed(seed), cfg)
-    n = max(1, min(num_envs, episodes))
+    n = max(1, episodes if paired else min(num_envs, episodes))
     env = CityNavVecEnv(n, config=cfg, missions=missions)
+    env.core.paired_noise = paired
     env.core.map_params = map_params  # read when the missions start (run_missions resets)
     rec = (recorder or _FlightRecorder)(env, episodes, trajectories, failures, cfg.max_steps)
     batch = runner.batch(n, history_steps)
@@ -627,7 +638,9 @@ def _sweep(
         kw = {**env_kw, field: v}
         if field == "world_scale":
             kw.update(_scaled_missions(env_kw, v))
-        s, _ = evaluate_world(runner, args.sweep_world, episodes, args.seed, args.num_envs, kw)
+        s, _ = evaluate_world(
+            runner, args.sweep_world, episodes, args.seed, args.num_envs, kw, paired=args.paired
+        )
         results[f"{v:g}"] = s
         print(f"{name} {field}={v:g}: success {s['success']['rate']:.3f}", flush=True)
     (out / f"{name}.json").write_text(json.dumps(results, indent=1))
@@ -673,7 +686,8 @@ def _memory_sweep(
     results: dict[str, Any] = {}
     for k in [*steps, 0]:
         s, _ = evaluate_world(
-            runner, args.sweep_world, episodes, args.seed, args.num_envs, env_kw, 0, k
+            runner, args.sweep_world, episodes, args.seed, args.num_envs, env_kw, 0, k,
+            paired=args.paired,
         )
         key = str(k) if k else "carried"
         results[key] = s
@@ -742,6 +756,7 @@ def _evaluate_worlds(
             env_kw,
             args.trajectories,
             failures=args.failures,
+            paired=args.paired,
         )
         per_world[w] = s
         flights[w] = fl
@@ -766,6 +781,8 @@ def _write_table2(
     md = table_markdown(table, title)
     (out / "table2.md").write_text(md)
     meta = {"policy": str(args.policy), "fdm": args.fdm, "seed": args.seed, "env": env_kw}
+    if args.paired:
+        meta["paired"] = True
     (out / "table2.json").write_text(json.dumps({"meta": meta, "table": table}, indent=1))
     print(md)
 

@@ -132,6 +132,22 @@ def test_eval_memory_sweep(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -
     assert "--memory" in capsys.readouterr().err
 
 
+def test_eval_paired_flies_one_lane_per_mission_and_says_so(tmp_path: Path) -> None:
+    tables = []
+    for lanes in ("1", "3"):  # --num-envs does not matter when paired
+        out = tmp_path / lanes
+        code = main(
+            ["eval", "--policy", "fast-rdpg-city-explore", "--guidance", "explore", "--world",
+             "IV", "--episodes", "3", "--num-envs", lanes, "--paired", "--trajectories", "0",
+             "--out", str(out)]
+        )  # fmt: skip
+        assert code == 0
+        doc = json.loads((out / "table2.json").read_text())
+        assert doc["meta"]["paired"] is True
+        tables.append(doc["table"])
+    assert tables[0] == tables[1]
+
+
 def test_eval_same_seed_same_table(tmp_path: Path) -> None:
     cfg = NetConfig(fc1=16, fc2=16, rnn=16)
     torch.manual_seed(3)
