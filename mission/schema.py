@@ -205,7 +205,8 @@ class Mission(_Strict):
     heading decision, and arrival is judged at the destination. ``prior_map`` is an
     onboard map saved by an earlier flight (``onboard_map.npz`` of its run folder) to
     start from (``explore``). ``geofence`` (optional) is the vehicle's fence and the
-    map area (:class:`Geofence`).
+    map area (:class:`Geofence`). ``policy``: a shipped actor's name or a policy file;
+    omitted, the shipped actor made for the guidance (:data:`DEFAULT_POLICIES`).
     """
 
     name: str = Field(min_length=1, max_length=80, pattern=r"^[A-Za-z0-9_.\-]+$")
