@@ -100,9 +100,7 @@ def write_mission(
         world, rng, altitude_m=0.0, min_distance_m=300.0, max_distance_m=500.0,
         clearance_m=15.0,
     )  # fmt: skip
-    from mission.schema import DEFAULT_POLICIES
-
-    policy = policy or DEFAULT_POLICIES[guidance]
+    policy_line = f"policy: {policy}\n" if policy else ""  # none: the guidance's shipped actor
     lat0, lon0 = world.origin_lat_deg, world.origin_lon_deg
     d_lat, d_lon = local_to_geodetic(float(dep[0]), float(dep[1]), lat0, lon0)
     g_lat, g_lon = local_to_geodetic(float(dst[0]), float(dst[1]), lat0, lon0)
@@ -113,7 +111,7 @@ def write_mission(
         f"destinations:\n  - {{lat_deg: {g_lat:.8f}, lon_deg: {g_lon:.8f}}}\n"
         f"cruise: {{altitude_m: {CRUISE_ALT_M}, speed_m_s: 5.0}}\n"
         "acceptance_radius_m: 15.0\n"
-        f"policy: {policy}\n"
+        f"{policy_line}"
         f"guidance: {guidance}\n"
         "on_arrival: hold\n"
         "time_limit_s: 600\n"
