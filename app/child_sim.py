@@ -90,7 +90,7 @@ class ChildSim:
             stdin=subprocess.DEVNULL,
             text=True,
             env=env,
-            preexec_fn=_die_with_parent if _PRCTL is not None else None,  # noqa: PLW1509
+            preexec_fn=_child_setup if os.name == "posix" else None,  # noqa: PLW1509
         )
         self._thread = threading.Thread(target=self._pump, daemon=True)
         self._thread.start()
@@ -143,7 +143,21 @@ _PRCTL = _load_prctl() if sys.platform.startswith("linux") else None
 _PR_SET_PDEATHSIG = 1
 
 
-def _die_with_parent() -> None:
-    """In the child, before exec: ask Linux for SIGTERM when the parent dies."""
+#: The simulator's niceness: it stands in for the autopilot and the world, which on a
+#: vehicle run on other hardware than the companion. Sharing this computer, it takes the
+#: CPU second whenever both want it, so a decision does not wait behind the simulator
+#: (it still gets all the CPU the companion leaves, which is nearly all).
+SIM_NICENESS = 10
+
+
+def _child_setup() -> None:
+    """In the child, before exec: its priority, and its end with the parent.
+
+    Niceness :data:`SIM_NICENESS`; on Linux, SIGTERM when the parent dies.
+    """
+    try:
+        os.nice(SIM_NICENESS)
+    except OSError:
+        pass
     if _PRCTL is not None:
         _PRCTL(_PR_SET_PDEATHSIG, int(signal.SIGTERM))  # type: ignore[operator]

@@ -1,6 +1,6 @@
 """Fly the trap worlds (fdm.traps) in the kinematic env with each guidance mode.
 
-    python bench/bench_traps.py [--policy NAME] [--guidance direct,explore]
+    python bench/bench_traps.py [--policy NAME] [--guidance direct,explore[,map]]
                                 [--collision off,on] [--write missions/worlds/traps] [--seeds 3]
 
 Prints one row per trap, mode and collision prevention (off / on in the loop): outcome of
@@ -22,8 +22,7 @@ import numpy as np
 
 from fdm.traps import Trap, all_traps
 from mission.schema import DEFAULT_POLICIES
-
-GUIDANCE_GOALS = {"direct": "destination", "explore": "explore"}
+from policy.cli_eval import GUIDANCE_GOALS
 
 
 def fly_trap(
@@ -119,6 +118,8 @@ def main() -> None:
     if args.write:
         write_missions(Path(args.write), traps)
     guidances = [g.strip() for g in args.guidance.split(",") if g.strip()]
+    if not guidances or any(g not in DEFAULT_POLICIES for g in guidances):
+        ap.error(f"--guidance must list {', '.join(DEFAULT_POLICIES)}, got {args.guidance!r}")
     runners = {g: load_policy(args.policy or DEFAULT_POLICIES[g]) for g in guidances}
     cols = "trap | guidance | collision | outcomes | steps | flown (m) | map (KiB) | replans | s"
     print(f"| {cols} |")

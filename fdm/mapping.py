@@ -942,6 +942,8 @@ class ExploreGuide:
         for _ in range(2 * self.params.stuck_decisions + 2):
             g.observe(n, e, 0.0, ranges, off, float(range_max_m))
             g.aim(0, n, e)
+        # and grows its store, as a long flight does (the rehash kernel compiles too)
+        g.map._room(g.map._keys.size)
 
     def observe(
         self, north_m: float, east_m: float, yaw_rad: float, ranges_m: np.ndarray,

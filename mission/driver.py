@@ -19,10 +19,12 @@ Setpoints go out with ``Offboard.set_velocity_ned``; MAVSDK re-sends the last on
 from __future__ import annotations
 
 import asyncio
+import collections
 import functools
 import gc
 import json
 import math
+import threading
 import time
 from collections.abc import Awaitable, Callable
 from dataclasses import dataclass, field
@@ -300,6 +302,53 @@ class CacheUpdater:
         self.c.mission_changed += 1
 
 
+class Inbox:
+    """Values from MAVSDK's threads, handed to the event loop in batches, in arrival order.
+
+    At ``--speedup 10`` some 2,000 messages a second arrive (nine DISTANCE_SENSOR per
+    sensor cycle); one ``call_soon_threadsafe`` each wakes the loop's thread, and takes and
+    gives back the GIL around its self-pipe write, that often. Here a message only
+    queues, and the first of a batch wakes the loop, which runs the handlers of all that
+    arrived by then. A handler's exception goes to the loop's exception handler (as
+    ``call_soon_threadsafe``'s would) and the rest of the batch still runs.
+    """
+
+    def __init__(self, loop: asyncio.AbstractEventLoop) -> None:
+        self._loop = loop
+        self._lock = threading.Lock()
+        self._items: collections.deque[tuple[Callable[[Any, float], None], Any, float]] = (
+            collections.deque()
+        )
+        self._woken = False
+        self.batches = 0
+
+    def post(self, handler: Callable[[Any, float], None], data: Any, t: float) -> None:
+        """Queue ``handler(data, t)`` for the loop (any thread)."""
+        with self._lock:
+            self._items.append((handler, data, t))
+            wake, self._woken = not self._woken, True
+        if wake:
+            try:
+                self._loop.call_soon_threadsafe(self._drain)
+            except RuntimeError:  # the loop has closed: nobody is listening any more
+                pass
+
+    def _drain(self) -> None:
+        self.batches += 1
+        while True:
+            with self._lock:
+                if not self._items:
+                    self._woken = False
+                    return
+                handler, data, t = self._items.popleft()
+            try:
+                handler(data, t)
+            except Exception as exc:  # noqa: BLE001 - reported as asyncio reports callbacks
+                self._loop.call_exception_handler(
+                    {"message": f"telemetry handler {handler.__name__} failed", "exception": exc}
+                )
+
+
 class VehicleSession:
     """One MAVSDK connection to one autopilot, with telemetry feeding a cache.
 
@@ -381,10 +430,11 @@ class VehicleSession:
         assert loop is not None
         up = CacheUpdater(self.cache, self.position_event, self.opt.progress)
 
+        inbox = Inbox(loop)
+
         def stamped(handler: Callable[[Any, float], None]) -> Callable[[Any, Any], None]:
             def cb(data: Any, _ud: Any = None) -> None:
-                t = time.perf_counter()
-                loop.call_soon_threadsafe(handler, data, t)
+                inbox.post(handler, data, time.perf_counter())
 
             return cb
 

@@ -204,3 +204,20 @@ def test_take_off_and_landing_print_progress():
     assert len(landing) >= 3 and "above home" in landing[0], lines
     alts = [float(ln.split(": ")[1].split(" m")[0]) for ln in takeoff]
     assert alts == sorted(alts) and not math.isclose(alts[0], alts[-1])
+
+
+@pytest.mark.skipif(sys.platform == "win32", reason="POSIX niceness")
+def test_the_child_simulator_yields_the_cpu_to_the_companion(tmp_path):
+    import os
+
+    from app.child_sim import SIM_NICENESS, ChildSim
+
+    code = "import os, time; print('READY', os.nice(0), flush=True); time.sleep(30)"
+    sim = ChildSim([sys.executable, "-c", code], tmp_path / "sim.log")
+    sim.start(timeout_s=20.0)
+    try:
+        assert sim.proc is not None
+        want = min(os.nice(0) + SIM_NICENESS, 19)
+        assert os.getpriority(os.PRIO_PROCESS, sim.proc.pid) == want
+    finally:
+        sim.stop()

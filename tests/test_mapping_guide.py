@@ -124,11 +124,18 @@ def test_bounds_hard_margin_must_lie_within_the_band():
         MapParams(bounds_hard_m=50.0)
 
 
-def test_prime_runs_a_throwaway_copy_and_leaves_the_guide_untouched() -> None:
+def test_prime_runs_a_throwaway_copy_and_leaves_the_guide_untouched(monkeypatch) -> None:
+    import fdm.mapping as mapping
+
+    rehashes: list[int] = []
+    rehash = mapping._rehash
+    monkeypatch.setattr(mapping, "_rehash", lambda *a: rehashes.append(1) or rehash(*a))
     guide = ExploreGuide([(400.0, 250.0)], bounds_m=(-650.0, -650.0, 650.0, 650.0))
     guide.prime(np.deg2rad(np.arange(-90.0, 90.1, 22.5)), 100.0)
     assert guide.replans == 0 and guide.map.num_tiles == 0 and guide.path.shape[0] == 0
     assert guide.unsticks == 0 and guide.goals == [(400.0, 250.0)]
+    # the store grew once on the ground: a long flight's first growth compiles nothing
+    assert rehashes and guide.map._keys.size == 64
 
 
 def _along_path_reference(path, k0, cell, carrot_m, goal, pn, pe):  # type: ignore[no-untyped-def]
