@@ -1,6 +1,7 @@
 """Companion benchmarks: decision latency, and the 20-mission success table.
 
     python bench/bench_companion.py latency [--steps 3000] [--policy NAME]
+    python bench/bench_companion.py latency --mission missions/delivery.yaml
     python bench/bench_companion.py missions [--n 20] [--speedup 20] [--fdm jsbsim]
                                              [--guidance direct|map|explore]
                                              [--baseline] [--out runs/bench-companion]
@@ -9,7 +10,9 @@
 setpoint) with the paper-size LSTM actor (the shipped policy when there is one, else the
 same architecture with random weights); end-to-end latency (telemetry arrival in MAVSDK's
 callback -> setpoint handed to MAVSDK) is in every flight's summary.json and is reported
-by ``missions``.
+by ``missions``. ``latency --mission FILE`` times the decision core of that mission as ``fly``
+builds it (its policy, guidance and onboard map, primed) over a whole flight with no link:
+the vehicle flown kinematically on the world's exact beams (:func:`offline_flight`).
 
 ``missions`` flies seeded delivery missions in worlds I-IV (n/4 each) through the full
 loop -- ``uav-companion fly`` with its child ``uav-companion sim`` (JSBSim vehicle, noisy
@@ -28,6 +31,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import yaml
@@ -61,7 +65,87 @@ def _runner(name: str):
         return load_policy(tmp), f"random paper-size actor ({net.fc1}-{net.fc2}-LSTM{net.rnn})"
 
 
+def offline_flight(
+    mission_path: str | Path,
+    *,
+    map_params: object = None,
+    max_steps: int = 2000,
+    before_flight: object = None,
+) -> tuple[Any, Any, list[float]]:
+    """Fly a mission's decision core with no link: (core, last decision, wall s of each step).
+
+    The core is built as ``fly`` builds it (the mission's policy and guidance; its onboard map
+    with ``map_params``, default the map's own) and primed; ``before_flight()`` (when given)
+    runs after priming. Each step's telemetry is the exact pose and the world's exact beams at
+    the cruise altitude; the vehicle then moves by the decision's velocity for one control
+    period and turns to its heading setpoint. Ends when the core does not say fly (or leg).
+    """
+    from fdm.config import make_config
+    from fdm.geometry import PackedIndex, cast_rays
+    from fdm.mapping import ExploreGuide
+    from mission.companion import Companion, Telemetry
+    from mission.driver import default_limits
+    from mission.fly import load_world_for, make_guide
+    from mission.geo import resolve_route
+    from mission.policies import load_runner
+    from mission.schema import load_mission
+
+    m = load_mission(str(mission_path))
+    if m.world is None:
+        raise SystemExit(f"{mission_path}: the mission names no world to fly over")
+    world = load_world_for(m.world)
+    route = resolve_route(m, world.origin_lat_deg, world.origin_lon_deg)
+    runner, contract = load_runner(m.policy, m)
+    guide = make_guide(m, world, route)
+    if guide is not None and map_params is not None:
+        guide = ExploreGuide(list(route.goals_m), params=map_params,  # type: ignore[arg-type]
+                             bounds_m=guide.bounds_m, prior=None)  # fmt: skip
+    core = Companion(m, route, runner, contract, bounds_m=world.bounds_m, guide=guide,
+                     limits=default_limits(1.0))  # fmt: skip
+    pack = PackedIndex.build([(world.obstacle_segments(m.cruise.altitude_m), world.bounds_m)])
+    cfg = make_config("default")
+    period_s = float(contract.control_period_s)
+
+    def beams(n: float, e: float, yaw: float) -> np.ndarray:
+        r = cast_rays(pack, 0, np.array([n]), np.array([e]), np.array([yaw]),
+                      cfg.range_finder_offsets_rad, cfg.range_max_m)  # fmt: skip
+        return np.asarray(r[0])
+
+    (n, e), yaw, t = route.departure_m, 0.0, 0.0
+    beams(n, e, yaw)  # this function's own ray caster compiles here, not in the flight
+    core.prime()
+    if callable(before_flight):
+        before_flight()
+    core.start(0.0)
+    times: list[float] = []
+    d = None
+    for _ in range(max_steps):
+        tel = Telemetry(time_s=t, north_m=n, east_m=e, altitude_m=m.cruise.altitude_m,
+                        yaw_rad=yaw, ranges_m=beams(n, e, yaw))  # fmt: skip
+        t0 = time.perf_counter()
+        d = core.step(tel)
+        times.append(time.perf_counter() - t0)
+        if d.verdict not in ("fly", "leg"):
+            break
+        n, e = n + d.velocity_north_m_s * period_s, e + d.velocity_east_m_s * period_s
+        yaw, t = d.yaw_cmd_rad, t + period_s
+    return core, d, times
+
+
+def bench_mission_latency(args: argparse.Namespace) -> None:
+    core, last, times = offline_flight(args.mission)
+    a = np.array(times) * 1e3
+    replans = "" if core.guide is None else f", {core.guide.replans} replans"
+    print(f"decision core over a whole flight of {args.mission} (no link, exact beams): "
+          f"{len(a)} decisions, {last.outcome or last.verdict}{replans}")  # fmt: skip
+    print(f"  wall p50 {np.percentile(a, 50):.3f} ms  mean {a.mean():.3f} ms  "
+          f"p99 {np.percentile(a, 99):.3f} ms  max {a.max():.3f} ms")  # fmt: skip
+
+
 def bench_latency(args: argparse.Namespace) -> None:
+    if args.mission:
+        bench_mission_latency(args)
+        return
     from fdm.config import make_config
     from fdm.observation import ObservationContract
     from mission.companion import Companion, Telemetry
@@ -321,6 +405,7 @@ def main() -> None:
     a = sub.add_parser("latency")
     a.add_argument("--steps", type=int, default=3000)
     a.add_argument("--policy", default="fast-rdpg-city")
+    a.add_argument("--mission", default=None, help="time this mission's core over a flight")
     b = sub.add_parser("missions")
     b.add_argument("--n", type=int, default=20)
     b.add_argument("--seed", type=int, default=100)
