@@ -30,6 +30,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -68,21 +69,18 @@ def _runner(name: str):
 def offline_flight(
     mission_path: str | Path,
     *,
-    map_params: object = None,
     max_steps: int = 2000,
-    before_flight: object = None,
+    before_flight: Callable[[], None] | None = None,
 ) -> tuple[Any, Any, list[float]]:
     """Fly a mission's decision core with no link: (core, last decision, wall s of each step).
 
-    The core is built as ``fly`` builds it (the mission's policy and guidance; its onboard map
-    with ``map_params``, default the map's own) and primed; ``before_flight()`` (when given)
-    runs after priming. Each step's telemetry is the exact pose and the world's exact beams at
-    the cruise altitude; the vehicle then moves by the decision's velocity for one control
-    period and turns to its heading setpoint. Ends when the core does not say fly (or leg).
+    The core is built as ``fly`` builds it (the mission's policy, guidance and onboard map)
+    and primed; ``before_flight()`` (when given) runs after priming. Each step's telemetry is
+    the exact pose and the world's exact beams at the cruise altitude, along the policy's
+    beam directions; the vehicle then moves by the decision's velocity for one control period
+    and turns to its heading setpoint. Ends when the core does not say fly (or leg).
     """
-    from fdm.config import make_config
     from fdm.geometry import PackedIndex, cast_rays
-    from fdm.mapping import ExploreGuide
     from mission.companion import Companion, Telemetry
     from mission.driver import default_limits
     from mission.fly import load_world_for, make_guide
@@ -96,25 +94,21 @@ def offline_flight(
     world = load_world_for(m.world)
     route = resolve_route(m, world.origin_lat_deg, world.origin_lon_deg)
     runner, contract = load_runner(m.policy, m)
-    guide = make_guide(m, world, route)
-    if guide is not None and map_params is not None:
-        guide = ExploreGuide(list(route.goals_m), params=map_params,  # type: ignore[arg-type]
-                             bounds_m=guide.bounds_m, prior=None)  # fmt: skip
-    core = Companion(m, route, runner, contract, bounds_m=world.bounds_m, guide=guide,
-                     limits=default_limits(1.0))  # fmt: skip
+    core = Companion(m, route, runner, contract, bounds_m=world.bounds_m,
+                     guide=make_guide(m, world, route), limits=default_limits(1.0))  # fmt: skip
     pack = PackedIndex.build([(world.obstacle_segments(m.cruise.altitude_m), world.bounds_m)])
-    cfg = make_config("default")
+    angles = np.asarray(contract.beam_angles_rad, dtype=np.float64)
     period_s = float(contract.control_period_s)
 
     def beams(n: float, e: float, yaw: float) -> np.ndarray:
-        r = cast_rays(pack, 0, np.array([n]), np.array([e]), np.array([yaw]),
-                      cfg.range_finder_offsets_rad, cfg.range_max_m)  # fmt: skip
+        r = cast_rays(pack, 0, np.array([n]), np.array([e]), np.array([yaw]), angles,
+                      float(contract.range_max_m))  # fmt: skip
         return np.asarray(r[0])
 
     (n, e), yaw, t = route.departure_m, 0.0, 0.0
     beams(n, e, yaw)  # this function's own ray caster compiles here, not in the flight
     core.prime()
-    if callable(before_flight):
+    if before_flight is not None:
         before_flight()
     core.start(0.0)
     times: list[float] = []
