@@ -30,9 +30,11 @@ one, such as the next of a row of dead-end slots): A* (8-connected, octile heuri
 the cells not blocked, from the vehicle to the current destination, within the box around both
 padded by ``pad_m`` and, when the mission's area is given, never its last ``bounds_hard_m``
 (the band out to ``bounds_margin_m`` costs ``edge_cost`` more: used where it is the only
-way, e.g. a courtyard opening onto the area's edge). The cells within ``behind_m`` behind
-the vehicle cost ``behind_cost`` more, so that a replan turns it round (which it cannot do
-in a strip between a building and the area's edge) only where that is clearly shorter. It
+way, e.g. a courtyard opening onto the area's edge; the heuristic counts the band cells a
+destination inside it needs, so such a goal does not flood the window). The cells within
+``behind_m`` behind the vehicle cost ``behind_cost`` more, so that a replan turns it round
+(which it cannot do in a strip between a building and the area's edge) only where that is
+clearly shorter. It
 replans when a cell of the remaining path becomes blocked, when the vehicle is more than
 ``deviate_m`` from the path, every ``replan_every`` decisions, on a new leg, and when the
 vehicle is stuck. The policy's
@@ -386,6 +388,12 @@ def _octile(i, j, gi, gj):  # type: ignore[no-untyped-def]
 
 
 @nb.njit(cache=True, inline="always")
+def _depth_outside(box, i, j):  # type: ignore[no-untyped-def]
+    """How many cells (i, j) lies outside ``box`` (Chebyshev; 0 inside): one step moves it by 1."""
+    return max(box[0] - i, i - box[2], box[1] - j, j - box[3], 0)
+
+
+@nb.njit(cache=True, inline="always")
 def _step_cost(st, shift, costs, inner, hard, back, a, b, diagonal):  # type: ignore[no-untyped-def]
     """The cost of a step into cell (a, b) (see :func:`_astar`)."""
     soft_cost, waived_cost, edge_cost, unknown_cost = costs
@@ -452,11 +460,16 @@ def _astar(  # type: ignore[no-untyped-def]
     mission area's edge) and ``waived_cost`` more outside the box ``hard`` (only the
     start's or goal's row or column can lie there); times (1 + cost) within ``radius``
     cells behind the vehicle, ``back = (si, sj, cos, sin, radius, cost)`` (its heading;
-    radius 0: off). The octile heuristic weighted by ``hw`` (1: optimal). Empty when there
+    radius 0: off). The heuristic, weighted by ``hw`` (1: optimal), is the octile distance
+    plus ``edge_cost`` for each band cell a path must still enter to reach a goal in the band
+    (each step changes the depth outside ``inner`` by at most one), so a goal in the band
+    does not flood the window (still admissible and consistent). Empty when there
     is no path (or ``max_exp`` expansions did not find it).
     """
     si, sj, gi, gj = ends
     i0, j0, nx, ny = window
+    edge_cost = costs[2]
+    goal_depth = _depth_outside(inner, gi, gj)
     g = np.full(nx * ny, np.inf)
     parent = np.full(nx * ny, -1, dtype=np.int64)
     closed = np.zeros(nx * ny, dtype=np.bool_)
@@ -493,7 +506,10 @@ def _astar(  # type: ignore[no-untyped-def]
                 if cand < g[v]:
                     g[v] = cand
                     parent[v] = u
-                    heapq.heappush(heap, (cand + hw * _octile(a, b, gi, gj), v))
+                    # a goal in the edge band lies at least this many band steps away
+                    band = max(goal_depth - _depth_outside(inner, a, b), 0)
+                    h = _octile(a, b, gi, gj) + edge_cost * band
+                    heapq.heappush(heap, (cand + hw * h, v))
     return np.empty((0, 2), dtype=np.int64)
 
 

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from fdm.errors import UsageError
-from fdm.mapping import ExploreGuide, MapParams, OnboardMap
+from fdm.mapping import ExploreGuide, MapParams, OnboardMap, _step_cost
 
 OFFSETS = np.deg2rad(np.arange(-90.0, 90.1, 22.5))
 RMAX = 100.0
@@ -225,3 +225,35 @@ def test_env_and_companion_give_the_policy_the_same_beams_near_the_area_edge():
         np.testing.assert_array_equal(pol.obs[-1][1:10], c.obs[0, 1:10])
         shortened += int(np.sum(c.obs[0, 1:10] < np.clip(c.ranges_m[0] / 100.0, 0, 1) - 1e-6))
     assert shortened > 0  # the edge 40 m east was in the beams
+
+
+def path_cost(g: ExploreGuide, path: np.ndarray) -> float:
+    """What the planner's cost model charges for ``path`` (its own step cost, cell by cell)."""
+    p, m = g.params, g.map
+    si, sj = path[0]
+    costs = (p.soft_cost, p.waived_cost, p.edge_cost, p.unknown_cost)
+    inner, hard = g._area_box(p.bounds_margin_m), g._area_box(p.bounds_hard_m)
+    total = 0.0
+    for (a0, b0), (a, b) in zip(path[:-1], path[1:], strict=True):
+        diagonal = bool(a != a0 and b != b0)
+        total += _step_cost(m._st, m._shift, costs, inner, hard, g._behind(si, sj), a, b, diagonal)
+    return total
+
+
+def test_a_destination_in_the_edge_band_is_planned_to_without_flooding_the_window():
+    # 15 m inside the north edge (the band is 40 m): the plain octile heuristic ignores the
+    # band's cost and A* floods the window (2,878 expansions here); the band-aware one
+    # walks straight there (about 105), within a budget the flood exceeds
+    goal = (285.0, 0.0)
+    g = ExploreGuide([goal], bounds_m=BOUNDS, params=MapParams(max_expansions=1000))
+    g.aim(0, -250.0, 0.0)
+    assert g.path.shape[0] > 0
+    assert tuple(g.path[-1]) == g.map.cell_of(*goal)
+    # still admissible: unweighted, the path costs what Dijkstra's costs, round a wall too
+    got = {}
+    for hw in (1.0, 0.0):
+        h = ExploreGuide([goal], bounds_m=BOUNDS, params=MapParams(heuristic_weight=hw))
+        wall(h.map, (200.0, -100.0), (200.0, 60.0))
+        h.aim(0, -250.0, 0.0)
+        got[hw] = path_cost(h, h.path)
+    assert got[1.0] == pytest.approx(got[0.0])
