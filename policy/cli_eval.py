@@ -5,7 +5,10 @@ missions for every policy evaluated with the same seed, and all evaluation seeds
 ``>= 2**31`` while training seeds are ``< 2**31`` (:mod:`policy.evaluation`).
 
 Outputs in ``--out``: ``table2.md`` / ``table2.json`` (success / crash / stray per world
-and averaged, each with a 95 % Wilson interval), ``trajectories.png`` (Fig. 5 style, a
+and averaged, each with a 95 % Wilson interval), ``missions.csv`` (one row per mission flown:
+its city and points, outcome, stray kind, steps, distance, returns, minimum clearance and
+limited steps — join two evaluations on world and mission_id to compare them mission by
+mission, with ``--paired`` for an A/B test), ``trajectories.png`` (Fig. 5 style, a
 few missions per world), ``failures.png`` (the last minute of the first ``--failures``
 failed flights per world, zoomed: crash, orbit, left the map), ``convergence.png`` (Fig. 7,
 from the run's ``eval.csv`` when the policy is a run folder/checkpoint, from
@@ -37,6 +40,12 @@ ORBIT_RADIUS_M = 60.0
 #: those positions lie within STALL_RADIUS_M of their mean.
 STALL_RADIUS_M = 5.0
 STRAY_KINDS = ("left_map", "stalled", "orbiting", "other")
+#: The columns of ``missions.csv``, one row per mission flown.
+MISSION_COLUMNS = (
+    "world", "mission_id", "world_seed", "departure_n_m", "departure_e_m", "destination_n_m",
+    "destination_e_m", "outcome", "stray_kind", "steps", "distance_flown_m", "return",
+    "discounted_return", "min_clearance_m", "limiter_steps",
+)  # fmt: skip
 #: Quantiles of the per-mission minimum clearance reported in the summary.
 CLEARANCE_QUANTILES = (0.0, 0.05, 0.25, 0.5)
 #: ``--guidance`` -> ``EnvConfig.obs_goal``: the mission's guidance names mean what they
@@ -150,6 +159,7 @@ def evaluate_world(
     recorder: type[_FlightRecorder] | None = None,
     map_params: Any = None,
     paired: bool = False,
+    missions_out: list[dict[str, Any]] | None = None,
 ) -> tuple[dict[str, Any], list[dict[str, Any]]]:
     """Summary of ``episodes`` held-out missions in ``world``, and flights.
 
@@ -161,7 +171,8 @@ def evaluate_world(
     the class itself); ``map_params``: the explore guide's ``fdm.mapping.MapParams`` (None:
     its defaults). ``paired``: one lane per mission, each meeting noise of its own
     (``NavCore.paired_noise``; ``num_envs`` is then ignored), so two evaluations that differ
-    in policy, guide or limiter differ mission by mission only by that.
+    in policy, guide or limiter differ mission by mission only by that. ``missions_out``:
+    a list the missions' rows (:data:`MISSION_COLUMNS`) are appended to.
     """
     from fdm.gym_env import CityNavVecEnv
     from fdm.world_pool import make_missions
@@ -184,7 +195,29 @@ def evaluate_world(
     finally:
         env.close()
     summary = _world_summary(records, world, cfg, rec)
+    if missions_out is not None:
+        missions_out.extend(_mission_rows(world, missions, records, rec))
     return summary, rec.kept_flights(trajectories, failures)
+
+
+def _mission_rows(
+    world: str, missions: Any, records: Any, rec: _FlightRecorder
+) -> list[dict[str, Any]]:
+    """One :data:`MISSION_COLUMNS` row per mission, in mission-id order."""
+    rows = []
+    for m, r in zip(missions, records, strict=True):
+        mid = m.mission_id
+        rows.append({
+            "world": world, "mission_id": mid, "world_seed": m.world_seed,
+            "departure_n_m": m.departure_ne_m[0], "departure_e_m": m.departure_ne_m[1],
+            "destination_n_m": m.destination_ne_m[0], "destination_e_m": m.destination_ne_m[1],
+            "outcome": r.outcome, "stray_kind": rec.strays.get(mid, ""), "steps": r.length,
+            "distance_flown_m": r.distance_flown_m, "return": r.episode_return,
+            "discounted_return": r.discounted_return,
+            "min_clearance_m": rec.clearance.get(mid, math.nan),
+            "limiter_steps": rec.limiter.get(mid, (0, 0))[0],
+        })  # fmt: skip
+    return rows
 
 
 def _world_config(runner: Any, world: str, env_kw: dict[str, Any]) -> Any:
@@ -741,9 +774,13 @@ def _checked_worlds_and_memory(args: argparse.Namespace) -> tuple[list[str], lis
 
 
 def _evaluate_worlds(
-    runner: Any, worlds: list[str], args: argparse.Namespace, env_kw: dict[str, Any]
+    runner: Any,
+    worlds: list[str],
+    args: argparse.Namespace,
+    env_kw: dict[str, Any],
+    missions_out: list[dict[str, Any]],
 ) -> tuple[dict[str, dict[str, Any]], dict[str, list[dict[str, Any]]]]:
-    """Each world's summary and drawn flights, a line printed per world."""
+    """Each world's summary and drawn flights, a line printed per world; rows appended."""
     per_world: dict[str, dict[str, Any]] = {}
     flights: dict[str, list[dict[str, Any]]] = {}
     for w in worlds:
@@ -757,6 +794,7 @@ def _evaluate_worlds(
             args.trajectories,
             failures=args.failures,
             paired=args.paired,
+            missions_out=missions_out,
         )
         per_world[w] = s
         flights[w] = fl
@@ -769,9 +807,18 @@ def _evaluate_worlds(
 
 
 def _write_table2(
-    out: Path, args: argparse.Namespace, env_kw: dict[str, Any], per_world: dict[str, Any]
+    out: Path,
+    args: argparse.Namespace,
+    env_kw: dict[str, Any],
+    per_world: dict[str, Any],
+    rows: list[dict[str, Any]],
 ) -> None:
-    """``table2.md`` and ``table2.json`` (with the average over several worlds); printed."""
+    """``table2.md``, ``table2.json`` (the average over several worlds too) and ``missions.csv``."""
+    import csv
+    import io
+
+    from fdm.atomic import atomic_write_text
+
     table = dict(per_world)
     if len(per_world) > 1:
         table["average"] = _average(per_world)
@@ -784,6 +831,11 @@ def _write_table2(
     if args.paired:
         meta["paired"] = True
     (out / "table2.json").write_text(json.dumps({"meta": meta, "table": table}, indent=1))
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=MISSION_COLUMNS, lineterminator="\n")
+    writer.writeheader()
+    writer.writerows(rows)
+    atomic_write_text(out / "missions.csv", buf.getvalue())
     print(md)
 
 
@@ -828,8 +880,9 @@ def run(args: argparse.Namespace) -> int:
     env_kw = {"preset": args.preset, "fdm": args.fdm, **_env_overrides(args.set)}
     if args.guidance is not None:
         env_kw["obs_goal"] = GUIDANCE_GOALS[args.guidance]
-    per_world, flights = _evaluate_worlds(runner, worlds, args, env_kw)
-    _write_table2(out, args, env_kw, per_world)
+    rows: list[dict[str, Any]] = []
+    per_world, flights = _evaluate_worlds(runner, worlds, args, env_kw, rows)
+    _write_table2(out, args, env_kw, per_world, rows)
     altitude_m = make_config(
         args.preset, **{k: v for k, v in env_kw.items() if k != "preset"}
     ).altitude_m

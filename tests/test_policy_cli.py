@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import csv
 import json
 from pathlib import Path
 
@@ -110,6 +111,20 @@ def test_eval_writes_table_ii_and_figures(tmp_path: Path) -> None:
     md = (out / "table2.md").read_text()
     assert "| world | strays | left the map | stalled | orbiting | other |" in md
     assert (out / "trajectories.png").stat().st_size > 1000
+    # one row per mission, agreeing with the table (an A/B test joins two of these)
+    with (out / "missions.csv").open() as fh:
+        rows = list(csv.DictReader(fh))
+    assert [(r["world"], int(r["mission_id"])) for r in rows] == [
+        (w, k) for w in ("I", "IV") for k in range(4)
+    ]
+    for w in ("I", "IV"):
+        mine = [r for r in rows if r["world"] == w]
+        for kind in ("success", "crash", "stray"):
+            assert sum(r["outcome"] == kind for r in mine) == table[w][kind]["count"]
+        kinds = [r["stray_kind"] for r in mine if r["outcome"] == "stray"]
+        assert all(kinds) and {k: kinds.count(k) for k in table[w]["strays"]} == table[w]["strays"]
+        assert sum(int(r["steps"]) for r in mine) == table[w]["steps"]
+        assert sum(int(r["limiter_steps"]) for r in mine) == table[w]["limiter_active_steps"]
     # the failed flights (an untrained actor has some) get their own zoomed panels
     failed = table["average"]["crash"]["count"] + table["average"]["stray"]["count"]
     assert (out / "failures.png").is_file() == (failed > 0)
