@@ -361,10 +361,16 @@ def _passable(st, shift, thr, i, j, ends, free_cells, relaxed):  # type: ignore[
     except within ``free_cells`` of the start or the goal (the vehicle may be inside a
     margin, a destination close to a wall) and everywhere when ``relaxed``.
     """
+    v, nblk, _ = _read(st, shift, i, j)
+    return _passable_read(v, nblk, thr, i, j, ends, free_cells, relaxed)
+
+
+@nb.njit(cache=True, inline="always")
+def _passable_read(v, nblk, thr, i, j, ends, free_cells, relaxed):  # type: ignore[no-untyped-def]
+    """:func:`_passable` of cell (i, j) whose log-odds and blocking count were read."""
     si, sj, gi, gj = ends
     if i == gi and j == gj:
         return True
-    v, nblk, _ = _read(st, shift, i, j)
     if v > thr:
         return False
     if relaxed or nblk == 0:
@@ -396,8 +402,14 @@ def _depth_outside(box, i, j):  # type: ignore[no-untyped-def]
 @nb.njit(cache=True, inline="always")
 def _step_cost(st, shift, costs, inner, hard, back, a, b, diagonal):  # type: ignore[no-untyped-def]
     """The cost of a step into cell (a, b) (see :func:`_astar`)."""
-    soft_cost, waived_cost, edge_cost, unknown_cost = costs
     lo, nblk, nnear = _read(st, shift, a, b)
+    return _step_cost_read(lo, nblk, nnear, costs, inner, hard, back, a, b, diagonal)
+
+
+@nb.njit(cache=True, inline="always")
+def _step_cost_read(lo, nblk, nnear, costs, inner, hard, back, a, b, diagonal):  # type: ignore[no-untyped-def]
+    """:func:`_step_cost` into cell (a, b) whose log-odds and counts were read."""
+    soft_cost, waived_cost, edge_cost, unknown_cost = costs
     step = math.sqrt(2.0) if diagonal else 1.0
     if back[4] > 0.0:  # behind the vehicle, near it
         dn = a - back[0]
@@ -415,18 +427,6 @@ def _step_cost(st, shift, costs, inner, hard, back, a, b, diagonal):  # type: ig
         if _outside(hard, a, b):
             step *= waived_cost
     return step
-
-
-@nb.njit(cache=True, inline="always")
-def _can_step(st, shift, thr, ui, uj, di, dj, ends, free_cells, relaxed):  # type: ignore[no-untyped-def]
-    """Whether the planner may step from (ui, uj) by (di, dj): diagonals pass two cells."""
-    if not _passable(st, shift, thr, ui + di, uj + dj, ends, free_cells, relaxed):
-        return False
-    if di == 0 or dj == 0:
-        return True
-    return _passable(st, shift, thr, ui + di, uj, ends, free_cells, relaxed) and _passable(
-        st, shift, thr, ui, uj + dj, ends, free_cells, relaxed
-    )
 
 
 @nb.njit(cache=True)
@@ -478,6 +478,11 @@ def _astar(  # type: ignore[no-untyped-def]
     g[s] = 0.0
     heap = [(0.0, s)]
     expansions = 0
+    # the 3 x 3 cells round the expanded one, read once: passable, log-odds, counts
+    ok = np.zeros((3, 3), dtype=np.bool_)
+    r_lo = np.zeros((3, 3))
+    r_blk = np.zeros((3, 3), dtype=np.int64)
+    r_near = np.zeros((3, 3), dtype=np.int64)
     while len(heap) > 0:
         _, u = heapq.heappop(heap)
         if closed[u]:
@@ -492,17 +497,31 @@ def _astar(  # type: ignore[no-untyped-def]
         uj = u % ny + j0
         for di in range(-1, 2):
             for dj in range(-1, 2):
+                if di != 0 or dj != 0:
+                    lo, nblk, nnear = _read(st, shift, ui + di, uj + dj)
+                    r_lo[di + 1, dj + 1] = lo
+                    r_blk[di + 1, dj + 1] = nblk
+                    r_near[di + 1, dj + 1] = nnear
+                    ok[di + 1, dj + 1] = _passable_read(
+                        lo, nblk, thr, ui + di, uj + dj, ends, free_cells, relaxed
+                    )
+        for di in range(-1, 2):
+            for dj in range(-1, 2):
                 a = ui + di
                 b = uj + dj
                 if (di == 0 and dj == 0) or _outside((i0, j0, i0 + nx - 1, j0 + ny - 1), a, b):
                     continue
                 v = (a - i0) * ny + (b - j0)
-                if closed[v] or not _can_step(
-                    st, shift, thr, ui, uj, di, dj, ends, free_cells, relaxed
+                diagonal = di != 0 and dj != 0
+                # a diagonal step passes the two cells beside it
+                if closed[v] or not ok[di + 1, dj + 1] or (
+                    diagonal and not (ok[di + 1, 1] and ok[1, dj + 1])
                 ):
                     continue
-                diagonal = di != 0 and dj != 0
-                cand = g[u] + _step_cost(st, shift, costs, inner, hard, back, a, b, diagonal)
+                cand = g[u] + _step_cost_read(
+                    r_lo[di + 1, dj + 1], r_blk[di + 1, dj + 1], r_near[di + 1, dj + 1], costs,
+                    inner, hard, back, a, b, diagonal,
+                )  # fmt: skip
                 if cand < g[v]:
                     g[v] = cand
                     parent[v] = u
