@@ -42,9 +42,9 @@ STALL_RADIUS_M = 5.0
 STRAY_KINDS = ("left_map", "stalled", "orbiting", "other")
 #: The columns of ``missions.csv``, one row per mission flown.
 MISSION_COLUMNS = (
-    "world", "mission_id", "world_seed", "departure_n_m", "departure_e_m", "destination_n_m",
-    "destination_e_m", "outcome", "stray_kind", "steps", "distance_flown_m", "return",
-    "discounted_return", "min_clearance_m", "limiter_steps",
+    "world", "mission_id", "world_kind", "world_seed", "departure_n_m", "departure_e_m",
+    "destination_n_m", "destination_e_m", "outcome", "stray_kind", "steps", "distance_flown_m",
+    "return", "discounted_return", "min_clearance_m", "limiter_steps",
 )  # fmt: skip
 #: Quantiles of the per-mission minimum clearance reported in the summary.
 CLEARANCE_QUANTILES = (0.0, 0.05, 0.25, 0.5)
@@ -208,7 +208,8 @@ def _mission_rows(
     for m, r in zip(missions, records, strict=True):
         mid = m.mission_id
         rows.append({
-            "world": world, "mission_id": mid, "world_seed": m.world_seed,
+            "world": world, "mission_id": mid, "world_kind": m.world_kind,
+            "world_seed": m.world_seed,
             "departure_n_m": m.departure_ne_m[0], "departure_e_m": m.departure_ne_m[1],
             "destination_n_m": m.destination_ne_m[0], "destination_e_m": m.destination_ne_m[1],
             "outcome": r.outcome, "stray_kind": rec.strays.get(mid, ""), "steps": r.length,

@@ -119,6 +119,7 @@ def test_eval_writes_table_ii_and_figures(tmp_path: Path) -> None:
     ]
     for w in ("I", "IV"):
         mine = [r for r in rows if r["world"] == w]
+        assert {r["world_kind"] for r in mine} == {w}  # the city: kind + world_seed
         for kind in ("success", "crash", "stray"):
             assert sum(r["outcome"] == kind for r in mine) == table[w][kind]["count"]
         kinds = [r["stray_kind"] for r in mine if r["outcome"] == "stray"]
