@@ -57,9 +57,10 @@ def fly(
         costs.append(getattr(self, "_t_obs", 0.0) + clock() - t0)
         return out
 
-    warm = ExploreGuide([(200.0, 0.0)])  # compile the kernels before timing
-    warm.observe(0.0, 0.0, 0.0, np.full(9, 50.0), cfg.range_finder_offsets_rad, cfg.range_max_m)
-    warm.aim(0, 0.0, 0.0)
+    # the kernels compiled and loaded before timing, as a flight primes its guide on the ground
+    ExploreGuide([(200.0, 0.0)], bounds_m=(-650.0, -650.0, 650.0, 650.0)).prime(
+        cfg.range_finder_offsets_rad, cfg.range_max_m
+    )
     ExploreGuide.observe, ExploreGuide.aim = timed_observe, timed_aim  # type: ignore[method-assign,assignment]
     try:
         for spec in specs:
