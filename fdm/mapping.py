@@ -400,15 +400,11 @@ def _depth_outside(box, i, j):  # type: ignore[no-untyped-def]
 
 
 @nb.njit(cache=True, inline="always")
-def _step_cost(st, shift, costs, inner, hard, back, a, b, diagonal):  # type: ignore[no-untyped-def]
-    """The cost of a step into cell (a, b) (see :func:`_astar`)."""
-    lo, nblk, nnear = _read(st, shift, a, b)
-    return _step_cost_read(lo, nblk, nnear, costs, inner, hard, back, a, b, diagonal)
+def _step_cost(lo, nblk, nnear, costs, inner, hard, back, a, b, diagonal):  # type: ignore[no-untyped-def]
+    """The cost of a step into cell (a, b), whose map values (:func:`_read`) are given.
 
-
-@nb.njit(cache=True, inline="always")
-def _step_cost_read(lo, nblk, nnear, costs, inner, hard, back, a, b, diagonal):  # type: ignore[no-untyped-def]
-    """:func:`_step_cost` into cell (a, b) whose log-odds and counts were read."""
+    See :func:`_astar`.
+    """
     soft_cost, waived_cost, edge_cost, unknown_cost = costs
     step = math.sqrt(2.0) if diagonal else 1.0
     if back[4] > 0.0:  # behind the vehicle, near it
@@ -518,7 +514,7 @@ def _astar(  # type: ignore[no-untyped-def]
                     diagonal and not (ok[di + 1, 1] and ok[1, dj + 1])
                 ):
                     continue
-                cand = g[u] + _step_cost_read(
+                cand = g[u] + _step_cost(
                     r_lo[di + 1, dj + 1], r_blk[di + 1, dj + 1], r_near[di + 1, dj + 1], costs,
                     inner, hard, back, a, b, diagonal,
                 )  # fmt: skip

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from fdm.errors import UsageError
-from fdm.mapping import ExploreGuide, MapParams, OnboardMap, _step_cost
+from fdm.mapping import ExploreGuide, MapParams, OnboardMap, _read, _step_cost
 
 OFFSETS = np.deg2rad(np.arange(-90.0, 90.1, 22.5))
 RMAX = 100.0
@@ -236,7 +236,8 @@ def path_cost(g: ExploreGuide, path: np.ndarray) -> float:
     total = 0.0
     for (a0, b0), (a, b) in zip(path[:-1], path[1:], strict=True):
         diagonal = bool(a != a0 and b != b0)
-        total += _step_cost(m._st, m._shift, costs, inner, hard, g._behind(si, sj), a, b, diagonal)
+        cell = _read(m._st, m._shift, a, b)
+        total += _step_cost(*cell, costs, inner, hard, g._behind(si, sj), a, b, diagonal)
     return total
 
 
